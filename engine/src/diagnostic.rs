@@ -1,0 +1,224 @@
+//! Diagnostics: errors and warnings with a span in a source file, rendered the way a compiler
+//! shows them (`file:line:col`, the line, a caret under the span, a hint).
+//!
+//! Every stage returns its value *and* a list of [`Diagnostic`]s instead of stopping at the first
+//! problem, so that one run reports as much as it can.
+
+use std::fmt::Write as _;
+use std::ops::Range;
+
+/// A byte range in a source text.
+pub type Span = Range<usize>;
+
+/// How bad a diagnostic is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Severity {
+    Warning,
+    Error,
+}
+
+impl Severity {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Severity::Warning => "warning",
+            Severity::Error => "error",
+        }
+    }
+}
+
+/// One problem found in a source file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Diagnostic {
+    pub severity: Severity,
+    /// What is wrong, in a musician's words.
+    pub message: String,
+    /// Where. An empty span points between two characters.
+    pub span: Span,
+    /// Extra lines: what to do about it, or related places.
+    pub help: Vec<String>,
+}
+
+impl Diagnostic {
+    pub fn error(span: Span, message: impl Into<String>) -> Diagnostic {
+        Diagnostic {
+            severity: Severity::Error,
+            message: message.into(),
+            span,
+            help: Vec::new(),
+        }
+    }
+
+    pub fn warning(span: Span, message: impl Into<String>) -> Diagnostic {
+        Diagnostic {
+            severity: Severity::Warning,
+            message: message.into(),
+            span,
+            help: Vec::new(),
+        }
+    }
+
+    /// Adds a line of advice.
+    pub fn with_help(mut self, help: impl Into<String>) -> Diagnostic {
+        self.help.push(help.into());
+        self
+    }
+
+    pub fn is_error(&self) -> bool {
+        self.severity == Severity::Error
+    }
+}
+
+/// A source file's name and text, with a line index for turning byte offsets into positions.
+#[derive(Debug, Clone)]
+pub struct SourceFile {
+    name: String,
+    text: String,
+    line_starts: Vec<usize>,
+}
+
+impl SourceFile {
+    pub fn new(name: impl Into<String>, text: impl Into<String>) -> SourceFile {
+        let text = text.into();
+        let line_starts = std::iter::once(0)
+            .chain(text.match_indices('\n').map(|(i, _)| i + 1))
+            .collect();
+        SourceFile {
+            name: name.into(),
+            text,
+            line_starts,
+        }
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    /// The 1-based line and column (in characters) of byte `offset`.
+    pub fn line_col(&self, offset: usize) -> (usize, usize) {
+        let offset = self.floor_char_boundary(offset.min(self.text.len()));
+        let line = self.line_starts.partition_point(|&s| s <= offset) - 1;
+        let col = self.text[self.line_starts[line]..offset].chars().count() + 1;
+        (line + 1, col)
+    }
+
+    /// The text of 1-based line `line`, without its line ending.
+    pub fn line_text(&self, line: usize) -> &str {
+        let start = self.line_starts[line - 1];
+        let end = self
+            .line_starts
+            .get(line)
+            .map_or(self.text.len(), |&next| next);
+        self.text[start..end].trim_end_matches(['\n', '\r'])
+    }
+
+    fn floor_char_boundary(&self, mut offset: usize) -> usize {
+        while !self.text.is_char_boundary(offset) {
+            offset -= 1;
+        }
+        offset
+    }
+
+    /// Renders `diagnostic` like a compiler message:
+    ///
+    /// ```text
+    /// error: expected a duration like 4 or 8., found 'x'
+    ///  --> scores/bad.score:3:7
+    ///   |
+    /// 3 | o4 c4 dx e
+    ///   |        ^
+    ///   = help: …
+    /// ```
+    pub fn render(&self, diagnostic: &Diagnostic) -> String {
+        let (line, col) = self.line_col(diagnostic.span.start);
+        let text = self.line_text(line);
+        let number = line.to_string();
+        let pad = " ".repeat(number.len());
+        // The caret runs under the span's characters on its first line, at least one wide.
+        let span_end = diagnostic.span.end.max(diagnostic.span.start);
+        let (end_line, end_col) = self.line_col(span_end);
+        let width = if end_line == line {
+            end_col.saturating_sub(col).max(1)
+        } else {
+            text.chars().count().saturating_sub(col - 1).max(1)
+        };
+        // Tabs are shown as single spaces so that the caret lines up.
+        let shown: String = text
+            .chars()
+            .map(|c| if c == '\t' { ' ' } else { c })
+            .collect();
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "{}: {}",
+            diagnostic.severity.as_str(),
+            diagnostic.message
+        );
+        let _ = writeln!(out, "{pad}--> {}:{line}:{col}", self.name);
+        let _ = writeln!(out, "{pad} |");
+        let _ = writeln!(out, "{number} | {shown}");
+        let _ = writeln!(out, "{pad} | {}{}", " ".repeat(col - 1), "^".repeat(width));
+        for help in &diagnostic.help {
+            let _ = writeln!(out, "{pad} = help: {help}");
+        }
+        out
+    }
+
+    /// `file:line:col: severity: message` on one line, for tools and tests.
+    pub fn short(&self, diagnostic: &Diagnostic) -> String {
+        let (line, col) = self.line_col(diagnostic.span.start);
+        format!(
+            "{}:{line}:{col}: {}: {}",
+            self.name,
+            diagnostic.severity.as_str(),
+            diagnostic.message
+        )
+    }
+}
+
+/// Whether any of `diagnostics` is an error.
+pub fn has_errors(diagnostics: &[Diagnostic]) -> bool {
+    diagnostics.iter().any(Diagnostic::is_error)
+}
+
+/// Sorts diagnostics by position and removes exact repeats (a bar inside a repeat is checked
+/// once per pass, but its problem should be reported once).
+pub fn sort_and_dedup(diagnostics: &mut Vec<Diagnostic>) {
+    diagnostics.sort_by(|a, b| {
+        (a.span.start, a.span.end, b.severity)
+            .cmp(&(b.span.start, b.span.end, a.severity))
+            .then_with(|| a.message.cmp(&b.message))
+    });
+    diagnostics.dedup_by(|a, b| a.span == b.span && a.message == b.message);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_and_column() {
+        let f = SourceFile::new("x.score", "ab\ncdé f\n");
+        assert_eq!(f.line_col(0), (1, 1));
+        assert_eq!(f.line_col(3), (2, 1));
+        assert_eq!(f.line_col(8), (2, 5)); // after the two-byte é
+        assert_eq!(f.line_text(2), "cdé f");
+        assert_eq!(f.line_col(100), (3, 1));
+    }
+
+    #[test]
+    fn renders_caret_under_span() {
+        let f = SourceFile::new("bad.score", "o4 c4 dx e\n");
+        let d = Diagnostic::error(7..8, "expected a duration like 4 or 8., found 'x'")
+            .with_help("durations are 1 2 4 8 16 32 64");
+        let text = f.render(&d);
+        assert_eq!(
+            text,
+            "error: expected a duration like 4 or 8., found 'x'\n \
+             --> bad.score:1:8\n  |\n1 | o4 c4 dx e\n  |        ^\n  = help: durations are 1 2 4 8 16 32 64\n"
+        );
+    }
+}

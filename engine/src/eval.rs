@@ -1,0 +1,1130 @@
+//! Stage 2: syntax tree → timed [`Note`]s (a [`Performance`]).
+//!
+//! Walks the music in playing order with the sticky state a musician expects (octave, duration,
+//! key, tempo, velocity, gate, vibrato), expanding repeats, endings, `\repeat`, variables,
+//! `\transpose` and tuplets, and converting musical time to seconds through the tempo map
+//! (including linear tempo ramps). Bar lines are checked against the meter here.
+//!
+//! Invariants of the result: notes are in start order, never overlap (a tie merges two notes into
+//! one), every duration is positive, and every note keeps the span of the token that started it.
+
+use std::collections::HashMap;
+use std::rc::Rc;
+
+use servoscore_plugin_sdk::Articulation;
+use servoscore_plugin_sdk::pitch::midi_to_hz;
+
+use crate::diagnostic::{Diagnostic, SourceFile, Span};
+use crate::front_matter::Header;
+use crate::syntax::ast::{
+    self, BarKind, Hairpin, Item, ItemKind, Length, SlideCurve, SlideSpec, SlideTime,
+};
+use crate::theory::{self, Frac};
+
+/// At most this many notes after expanding repeats and variables.
+pub const MAX_NOTES: usize = 1_000_000;
+
+/// How a note is reached from the one before it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Approach {
+    /// The finger lifts after the previous note and presses again.
+    Detached,
+    /// Under a slur: the finger stays down and moves quickly to the new note.
+    Legato,
+    /// An audible slide `~>` from the previous note.
+    Slide(SlideShape),
+}
+
+/// When and how a slide moves the pitch from the previous note to this one.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SlideShape {
+    /// When the pitch starts to move, in seconds from the start of the piece.
+    pub start_s: f64,
+    pub duration_s: f64,
+    pub curve: SlideCurve,
+}
+
+/// Vibrato of one note.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Vibrato {
+    /// Peak deviation either side of the pitch, in cents.
+    pub depth_cents: f64,
+    pub rate_hz: f64,
+    /// Time after the note's start before the vibrato begins.
+    pub delay_s: f64,
+}
+
+/// One note of the performance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Note {
+    pub index: usize,
+    /// Fractional MIDI number (60 = middle C, 64.15 = E4 + 15 cents).
+    pub midi: f64,
+    pub hz: f64,
+    pub start_s: f64,
+    /// The written length in seconds (ties summed); how long it is pressed is `gate` of that.
+    pub duration_s: f64,
+    pub velocity: u8,
+    pub articulation: Articulation,
+    /// The fraction of `duration_s` the note is held before the finger lifts.
+    pub gate: f64,
+    pub approach: Approach,
+    pub vibrato: Option<Vibrato>,
+    pub span: Span,
+    pub line: usize,
+    pub col: usize,
+}
+
+/// An instrument command at its place in the music.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimedCommand {
+    /// The index of the first note it affects (`notes.len()` if it comes after the last one).
+    pub before_note: usize,
+    pub time_s: f64,
+    pub call: ast::CommandCall,
+    pub span: Span,
+}
+
+/// A score with its meaning: every note placed in time.
+#[derive(Debug, Clone, Default)]
+pub struct Performance {
+    pub title: Option<String>,
+    pub composer: Option<String>,
+    pub a4_hz: f64,
+    pub notes: Vec<Note>,
+    pub commands: Vec<TimedCommand>,
+    /// From the start to the end of the last note or rest.
+    pub duration_s: f64,
+}
+
+impl Performance {
+    /// Shifts every note by `semitones` (used by `--transpose`).
+    pub fn transpose(&mut self, semitones: f64) {
+        for note in &mut self.notes {
+            note.midi += semitones;
+            note.hz = midi_to_hz(note.midi, self.a4_hz);
+        }
+    }
+}
+
+/// Evaluates a parsed score.
+pub fn evaluate(
+    score: &ast::Score,
+    header: &Header,
+    source: &SourceFile,
+    diags: &mut Vec<Diagnostic>,
+) -> Performance {
+    let mut ev = Evaluator::new(header, source, diags);
+    ev.sequence(&score.items);
+    ev.finish()
+}
+
+/// A linear tempo change in progress.
+#[derive(Debug, Clone, Copy)]
+struct Ramp {
+    /// Tempo at the start and end, in whole notes per second.
+    from: f64,
+    to: f64,
+    /// Length of the ramp and how much of it has passed, in whole notes.
+    length: f64,
+    done: f64,
+}
+
+/// Musical time → seconds.
+#[derive(Debug, Clone, Copy)]
+struct TempoState {
+    whole_per_s: f64,
+    ramp: Option<Ramp>,
+}
+
+impl TempoState {
+    /// Seconds taken by `whole` whole notes from here, advancing the state.
+    fn advance(&mut self, mut whole: f64) -> f64 {
+        let mut seconds = 0.0;
+        if let Some(mut ramp) = self.ramp {
+            let step = whole.min(ramp.length - ramp.done);
+            let speed = |x: f64| ramp.from + (ramp.to - ramp.from) * x / ramp.length;
+            let (v0, v1) = (speed(ramp.done), speed(ramp.done + step));
+            // ∫ dx / v(x) for v linear in x.
+            seconds += if (v1 - v0).abs() < 1e-12 * v0 {
+                step / v0
+            } else {
+                step * (v1 / v0).ln() / (v1 - v0)
+            };
+            ramp.done += step;
+            whole -= step;
+            if ramp.done >= ramp.length - 1e-12 {
+                self.whole_per_s = ramp.to;
+                self.ramp = None;
+            } else {
+                self.whole_per_s = v1;
+                self.ramp = Some(ramp);
+            }
+        }
+        seconds + whole / self.whole_per_s
+    }
+}
+
+/// Whole notes per second of a tempo mark: `4.=60` is 60 × 3/8.
+fn whole_per_second(mark: &ast::TempoMark) -> f64 {
+    mark.per_minute * theory::note_value_length(mark.beat).to_f64() / 60.0
+}
+
+fn describe_tempo(whole_per_s: f64, beat: ast::NoteValue) -> String {
+    let per_minute = whole_per_s * 60.0 / theory::note_value_length(beat).to_f64();
+    let dots = ".".repeat(beat.dots as usize);
+    format!(
+        "{}{dots}={}",
+        beat.denominator,
+        (per_minute * 100.0).round() / 100.0
+    )
+}
+
+struct Evaluator<'a> {
+    source: &'a SourceFile,
+    diags: &'a mut Vec<Diagnostic>,
+    a4_hz: f64,
+    title: Option<String>,
+    composer: Option<String>,
+
+    // Sticky state.
+    octave: i32,
+    length: Length,
+    key: [i32; 7],
+    meter: ast::Meter,
+    tempo: TempoState,
+    /// The beat unit of the last tempo mark, for messages.
+    tempo_beat: ast::NoteValue,
+    velocity: u8,
+    gate: f64,
+    vibrato: Option<ast::VibratoSpec>,
+    slide_default: SlideSpec,
+    transpose: i32,
+    /// Duration factor of the enclosing tuplets.
+    tuplet: Frac,
+
+    time_s: f64,
+
+    // Bar checks.
+    bar_pos: Frac,
+    /// False once a time-based duration (250ms) is in the bar: it cannot be counted.
+    bar_metered: bool,
+    /// Whether anything has sounded or rested since the last bar line.
+    bar_used: bool,
+    bars_checked: usize,
+    partial: Option<Frac>,
+    pickup: Option<Frac>,
+
+    // Connections between notes.
+    slur: Option<Span>,
+    /// True when the last thing that took time was a note (so a slur or slide can join it).
+    after_note: bool,
+    pending_tie: Option<Span>,
+    pending_slide: Option<(SlideSpec, Span)>,
+    pending_dynamic: Option<(u8, Span)>,
+    hairpin: Option<(Hairpin, usize, Span)>,
+    hairpins: Vec<(usize, usize)>,
+
+    variables: HashMap<String, (Rc<Vec<Item>>, Span)>,
+    expanding: Vec<String>,
+    depth: usize,
+    stopped: bool,
+
+    notes: Vec<Note>,
+    commands: Vec<TimedCommand>,
+}
+
+const RESERVED: &[&str] = &[
+    "tempo",
+    "time",
+    "key",
+    "accel",
+    "rit",
+    "vel",
+    "gate",
+    "vib",
+    "slide",
+    "tuplet",
+    "repeat",
+    "transpose",
+    "partial",
+    "ppp",
+    "pp",
+    "p",
+    "mp",
+    "mf",
+    "f",
+    "ff",
+    "fff",
+    "major",
+    "minor",
+    "ionian",
+    "dorian",
+    "phrygian",
+    "lydian",
+    "mixolydian",
+    "aeolian",
+    "locrian",
+];
+
+impl<'a> Evaluator<'a> {
+    fn new(header: &Header, source: &'a SourceFile, diags: &'a mut Vec<Diagnostic>) -> Self {
+        Evaluator {
+            source,
+            diags,
+            a4_hz: header.a4_hz,
+            title: header.title.clone(),
+            composer: header.composer.clone(),
+            octave: header.octave,
+            length: Length::Value(header.length),
+            key: theory::key_signature(&header.key),
+            meter: header.meter,
+            tempo: TempoState {
+                whole_per_s: whole_per_second(&header.tempo),
+                ramp: None,
+            },
+            tempo_beat: header.tempo.beat,
+            velocity: header.velocity,
+            gate: header.gate,
+            vibrato: header.vibrato,
+            slide_default: header.slide,
+            transpose: 0,
+            tuplet: Frac { num: 1, den: 1 },
+            time_s: 0.0,
+            bar_pos: Frac::ZERO,
+            bar_metered: true,
+            bar_used: false,
+            bars_checked: 0,
+            partial: None,
+            pickup: None,
+            slur: None,
+            after_note: false,
+            pending_tie: None,
+            pending_slide: None,
+            pending_dynamic: None,
+            hairpin: None,
+            hairpins: Vec::new(),
+            variables: HashMap::new(),
+            expanding: Vec::new(),
+            depth: 0,
+            stopped: false,
+            notes: Vec::new(),
+            commands: Vec::new(),
+        }
+    }
+
+    fn error(&mut self, span: Span, message: impl Into<String>) -> &mut Diagnostic {
+        self.diags.push(Diagnostic::error(span, message));
+        self.diags.last_mut().expect("just pushed")
+    }
+
+    fn warning(&mut self, span: Span, message: impl Into<String>) -> &mut Diagnostic {
+        self.diags.push(Diagnostic::warning(span, message));
+        self.diags.last_mut().expect("just pushed")
+    }
+
+    /// Plays a sequence of items, expanding its repeat signs and endings.
+    fn sequence(&mut self, items: &[Item]) {
+        for range in self.playing_order(items) {
+            for item in &items[range] {
+                if self.stopped {
+                    return;
+                }
+                self.item(item);
+            }
+        }
+    }
+
+    /// The order in which the parts of `items` are played, as index ranges: `|: A :|` is A A,
+    /// `|: A |1 B :|2 C |]` is A B A C; `:|` without `|:` repeats from the start or from the
+    /// last `||`, `|]` or finished repeat.
+    fn playing_order(&mut self, items: &[Item]) -> Vec<std::ops::Range<usize>> {
+        struct Volta {
+            body: std::ops::Range<usize>,
+            endings: Vec<std::ops::Range<usize>>,
+            /// Start of the ending being read, or `None` between `:|` and the next `|n`.
+            current: Option<usize>,
+            number: u32,
+            span: Span,
+        }
+        fn close(order: &mut Vec<std::ops::Range<usize>>, volta: Volta) {
+            for ending in volta.endings {
+                order.push(volta.body.clone());
+                order.push(ending);
+            }
+        }
+        let mut order = Vec::new();
+        let mut section = 0;
+        let mut volta: Option<Volta> = None;
+        for (i, item) in items.iter().enumerate() {
+            let ItemKind::Bar(kind) = item.kind else {
+                continue;
+            };
+            match kind {
+                BarKind::RepeatStart => {
+                    if let Some(mut v) = volta.take() {
+                        if let Some(start) = v.current {
+                            v.endings.push(start..i);
+                        }
+                        close(&mut order, v);
+                    } else {
+                        order.push(section..i);
+                    }
+                    section = i;
+                }
+                BarKind::RepeatEnd(_) | BarKind::RepeatEndStart if volta.is_some() => {
+                    let v = volta.as_mut().expect("checked");
+                    match v.current {
+                        Some(start) => v.endings.push(start..i + 1),
+                        None => {
+                            self.error(
+                                item.span.clone(),
+                                format!("expected ending |{} before this :|", v.number + 1),
+                            );
+                        }
+                    }
+                    v.current = None;
+                    if let BarKind::RepeatEnd(Some(n)) = kind {
+                        if n == v.number + 1 {
+                            v.current = Some(i + 1);
+                            v.number = n;
+                        } else {
+                            self.error(
+                                item.span.clone(),
+                                format!(
+                                    "ending {n} follows ending {}: endings are numbered in order",
+                                    v.number
+                                ),
+                            );
+                        }
+                    }
+                    if kind == BarKind::RepeatEndStart {
+                        let v = volta.take().expect("checked");
+                        close(&mut order, v);
+                        section = i + 1;
+                    }
+                }
+                BarKind::RepeatEnd(next) => {
+                    order.push(section..i + 1);
+                    order.push(section..i + 1);
+                    section = i + 1;
+                    if let Some(n) = next {
+                        self.error(
+                            item.span.clone(),
+                            format!("ending {n} has no ending 1 before it"),
+                        )
+                        .help
+                        .push("endings are written |: … |1 … :|2 … |]".into());
+                    }
+                }
+                BarKind::RepeatEndStart => {
+                    order.push(section..i + 1);
+                    order.push(section..i + 1);
+                    section = i + 1;
+                }
+                BarKind::Ending(n) => {
+                    match volta.as_mut() {
+                        Some(v) if v.current.is_none() && n == v.number + 1 => {
+                            v.current = Some(i);
+                            v.number = n;
+                        }
+                        Some(v) => {
+                            let expected = v.number + 1;
+                            self.error(item.span.clone(), format!("expected :|{expected} to end ending {} here", v.number))
+                            .help
+                            .push("each ending but the last ends with :| and the number of the next one".into());
+                        }
+                        None if n == 1 => {
+                            volta = Some(Volta {
+                                body: section..i,
+                                endings: Vec::new(),
+                                current: Some(i),
+                                number: 1,
+                                span: item.span.clone(),
+                            });
+                        }
+                        None => {
+                            self.error(
+                                item.span.clone(),
+                                format!("ending {n} has no ending 1 before it"),
+                            );
+                        }
+                    }
+                }
+                BarKind::Double | BarKind::Final => {
+                    if let Some(mut v) = volta.take() {
+                        if let Some(start) = v.current {
+                            v.endings.push(start..i + 1);
+                        }
+                        close(&mut order, v);
+                    } else {
+                        order.push(section..i + 1);
+                    }
+                    section = i + 1;
+                }
+                BarKind::Single => {}
+            }
+        }
+        if let Some(mut v) = volta.take() {
+            if let Some(start) = v.current {
+                v.endings.push(start..items.len());
+            }
+            if v.endings.len() < 2 {
+                let span = v.span.clone();
+                self.error(span, "ending 1 is never followed by :|2")
+                    .help
+                    .push("write |: … |1 … :|2 … |] — the first ending ends with :|2".into());
+            }
+            close(&mut order, v);
+        } else {
+            order.push(section..items.len());
+        }
+        order
+    }
+
+    fn item(&mut self, item: &Item) {
+        let span = item.span.clone();
+        match &item.kind {
+            ItemKind::Note(note) => self.note(note, span),
+            ItemKind::Rest(rest) => self.rest(rest, span),
+            ItemKind::Octave(o) => self.octave = *o,
+            ItemKind::Bar(kind) => self.bar_line(*kind, span),
+            ItemKind::Tempo(mark) => {
+                self.tempo = TempoState {
+                    whole_per_s: whole_per_second(mark),
+                    ramp: None,
+                };
+                self.tempo_beat = mark.beat;
+            }
+            ItemKind::Time(meter) => {
+                if self.bar_used {
+                    self.warning(span, "\\time changes the meter in the middle of a bar")
+                        .help
+                        .push("put \\time right after a bar line".into());
+                }
+                self.meter = *meter;
+            }
+            ItemKind::Key(key) => self.key = theory::key_signature(key),
+            ItemKind::Ramp {
+                accelerando,
+                target,
+                bars,
+            } => self.ramp(*accelerando, target, *bars, span),
+            ItemKind::Velocity(v) => self.pending_dynamic = Some((*v, span)),
+            ItemKind::Gate(g) => self.gate = *g,
+            ItemKind::Vibrato(v) => self.vibrato = v.filter(|v| v.depth_cents > 0.0),
+            ItemKind::SlideDefault(spec) => {
+                if spec.time.is_some() {
+                    self.slide_default.time = spec.time;
+                }
+                if spec.curve.is_some() {
+                    self.slide_default.curve = spec.curve;
+                }
+            }
+            ItemKind::Partial(value) => {
+                if self.bars_checked > 0 || self.bar_used {
+                    self.error(span, "\\partial must come before the first note");
+                } else {
+                    self.partial = Some(theory::note_value_length(*value));
+                }
+            }
+            ItemKind::Dynamic(d) => {
+                self.pending_dynamic = Some((theory::dynamic_velocity(*d), span));
+            }
+            ItemKind::Hairpin(h) => self.start_hairpin(*h, span, self.notes.len().checked_sub(1)),
+            ItemKind::Slide(spec) => self.start_slide(*spec, span),
+            ItemKind::Tie => self.start_tie(span),
+            ItemKind::SlurOpen => {
+                if let Some(open) = &self.slur {
+                    let (line, col) = self.source.line_col(open.start);
+                    self.error(span, format!("a slur is already open (since line {line}, column {col}): slurs do not nest"))
+                        .help
+                        .push("close the first slur with ) before opening another".into());
+                } else {
+                    self.slur = Some(span);
+                    self.after_note = false;
+                }
+            }
+            ItemKind::SlurClose => {
+                if self.slur.take().is_none() {
+                    self.error(span, "this ) closes a slur that was never opened")
+                        .help
+                        .push("a slur is written ( c d e ), with ( before its first note".into());
+                }
+            }
+            ItemKind::Tuplet { num, den, body } => {
+                let saved = self.tuplet;
+                let factor =
+                    Frac::new(*den as i128, *num as i128).unwrap_or(Frac { num: 1, den: 1 });
+                match self.tuplet.checked_mul(factor) {
+                    Some(t) => self.tuplet = t,
+                    None => {
+                        self.error(span, "tuplets nest too deeply to count");
+                        return;
+                    }
+                }
+                self.nested(body, &item.span);
+                self.tuplet = saved;
+            }
+            ItemKind::Repeat { count, body } => {
+                for _ in 0..*count {
+                    self.nested(body, &item.span);
+                    if self.stopped {
+                        break;
+                    }
+                }
+            }
+            ItemKind::Transpose { semitones, body } => {
+                self.transpose += semitones;
+                self.nested(body, &item.span);
+                self.transpose -= semitones;
+            }
+            ItemKind::Define {
+                name,
+                name_span,
+                body,
+            } => self.define(name, name_span.clone(), body),
+            ItemKind::Reference(name) => self.reference(name, span),
+            ItemKind::Block(body) => self.nested(body, &item.span),
+            ItemKind::InstrumentCommand(call) => self.commands.push(TimedCommand {
+                before_note: self.notes.len(),
+                time_s: self.time_s,
+                call: call.clone(),
+                span,
+            }),
+        }
+    }
+
+    fn nested(&mut self, body: &[Item], span: &Span) {
+        if self.depth >= crate::syntax::MAX_NESTING {
+            self.error(
+                span.clone(),
+                "the music nests too deeply here (variables or blocks inside each other)",
+            );
+            self.stopped = true;
+            return;
+        }
+        self.depth += 1;
+        self.sequence(body);
+        self.depth -= 1;
+    }
+
+    fn define(&mut self, name: &str, span: Span, body: &[Item]) {
+        if RESERVED.contains(&name) {
+            self.error(span, format!("'{name}' is the name of a built-in command; choose another name for the variable"));
+            return;
+        }
+        if let Some((_, old)) = self.variables.get(name) {
+            let (line, col) = self.source.line_col(old.start);
+            if *old != span {
+                self.warning(
+                    span.clone(),
+                    format!(
+                        "this replaces the variable '{name}' defined at line {line}, column {col}"
+                    ),
+                );
+            }
+        }
+        self.variables
+            .insert(name.to_string(), (Rc::new(body.to_vec()), span));
+    }
+
+    fn reference(&mut self, name: &str, span: Span) {
+        let Some((body, _)) = self.variables.get(name).cloned() else {
+            let mut known: Vec<String> = self.variables.keys().cloned().collect();
+            known.sort_unstable();
+            let close = closest(
+                name,
+                known
+                    .iter()
+                    .map(String::as_str)
+                    .chain(RESERVED.iter().copied()),
+            )
+            .map(str::to_string);
+            let d = self.error(span, format!("unknown command or variable \\{name}"));
+            if let Some(close) = close {
+                d.help.push(format!("did you mean \\{close}?"));
+            } else if known.is_empty() {
+                d.help.push(format!(
+                    "define it before its first use: {name} = {{ c d e }}"
+                ));
+            }
+            if !known.is_empty() {
+                d.help
+                    .push(format!("variables defined so far: {}", known.join(", ")));
+            }
+            return;
+        };
+        if self.expanding.iter().any(|n| n == name) {
+            self.error(
+                span,
+                format!("the variable \\{name} uses itself, which would never end"),
+            );
+            return;
+        }
+        self.expanding.push(name.to_string());
+        self.nested(&body, &span);
+        self.expanding.pop();
+    }
+
+    // ------------------------------------------------------------ time
+
+    /// The length of the next note or rest: (whole notes for the bar count, seconds).
+    fn take_length(&mut self, written: Option<Length>) -> (Option<Frac>, f64) {
+        if let Some(length) = written {
+            self.length = length;
+        }
+        match self.length {
+            Length::Value(value) => {
+                let whole = theory::note_value_length(value).checked_mul(self.tuplet);
+                let w = whole.map_or(0.0, Frac::to_f64);
+                let seconds = self.tempo.advance(w);
+                (whole, seconds)
+            }
+            Length::Seconds(s) => (None, s * self.tuplet.to_f64()),
+        }
+    }
+
+    fn count_in_bar(&mut self, whole: Option<Frac>) {
+        self.bar_used = true;
+        match whole.and_then(|w| self.bar_pos.checked_add(w)) {
+            Some(pos) if self.bar_metered => self.bar_pos = pos,
+            _ => self.bar_metered = false,
+        }
+    }
+
+    fn bar_line(&mut self, kind: BarKind, span: Span) {
+        if !self.bar_used {
+            return;
+        }
+        let bar = theory::bar_length(self.meter.beats, self.meter.unit);
+        if self.bar_metered {
+            let pos = self.bar_pos;
+            let first = self.bars_checked == 0;
+            let expected = if first {
+                self.partial.unwrap_or(bar)
+            } else {
+                bar
+            };
+            let final_after_pickup = kind == BarKind::Final
+                && self
+                    .pickup
+                    .and_then(|p| Frac::new(bar.num * p.den - p.num * bar.den, bar.den * p.den))
+                    == Some(pos);
+            let pickup = first && self.partial.is_none() && pos.to_f64() < bar.to_f64();
+            if pickup {
+                self.pickup = Some(pos);
+            } else if pos != expected && !final_after_pickup {
+                let unit = self.meter.unit;
+                let has = theory::describe_in_beats(pos, unit);
+                let needs = theory::describe_in_beats(expected, unit);
+                let meter = format!("{}/{}", self.meter.beats, self.meter.unit);
+                let message = if first && self.partial.is_some() {
+                    format!("the pickup bar has {has}, but \\partial says {needs}")
+                } else {
+                    format!("this bar has {has}, but the meter {meter} needs {needs}")
+                };
+                self.warning(span, message)
+                    .help
+                    .push("check the durations in this bar (a rest like r4 fills a gap); --strict makes this an error".into());
+            }
+        }
+        self.bars_checked += 1;
+        self.bar_pos = Frac::ZERO;
+        self.bar_metered = true;
+        self.bar_used = false;
+    }
+
+    fn ramp(&mut self, accelerando: bool, target: &ast::TempoMark, bars: f64, span: Span) {
+        let to = whole_per_second(target);
+        let from = self.tempo.whole_per_s;
+        if accelerando && to < from {
+            self.warning(
+                span.clone(),
+                format!(
+                    "\\accel goes to a slower tempo ({} is slower than {}); did you mean \\rit?",
+                    describe_tempo(to, target.beat),
+                    describe_tempo(from, target.beat)
+                ),
+            );
+        } else if !accelerando && to > from {
+            self.warning(
+                span.clone(),
+                format!(
+                    "\\rit goes to a faster tempo ({} is faster than {}); did you mean \\accel?",
+                    describe_tempo(to, target.beat),
+                    describe_tempo(from, target.beat)
+                ),
+            );
+        }
+        let length = bars * theory::bar_length(self.meter.beats, self.meter.unit).to_f64();
+        self.tempo = TempoState {
+            whole_per_s: from,
+            ramp: Some(Ramp {
+                from,
+                to,
+                length,
+                done: 0.0,
+            }),
+        };
+        self.tempo_beat = target.beat;
+    }
+
+    // ------------------------------------------------------------ notes
+
+    fn rest(&mut self, rest: &ast::Rest, span: Span) {
+        if let Some((_, slide_span)) = self.pending_slide.take() {
+            let (line, col) = self.source.line_col(span.start);
+            self.error(
+                slide_span,
+                "a slide ~> must be followed by a note, not a rest",
+            )
+            .help
+            .push(format!("the rest is at line {line}, column {col}"));
+        }
+        if let Some(tie) = self.pending_tie.take() {
+            self.error(
+                tie,
+                "a tie ~ must be followed by a note of the same pitch, not a rest",
+            );
+        }
+        let (whole, seconds) = self.take_length(rest.length);
+        self.count_in_bar(whole);
+        self.time_s += seconds;
+        self.after_note = false;
+    }
+
+    fn note(&mut self, note: &ast::Note, span: Span) {
+        let (whole, seconds) = self.take_length(note.length);
+        self.count_in_bar(whole);
+        let start_s = self.time_s;
+        self.time_s += seconds;
+
+        let accidental = note.accidental.unwrap_or(self.key[note.letter as usize]);
+        let octave = self.octave + note.octave_shift;
+        let semitone = 12 * (octave + 1)
+            + theory::NATURAL_SEMITONES[note.letter as usize]
+            + accidental
+            + self.transpose;
+        let midi = semitone as f64 + note.cents / 100.0;
+        if !(0.0..=127.0).contains(&midi) {
+            self.error(
+                span,
+                format!("this note is outside the MIDI range (MIDI {midi:.0}; 0–127 is C-1 to G9)"),
+            )
+            .help
+            .push("check the octave (o4 is middle C's) and any \\transpose".into());
+            self.after_note = false;
+            return;
+        }
+
+        // A tie extends the previous note instead of starting a new one.
+        if let Some(tie_span) = self.pending_tie.take() {
+            match self.notes.last_mut() {
+                Some(prev) if (prev.midi - midi).abs() < 1e-9 && self.after_note => {
+                    prev.duration_s += seconds;
+                    self.marks_after_tie(note, &span);
+                    return;
+                }
+                _ => {
+                    self.error(tie_span, "a tie ~ joins two notes of the same pitch")
+                        .help
+                        .push("to move to another pitch without lifting use a slur ( c d ) or a slide c ~> d".into());
+                }
+            }
+        }
+
+        let mut articulation = Articulation::NORMAL;
+        let mut velocity = self.velocity;
+        let mut vibrato = self.vibrato;
+        let mut hairpin_here = None;
+        let mut tie_after = None;
+        let mut slide_after = None;
+        let mut dynamic_here = self.pending_dynamic.take();
+        for mark in &note.marks {
+            match &mark.kind {
+                ast::NoteMarkKind::Staccato => {
+                    articulation = articulation.with(Articulation::STACCATO)
+                }
+                ast::NoteMarkKind::Staccatissimo => {
+                    articulation = articulation.with(Articulation::STACCATISSIMO)
+                }
+                ast::NoteMarkKind::Tenuto => articulation = articulation.with(Articulation::TENUTO),
+                ast::NoteMarkKind::Accent => articulation = articulation.with(Articulation::ACCENT),
+                ast::NoteMarkKind::Dynamic(d) => {
+                    dynamic_here = Some((theory::dynamic_velocity(*d), mark.span.clone()))
+                }
+                ast::NoteMarkKind::Hairpin(h) => hairpin_here = Some((*h, mark.span.clone())),
+                ast::NoteMarkKind::Vibrato(v) => vibrato = v.filter(|v| v.depth_cents > 0.0),
+                ast::NoteMarkKind::Slide(spec) => slide_after = Some((*spec, mark.span.clone())),
+                ast::NoteMarkKind::Tie => tie_after = Some(mark.span.clone()),
+            }
+        }
+        let index = self.notes.len();
+        if let Some((v, _)) = dynamic_here {
+            velocity = v;
+            self.velocity = v;
+            if let Some((kind, start, hspan)) = self.hairpin.take() {
+                self.end_hairpin(kind, start, index, v, hspan);
+            }
+        }
+        let mut sounding_velocity = velocity;
+        if articulation.contains(Articulation::ACCENT) {
+            sounding_velocity = velocity.saturating_add(theory::ACCENT_BOOST).min(127);
+        }
+
+        let approach = if let Some((spec, _)) = self.pending_slide.take() {
+            articulation = articulation.with(Articulation::SLIDE);
+            match self.notes.last() {
+                Some(prev) if self.after_note => {
+                    Approach::Slide(self.slide_shape(&spec, prev, start_s))
+                }
+                _ => Approach::Detached,
+            }
+        } else if self.slur.is_some() && self.after_note {
+            articulation = articulation.with(Articulation::LEGATO);
+            Approach::Legato
+        } else {
+            Approach::Detached
+        };
+        let gate = if articulation.contains(Articulation::STACCATISSIMO) {
+            0.25
+        } else if articulation.contains(Articulation::STACCATO) {
+            0.5
+        } else if articulation.contains(Articulation::TENUTO) {
+            1.0
+        } else {
+            self.gate
+        };
+        let (line, col) = self.source.line_col(span.start);
+        if self.notes.len() >= MAX_NOTES {
+            self.error(
+                span,
+                format!("the score plays more than {MAX_NOTES} notes after repeats are expanded"),
+            );
+            self.stopped = true;
+            return;
+        }
+        self.notes.push(Note {
+            index,
+            midi,
+            hz: midi_to_hz(midi, self.a4_hz),
+            start_s,
+            duration_s: seconds,
+            velocity: sounding_velocity,
+            articulation,
+            gate,
+            approach,
+            vibrato: vibrato.map(|v| Vibrato {
+                depth_cents: v.depth_cents,
+                rate_hz: v.rate_hz,
+                delay_s: v.delay_s,
+            }),
+            span,
+            line,
+            col,
+        });
+        self.after_note = true;
+        if let Some((h, hspan)) = hairpin_here {
+            self.start_hairpin(h, hspan, Some(index));
+        }
+        if let Some(tspan) = tie_after {
+            self.start_tie(tspan);
+        }
+        if let Some((spec, sspan)) = slide_after {
+            self.start_slide(spec, sspan);
+        }
+    }
+
+    /// Marks on the second note of a tie: a tie or slide continues from it; others are ignored.
+    fn marks_after_tie(&mut self, note: &ast::Note, _span: &Span) {
+        for mark in &note.marks {
+            match &mark.kind {
+                ast::NoteMarkKind::Tie => self.start_tie(mark.span.clone()),
+                ast::NoteMarkKind::Slide(spec) => self.start_slide(*spec, mark.span.clone()),
+                _ => {}
+            }
+        }
+        self.after_note = true;
+    }
+
+    fn start_tie(&mut self, span: Span) {
+        if self.notes.is_empty() || !self.after_note {
+            self.error(span, "a tie ~ must come right after a note");
+            return;
+        }
+        self.pending_tie = Some(span);
+    }
+
+    fn start_slide(&mut self, spec: SlideSpec, span: Span) {
+        if self.notes.is_empty() || !self.after_note {
+            self.error(
+                span,
+                "a slide ~> must stand between two notes, as in c4 ~> e4",
+            );
+            return;
+        }
+        self.pending_slide = Some((spec, span));
+    }
+
+    /// When and how the slide from `prev` into the note starting at `onset` moves.
+    fn slide_shape(&self, spec: &SlideSpec, prev: &Note, onset: f64) -> SlideShape {
+        let time = spec.time.or(self.slide_default.time);
+        let seconds = time.map(|t| match t {
+            SlideTime::Seconds(s) => s,
+            SlideTime::Fraction { num, den } => num as f64 / den as f64 / self.tempo.whole_per_s,
+        });
+        let curve = spec
+            .curve
+            .or(self.slide_default.curve)
+            .unwrap_or(SlideCurve::Linear);
+        // The slide never starts before the previous note does.
+        let (start_s, duration_s) = match spec.start {
+            Some(fraction) => {
+                let start = prev.start_s + fraction * prev.duration_s;
+                let duration = match spec.time {
+                    Some(_) => seconds.unwrap_or(onset - start),
+                    None => onset - start,
+                };
+                (start, duration)
+            }
+            None => {
+                let duration = seconds.unwrap_or(0.0).min(onset - prev.start_s);
+                (onset - duration, duration)
+            }
+        };
+        SlideShape {
+            start_s,
+            duration_s: duration_s.max(1e-3),
+            curve,
+        }
+    }
+
+    // ------------------------------------------------------------ dynamics
+
+    fn start_hairpin(&mut self, kind: Hairpin, span: Span, at_note: Option<usize>) {
+        let start = at_note.unwrap_or(self.notes.len());
+        if kind == Hairpin::End {
+            match self.hairpin.take() {
+                Some((k, from, _)) => {
+                    // `\!` without a new dynamic: change by one dynamic step.
+                    let v = self.notes.get(from).map_or(self.velocity, |n| n.velocity);
+                    let target = match k {
+                        Hairpin::Crescendo => v.saturating_add(16).min(127),
+                        _ => v.saturating_sub(16).max(1),
+                    };
+                    let end = start;
+                    self.end_hairpin(k, from, end, target, span);
+                    if let Some(n) = self.notes.get_mut(end) {
+                        n.velocity = target;
+                    }
+                    self.velocity = target;
+                }
+                None => {
+                    self.warning(span, "\\! ends a hairpin, but none is open");
+                }
+            }
+            return;
+        }
+        if let Some((_, _, old)) = self.hairpin.replace((kind, start, span.clone())) {
+            let (line, col) = self.source.line_col(old.start);
+            self.warning(span, format!("a new hairpin starts before the one at line {line}, column {col} reached a dynamic"));
+        }
+    }
+
+    fn end_hairpin(&mut self, kind: Hairpin, start: usize, end: usize, target: u8, span: Span) {
+        let Some(from) = self.notes.get(start).map(|n| n.velocity) else {
+            return;
+        };
+        if kind == Hairpin::Crescendo && target < from {
+            self.warning(span, "this crescendo \\< ends on a softer dynamic");
+        } else if kind == Hairpin::Decrescendo && target > from {
+            self.warning(span, "this decrescendo \\> ends on a louder dynamic");
+        }
+        self.hairpins.push((start, end));
+    }
+
+    /// Velocities inside each hairpin, interpolated in time between its two ends.
+    fn apply_hairpins(&mut self) {
+        for &(start, end) in &self.hairpins {
+            if start >= end || end > self.notes.len() {
+                continue;
+            }
+            let (t0, v0) = (self.notes[start].start_s, self.notes[start].velocity as f64);
+            let (t1, v1) = match self.notes.get(end) {
+                Some(n) => (n.start_s, n.velocity as f64),
+                None => continue,
+            };
+            for note in &mut self.notes[start + 1..end] {
+                let x = if t1 > t0 {
+                    (note.start_s - t0) / (t1 - t0)
+                } else {
+                    0.0
+                };
+                let v = v0 + (v1 - v0) * x;
+                let accent = if note.articulation.contains(Articulation::ACCENT) {
+                    theory::ACCENT_BOOST as f64
+                } else {
+                    0.0
+                };
+                note.velocity = (v + accent).round().clamp(1.0, 127.0) as u8;
+            }
+        }
+    }
+
+    fn finish(mut self) -> Performance {
+        if let Some(span) = self.slur.take() {
+            self.error(span, "this slur ( is never closed")
+                .help
+                .push("add ) after its last note".into());
+        }
+        if let Some(span) = self.pending_tie.take() {
+            self.error(span, "a tie ~ must be followed by a note of the same pitch");
+        }
+        if let Some((_, span)) = self.pending_slide.take() {
+            self.error(span, "a slide ~> must be followed by the note it slides to");
+        }
+        if let Some((_, _, span)) = self.hairpin.take() {
+            self.warning(span, "this hairpin never reaches a dynamic")
+                .help
+                .push("end it with a dynamic on a later note, like e4\\f, or with \\!".into());
+        }
+        self.apply_hairpins();
+        Performance {
+            title: self.title,
+            composer: self.composer,
+            a4_hz: self.a4_hz,
+            notes: self.notes,
+            commands: self.commands,
+            duration_s: self.time_s,
+        }
+    }
+}
+
+/// The candidate nearest to `name` by edit distance, if it is close enough to be a likely typo.
+pub(crate) fn closest<'n>(
+    name: &str,
+    candidates: impl Iterator<Item = &'n str>,
+) -> Option<&'n str> {
+    fn distance(a: &str, b: &str) -> usize {
+        let b: Vec<char> = b.chars().collect();
+        let mut row: Vec<usize> = (0..=b.len()).collect();
+        for (i, ca) in a.chars().enumerate() {
+            let mut prev = row[0];
+            row[0] = i + 1;
+            for (j, cb) in b.iter().enumerate() {
+                let cur = row[j + 1];
+                row[j + 1] = (prev + usize::from(ca != *cb))
+                    .min(row[j] + 1)
+                    .min(row[j + 1] + 1);
+                prev = cur;
+            }
+        }
+        row[b.len()]
+    }
+    candidates
+        .map(|c| (distance(name, c), c))
+        .filter(|(d, c)| *d <= 2 && *d < c.len().max(name.len()))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, c)| c)
+}

@@ -1,0 +1,202 @@
+//! The `servoscore` command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use servoscore::{CompileOptions, Diagnostic, SourceFile, Transpose, output};
+use servoscore_otamatone::Otamatone;
+
+#[derive(Parser)]
+#[command(
+    name = "servoscore",
+    version,
+    about = "Compile music scores to robot keyframes and play them on an instrument.",
+    after_help = "Examples:\n  servoscore check scores/*.score\n  servoscore compile scores/mary.score --format table\n\nRun `servoscore help <command>` for each command's options."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Check scores and report every error and warning; writes nothing.
+    #[command(
+        after_help = "Examples:\n  servoscore check scores/mary.score\n  servoscore check --strict scores/*.score\n\nExit status: 0 when there are no errors (warnings alone are fine), 1 otherwise."
+    )]
+    Check {
+        /// Score files to check.
+        #[arg(required = true, value_name = "FILE")]
+        files: Vec<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Compile a score to notes and press/release keyframes on the instrument.
+    #[command(
+        after_help = "Examples:\n  servoscore compile scores/mary.score --format table\n  servoscore compile scores/mary.score -o mary.json\n  servoscore compile song.score --transpose auto --calibration my-otamatone.toml\n\nThe JSON has `notes` (index, midi, hz, start_s, duration_s, velocity, articulation, line, col, …)\nand `keyframes` (time_s, action = move|press|slide|release, position_mm, note, …)."
+    )]
+    Compile {
+        /// The score file.
+        #[arg(value_name = "FILE")]
+        file: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Json)]
+        format: Format,
+        /// Write the result here (atomically) instead of to standard output.
+        #[arg(short = 'o', long = "output", value_name = "OUT")]
+        output: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+}
+
+#[derive(clap::Args)]
+struct Common {
+    /// The otamatone calibration file (Hz → stem position); default: the built-in nominal one.
+    #[arg(long, value_name = "CAL")]
+    calibration: Option<PathBuf>,
+    /// Move the melody: `auto` (by octaves into the instrument's range) or a number of semitones.
+    #[arg(long, value_name = "auto|N", value_parser = parse_transpose, allow_hyphen_values = true)]
+    transpose: Option<Transpose>,
+    /// Treat warnings as errors.
+    #[arg(long)]
+    strict: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Format {
+    Json,
+    Table,
+}
+
+fn parse_transpose(text: &str) -> Result<Transpose, String> {
+    if text == "auto" {
+        return Ok(Transpose::Auto);
+    }
+    match text.trim_start_matches('+').parse::<i32>() {
+        Ok(n) if n.abs() <= 48 => Ok(Transpose::Semitones(n)),
+        _ => Err(format!(
+            "expected `auto` or a number of semitones from -48 to 48, found '{text}'"
+        )),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Check { files, common } => {
+            let mut instrument = instrument(common.calibration.as_deref())?;
+            let mut failed = false;
+            let mut warnings = 0;
+            for file in &files {
+                let source = read_source(file)?;
+                let outcome = servoscore::compile(&source, &mut instrument, options(&common));
+                report(&source, &outcome.diagnostics);
+                warnings += outcome.diagnostics.iter().filter(|d| !d.is_error()).count();
+                failed |= outcome.has_errors();
+                // Each file starts with a fresh instrument: commands in one score do not leak.
+                instrument = self::instrument(common.calibration.as_deref())?;
+            }
+            if !failed {
+                eprintln!(
+                    "checked {} file{}: no errors{}",
+                    files.len(),
+                    if files.len() == 1 { "" } else { "s" },
+                    if warnings > 0 {
+                        format!(", {warnings} warning(s)")
+                    } else {
+                        String::new()
+                    }
+                );
+            }
+            Ok(if failed {
+                ExitCode::from(1)
+            } else {
+                ExitCode::SUCCESS
+            })
+        }
+        Command::Compile {
+            file,
+            format,
+            output: out,
+            common,
+        } => {
+            let mut instrument = instrument(common.calibration.as_deref())?;
+            let source = read_source(&file)?;
+            let outcome = servoscore::compile(&source, &mut instrument, options(&common));
+            report(&source, &outcome.diagnostics);
+            let Some(compiled) = outcome.compiled else {
+                return Ok(ExitCode::from(1));
+            };
+            let text = match format {
+                Format::Json => output::to_json(&compiled),
+                Format::Table => output::to_table(&compiled),
+            };
+            match out {
+                Some(path) => {
+                    servoscore::fsutil::write_atomic(&path, text.as_bytes())
+                        .with_context(|| format!("cannot write '{}'", path.display()))?;
+                    eprintln!(
+                        "wrote {} notes and {} keyframes to {}",
+                        compiled.performance.notes.len(),
+                        compiled.keyframes.len(),
+                        path.display()
+                    );
+                }
+                None => print!("{text}"),
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn options(common: &Common) -> CompileOptions {
+    CompileOptions {
+        transpose: common.transpose.unwrap_or_default(),
+        strict: common.strict,
+    }
+}
+
+fn read_source(path: &Path) -> Result<SourceFile> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read '{}'", path.display()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!(
+            "'{}' is not UTF-8 text (invalid byte at offset {}); save it as UTF-8",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })?;
+    Ok(SourceFile::new(path.display().to_string(), text))
+}
+
+/// The otamatone, with the calibration at `path` or the built-in nominal one.
+fn instrument(path: Option<&Path>) -> Result<Otamatone> {
+    let Some(path) = path else {
+        return Ok(Otamatone::nominal());
+    };
+    let source = read_source(path)?;
+    Otamatone::from_calibration_toml(source.text(), source.name()).map_err(|err| {
+        let span = err.span().unwrap_or(0..0);
+        let d = Diagnostic::error(span, err.to_string())
+            .with_help("a calibration file lists [[point]] entries with hz and position_mm");
+        anyhow::anyhow!("invalid calibration file\n{}", source.render(&d))
+    })
+}
+
+fn report(source: &SourceFile, diagnostics: &[Diagnostic]) {
+    for d in diagnostics {
+        eprintln!("{}", source.render(d));
+    }
+}

@@ -1,0 +1,192 @@
+//! Stage 4: compiled scores as JSON (for tools) and as tables (for people).
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+use servoscore_plugin_sdk::pitch::note_name;
+
+use crate::Compiled;
+use crate::eval::{Approach, SlideShape, Vibrato};
+use crate::keyframes::Keyframe;
+
+#[derive(Serialize)]
+struct JsonScore<'a> {
+    title: Option<&'a str>,
+    composer: Option<&'a str>,
+    duration_s: f64,
+    a4_hz: f64,
+    transposed_by: i32,
+    instrument: JsonInstrument<'a>,
+    notes: Vec<JsonNote>,
+    keyframes: &'a [Keyframe],
+}
+
+#[derive(Serialize)]
+struct JsonInstrument<'a> {
+    name: &'a str,
+    min_hz: f64,
+    max_hz: f64,
+    calibration: &'a str,
+    calibration_nominal: bool,
+}
+
+#[derive(Serialize)]
+struct JsonNote {
+    index: usize,
+    name: String,
+    midi: f64,
+    hz: f64,
+    start_s: f64,
+    duration_s: f64,
+    velocity: u8,
+    articulation: String,
+    gate: f64,
+    /// `detached`, `legato` or `slide`.
+    approach: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    slide: Option<SlideShape>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    vibrato: Option<Vibrato>,
+    line: usize,
+    col: usize,
+}
+
+/// The compiled score as pretty-printed JSON: `notes` and `keyframes` plus a header.
+pub fn to_json(compiled: &Compiled) -> String {
+    let p = &compiled.performance;
+    let info = &compiled.instrument;
+    let json = JsonScore {
+        title: p.title.as_deref(),
+        composer: p.composer.as_deref(),
+        duration_s: p.duration_s,
+        a4_hz: p.a4_hz,
+        transposed_by: compiled.transposed_by,
+        instrument: JsonInstrument {
+            name: &info.name,
+            min_hz: info.min_hz,
+            max_hz: info.max_hz,
+            calibration: &info.calibration_source,
+            calibration_nominal: info.calibration_nominal,
+        },
+        notes: p
+            .notes
+            .iter()
+            .map(|n| JsonNote {
+                index: n.index,
+                name: note_name(n.midi),
+                midi: n.midi,
+                hz: n.hz,
+                start_s: n.start_s,
+                duration_s: n.duration_s,
+                velocity: n.velocity,
+                articulation: n.articulation.to_string(),
+                gate: n.gate,
+                approach: match n.approach {
+                    Approach::Detached => "detached",
+                    Approach::Legato => "legato",
+                    Approach::Slide(_) => "slide",
+                },
+                slide: match n.approach {
+                    Approach::Slide(s) => Some(s),
+                    _ => None,
+                },
+                vibrato: n.vibrato,
+                line: n.line,
+                col: n.col,
+            })
+            .collect(),
+        keyframes: &compiled.keyframes,
+    };
+    let mut text = serde_json::to_string_pretty(&json).expect("plain data always serialises");
+    text.push('\n');
+    text
+}
+
+/// A readable listing: a header, the notes, then the keyframes.
+pub fn to_table(compiled: &Compiled) -> String {
+    let p = &compiled.performance;
+    let info = &compiled.instrument;
+    let mut out = String::new();
+    let title = p.title.as_deref().unwrap_or("(untitled)");
+    let _ = write!(out, "{title}");
+    if let Some(composer) = &p.composer {
+        let _ = write!(out, " — {composer}");
+    }
+    let _ = writeln!(
+        out,
+        "\n{} notes, {} keyframes, {:.2} s on the {} ({}{})",
+        p.notes.len(),
+        compiled.keyframes.len(),
+        p.duration_s,
+        info.name,
+        info.calibration_source,
+        if info.calibration_nominal {
+            ", nominal: not measured on this instrument"
+        } else {
+            ""
+        }
+    );
+    if compiled.transposed_by != 0 {
+        let _ = writeln!(out, "transposed by {:+} semitones", compiled.transposed_by);
+    }
+    let _ = writeln!(out, "\nnotes");
+    let _ = writeln!(
+        out,
+        "{:>5}  {:<8} {:>7} {:>9} {:>9} {:>9} {:>4}  {:<14} {:>6}",
+        "#", "note", "midi", "Hz", "start s", "length s", "vel", "articulation", "line"
+    );
+    for n in &p.notes {
+        let _ = writeln!(
+            out,
+            "{:>5}  {:<8} {:>7.2} {:>9.2} {:>9.3} {:>9.3} {:>4}  {:<14} {:>6}",
+            n.index,
+            note_name(n.midi),
+            n.midi,
+            n.hz,
+            n.start_s,
+            n.duration_s,
+            n.velocity,
+            n.articulation.to_string(),
+            format!("{}:{}", n.line, n.col)
+        );
+    }
+    let _ = writeln!(out, "\nkeyframes");
+    let _ = writeln!(
+        out,
+        "{:>9}  {:<8} {:>12} {:>5}  {:>9}  detail",
+        "time s", "action", "position mm", "note", "Hz"
+    );
+    for k in &compiled.keyframes {
+        let mut detail = String::new();
+        if let Some(s) = &k.slide {
+            let _ = write!(
+                detail,
+                "from {:.2} mm over {:.0} ms ({:?})",
+                s.from_mm,
+                s.duration_s * 1000.0,
+                s.curve
+            );
+        }
+        if let Some(v) = &k.vibrato {
+            if !detail.is_empty() {
+                detail.push_str("; ");
+            }
+            let _ = write!(
+                detail,
+                "vibrato ±{}c {}Hz (±{:.2} mm)",
+                v.depth_cents, v.rate_hz, v.amplitude_mm
+            );
+        }
+        let _ = writeln!(
+            out,
+            "{:>9.3}  {:<8} {:>12.2} {:>5}  {:>9.2}  {}",
+            k.time_s,
+            k.action.as_str(),
+            k.position_mm,
+            k.note,
+            k.hz,
+            detail
+        );
+    }
+    out
+}

@@ -1,0 +1,287 @@
+//! The typed syntax tree of a score: what the musician wrote, with spans, before any meaning
+//! (time, pitch in Hz, repeats) is given to it.
+
+use crate::diagnostic::Span;
+
+/// A parsed score file.
+#[derive(Debug, Clone, Default)]
+pub struct Score {
+    /// The raw TOML between the `+++` lines and where it starts in the file.
+    pub front_matter: Option<FrontMatterText>,
+    pub items: Vec<Item>,
+}
+
+#[derive(Debug, Clone)]
+pub struct FrontMatterText {
+    pub text: String,
+    /// Byte offset of `text` in the file.
+    pub offset: usize,
+}
+
+/// One element of the music with its span.
+#[derive(Debug, Clone)]
+pub struct Item {
+    pub kind: ItemKind,
+    pub span: Span,
+}
+
+#[derive(Debug, Clone)]
+pub enum ItemKind {
+    Note(Note),
+    Rest(Rest),
+    /// `o4`
+    Octave(i32),
+    Bar(BarKind),
+    /// `\tempo 4=100`
+    Tempo(TempoMark),
+    /// `\time 6/8`
+    Time(Meter),
+    /// `\key g \major`
+    Key(KeyMark),
+    /// `\accel 4=140 2` / `\rit 4=80 2`
+    Ramp {
+        accelerando: bool,
+        target: TempoMark,
+        bars: f64,
+    },
+    /// `\vel 90`
+    Velocity(u8),
+    /// `\gate 90%` (as a fraction)
+    Gate(f64),
+    /// `\vib 30c 5.5Hz`, `\vib(…)`, `\vib off` (`None`)
+    Vibrato(Option<VibratoSpec>),
+    /// `\slide 1/16 exp`
+    SlideDefault(SlideSpec),
+    /// `\partial 4`
+    Partial(NoteValue),
+    /// A standalone dynamic `\mf`: sets the velocity of the notes that follow.
+    Dynamic(Dynamic),
+    /// A standalone hairpin `\<`, `\>`, `\!`.
+    Hairpin(Hairpin),
+    /// `~>` between two notes.
+    Slide(SlideSpec),
+    /// A standalone `~` between two notes.
+    Tie,
+    SlurOpen,
+    SlurClose,
+    /// `\tuplet 3/2 { … }`: `num` notes in the time of `den`.
+    Tuplet {
+        num: u32,
+        den: u32,
+        body: Vec<Item>,
+    },
+    /// `\repeat 3 { … }`
+    Repeat {
+        count: u32,
+        body: Vec<Item>,
+    },
+    /// `\transpose +2 \riff` or `\transpose -3 { … }`
+    Transpose {
+        semitones: i32,
+        body: Vec<Item>,
+    },
+    /// `riff = { … }`
+    Define {
+        name: String,
+        name_span: Span,
+        body: Vec<Item>,
+    },
+    /// `\riff`
+    Reference(String),
+    /// `{ … }` on its own: grouping only.
+    Block(Vec<Item>),
+    /// `\name(key=value, …)`
+    InstrumentCommand(CommandCall),
+}
+
+/// A note as written: `c#'4.+15c-.\mf`.
+#[derive(Debug, Clone)]
+pub struct Note {
+    /// 0 = C … 6 = B.
+    pub letter: u8,
+    /// Explicit accidental in semitones (`n` = `Some(0)`); `None` = take the key signature.
+    pub accidental: Option<i32>,
+    /// `'` = +1, `,` = −1 per mark.
+    pub octave_shift: i32,
+    pub length: Option<Length>,
+    /// `+15c`
+    pub cents: f64,
+    pub marks: Vec<NoteMark>,
+}
+
+#[derive(Debug, Clone)]
+pub struct NoteMark {
+    pub kind: NoteMarkKind,
+    pub span: Span,
+}
+
+#[derive(Debug, Clone)]
+pub enum NoteMarkKind {
+    Staccato,
+    Staccatissimo,
+    Tenuto,
+    Accent,
+    Dynamic(Dynamic),
+    Hairpin(Hairpin),
+    Vibrato(Option<VibratoSpec>),
+    /// `~>` written onto the note: slide from this note into the next.
+    Slide(SlideSpec),
+    /// `~` written onto the note: tie into the next.
+    Tie,
+}
+
+#[derive(Debug, Clone)]
+pub struct Rest {
+    pub length: Option<Length>,
+}
+
+/// A duration as written.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Length {
+    Value(NoteValue),
+    /// `250ms`, `1.5s`, in seconds.
+    Seconds(f64),
+}
+
+/// `4.` = quarter with one dot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NoteValue {
+    /// 1, 2, 4, … 64
+    pub denominator: u32,
+    pub dots: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TempoMark {
+    pub beat: NoteValue,
+    pub per_minute: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Meter {
+    pub beats: u32,
+    pub unit: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Major,
+    Minor,
+    Ionian,
+    Dorian,
+    Phrygian,
+    Lydian,
+    Mixolydian,
+    Aeolian,
+    Locrian,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeyMark {
+    /// 0 = C … 6 = B.
+    pub letter: u8,
+    pub accidental: i32,
+    pub mode: Mode,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dynamic {
+    Ppp,
+    Pp,
+    P,
+    Mp,
+    Mf,
+    F,
+    Ff,
+    Fff,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hairpin {
+    Crescendo,
+    Decrescendo,
+    /// `\!`: end a hairpin without a new dynamic.
+    End,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VibratoSpec {
+    pub depth_cents: f64,
+    pub rate_hz: f64,
+    pub delay_s: f64,
+}
+
+/// `~>[80ms, start=50%, curve=exp]`; each part is optional.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SlideSpec {
+    pub time: Option<SlideTime>,
+    /// Where in the first note the slide starts, as a fraction of that note.
+    pub start: Option<f64>,
+    pub curve: Option<SlideCurve>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SlideTime {
+    /// A fraction of a whole note at the current tempo (`1/16`).
+    Fraction {
+        num: u32,
+        den: u32,
+    },
+    Seconds(f64),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SlideCurve {
+    /// Constant speed in pitch (cents per second).
+    Linear,
+    /// Fast first, then settling into the target, like an analogue portamento.
+    Exp,
+}
+
+/// The bar lines, including repeat signs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BarKind {
+    /// `|`
+    Single,
+    /// `||`: a section end; also ends the last volta ending.
+    Double,
+    /// `|]`
+    Final,
+    /// `|:`
+    RepeatStart,
+    /// `:|` optionally followed by the number of the next ending (`:|2`).
+    RepeatEnd(Option<u32>),
+    /// `:|:`
+    RepeatEndStart,
+    /// `|1`: the start of ending 1.
+    Ending(u32),
+}
+
+/// `\name(key=value, …)` as written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandCall {
+    pub name: String,
+    pub args: Vec<Arg>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arg {
+    pub key: Option<String>,
+    pub value: ArgValue,
+    pub span: Span,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ArgValue {
+    /// A number with its unit suffix as written (`""` when none).
+    Quantity {
+        value: f64,
+        unit: String,
+    },
+    Fraction {
+        num: u32,
+        den: u32,
+    },
+    Word(String),
+}

@@ -1,0 +1,215 @@
+//! Music theory the evaluator needs: key signatures of the church modes, note values as exact
+//! fractions of a whole note, and the dynamics → velocity table.
+
+use crate::syntax::ast::{Dynamic, KeyMark, Mode, NoteValue};
+
+/// Semitones above C of the natural notes C D E F G A B.
+pub const NATURAL_SEMITONES: [i32; 7] = [0, 2, 4, 5, 7, 9, 11];
+
+/// The accidental (in semitones) that key `key` gives each letter C…B.
+///
+/// The mode's scale is spelled one letter per degree from the tonic, so theoretical keys come
+/// out right too (G# major gives F a double sharp).
+pub fn key_signature(key: &KeyMark) -> [i32; 7] {
+    // Semitone steps of each mode, starting on its tonic.
+    const IONIAN: [i32; 7] = [0, 2, 4, 5, 7, 9, 11];
+    let rotation = match key.mode {
+        Mode::Major | Mode::Ionian => 0,
+        Mode::Dorian => 1,
+        Mode::Phrygian => 2,
+        Mode::Lydian => 3,
+        Mode::Mixolydian => 4,
+        Mode::Minor | Mode::Aeolian => 5,
+        Mode::Locrian => 6,
+    };
+    let tonic_pc = NATURAL_SEMITONES[key.letter as usize] + key.accidental;
+    let mut signature = [0; 7];
+    for degree in 0..7 {
+        let interval = (IONIAN[(rotation + degree) % 7] - IONIAN[rotation]).rem_euclid(12);
+        let letter = (key.letter as usize + degree) % 7;
+        let wanted = (tonic_pc + interval).rem_euclid(12);
+        let natural = NATURAL_SEMITONES[letter];
+        // The alteration that turns the natural letter into the wanted pitch class, in -6..6.
+        let mut alteration = (wanted - natural).rem_euclid(12);
+        if alteration > 6 {
+            alteration -= 12;
+        }
+        signature[letter] = alteration;
+    }
+    signature
+}
+
+/// The MIDI velocity of a dynamic mark (MuseScore's table, which most notation programs share).
+pub fn dynamic_velocity(dynamic: Dynamic) -> u8 {
+    match dynamic {
+        Dynamic::Ppp => 16,
+        Dynamic::Pp => 33,
+        Dynamic::P => 49,
+        Dynamic::Mp => 64,
+        Dynamic::Mf => 80,
+        Dynamic::F => 96,
+        Dynamic::Ff => 112,
+        Dynamic::Fff => 127,
+    }
+}
+
+/// The velocity before any dynamic is written: mezzo-forte.
+pub const DEFAULT_VELOCITY: u8 = 80;
+
+/// What an accent `->` adds to the velocity.
+pub const ACCENT_BOOST: u8 = 20;
+
+/// An exact non-negative fraction of a whole note, for bar checks.
+///
+/// Kept in lowest terms; arithmetic is checked, so a pathological rhythm gives `None` instead of
+/// overflowing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Frac {
+    pub num: i128,
+    pub den: i128,
+}
+
+fn gcd(mut a: i128, mut b: i128) -> i128 {
+    a = a.abs();
+    b = b.abs();
+    while b != 0 {
+        (a, b) = (b, a % b);
+    }
+    a.max(1)
+}
+
+impl Frac {
+    pub const ZERO: Frac = Frac { num: 0, den: 1 };
+
+    pub fn new(num: i128, den: i128) -> Option<Frac> {
+        if den == 0 {
+            return None;
+        }
+        let g = gcd(num, den);
+        let sign = if den < 0 { -1 } else { 1 };
+        Some(Frac {
+            num: sign * num / g,
+            den: sign * den / g,
+        })
+    }
+
+    pub fn checked_add(self, other: Frac) -> Option<Frac> {
+        let g = gcd(self.den, other.den);
+        let den = (self.den / g).checked_mul(other.den)?;
+        let num = self
+            .num
+            .checked_mul(other.den / g)?
+            .checked_add(other.num.checked_mul(self.den / g)?)?;
+        Frac::new(num, den)
+    }
+
+    pub fn checked_mul(self, other: Frac) -> Option<Frac> {
+        let g1 = gcd(self.num, other.den);
+        let g2 = gcd(other.num, self.den);
+        Frac::new(
+            (self.num / g1).checked_mul(other.num / g2)?,
+            (self.den / g2).checked_mul(other.den / g1)?,
+        )
+    }
+
+    pub fn to_f64(self) -> f64 {
+        self.num as f64 / self.den as f64
+    }
+}
+
+/// The length of a note value in whole notes: `4.` → 3/8.
+pub fn note_value_length(value: NoteValue) -> Frac {
+    // A value with d dots lasts (2 − 2^−d) times the plain value.
+    let dots = value.dots.min(8);
+    let num = (1i128 << (dots + 1)) - 1;
+    let den = (value.denominator as i128) << dots;
+    Frac::new(num, den).unwrap_or(Frac::ZERO)
+}
+
+/// A bar's length in whole notes.
+pub fn bar_length(beats: u32, unit: u32) -> Frac {
+    Frac::new(beats as i128, unit as i128).unwrap_or(Frac::ZERO)
+}
+
+/// A length in whole notes as a musician counts it in a meter's beat unit: "3 beats",
+/// "5 eighths", "2 1/2 beats".
+pub fn describe_in_beats(length: Frac, unit: u32) -> String {
+    let beats = length.checked_mul(Frac::new(unit as i128, 1).unwrap_or(Frac::ZERO));
+    let Some(beats) = beats else {
+        return format!("{:.3} whole notes", length.to_f64());
+    };
+    let whole = beats.num / beats.den;
+    let rest = beats.num % beats.den;
+    let count = if rest == 0 {
+        whole.to_string()
+    } else if whole == 0 {
+        format!("{rest}/{}", beats.den)
+    } else {
+        format!("{whole} {rest}/{}", beats.den)
+    };
+    let unit_name = match unit {
+        1 => "whole notes",
+        2 => "halves",
+        4 => "beats",
+        8 => "eighths",
+        16 => "sixteenths",
+        32 => "32nds",
+        _ => "64ths",
+    };
+    if unit == 4 && beats.num == beats.den {
+        return "1 beat".into();
+    }
+    format!("{count} {unit_name}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(letter: u8, accidental: i32, mode: Mode) -> [i32; 7] {
+        key_signature(&KeyMark {
+            letter,
+            accidental,
+            mode,
+        })
+    }
+
+    #[test]
+    fn common_keys() {
+        // C D E F G A B
+        assert_eq!(key(4, 0, Mode::Major), [0, 0, 0, 1, 0, 0, 0]); // G major: F#
+        assert_eq!(key(2, 0, Mode::Minor), [0, 0, 0, 1, 0, 0, 0]); // E minor: F#
+        assert_eq!(key(1, 0, Mode::Dorian), [0; 7]); // D dorian: no accidentals
+        assert_eq!(key(6, -1, Mode::Major), [0, 0, -1, 0, 0, 0, -1]); // Bb major
+        assert_eq!(key(3, 1, Mode::Minor), [1, 0, 0, 1, 1, 0, 0]); // F# minor: F# C# G#
+        assert_eq!(key(4, 1, Mode::Major), [1, 1, 1, 2, 1, 1, 1]); // G# major: F##
+        assert_eq!(key(3, 0, Mode::Lydian), [0; 7]);
+        assert_eq!(key(6, 0, Mode::Locrian), [0; 7]);
+        assert_eq!(key(0, 0, Mode::Mixolydian), [0, 0, 0, 0, 0, 0, -1]);
+        assert_eq!(key(2, 0, Mode::Phrygian), [0; 7]);
+    }
+
+    #[test]
+    fn note_values() {
+        let v = |d, dots| {
+            note_value_length(NoteValue {
+                denominator: d,
+                dots,
+            })
+        };
+        assert_eq!(v(4, 0), Frac::new(1, 4).unwrap());
+        assert_eq!(v(4, 1), Frac::new(3, 8).unwrap());
+        assert_eq!(v(4, 2), Frac::new(7, 16).unwrap());
+        assert_eq!(v(1, 0), Frac::new(1, 1).unwrap());
+    }
+
+    #[test]
+    fn beats() {
+        assert_eq!(describe_in_beats(Frac::new(3, 4).unwrap(), 4), "3 beats");
+        assert_eq!(describe_in_beats(Frac::new(5, 8).unwrap(), 8), "5 eighths");
+        assert_eq!(
+            describe_in_beats(Frac::new(5, 8).unwrap(), 4),
+            "2 1/2 beats"
+        );
+    }
+}
