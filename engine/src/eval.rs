@@ -214,6 +214,7 @@ struct Evaluator<'a> {
     bars_checked: usize,
     partial: Option<Frac>,
     pickup: Option<Frac>,
+    warned_bars: std::collections::HashSet<usize>,
 
     // Connections between notes.
     slur: Option<Span>,
@@ -297,6 +298,7 @@ impl<'a> Evaluator<'a> {
             bars_checked: 0,
             partial: None,
             pickup: None,
+            warned_bars: Default::default(),
             slur: None,
             after_note: false,
             pending_tie: None,
@@ -386,7 +388,9 @@ impl<'a> Evaluator<'a> {
                     v.current = None;
                     if let BarKind::RepeatEnd(Some(n)) = kind {
                         if n == v.number + 1 {
-                            v.current = Some(i + 1);
+                            // The `:|n` sign itself opens ending n: on the pass that skips
+                            // ending n−1 it is the bar line that closes the common part.
+                            v.current = Some(i);
                             v.number = n;
                         } else {
                             self.error(
@@ -724,11 +728,19 @@ impl<'a> Evaluator<'a> {
                 } else {
                     format!("this bar has {has}, but the meter {meter} needs {needs}")
                 };
+                // A bar inside a repeat is checked on every pass; report it once.
+                if !self.warned_bars.insert(span.start) {
+                    return self.reset_bar();
+                }
                 self.warning(span, message)
                     .help
                     .push("check the durations in this bar (a rest like r4 fills a gap); --strict makes this an error".into());
             }
         }
+        self.reset_bar();
+    }
+
+    fn reset_bar(&mut self) {
         self.bars_checked += 1;
         self.bar_pos = Frac::ZERO;
         self.bar_metered = true;
@@ -1124,7 +1136,8 @@ pub(crate) fn closest<'n>(
     }
     candidates
         .map(|c| (distance(name, c), c))
-        .filter(|(d, c)| *d <= 2 && *d < c.len().max(name.len()))
+        // Allow one typo per three letters, and at least one.
+        .filter(|(d, c)| *d <= (c.len().max(name.len()) / 3).max(1))
         .min_by_key(|(d, _)| *d)
         .map(|(_, c)| c)
 }

@@ -239,8 +239,8 @@ impl Builder<'_> {
                 let mut inner = pair.into_inner();
                 let kw = inner.next()?;
                 let arg = inner.next()?;
-                if arg.as_rule() == Rule::note_value {
-                    ItemKind::Partial(note_value(arg))
+                if arg.as_rule() == Rule::partial_value {
+                    ItemKind::Partial(note_value(arg.into_inner().next()?))
                 } else {
                     self.bad_arg(&kw, &arg, "a note value like 4 or 8.");
                     return None;
@@ -280,6 +280,10 @@ impl Builder<'_> {
             Rule::reference => ItemKind::Reference(pair.into_inner().next()?.as_str().to_string()),
             Rule::block => ItemKind::Block(self.block(pair)),
             Rule::instrument_cmd => ItemKind::InstrumentCommand(self.command(pair)?),
+            Rule::unmatched_close => {
+                self.error(span, "this } has no matching {");
+                return None;
+            }
             Rule::stray => {
                 self.stray(&pair);
                 return None;
@@ -298,7 +302,6 @@ impl Builder<'_> {
         let span = span_of(pair);
         let first = text.chars().next().unwrap_or(' ');
         let d = match first {
-            '}' => Diagnostic::error(span, "this } has no matching {"),
             'A'..='G' => Diagnostic::error(
                 span,
                 format!(
@@ -777,7 +780,7 @@ impl Builder<'_> {
         let bars = inner.next();
         let target = self.tempo_arg(&kw, target);
         let bars = match bars {
-            Some(b) if b.as_rule() == Rule::number => match b.as_str().parse::<f64>() {
+            Some(b) if b.as_rule() == Rule::bar_count => match b.as_str().parse::<f64>() {
                 Ok(n) if n > 0.0 && n <= 1000.0 => Some(n),
                 _ => {
                     self.error(
@@ -805,7 +808,7 @@ impl Builder<'_> {
 
     fn velocity_arg(&mut self, kw: &Pair<'_, Rule>, arg: Option<Pair<'_, Rule>>) -> Option<u8> {
         match arg {
-            Some(a) if a.as_rule() == Rule::uint => match a.as_str().parse::<u32>() {
+            Some(a) if a.as_rule() == Rule::velocity_value => match a.as_str().parse::<u32>() {
                 Ok(v @ 1..=127) => Some(v as u8),
                 _ => {
                     self.error(
@@ -1170,7 +1173,7 @@ impl Builder<'_> {
         let count = inner.next();
         let body = inner.next();
         let count = match count {
-            Some(c) if c.as_rule() == Rule::uint => match c.as_str().parse::<u32>() {
+            Some(c) if c.as_rule() == Rule::repeat_count => match c.as_str().parse::<u32>() {
                 Ok(n @ 1..=1000) => Some(n),
                 _ => {
                     self.error(span_of(&c), "a repeat count must be 1–1000");
@@ -1195,16 +1198,18 @@ impl Builder<'_> {
         let amount = inner.next();
         let body = inner.next();
         let semitones = match amount {
-            Some(a) if a.as_rule() == Rule::signed => match a.as_str().parse::<i32>() {
-                Ok(n) if n.abs() <= 48 => Some(n),
-                _ => {
-                    self.error(
-                        span_of(&a),
-                        "\\transpose moves at most 48 semitones up or down",
-                    );
-                    None
+            Some(a) if a.as_rule() == Rule::semitones => {
+                match a.as_str().trim_start_matches('+').parse::<i32>() {
+                    Ok(n) if n.abs() <= 48 => Some(n),
+                    _ => {
+                        self.error(
+                            span_of(&a),
+                            "\\transpose moves at most 48 semitones up or down",
+                        );
+                        None
+                    }
                 }
-            },
+            }
             other => {
                 self.missing_or_bad(&kw, other.as_ref(), "a number of semitones like +2 or -3");
                 None
