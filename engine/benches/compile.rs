@@ -1,1 +1,64 @@
-fn main() {}
+//! Parse and compile a generated 10,000-note score (goal: under 10 ms in release).
+//!
+//! `cargo bench -p servoscore --bench compile`
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use servoscore::{CompileOptions, SourceFile};
+use servoscore_otamatone::Otamatone;
+use std::hint::black_box;
+
+/// A score of `notes` notes that uses most of the language: octaves, accidentals, dots,
+/// articulations, dynamics, slurs, slides, vibrato, tuplets and bar lines, all in range.
+fn generated_score(notes: usize) -> String {
+    const BARS: [&str; 5] = [
+        "o4 e4 d c d |",
+        "e8-. e-. e4-- d8\\mf ( c d e ) |",
+        "\\tuplet 3/2 { g8 a b } c'4 ~> a4 \\vib 20c 5Hz g4 \\vib off |",
+        "f#4 bb, c# e+15c |",
+        "a4.-> g8 f4\\p \\< e\\f |",
+    ];
+    let mut text = String::from("+++\ntitle = \"bench\"\ntempo = \"4=120\"\n+++\n");
+    let mut count = 0;
+    let mut i = 0;
+    while count < notes {
+        let bar = BARS[i % BARS.len()];
+        count += bar
+            .split_whitespace()
+            .filter(|t| t.starts_with(|c: char| ('a'..='g').contains(&c)))
+            .count();
+        text.push_str(bar);
+        text.push(if i % 4 == 3 { '\n' } else { ' ' });
+        i += 1;
+    }
+    text
+}
+
+fn bench_compile(c: &mut Criterion) {
+    let text = generated_score(10_000);
+    let source = SourceFile::new("bench.score", text);
+    let mut instrument = Otamatone::nominal();
+    let outcome = servoscore::compile(&source, &mut instrument, CompileOptions::default());
+    assert!(!outcome.has_errors(), "{:?}", outcome.diagnostics.first());
+    let notes = outcome
+        .compiled
+        .as_ref()
+        .map_or(0, |c| c.performance.notes.len());
+    assert!(notes >= 10_000, "generated {notes} notes");
+
+    c.bench_function("parse 10k notes", |b| {
+        b.iter(|| servoscore::syntax::parse(black_box(source.text())))
+    });
+    c.bench_function("compile 10k notes to keyframes", |b| {
+        b.iter(|| {
+            let mut instrument = Otamatone::nominal();
+            servoscore::compile(
+                black_box(&source),
+                &mut instrument,
+                CompileOptions::default(),
+            )
+        })
+    });
+}
+
+criterion_group!(benches, bench_compile);
+criterion_main!(benches);

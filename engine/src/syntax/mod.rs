@@ -102,8 +102,8 @@ pub(crate) fn pest_error(text: &str, err: &pest::error::Error<Rule>) -> Diagnost
 /// Grammar rules in a musician's words, for the rare error pest reports itself.
 fn describe_rule(rule: Rule) -> &'static str {
     match rule {
-        Rule::note | Rule::pitch | Rule::letter => "a note like c4",
-        Rule::note_value | Rule::denominator | Rule::length => "a duration like 4 or 8.",
+        Rule::note | Rule::pitch => "a note like c4",
+        Rule::note_value | Rule::length => "a duration like 4 or 8.",
         Rule::tempo_spec => "a tempo like 4=100",
         Rule::meter => "a meter like 3/4",
         Rule::key_tonic => "a key note like g or bb",
@@ -269,7 +269,7 @@ impl Builder<'_> {
             Rule::transpose => self.transpose(pair)?,
             Rule::definition => {
                 let mut inner = pair.into_inner();
-                let name = inner.next()?;
+                let name = inner.next()?.into_inner().next()?;
                 let body = inner.next()?;
                 ItemKind::Define {
                     name: name.as_str().to_string(),
@@ -388,15 +388,7 @@ impl Builder<'_> {
         for part in pair.into_inner() {
             let span = span_of(&part);
             match part.as_rule() {
-                Rule::pitch => {
-                    for p in part.into_inner() {
-                        match p.as_rule() {
-                            Rule::letter => note.letter = letter_index(p.as_str()),
-                            Rule::accidental => note.accidental = Some(accidental(p.as_str())),
-                            _ => {}
-                        }
-                    }
-                }
+                Rule::pitch => (note.letter, note.accidental) = pitch_of(part.as_str()),
                 Rule::octave_marks => {
                     let s = part.as_str();
                     let n = s.chars().count() as i32;
@@ -583,21 +575,18 @@ impl Builder<'_> {
     }
 
     fn length(&mut self, pair: Pair<'_, Rule>) -> Option<Length> {
-        let inner = pair.into_inner().next()?;
-        match inner.as_rule() {
-            Rule::note_value => Some(Length::Value(note_value(inner))),
-            Rule::absolute => self.absolute(inner).map(Length::Seconds),
-            _ => None,
+        if pair.as_str().ends_with('s') {
+            self.absolute(pair).map(Length::Seconds)
+        } else {
+            Some(Length::Value(note_value(pair)))
         }
     }
 
     /// `250ms` / `1.5s` in seconds, which must be positive and at most an hour.
     fn absolute(&mut self, pair: Pair<'_, Rule>) -> Option<f64> {
         let span = span_of(&pair);
-        let mut inner = pair.into_inner();
-        let value: f64 = inner.next()?.as_str().parse().ok()?;
-        let unit = inner.next()?.as_str();
-        let seconds = if unit == "ms" { value / 1000.0 } else { value };
+        let text = pair.as_str();
+        let seconds = seconds_of(text);
         if seconds <= 0.0 || seconds > 3600.0 {
             self.error(span, "a time must be longer than 0 and at most 3600s");
             return None;
@@ -1296,32 +1285,26 @@ fn accidental(s: &str) -> i32 {
     }
 }
 
-pub(crate) fn key_tonic(pair: Pair<'_, Rule>) -> (u8, i32) {
-    let mut letter = 0;
-    let mut acc = 0;
-    for p in pair.into_inner() {
-        match p.as_rule() {
-            Rule::letter => letter = letter_index(p.as_str()),
-            Rule::accidental => acc = accidental(p.as_str()),
-            _ => {}
-        }
-    }
-    (letter, acc)
+/// `"f#"` → (3, Some(1)); `"e"` → (2, None).
+fn pitch_of(text: &str) -> (u8, Option<i32>) {
+    let (letter, accidental_text) = text.split_at(1);
+    let accidental = (!accidental_text.is_empty()).then(|| accidental(accidental_text));
+    (letter_index(letter), accidental)
 }
 
+pub(crate) fn key_tonic(pair: Pair<'_, Rule>) -> (u8, i32) {
+    let (letter, accidental) = pitch_of(pair.as_str().trim());
+    (letter, accidental.unwrap_or(0))
+}
+
+/// `"4.."` → quarter with two dots.
 pub(crate) fn note_value(pair: Pair<'_, Rule>) -> NoteValue {
-    let mut value = NoteValue {
-        denominator: 4,
-        dots: 0,
-    };
-    for p in pair.into_inner() {
-        match p.as_rule() {
-            Rule::denominator => value.denominator = p.as_str().parse().unwrap_or(4),
-            Rule::dots => value.dots = p.as_str().len() as u32,
-            _ => {}
-        }
+    let text = pair.as_str().trim();
+    let digits = text.trim_end_matches('.');
+    NoteValue {
+        denominator: digits.parse().unwrap_or(4),
+        dots: (text.len() - digits.len()) as u32,
     }
-    value
 }
 
 fn dynamic(s: &str) -> Dynamic {
