@@ -7,21 +7,13 @@ use servoscore::{CompileOptions, SourceFile};
 use servoscore_otamatone::Otamatone;
 use std::hint::black_box;
 
-/// A score of `notes` notes that uses most of the language: octaves, accidentals, dots,
-/// articulations, dynamics, slurs, slides, vibrato, tuplets and bar lines, all in range.
-fn generated_score(notes: usize) -> String {
-    const BARS: [&str; 5] = [
-        "o4 e4 d c d |",
-        "e8-. e-. e4-- d8\\mf ( c d e ) |",
-        "\\tuplet 3/2 { g8 a b } c'4 ~> a4 \\vib 20c 5Hz g4 \\vib off |",
-        "f#4 bb, c# e+15c |",
-        "a4.-> g8 f4\\p \\< e\\f |",
-    ];
+/// A generated score of at least `notes` notes, built by repeating `bars`, four to a line.
+fn generated_score(notes: usize, bars: &[&str]) -> String {
     let mut text = String::from("+++\ntitle = \"bench\"\ntempo = \"4=120\"\n+++\n");
     let mut count = 0;
     let mut i = 0;
     while count < notes {
-        let bar = BARS[i % BARS.len()];
+        let bar = bars[i % bars.len()];
         count += bar
             .split_whitespace()
             .filter(|t| t.starts_with(|c: char| ('a'..='g').contains(&c)))
@@ -33,31 +25,54 @@ fn generated_score(notes: usize) -> String {
     text
 }
 
-fn bench_compile(c: &mut Criterion) {
-    let text = generated_score(10_000);
-    let source = SourceFile::new("bench.score", text);
-    let mut instrument = Otamatone::nominal();
-    let outcome = servoscore::compile(&source, &mut instrument, CompileOptions::default());
-    assert!(!outcome.has_errors(), "{:?}", outcome.diagnostics.first());
-    let notes = outcome
-        .compiled
-        .as_ref()
-        .map_or(0, |c| c.performance.notes.len());
-    assert!(notes >= 10_000, "generated {notes} notes");
+/// A plain melody, written the way people write tunes (Mary Had a Little Lamb).
+const MELODY: [&str; 8] = [
+    "o4 e4 d c d |",
+    "e e e2 |",
+    "d4 d d2 |",
+    "e4 g g2 |",
+    "e4 d c d |",
+    "e e e e |",
+    "d d e d |",
+    "c1 |",
+];
 
-    c.bench_function("parse 10k notes", |b| {
-        b.iter(|| servoscore::syntax::parse(black_box(source.text())))
-    });
-    c.bench_function("compile 10k notes to keyframes", |b| {
-        b.iter(|| {
-            let mut instrument = Otamatone::nominal();
-            servoscore::compile(
-                black_box(&source),
-                &mut instrument,
-                CompileOptions::default(),
-            )
-        })
-    });
+/// Every note carries something: articulations, dynamics, hairpins, slurs, slides, vibrato,
+/// tuplets, accidentals, octave marks and cents.
+const DENSE: [&str; 5] = [
+    "o4 e4 d c d |",
+    "e8-. e-. e4-- d8\\mf ( c d e ) |",
+    "\\tuplet 3/2 { g8 a b } c'4 ~> a4 \\vib 20c 5Hz g4 \\vib off |",
+    "f#4 bb, c# e+15c |",
+    "a4.-> g8 f4\\p \\< e\\f |",
+];
+
+fn bench_compile(c: &mut Criterion) {
+    for (name, bars) in [("melody", &MELODY[..]), ("dense", &DENSE[..])] {
+        let source = SourceFile::new("bench.score", generated_score(10_000, bars));
+        let mut instrument = Otamatone::nominal();
+        let outcome = servoscore::compile(&source, &mut instrument, CompileOptions::default());
+        assert!(!outcome.has_errors(), "{:?}", outcome.diagnostics.first());
+        let notes = outcome
+            .compiled
+            .as_ref()
+            .map_or(0, |c| c.performance.notes.len());
+        assert!(notes >= 10_000, "generated {notes} notes");
+
+        c.bench_function(&format!("parse 10k notes ({name})"), |b| {
+            b.iter(|| servoscore::syntax::parse(black_box(source.text())))
+        });
+        c.bench_function(&format!("compile 10k notes to keyframes ({name})"), |b| {
+            b.iter(|| {
+                let mut instrument = Otamatone::nominal();
+                servoscore::compile(
+                    black_box(&source),
+                    &mut instrument,
+                    CompileOptions::default(),
+                )
+            })
+        });
+    }
 }
 
 criterion_group!(benches, bench_compile);

@@ -306,10 +306,11 @@ fn note_error(note: &Note, err: &InstrumentError, info: &InstrumentInfo) -> Diag
             Diagnostic::error(
                 note.span.clone(),
                 format!(
-                    "note {} ({}, {:.2} Hz) is outside the {}'s playable range {}",
+                    "note {} ({}, {:.2} Hz, line {}) is outside the {}'s playable range {}",
                     note.index + 1,
                     note_name(note.midi),
                     note.hz,
+                    note.line,
                     info.name,
                     range_text(&info, a4)
                 ),
