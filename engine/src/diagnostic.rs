@@ -153,11 +153,25 @@ impl SourceFile {
         } else {
             text.chars().count().saturating_sub(col - 1).max(1)
         };
-        // Tabs are shown as single spaces so that the caret lines up.
-        let shown: String = text
+        // Tabs are shown as single spaces so that the caret lines up; a long line is cut to a
+        // window around the span.
+        const WINDOW: usize = 60;
+        let chars: Vec<char> = text
             .chars()
             .map(|c| if c == '\t' { ' ' } else { c })
             .collect();
+        let first = (col - 1).saturating_sub(WINDOW);
+        let last = (col - 1 + width.min(WINDOW) + WINDOW).min(chars.len());
+        let mut shown: String = chars[first.min(last)..last].iter().collect();
+        let mut caret_col = col - first;
+        if first > 0 {
+            shown.insert(0, '…');
+            caret_col += 1;
+        }
+        if last < chars.len() {
+            shown.push('…');
+        }
+        let width = width.min(WINDOW);
         let mut out = String::new();
         let _ = writeln!(
             out,

@@ -290,7 +290,7 @@ impl<'a> Evaluator<'a> {
             vibrato: header.vibrato,
             slide_default: header.slide,
             transpose: 0,
-            tuplet: Frac { num: 1, den: 1 },
+            tuplet: Frac::ONE,
             time_s: 0.0,
             bar_pos: Frac::ZERO,
             bar_metered: true,
@@ -713,7 +713,8 @@ impl<'a> Evaluator<'a> {
             let final_after_pickup = kind == BarKind::Final
                 && self
                     .pickup
-                    .and_then(|p| Frac::new(bar.num * p.den - p.num * bar.den, bar.den * p.den))
+                    .and_then(|p| Frac::new(-(p.num as i128), p.den as i128))
+                    .and_then(|p| bar.checked_add(p))
                     == Some(pos);
             let pickup = first && self.partial.is_none() && pos.to_f64() < bar.to_f64();
             if pickup {

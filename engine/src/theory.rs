@@ -59,56 +59,67 @@ pub const DEFAULT_VELOCITY: u8 = 80;
 /// What an accent `->` adds to the velocity.
 pub const ACCENT_BOOST: u8 = 20;
 
-/// An exact non-negative fraction of a whole note, for bar checks.
+/// An exact fraction of a whole note, for bar checks.
 ///
-/// Kept in lowest terms; arithmetic is checked, so a pathological rhythm gives `None` instead of
-/// overflowing.
+/// Kept in lowest terms with a positive denominator; arithmetic is done in `i128` and checked,
+/// so a pathological rhythm gives `None` instead of overflowing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Frac {
-    pub num: i128,
-    pub den: i128,
+    pub num: i64,
+    pub den: i64,
 }
 
-fn gcd(mut a: i128, mut b: i128) -> i128 {
-    a = a.abs();
-    b = b.abs();
-    while b != 0 {
-        (a, b) = (b, a % b);
+/// Stein's binary GCD: no divisions, which matters at one fraction per note.
+fn gcd(a: u128, b: u128) -> u128 {
+    if a == 0 || b == 0 {
+        return (a | b).max(1);
     }
-    a.max(1)
+    let shift = (a | b).trailing_zeros();
+    let mut a = a >> a.trailing_zeros();
+    let mut b = b;
+    loop {
+        b >>= b.trailing_zeros();
+        if a > b {
+            std::mem::swap(&mut a, &mut b);
+        }
+        b -= a;
+        if b == 0 {
+            return a << shift;
+        }
+    }
 }
 
 impl Frac {
     pub const ZERO: Frac = Frac { num: 0, den: 1 };
+    pub const ONE: Frac = Frac { num: 1, den: 1 };
 
     pub fn new(num: i128, den: i128) -> Option<Frac> {
         if den == 0 {
             return None;
         }
-        let g = gcd(num, den);
+        let g = gcd(num.unsigned_abs(), den.unsigned_abs()) as i128;
         let sign = if den < 0 { -1 } else { 1 };
         Some(Frac {
-            num: sign * num / g,
-            den: sign * den / g,
+            num: i64::try_from(sign * num / g).ok()?,
+            den: i64::try_from(sign * den / g).ok()?,
         })
     }
 
     pub fn checked_add(self, other: Frac) -> Option<Frac> {
-        let g = gcd(self.den, other.den);
-        let den = (self.den / g).checked_mul(other.den)?;
-        let num = self
-            .num
-            .checked_mul(other.den / g)?
-            .checked_add(other.num.checked_mul(self.den / g)?)?;
-        Frac::new(num, den)
+        if self.den == other.den {
+            return Frac::new(self.num as i128 + other.num as i128, self.den as i128);
+        }
+        let num = self.num as i128 * other.den as i128 + other.num as i128 * self.den as i128;
+        Frac::new(num, self.den as i128 * other.den as i128)
     }
 
     pub fn checked_mul(self, other: Frac) -> Option<Frac> {
-        let g1 = gcd(self.num, other.den);
-        let g2 = gcd(other.num, self.den);
+        if other == Frac::ONE {
+            return Some(self);
+        }
         Frac::new(
-            (self.num / g1).checked_mul(other.num / g2)?,
-            (self.den / g2).checked_mul(other.den / g1)?,
+            self.num as i128 * other.num as i128,
+            self.den as i128 * other.den as i128,
         )
     }
 
@@ -120,7 +131,7 @@ impl Frac {
 /// The length of a note value in whole notes: `4.` → 3/8.
 pub fn note_value_length(value: NoteValue) -> Frac {
     // A value with d dots lasts (2 − 2^−d) times the plain value.
-    let dots = value.dots.min(8);
+    let dots = value.dots.min(16);
     let num = (1i128 << (dots + 1)) - 1;
     let den = (value.denominator as i128) << dots;
     Frac::new(num, den).unwrap_or(Frac::ZERO)

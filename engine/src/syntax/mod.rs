@@ -34,7 +34,10 @@ pub fn parse(text: &str) -> (Score, Vec<Diagnostic>) {
             return (Score::default(), diags);
         }
     };
-    let mut builder = Builder { diags: &mut diags };
+    let mut builder = Builder {
+        diags: &mut diags,
+        depth: 0,
+    };
     let mut score = Score::default();
     for pair in pairs.flatten().take(1) {
         // `file` is the single top pair; walk its children.
@@ -82,6 +85,10 @@ pub(crate) fn pest_error(text: &str, err: &pest::error::Error<Rule>) -> Diagnost
         pest::error::InputLocation::Span((s, _)) => s,
     };
     let found = token_at(text, pos);
+    if let pest::error::ErrorVariant::CustomError { message } = &err.variant {
+        return Diagnostic::error(pos..pos, format!("the parser had to stop here: {message}"))
+            .with_help("this usually means the music nests too deeply; flatten it with variables");
+    }
     let expected = match &err.variant {
         pest::error::ErrorVariant::ParsingError { positives, .. } => {
             let mut words: Vec<&str> = positives.iter().map(|r| describe_rule(*r)).collect();
@@ -145,6 +152,8 @@ fn quote(text: &str) -> String {
 
 struct Builder<'d> {
     diags: &'d mut Vec<Diagnostic>,
+    /// How many blocks enclose the pair being built (bounded by [`MAX_NESTING`]).
+    depth: usize,
 }
 
 fn span_of(pair: &Pair<'_, Rule>) -> Span {
@@ -183,7 +192,25 @@ impl Builder<'_> {
     /// A `block` pair's items; reports a missing `}`.
     fn block(&mut self, pair: Pair<'_, Rule>) -> Vec<Item> {
         let open = span_of(&pair).start..span_of(&pair).start + 1;
-        let mut items = Vec::new();
+        let items = Vec::new();
+        // The pre-scan in `parse` cannot tell a `%` comment from a `50%`, so the depth is
+        // enforced here too, exactly, before recursing.
+        if self.depth >= MAX_NESTING {
+            self.error(
+                open,
+                format!("blocks {{ … }} nest more than {MAX_NESTING} deep here"),
+            )
+            .help
+            .push("flatten the music: use variables instead of nesting blocks".into());
+            return items;
+        }
+        self.depth += 1;
+        let items = self.block_items(pair, open, items);
+        self.depth -= 1;
+        items
+    }
+
+    fn block_items(&mut self, pair: Pair<'_, Rule>, open: Span, mut items: Vec<Item>) -> Vec<Item> {
         for child in pair.into_inner() {
             match child.as_rule() {
                 Rule::block_close => {}
@@ -1367,7 +1394,10 @@ pub(crate) struct ValueParser<'d> {
 impl ValueParser<'_> {
     fn with_builder<T>(&mut self, f: impl FnOnce(&mut Builder<'_>) -> Option<T>) -> Option<T> {
         let mut inner = Vec::new();
-        let mut builder = Builder { diags: &mut inner };
+        let mut builder = Builder {
+            diags: &mut inner,
+            depth: 0,
+        };
         let result = f(&mut builder);
         self.diags.extend(inner);
         result
