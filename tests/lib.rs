@@ -1,1 +1,207 @@
-//! End-to-end tests live in `tests/*.rs`; this library holds shared helpers.
+//! End-to-end tests live in `tests/*.rs`; this library holds shared helpers that need nothing
+//! but the standard library: where the workspace, the example scores and the `servoscore`
+//! binary are, and the reader of the `%!` annotations of the diagnostics suite.
+
+use std::path::{Path, PathBuf};
+
+/// The workspace root (the folder holding `engine/`, `scores/`, `tests/`).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent folder")
+        .to_path_buf()
+}
+
+/// Every `*.score` file directly in `dir`, sorted by name.
+pub fn score_files_in(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("cannot list {}: {e}", dir.display()))
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "score"))
+        .collect();
+    files.sort();
+    files
+}
+
+/// The example scores in `scores/`, globbed now (the folder grows while we test).
+pub fn example_scores() -> Vec<PathBuf> {
+    score_files_in(&workspace_root().join("scores"))
+}
+
+/// The `servoscore` binary built beside the running test executable
+/// (`target/<profile>/servoscore`; the test itself is in `target/<profile>/deps/`).
+///
+/// Panics with instructions when it has not been built: `cargo test -p servoscore-tests` alone
+/// does not build the engine's binary, `cargo test --workspace` does.
+pub fn servoscore_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test executable's path");
+    let deps = exe.parent().expect("the test executable's folder");
+    let profile_dir = deps.parent().expect("target/<profile>");
+    let name = format!("servoscore{}", std::env::consts::EXE_SUFFIX);
+    let bin = profile_dir.join(&name);
+    assert!(
+        bin.is_file(),
+        "the servoscore binary is missing at {}: run `cargo test --workspace` (or `cargo build -p \
+         servoscore` first) so that the CLI is built next to the tests",
+        bin.display()
+    );
+    bin
+}
+
+/// How bad an expected diagnostic is (the words used in annotations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Level {
+    Warning,
+    Error,
+}
+
+impl Level {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Level::Warning => "warning",
+            Level::Error => "error",
+        }
+    }
+}
+
+/// One diagnostic a test file expects, read from an annotation.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Expected {
+    pub level: Level,
+    /// 1-based line and column (in characters) of the start of the diagnostic's span.
+    pub line: usize,
+    pub col: usize,
+    /// A substring of the message.
+    pub message: String,
+    /// Substrings that must each occur in one of the diagnostic's help lines.
+    pub help: Vec<String>,
+    /// The line of the annotation itself, for messages.
+    pub annotation_line: usize,
+}
+
+/// Options for compiling an annotated file, from its directives.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Directives {
+    /// `%! transpose: auto` or `%! transpose: -12`.
+    pub transpose: Option<String>,
+    /// `%! strict`.
+    pub strict: bool,
+}
+
+/// The annotations of a diagnostics test file.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Annotations {
+    pub expected: Vec<Expected>,
+    pub directives: Directives,
+}
+
+/// Whether a line is an annotation line: after optional spaces, `%!` (a comment of the score
+/// language) or `#!` (a TOML comment, for annotations inside the front matter).
+fn annotation_body(line: &str) -> Option<&str> {
+    let t = line.trim_start();
+    t.strip_prefix("%!").or_else(|| t.strip_prefix("#!"))
+}
+
+/// Reads the annotations of a diagnostics test file.
+///
+/// ```text
+/// %! error 7: expected a duration        the diagnostic starts at column 7 of the next
+/// %! help: note values are 1 2 4         non-annotation line; `help:` lines add help
+/// o4 c4 dx e                             substrings to the annotation above them
+/// %! warning 3:12: this bar has          an explicit line:column (for places no annotation
+///                                        can be put above, like line 1 of a front matter)
+/// #! error 8: front matter tempo         `#!` instead of `%!` inside the TOML front matter
+/// %! transpose: auto                     compile with --transpose auto (or a number)
+/// %! strict                              compile with --strict
+/// ```
+///
+/// Columns count characters, as the engine's `line:col` does. Panics on a malformed
+/// annotation, naming its line.
+pub fn parse_annotations(text: &str) -> Annotations {
+    let lines: Vec<&str> = text.split('\n').collect();
+    let mut out = Annotations::default();
+    for (i, raw) in lines.iter().enumerate() {
+        let Some(body) = annotation_body(raw) else {
+            continue;
+        };
+        let annotation_line = i + 1;
+        let body = body.trim();
+        if body == "strict" {
+            out.directives.strict = true;
+            continue;
+        }
+        if let Some(t) = body.strip_prefix("transpose:") {
+            out.directives.transpose = Some(t.trim().to_string());
+            continue;
+        }
+        if let Some(h) = body.strip_prefix("help:") {
+            let last = out.expected.last_mut().unwrap_or_else(|| {
+                panic!("line {annotation_line}: `help:` must follow an error or warning annotation")
+            });
+            last.help.push(h.trim().to_string());
+            continue;
+        }
+        let (level, rest) = if let Some(r) = body.strip_prefix("error ") {
+            (Level::Error, r)
+        } else if let Some(r) = body.strip_prefix("warning ") {
+            (Level::Warning, r)
+        } else {
+            panic!("line {annotation_line}: unknown annotation {body:?}");
+        };
+        let (position, message) = rest.split_once(": ").unwrap_or_else(|| {
+            panic!("line {annotation_line}: expected `error COL: message`, found {body:?}")
+        });
+        let number = |s: &str| -> usize {
+            s.trim().parse().unwrap_or_else(|_| {
+                panic!("line {annotation_line}: {s:?} is not a line or column number")
+            })
+        };
+        let (line, col) = match position.split_once(':') {
+            Some((l, c)) => (number(l), number(c)),
+            None => {
+                // The next line that is not an annotation.
+                let target = (i + 1..lines.len())
+                    .find(|&j| annotation_body(lines[j]).is_none())
+                    .unwrap_or_else(|| {
+                        panic!("line {annotation_line}: no line below this annotation")
+                    });
+                (target + 1, number(position))
+            }
+        };
+        out.expected.push(Expected {
+            level,
+            line,
+            col,
+            message: message.trim().to_string(),
+            help: Vec::new(),
+            annotation_line,
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_relative_absolute_help_and_directives() {
+        let text = "%! strict\n%! transpose: auto\n%! error 4: first\n%! help: do this\n\
+                    %! warning 2:7: second\nc4 dx\n#! error 1: third\nx\n";
+        let a = parse_annotations(text);
+        assert!(a.directives.strict);
+        assert_eq!(a.directives.transpose.as_deref(), Some("auto"));
+        assert_eq!(a.expected.len(), 3);
+        assert_eq!(
+            (a.expected[0].level, a.expected[0].line, a.expected[0].col),
+            (Level::Error, 6, 4)
+        );
+        assert_eq!(a.expected[0].help, vec!["do this".to_string()]);
+        assert_eq!(a.expected[0].message, "first");
+        assert_eq!(
+            (a.expected[1].level, a.expected[1].line, a.expected[1].col),
+            (Level::Warning, 2, 7)
+        );
+        assert_eq!((a.expected[2].line, a.expected[2].col), (8, 1));
+    }
+}
