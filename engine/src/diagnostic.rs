@@ -182,7 +182,12 @@ impl SourceFile {
         let _ = writeln!(out, "{pad}--> {}:{line}:{col}", self.name);
         let _ = writeln!(out, "{pad} |");
         let _ = writeln!(out, "{number} | {shown}");
-        let _ = writeln!(out, "{pad} | {}{}", " ".repeat(caret_col - 1), "^".repeat(width));
+        let _ = writeln!(
+            out,
+            "{pad} | {}{}",
+            " ".repeat(caret_col - 1),
+            "^".repeat(width)
+        );
         for help in &diagnostic.help {
             let _ = writeln!(out, "{pad} = help: {help}");
         }

@@ -215,11 +215,17 @@ struct Evaluator<'a> {
     partial: Option<Frac>,
     pickup: Option<Frac>,
     warned_bars: std::collections::HashSet<usize>,
+    /// Whether the bar being counted started at `|:` (it may be a pickup's repeat).
+    bar_from_repeat_start: bool,
 
     // Connections between notes.
     slur: Option<Span>,
     /// True when the last thing that took time was a note (so a slur or slide can join it).
     after_note: bool,
+    /// Whether the open slur has had its first note (the notes after it are legato).
+    slur_has_note: bool,
+    /// A standalone hairpin waiting for the next note.
+    pending_hairpin: Option<(Hairpin, Span)>,
     pending_tie: Option<Span>,
     pending_slide: Option<(SlideSpec, Span)>,
     pending_dynamic: Option<(u8, Span)>,
@@ -299,8 +305,11 @@ impl<'a> Evaluator<'a> {
             partial: None,
             pickup: None,
             warned_bars: Default::default(),
+            bar_from_repeat_start: false,
             slur: None,
             after_note: false,
+            slur_has_note: false,
+            pending_hairpin: None,
             pending_tie: None,
             pending_slide: None,
             pending_dynamic: None,
@@ -337,9 +346,14 @@ impl<'a> Evaluator<'a> {
         }
     }
 
-    /// The order in which the parts of `items` are played, as index ranges: `|: A :|` is A A,
-    /// `|: A |1 B :|2 C |]` is A B A C; `:|` without `|:` repeats from the start or from the
-    /// last `||`, `|]` or finished repeat.
+    /// The order in which the parts of `items` are played, as index ranges:
+    /// * `|: A :|` is A A; `:|` without `|:` repeats from the start, or from the last `||`, `|]`
+    ///   or finished repeat;
+    /// * `|: A |1 B :|2 C |]` is A B A C (and so on for more endings); the last ending runs to
+    ///   the next `||`, `|]`, `|:` or the end;
+    /// * `|: A |1 B :| C` (a first ending closed by `:|` with no `|2` after it) is A B A C: the
+    ///   music after `:|` is where the last pass continues; a `:|` after the last of several
+    ///   endings just closes it.
     fn playing_order(&mut self, items: &[Item]) -> Vec<std::ops::Range<usize>> {
         struct Volta {
             body: std::ops::Range<usize>,
@@ -349,10 +363,14 @@ impl<'a> Evaluator<'a> {
             number: u32,
             span: Span,
         }
-        fn close(order: &mut Vec<std::ops::Range<usize>>, volta: Volta) {
+        /// Plays every ending after the body; with `continue_after`, the body once more.
+        fn close(order: &mut Vec<std::ops::Range<usize>>, volta: Volta, continue_after: bool) {
             for ending in volta.endings {
                 order.push(volta.body.clone());
                 order.push(ending);
+            }
+            if continue_after {
+                order.push(volta.body);
             }
         }
         let mut order = Vec::new();
@@ -362,37 +380,53 @@ impl<'a> Evaluator<'a> {
             let ItemKind::Bar(kind) = item.kind else {
                 continue;
             };
-            match kind {
-                BarKind::RepeatStart => {
-                    if let Some(mut v) = volta.take() {
-                        if let Some(start) = v.current {
-                            v.endings.push(start..i);
-                        }
-                        close(&mut order, v);
-                    } else {
-                        order.push(section..i);
+            // The last ending of a volta ends at a section boundary.
+            if matches!(
+                kind,
+                BarKind::RepeatStart | BarKind::Double | BarKind::Final
+            ) {
+                let end = if kind == BarKind::RepeatStart {
+                    i
+                } else {
+                    i + 1
+                };
+                if let Some(mut v) = volta.take() {
+                    if let Some(start) = v.current {
+                        v.endings.push(start..end);
                     }
-                    section = i;
+                    if v.endings.len() < 2 {
+                        self.error(v.span.clone(), "ending 1 is never followed by :|2")
+                            .help
+                            .push(
+                                "write |: … |1 … :|2 … |] — the first ending ends with :|2".into(),
+                            );
+                    }
+                    close(&mut order, v, false);
+                } else {
+                    order.push(section..end);
                 }
+                section = end;
+                continue;
+            }
+            match kind {
                 BarKind::RepeatEnd(_) | BarKind::RepeatEndStart if volta.is_some() => {
                     let v = volta.as_mut().expect("checked");
-                    match v.current {
-                        Some(start) => v.endings.push(start..i + 1),
-                        None => {
-                            self.error(
-                                item.span.clone(),
-                                format!("expected ending |{} before this :|", v.number + 1),
-                            );
-                        }
+                    if let Some(start) = v.current.take() {
+                        v.endings.push(start..i + 1);
                     }
-                    v.current = None;
-                    if let BarKind::RepeatEnd(Some(n)) = kind {
-                        if n == v.number + 1 {
-                            // The `:|n` sign itself opens ending n: on the pass that skips
-                            // ending n−1 it is the bar line that closes the common part.
+                    let expected = v.number + 1;
+                    let next = match kind {
+                        BarKind::RepeatEnd(next) => next,
+                        _ => None,
+                    };
+                    match next {
+                        Some(n) if n == expected => {
+                            // `:|n` itself opens ending n: on the pass that skips ending n−1
+                            // it is the bar line that closes the common part.
                             v.current = Some(i);
                             v.number = n;
-                        } else {
+                        }
+                        Some(n) => {
                             self.error(
                                 item.span.clone(),
                                 format!(
@@ -401,18 +435,28 @@ impl<'a> Evaluator<'a> {
                                 ),
                             );
                         }
-                    }
-                    if kind == BarKind::RepeatEndStart {
-                        let v = volta.take().expect("checked");
-                        close(&mut order, v);
-                        section = i + 1;
+                        None => {
+                            let awaits_ending = matches!(
+                                items.get(i + 1).map(|it| &it.kind),
+                                Some(ItemKind::Bar(BarKind::Ending(n))) if *n == expected
+                            );
+                            if !awaits_ending {
+                                // With one ending, the music after `:|` is the last pass's
+                                // way on, and the `:|` is its bar line; with more, the
+                                // volta is simply complete.
+                                let v = volta.take().expect("checked");
+                                let single = v.endings.len() == 1;
+                                close(&mut order, v, single);
+                                section = if single { i } else { i + 1 };
+                            }
+                        }
                     }
                 }
-                BarKind::RepeatEnd(next) => {
+                BarKind::RepeatEnd(_) | BarKind::RepeatEndStart => {
                     order.push(section..i + 1);
                     order.push(section..i + 1);
                     section = i + 1;
-                    if let Some(n) = next {
+                    if let BarKind::RepeatEnd(Some(n)) = kind {
                         self.error(
                             item.span.clone(),
                             format!("ending {n} has no ending 1 before it"),
@@ -420,11 +464,6 @@ impl<'a> Evaluator<'a> {
                         .help
                         .push("endings are written |: … |1 … :|2 … |]".into());
                     }
-                }
-                BarKind::RepeatEndStart => {
-                    order.push(section..i + 1);
-                    order.push(section..i + 1);
-                    section = i + 1;
                 }
                 BarKind::Ending(n) => {
                     match volta.as_mut() {
@@ -455,18 +494,7 @@ impl<'a> Evaluator<'a> {
                         }
                     }
                 }
-                BarKind::Double | BarKind::Final => {
-                    if let Some(mut v) = volta.take() {
-                        if let Some(start) = v.current {
-                            v.endings.push(start..i + 1);
-                        }
-                        close(&mut order, v);
-                    } else {
-                        order.push(section..i + 1);
-                    }
-                    section = i + 1;
-                }
-                BarKind::Single => {}
+                _ => {}
             }
         }
         if let Some(mut v) = volta.take() {
@@ -474,12 +502,11 @@ impl<'a> Evaluator<'a> {
                 v.endings.push(start..items.len());
             }
             if v.endings.len() < 2 {
-                let span = v.span.clone();
-                self.error(span, "ending 1 is never followed by :|2")
+                self.error(v.span.clone(), "ending 1 is never followed by :|2")
                     .help
                     .push("write |: … |1 … :|2 … |] — the first ending ends with :|2".into());
             }
-            close(&mut order, v);
+            close(&mut order, v, false);
         } else {
             order.push(section..items.len());
         }
@@ -535,7 +562,12 @@ impl<'a> Evaluator<'a> {
             ItemKind::Dynamic(d) => {
                 self.pending_dynamic = Some((theory::dynamic_velocity(*d), span));
             }
-            ItemKind::Hairpin(h) => self.start_hairpin(*h, span, self.notes.len().checked_sub(1)),
+            // `\!` closes at the note before it; `\<` and `\>` start at the note after them,
+            // like a standalone dynamic.
+            ItemKind::Hairpin(Hairpin::End) => {
+                self.start_hairpin(Hairpin::End, span, self.notes.len().checked_sub(1))
+            }
+            ItemKind::Hairpin(h) => self.pending_hairpin = Some((*h, span)),
             ItemKind::Slide(spec) => self.start_slide(*spec, span),
             ItemKind::Tie => self.start_tie(span),
             ItemKind::SlurOpen => {
@@ -546,7 +578,7 @@ impl<'a> Evaluator<'a> {
                         .push("close the first slur with ) before opening another".into());
                 } else {
                     self.slur = Some(span);
-                    self.after_note = false;
+                    self.slur_has_note = false;
                 }
             }
             ItemKind::SlurClose => {
@@ -685,7 +717,8 @@ impl<'a> Evaluator<'a> {
                 let seconds = self.tempo.advance(w);
                 (whole, seconds)
             }
-            Length::Seconds(s) => (None, s * self.tuplet.to_f64()),
+            // A time is a time: tuplets scale note values only.
+            Length::Seconds(s) => (None, s),
         }
     }
 
@@ -697,8 +730,16 @@ impl<'a> Evaluator<'a> {
         }
     }
 
+    /// Checks the bar that `kind` closes against the meter.
+    ///
+    /// A bar may be short when the piece starts with a pickup (an anacrusis, implicit or from
+    /// `\partial`) of length p: the first bar, a bar that starts at `|:` may last p, and a bar
+    /// that ends at `:|`, `||` or `|]` may last a bar less p (the two halves make one bar).
     fn bar_line(&mut self, kind: BarKind, span: Span) {
+        let starts_repeat = matches!(kind, BarKind::RepeatStart | BarKind::RepeatEndStart);
         if !self.bar_used {
+            // `|:` right after a bar line: the next bar starts the repeated part.
+            self.bar_from_repeat_start |= starts_repeat;
             return;
         }
         let bar = theory::bar_length(self.meter.beats, self.meter.unit);
@@ -710,16 +751,23 @@ impl<'a> Evaluator<'a> {
             } else {
                 bar
             };
-            let final_after_pickup = kind == BarKind::Final
-                && self
-                    .pickup
-                    .and_then(|p| Frac::new(-(p.num as i128), p.den as i128))
-                    .and_then(|p| bar.checked_add(p))
-                    == Some(pos);
-            let pickup = first && self.partial.is_none() && pos.to_f64() < bar.to_f64();
-            if pickup {
+            let pickup = self.pickup.or(self.partial);
+            let completes_pickup = pickup
+                .and_then(|p| Frac::new(-(p.num as i128), p.den as i128))
+                .and_then(|p| bar.checked_add(p));
+            let ends_section = matches!(
+                kind,
+                BarKind::Final | BarKind::Double | BarKind::RepeatEnd(_) | BarKind::RepeatEndStart
+            );
+            let accepted = pos == expected
+                || (first && self.partial.is_none() && pos.to_f64() < bar.to_f64())
+                || (self.bar_from_repeat_start && Some(pos) == pickup)
+                || (ends_section && Some(pos) == completes_pickup);
+            if first && self.partial.is_none() && pos.to_f64() < bar.to_f64() {
                 self.pickup = Some(pos);
-            } else if pos != expected && !final_after_pickup {
+            }
+            // A bar inside a repeat is checked on every pass; report it once.
+            if !accepted && self.warned_bars.insert(span.start) {
                 let unit = self.meter.unit;
                 let has = theory::describe_in_beats(pos, unit);
                 let needs = theory::describe_in_beats(expected, unit);
@@ -729,16 +777,13 @@ impl<'a> Evaluator<'a> {
                 } else {
                     format!("this bar has {has}, but the meter {meter} needs {needs}")
                 };
-                // A bar inside a repeat is checked on every pass; report it once.
-                if !self.warned_bars.insert(span.start) {
-                    return self.reset_bar();
-                }
                 self.warning(span, message)
                     .help
                     .push("check the durations in this bar (a rest like r4 fills a gap); --strict makes this an error".into());
             }
         }
         self.reset_bar();
+        self.bar_from_repeat_start = starts_repeat;
     }
 
     fn reset_bar(&mut self) {
@@ -854,6 +899,7 @@ impl<'a> Evaluator<'a> {
         let mut tie_after = None;
         let mut slide_after = None;
         let mut dynamic_here = self.pending_dynamic.take();
+        let pending_hairpin = self.pending_hairpin.take();
         for mark in &note.marks {
             match &mark.kind {
                 ast::NoteMarkKind::Staccato => {
@@ -894,7 +940,14 @@ impl<'a> Evaluator<'a> {
                 }
                 _ => Approach::Detached,
             }
-        } else if self.slur.is_some() && self.after_note {
+        } else if self.slur.is_some()
+            && self.slur_has_note
+            && self.after_note
+            && self
+                .notes
+                .last()
+                .is_none_or(|prev| (prev.midi - midi).abs() > 1e-9)
+        {
             articulation = articulation.with(Articulation::LEGATO);
             Approach::Legato
         } else {
@@ -938,7 +991,10 @@ impl<'a> Evaluator<'a> {
             col,
         });
         self.after_note = true;
-        if let Some((h, hspan)) = hairpin_here {
+        if self.slur.is_some() {
+            self.slur_has_note = true;
+        }
+        if let Some((h, hspan)) = pending_hairpin.or(hairpin_here) {
             self.start_hairpin(h, hspan, Some(index));
         }
         if let Some(tspan) = tie_after {
@@ -955,7 +1011,14 @@ impl<'a> Evaluator<'a> {
             match &mark.kind {
                 ast::NoteMarkKind::Tie => self.start_tie(mark.span.clone()),
                 ast::NoteMarkKind::Slide(spec) => self.start_slide(*spec, mark.span.clone()),
-                _ => {}
+                _ => {
+                    self.warning(
+                        mark.span.clone(),
+                        "this mark is on the second note of a tie and is ignored",
+                    )
+                    .help
+                    .push("a tie makes one note: put its marks on the first note".into());
+                }
             }
         }
         self.after_note = true;

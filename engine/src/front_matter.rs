@@ -139,6 +139,8 @@ pub fn read(front: Option<&FrontMatterText>, diags: &mut Vec<Diagnostic>) -> Hea
         let span = at(&tempo.span());
         match values.tempo(tempo.get_ref(), span.clone()) {
             Some(t) => header.tempo = t,
+            // The value's own check already said what is wrong.
+            None if values.diags.last().is_some_and(|x| x.span == span) => {}
             None => bad_value(
                 values.diags,
                 span,
@@ -152,6 +154,8 @@ pub fn read(front: Option<&FrontMatterText>, diags: &mut Vec<Diagnostic>) -> Hea
         let span = at(&meter.span());
         match values.meter(meter.get_ref(), span.clone()) {
             Some(m) => header.meter = m,
+            // The value's own check already said what is wrong.
+            None if values.diags.last().is_some_and(|x| x.span == span) => {}
             None => bad_value(
                 values.diags,
                 span,

@@ -160,7 +160,21 @@ pub fn build(
             }
             let ceiling = release.unwrap_or(onset + note.duration_s);
             if arrive >= ceiling {
+                let wanted = arrive - start;
                 arrive = start + 0.5 * (ceiling - start);
+                if let Approach::Slide(_) = note.approach {
+                    diags.push(
+                        Diagnostic::warning(
+                            note.span.clone(),
+                            format!(
+                                "the slide into this note would last {:.0} ms, past the moment the note is let go; it is shortened to {:.0} ms",
+                                wanted * 1000.0,
+                                (arrive - start) * 1000.0
+                            ),
+                        )
+                        .with_help("give the slide a shorter time or an earlier start, e.g. ~>[80ms] or ~>[1/16, start=50%]"),
+                    );
+                }
             }
             let curve = match note.approach {
                 Approach::Slide(shape) => shape.curve,
@@ -276,6 +290,7 @@ fn vibrato_amplitude(
                 "the vibrato of ±{depth_cents}c on {} reaches outside the playable range",
                 note_name(note.midi)
             );
+            d.help = vec!["make the vibrato shallower on this note (e.g. \\vib(10c, 5Hz)), or move the melody away from the end of the range".into()];
             diags.push(d);
             None
         }
@@ -365,6 +380,21 @@ fn apply_command(instrument: &mut dyn Instrument, cmd: &TimedCommand, diags: &mu
         diags.push(d);
         return;
     };
+    if cmd.call.args.is_empty() && !spec.params.is_empty() {
+        let wanted: Vec<String> = spec
+            .params
+            .iter()
+            .map(|p| format!("{}=… ({})", p.name, p.kind.example()))
+            .collect();
+        diags.push(
+            Diagnostic::error(
+                cmd.span.clone(),
+                format!("\\{} needs {}", spec.name, wanted.join(", ")),
+            )
+            .with_help(spec.help.clone()),
+        );
+        return;
+    }
     let mut args = Vec::new();
     let mut ok = true;
     for (i, arg) in cmd.call.args.iter().enumerate() {
@@ -453,9 +483,13 @@ fn apply_command(instrument: &mut dyn Instrument, cmd: &TimedCommand, diags: &mu
         args,
     };
     if let Err(err) = instrument.apply_command(&command) {
+        let reason = match err {
+            InstrumentError::BadArgument { message, .. } => message,
+            other => other.to_string(),
+        };
         diags.push(Diagnostic::error(
             cmd.span.clone(),
-            format!("the {} refused \\{}: {err}", info.name, spec.name),
+            format!("the {} refused \\{}: {reason}", info.name, spec.name),
         ));
     }
 }

@@ -155,7 +155,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
                         path.display()
                     );
                 }
-                None => print!("{text}"),
+                None => {
+                    use std::io::Write;
+                    // A reader that stops early (`| head`) is not an error.
+                    match std::io::stdout().lock().write_all(text.as_bytes()) {
+                        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                            return Err(e).context("cannot write to standard output");
+                        }
+                        _ => {}
+                    }
+                }
             }
             Ok(ExitCode::SUCCESS)
         }

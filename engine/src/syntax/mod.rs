@@ -1064,7 +1064,7 @@ impl Builder<'_> {
                 ("time" | "start" | "curve", _) => {
                     let example = match key {
                         "time" => "a time like 1/16 or 80ms",
-                        "start" => "a percentage from 0% to 99% of the first note",
+                        "start" => "a percentage of the first note, at least 0% and less than 100%",
                         _ => "linear or exp",
                     };
                     self.error(arg.span.clone(), format!("slide {key} must be {example}"));

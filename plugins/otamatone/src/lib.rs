@@ -25,7 +25,7 @@
 //! stem ([`model`]): `f(x) = f_head · a / (a + L − x)` with `L = 150 mm`, `f_head` = D6 and
 //! `a = R0/ρ = L/7`, so the ribbon plays D3 (x = 0) to D6 (x = 150 mm), with A4 at about 114 mm.
 //! It is **nominal**: a real instrument differs, and should be measured with
-//! `servoscore calibrate`, whose file [`Otamatone::from_calibration_toml`] loads.
+//! the planned `servoscore calibrate`, whose file [`Otamatone::from_calibration_toml`] loads.
 //!
 //! To regenerate the shipped file from the model after changing it:
 //! `UPDATE_CALIBRATION=1 cargo test -p servoscore-otamatone`.
@@ -214,14 +214,7 @@ fn checked_number(command: &InstrumentCommand, spec: &ParamSpec) -> Result<f64, 
         .args
         .iter()
         .find(|a| a.key == spec.name)
-        .ok_or_else(|| {
-            bad(format!(
-                "needs {}=… ({}), e.g. {}",
-                spec.name,
-                spec.kind.example(),
-                spec.help
-            ))
-        })?;
+        .ok_or_else(|| bad(format!("needs {}=… ({})", spec.name, spec.kind.example())))?;
     let value = match &arg.value {
         ArgValue::Number { value, unit } if units.contains(&unit.as_str()) => *value,
         other => {

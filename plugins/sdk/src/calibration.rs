@@ -22,7 +22,7 @@
 //!
 //! * `instrument` names the instrument the file is for; a plugin may refuse a file for another.
 //! * `nominal` is `true` for a calibration computed from a model, `false` for one measured on the
-//!   instrument (for example by `servoscore calibrate`).
+//!   instrument (by hand today, by the planned `servoscore calibrate` later).
 //! * `source` says how the file was made, for people and for `servoscore` to report.
 //! * `a4_hz` is the tuning reference the points were named against (only used to write note
 //!   names next to the points); 440 if absent.
@@ -275,8 +275,8 @@ impl Calibration {
                 "#\n\
                  # NOMINAL CALIBRATION: derived from a model, NOT measured on a real instrument.\n\
                  # Every instrument differs, so the notes it gives will be out of tune on yours.\n\
-                 # Replace it with measurements of your own instrument: `servoscore calibrate`\n\
-                 # writes a file in this format.\n",
+                 # Replace it with measurements of your own instrument, in this format (the scale\n\
+                 # search, `servoscore calibrate`, is planned and will write it for you).\n",
             );
         } else {
             out.push_str(

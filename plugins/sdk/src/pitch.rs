@@ -23,7 +23,8 @@ pub fn note_name(midi: f64) -> String {
     if !midi.is_finite() {
         return "?".to_string();
     }
-    let nearest = midi.round();
+    // Half-way between two notes reads as the lower one plus 50 cents.
+    let nearest = (midi - 0.5).ceil();
     let cents = ((midi - nearest) * 100.0).round() as i64;
     let n = nearest as i64;
     let octave = n.div_euclid(12) - 1;
@@ -53,5 +54,7 @@ mod tests {
         assert_eq!(note_name(69.7), "A#4-30c");
         assert_eq!(note_name(59.0), "B3");
         assert_eq!(note_name(0.0), "C-1");
+        assert_eq!(note_name(72.5), "C5+50c");
+        assert_eq!(note_name(72.51), "C#5-49c");
     }
 }
