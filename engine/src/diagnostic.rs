@@ -154,23 +154,29 @@ impl SourceFile {
             text.chars().count().saturating_sub(col - 1).max(1)
         };
         // Tabs are shown as single spaces so that the caret lines up; a long line is cut to a
-        // window around the span.
+        // window around the span (found by walking characters from the span, so rendering
+        // costs the window, not the line).
         const WINDOW: usize = 60;
-        let chars: Vec<char> = text
-            .chars()
-            .map(|c| if c == '\t' { ' ' } else { c })
-            .collect();
-        let first = (col - 1).saturating_sub(WINDOW);
-        let last = (col - 1 + width.min(WINDOW) + WINDOW).min(chars.len());
-        let mut shown: String = chars[first.min(last)..last].iter().collect();
-        let mut caret_col = col - first;
-        if first > 0 {
-            shown.insert(0, '…');
-            caret_col += 1;
-        }
-        if last < chars.len() {
+        let line_start = self.line_starts[line - 1];
+        let at = self.floor_char_boundary(diagnostic.span.start.min(self.text.len())) - line_start;
+        let before: Vec<char> = text[..at].chars().rev().take(WINDOW + 1).collect();
+        let cut_before = before.len() > WINDOW;
+        let shown_before: String = before.iter().take(WINDOW).rev().collect();
+        let after_len = width.min(WINDOW) + WINDOW;
+        let mut after = text[at..].chars();
+        let shown_after: String = after.by_ref().take(after_len).collect();
+        let cut_after = after.next().is_some();
+        let mut shown = String::new();
+        if cut_before {
             shown.push('…');
         }
+        shown.push_str(&shown_before);
+        shown.push_str(&shown_after);
+        if cut_after {
+            shown.push('…');
+        }
+        let shown = shown.replace('\t', " ");
+        let caret_col = shown_before.chars().count() + usize::from(cut_before) + 1;
         let width = width.min(WINDOW);
         let mut out = String::new();
         let _ = writeln!(

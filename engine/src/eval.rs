@@ -24,6 +24,13 @@ use crate::theory::{self, Frac};
 /// At most this many notes after expanding repeats and variables.
 pub const MAX_NOTES: usize = 1_000_000;
 
+/// At most this many items (notes, rests, bar lines, commands) are played after expansion.
+pub const MAX_STEPS: usize = 4_000_000;
+
+/// The shortest note or rest servoscore will time: below this no robot can act, and keyframes
+/// could not keep strictly increasing times.
+pub const MIN_LENGTH_S: f64 = 0.001;
+
 /// How a note is reached from the one before it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Approach {
@@ -238,7 +245,22 @@ struct Evaluator<'a> {
     stopped: bool,
 
     notes: Vec<Note>,
+    /// Each note's dynamic level: its velocity before an accent is added (hairpins ramp these).
+    levels: Vec<u8>,
     commands: Vec<TimedCommand>,
+    /// Items executed so far, to stop runaway expansions of rests, bars or empty blocks.
+    steps: usize,
+    /// Product of the enclosing tuplet factors as a float, for when `tuplet` overflows.
+    tuplet_f64: f64,
+}
+
+/// The velocity a note sounds at: its dynamic level, plus the accent if it has one.
+fn sounding_velocity(level: u8, articulation: Articulation) -> u8 {
+    if articulation.contains(Articulation::ACCENT) {
+        level.saturating_add(theory::ACCENT_BOOST).min(127)
+    } else {
+        level
+    }
 }
 
 const RESERVED: &[&str] = &[
@@ -320,7 +342,10 @@ impl<'a> Evaluator<'a> {
             depth: 0,
             stopped: false,
             notes: Vec::new(),
+            levels: Vec::new(),
             commands: Vec::new(),
+            steps: 0,
+            tuplet_f64: 1.0,
         }
     }
 
@@ -513,8 +538,31 @@ impl<'a> Evaluator<'a> {
         order
     }
 
+    /// Counts one step of work; false (with an error, once) when the budget is spent.
+    fn step(&mut self, span: &Span) -> bool {
+        self.steps += 1;
+        if self.steps <= MAX_STEPS {
+            return true;
+        }
+        if !self.stopped {
+            self.error(
+                span.clone(),
+                format!(
+                    "the score expands to more than {MAX_STEPS} steps after repeats and variables"
+                ),
+            )
+            .help
+            .push("check the \\repeat counts and variables around here".into());
+            self.stopped = true;
+        }
+        false
+    }
+
     fn item(&mut self, item: &Item) {
         let span = item.span.clone();
+        if !self.step(&span) {
+            return;
+        }
         match &item.kind {
             ItemKind::Note(note) => self.note(note, span),
             ItemKind::Rest(rest) => self.rest(rest, span),
@@ -599,8 +647,11 @@ impl<'a> Evaluator<'a> {
                         return;
                     }
                 }
+                let saved_f64 = self.tuplet_f64;
+                self.tuplet_f64 *= *den as f64 / *num as f64;
                 self.nested(body, &item.span);
                 self.tuplet = saved;
+                self.tuplet_f64 = saved_f64;
             }
             ItemKind::Repeat { count, body } => {
                 for _ in 0..*count {
@@ -632,6 +683,10 @@ impl<'a> Evaluator<'a> {
     }
 
     fn nested(&mut self, body: &[Item], span: &Span) {
+        // Entering a body is a step too, so that empty passes are counted.
+        if !self.step(span) {
+            return;
+        }
         if self.depth >= crate::syntax::MAX_NESTING {
             self.error(
                 span.clone(),
@@ -712,8 +767,10 @@ impl<'a> Evaluator<'a> {
         }
         match self.length {
             Length::Value(value) => {
-                let whole = theory::note_value_length(value).checked_mul(self.tuplet);
-                let w = whole.map_or(0.0, Frac::to_f64);
+                let plain = theory::note_value_length(value);
+                let whole = plain.checked_mul(self.tuplet);
+                // Too complex to count exactly (the bar check is skipped): time it in floats.
+                let w = whole.map_or_else(|| plain.to_f64() * self.tuplet_f64, Frac::to_f64);
                 let seconds = self.tempo.advance(w);
                 (whole, seconds)
             }
@@ -830,6 +887,24 @@ impl<'a> Evaluator<'a> {
 
     // ------------------------------------------------------------ notes
 
+    /// Refuses a note or rest too short to time.
+    fn check_length(&mut self, seconds: f64, span: &Span, what: &str) -> bool {
+        if seconds >= MIN_LENGTH_S {
+            return true;
+        }
+        self.error(
+            span.clone(),
+            format!(
+                "this {what} lasts {:.3} ms, less than the {} ms servoscore can time",
+                seconds * 1000.0,
+                MIN_LENGTH_S * 1000.0
+            ),
+        )
+        .help
+        .push("use a longer duration, or fewer nested tuplets".into());
+        false
+    }
+
     fn rest(&mut self, rest: &ast::Rest, span: Span) {
         if let Some((_, slide_span)) = self.pending_slide.take() {
             let (line, col) = self.source.line_col(span.start);
@@ -848,6 +923,7 @@ impl<'a> Evaluator<'a> {
         }
         let (whole, seconds) = self.take_length(rest.length);
         self.count_in_bar(whole);
+        self.check_length(seconds, &span, "rest");
         self.time_s += seconds;
         self.after_note = false;
     }
@@ -857,6 +933,10 @@ impl<'a> Evaluator<'a> {
         self.count_in_bar(whole);
         let start_s = self.time_s;
         self.time_s += seconds;
+        if !self.check_length(seconds, &span, "note") {
+            self.after_note = false;
+            return;
+        }
 
         let accidental = note.accidental.unwrap_or(self.key[note.letter as usize]);
         let octave = self.octave + note.octave_shift;
@@ -927,10 +1007,6 @@ impl<'a> Evaluator<'a> {
                 self.end_hairpin(kind, start, index, v, hspan);
             }
         }
-        let mut sounding_velocity = velocity;
-        if articulation.contains(Articulation::ACCENT) {
-            sounding_velocity = velocity.saturating_add(theory::ACCENT_BOOST).min(127);
-        }
 
         let approach = if let Some((spec, _)) = self.pending_slide.take() {
             articulation = articulation.with(Articulation::SLIDE);
@@ -977,7 +1053,7 @@ impl<'a> Evaluator<'a> {
             hz: midi_to_hz(midi, self.a4_hz),
             start_s,
             duration_s: seconds,
-            velocity: sounding_velocity,
+            velocity: sounding_velocity(velocity, articulation),
             articulation,
             gate,
             approach,
@@ -990,6 +1066,7 @@ impl<'a> Evaluator<'a> {
             line,
             col,
         });
+        self.levels.push(velocity);
         self.after_note = true;
         if self.slur.is_some() {
             self.slur_has_note = true;
@@ -1084,7 +1161,7 @@ impl<'a> Evaluator<'a> {
             match self.hairpin.take() {
                 Some((k, from, _)) => {
                     // `\!` without a new dynamic: change by one dynamic step.
-                    let v = self.notes.get(from).map_or(self.velocity, |n| n.velocity);
+                    let v = self.levels.get(from).copied().unwrap_or(self.velocity);
                     let target = match k {
                         Hairpin::Crescendo => v.saturating_add(16).min(127),
                         _ => v.saturating_sub(16).max(1),
@@ -1092,7 +1169,8 @@ impl<'a> Evaluator<'a> {
                     let end = start;
                     self.end_hairpin(k, from, end, target, span);
                     if let Some(n) = self.notes.get_mut(end) {
-                        n.velocity = target;
+                        n.velocity = sounding_velocity(target, n.articulation);
+                        self.levels[end] = target;
                     }
                     self.velocity = target;
                 }
@@ -1109,7 +1187,7 @@ impl<'a> Evaluator<'a> {
     }
 
     fn end_hairpin(&mut self, kind: Hairpin, start: usize, end: usize, target: u8, span: Span) {
-        let Some(from) = self.notes.get(start).map(|n| n.velocity) else {
+        let Some(from) = self.levels.get(start).copied() else {
             return;
         };
         if kind == Hairpin::Crescendo && target < from {
@@ -1123,27 +1201,22 @@ impl<'a> Evaluator<'a> {
     /// Velocities inside each hairpin, interpolated in time between its two ends.
     fn apply_hairpins(&mut self) {
         for &(start, end) in &self.hairpins {
-            if start >= end || end > self.notes.len() {
+            if start >= end || end >= self.notes.len() {
                 continue;
             }
-            let (t0, v0) = (self.notes[start].start_s, self.notes[start].velocity as f64);
-            let (t1, v1) = match self.notes.get(end) {
-                Some(n) => (n.start_s, n.velocity as f64),
-                None => continue,
-            };
-            for note in &mut self.notes[start + 1..end] {
+            let (t0, v0) = (self.notes[start].start_s, self.levels[start] as f64);
+            let (t1, v1) = (self.notes[end].start_s, self.levels[end] as f64);
+            for (note, level) in self.notes[start + 1..end]
+                .iter_mut()
+                .zip(&mut self.levels[start + 1..end])
+            {
                 let x = if t1 > t0 {
                     (note.start_s - t0) / (t1 - t0)
                 } else {
                     0.0
                 };
-                let v = v0 + (v1 - v0) * x;
-                let accent = if note.articulation.contains(Articulation::ACCENT) {
-                    theory::ACCENT_BOOST as f64
-                } else {
-                    0.0
-                };
-                note.velocity = (v + accent).round().clamp(1.0, 127.0) as u8;
+                *level = (v0 + (v1 - v0) * x).round().clamp(1.0, 127.0) as u8;
+                note.velocity = sounding_velocity(*level, note.articulation);
             }
         }
     }
@@ -1182,21 +1255,30 @@ pub(crate) fn closest<'n>(
     name: &str,
     candidates: impl Iterator<Item = &'n str>,
 ) -> Option<&'n str> {
+    /// Edit distance counting a swap of two neighbouring letters as one typo
+    /// (optimal string alignment).
     fn distance(a: &str, b: &str) -> usize {
+        let a: Vec<char> = a.chars().collect();
         let b: Vec<char> = b.chars().collect();
-        let mut row: Vec<usize> = (0..=b.len()).collect();
-        for (i, ca) in a.chars().enumerate() {
-            let mut prev = row[0];
-            row[0] = i + 1;
-            for (j, cb) in b.iter().enumerate() {
-                let cur = row[j + 1];
-                row[j + 1] = (prev + usize::from(ca != *cb))
-                    .min(row[j] + 1)
-                    .min(row[j + 1] + 1);
-                prev = cur;
+        let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
+        for (i, row) in d.iter_mut().enumerate() {
+            row[0] = i;
+        }
+        for j in 0..=b.len() {
+            d[0][j] = j;
+        }
+        for i in 1..=a.len() {
+            for j in 1..=b.len() {
+                let cost = usize::from(a[i - 1] != b[j - 1]);
+                d[i][j] = (d[i - 1][j] + 1)
+                    .min(d[i][j - 1] + 1)
+                    .min(d[i - 1][j - 1] + cost);
+                if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
+                    d[i][j] = d[i][j].min(d[i - 2][j - 2] + 1);
+                }
             }
         }
-        row[b.len()]
+        d[a.len()][b.len()]
     }
     candidates
         .map(|c| (distance(name, c), c))

@@ -204,8 +204,21 @@ fn instrument(path: Option<&Path>) -> Result<Otamatone> {
     })
 }
 
+/// Shows at most this many diagnostics per file; the rest are counted.
+const MAX_SHOWN: usize = 200;
+
 fn report(source: &SourceFile, diagnostics: &[Diagnostic]) {
-    for d in diagnostics {
+    for d in diagnostics.iter().take(MAX_SHOWN) {
         eprintln!("{}", source.render(d));
+    }
+    if diagnostics.len() > MAX_SHOWN {
+        let hidden = &diagnostics[MAX_SHOWN..];
+        let errors = hidden.iter().filter(|d| d.is_error()).count();
+        eprintln!(
+            "… and {} more in {} ({errors} errors, {} warnings): fix the first ones and check again",
+            hidden.len(),
+            source.name(),
+            hidden.len() - errors
+        );
     }
 }

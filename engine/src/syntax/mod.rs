@@ -57,24 +57,58 @@ pub fn parse(text: &str) -> (Score, Vec<Diagnostic>) {
 }
 
 /// The span of the first `{` that is nested deeper than [`MAX_NESTING`], if any.
+///
+/// A byte scan cannot always tell a comment `%` from the `%` of `50%`, so it counts twice —
+/// once treating `%` as a comment, once ignoring it — and reports the deeper. Inside an
+/// argument list (`\\name(…`, `~>[…`) a brace belongs to the arguments, as in the grammar,
+/// up to the closing bracket or the end of the line. The builder checks the depth exactly
+/// as well; this scan only keeps pest from recursing that deep in the first place.
 fn too_deep(text: &str) -> Option<Span> {
-    let mut depth = 0usize;
-    let mut in_comment = false;
-    for (i, c) in text.char_indices() {
-        match c {
-            '\n' => in_comment = false,
-            '%' => in_comment = true,
-            '{' if !in_comment => {
-                depth += 1;
-                if depth > MAX_NESTING {
-                    return Some(i..i + 1);
-                }
+    let bytes = text.as_bytes();
+    for percent_is_comment in [true, false] {
+        let mut depth = 0usize;
+        let mut in_comment = false;
+        let mut args_close: Option<u8> = None;
+        for (i, &b) in bytes.iter().enumerate() {
+            if b == b'\n' {
+                in_comment = false;
+                args_close = None;
+                continue;
             }
-            '}' if !in_comment => depth = depth.saturating_sub(1),
-            _ => {}
+            if in_comment {
+                continue;
+            }
+            if let Some(close) = args_close {
+                if b == close {
+                    args_close = None;
+                }
+                continue;
+            }
+            match b {
+                b'%' if percent_is_comment => in_comment = true,
+                b'(' if i > 0 && is_command_name_end(bytes, i) => args_close = Some(b')'),
+                b'[' if i > 1 && &bytes[i - 2..i] == b"~>" => args_close = Some(b']'),
+                b'{' => {
+                    depth += 1;
+                    if depth > MAX_NESTING {
+                        return Some(i..i + 1);
+                    }
+                }
+                b'}' => depth = depth.saturating_sub(1),
+                _ => {}
+            }
         }
     }
     None
+}
+
+/// Whether the `(` at `open` directly follows `\\name`, opening an argument list.
+fn is_command_name_end(bytes: &[u8], open: usize) -> bool {
+    let mut j = open;
+    while j > 0 && (bytes[j - 1].is_ascii_alphanumeric() || bytes[j - 1] == b'_') {
+        j -= 1;
+    }
+    j < open && j > 0 && bytes[j - 1] == b'\\'
 }
 
 /// Converts a pest failure (which the recovery rules should make impossible) into our own
