@@ -684,25 +684,13 @@ impl Builder<'_> {
         let mut kind = None;
         for part in pair.into_inner() {
             kind = match part.as_rule() {
-                Rule::repeat_end_start => Some(BarKind::RepeatEndStart),
-                Rule::repeat_end => {
-                    let n = part
-                        .into_inner()
-                        .next()
-                        .and_then(|n| n.as_str().parse().ok());
-                    Some(BarKind::RepeatEnd(n))
-                }
-                Rule::final_bar => Some(BarKind::Final),
-                Rule::double_bar => Some(BarKind::Double),
-                Rule::repeat_start => Some(BarKind::RepeatStart),
-                Rule::ending => {
-                    let n = part
-                        .into_inner()
-                        .next()
-                        .and_then(|n| n.as_str().parse().ok());
-                    Some(BarKind::Ending(n.unwrap_or(1)))
-                }
-                Rule::single_bar => Some(BarKind::Single),
+                Rule::bar_sign => match bar_kind(part.as_str()) {
+                    Some(kind) => Some(kind),
+                    None => {
+                        self.error(span_of(&part), "this ending number is too large");
+                        return None;
+                    }
+                },
                 Rule::garbage => {
                     self.error(
                         span_of(&part),
@@ -1344,6 +1332,23 @@ fn accidental(s: &str) -> i32 {
         "b" => -1,
         _ => 0,
     }
+}
+
+/// The bar sign written as `text` (one of the forms of the `bar_sign` rule).
+fn bar_kind(text: &str) -> Option<BarKind> {
+    let number = |digits: &str| digits.parse::<u32>().ok();
+    Some(match text {
+        ":|:" => BarKind::RepeatEndStart,
+        ":|" => BarKind::RepeatEnd(None),
+        "|]" => BarKind::Final,
+        "||" => BarKind::Double,
+        "|:" => BarKind::RepeatStart,
+        "|" => BarKind::Single,
+        _ => match text.strip_prefix(":|") {
+            Some(digits) => BarKind::RepeatEnd(Some(number(digits)?)),
+            None => BarKind::Ending(number(text.strip_prefix('|')?)?),
+        },
+    })
 }
 
 /// `"f#"` → (3, Some(1)); `"e"` → (2, None).
