@@ -69,7 +69,27 @@ pub struct Frac {
     pub den: i64,
 }
 
-/// Stein's binary GCD: no divisions, which matters at one fraction per note.
+/// Stein's binary GCD in 64 bits: no divisions, which matters at one fraction per note.
+fn gcd64(a: u64, b: u64) -> u64 {
+    if a == 0 || b == 0 {
+        return (a | b).max(1);
+    }
+    let shift = (a | b).trailing_zeros();
+    let mut a = a >> a.trailing_zeros();
+    let mut b = b;
+    loop {
+        b >>= b.trailing_zeros();
+        if a > b {
+            std::mem::swap(&mut a, &mut b);
+        }
+        b -= a;
+        if b == 0 {
+            return a << shift;
+        }
+    }
+}
+
+/// Stein's binary GCD.
 fn gcd(a: u128, b: u128) -> u128 {
     if a == 0 || b == 0 {
         return (a | b).max(1);
@@ -96,6 +116,15 @@ impl Frac {
     pub fn new(num: i128, den: i128) -> Option<Frac> {
         if den == 0 {
             return None;
+        }
+        // The common case fits in 64 bits, where division is several times cheaper.
+        if let (Ok(n), Ok(d)) = (i64::try_from(num), i64::try_from(den)) {
+            let g = gcd64(n.unsigned_abs(), d.unsigned_abs()) as i64;
+            let sign = if d < 0 { -1 } else { 1 };
+            return Some(Frac {
+                num: (n / g).checked_mul(sign)?,
+                den: (d / g).checked_mul(sign)?,
+            });
         }
         let g = gcd(num.unsigned_abs(), den.unsigned_abs()) as i128;
         let sign = if den < 0 { -1 } else { 1 };
