@@ -32,7 +32,8 @@ pub fn example_scores() -> Vec<PathBuf> {
 /// (`target/<profile>/servoscore`; the test itself is in `target/<profile>/deps/`).
 ///
 /// Panics with instructions when it has not been built: `cargo test -p servoscore-tests` alone
-/// does not build the engine's binary, `cargo test --workspace` does.
+/// does not build the engine's binary; `cargo test --workspace` does (cargo builds a package's
+/// binaries for its integration tests, and `engine/tests/binary.rs` is one).
 pub fn servoscore_bin() -> PathBuf {
     let exe = std::env::current_exe().expect("the test executable's path");
     let deps = exe.parent().expect("the test executable's folder");
