@@ -11,6 +11,8 @@
 
 use std::fmt;
 
+use serde::{Deserialize, Serialize};
+
 /// A set of articulation marks on one note, as bit flags (a plain `u32` so that it can cross a C
 /// ABI unchanged). `Articulation::NORMAL` is the empty set.
 #[derive(Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -113,7 +115,7 @@ pub struct Timing {
 }
 
 /// What kind of value an instrument command parameter takes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ParamKind {
     /// A length in millimetres: `3mm` or a bare number.
     Millimetres,
@@ -141,7 +143,7 @@ impl ParamKind {
 }
 
 /// One parameter of an instrument command.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParamSpec {
     pub name: String,
     pub kind: ParamKind,
@@ -154,7 +156,7 @@ pub struct ParamSpec {
 }
 
 /// An instrument command a score may use as `\name(key=value, …)`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CommandSpec {
     pub name: String,
     pub params: Vec<ParamSpec>,
@@ -162,7 +164,7 @@ pub struct CommandSpec {
 }
 
 /// What an instrument says about itself.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InstrumentInfo {
     pub name: String,
     pub description: String,
@@ -180,7 +182,7 @@ pub struct InstrumentInfo {
 }
 
 /// A parameter value written in a score, with the unit the musician wrote.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum ArgValue {
     /// A number, converted to the base unit: mm for `mm`, seconds for `ms`/`s`, a fraction for
     /// `%`, cents for `c`, Hz for `Hz`. `unit` is the suffix as written (`""` if none).
@@ -206,7 +208,7 @@ impl fmt::Display for ArgValue {
 }
 
 /// One `key=value` of an instrument command.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CommandArg {
     pub key: String,
     pub value: ArgValue,
@@ -214,7 +216,7 @@ pub struct CommandArg {
 
 /// An instrument command from the score, already checked against the instrument's
 /// [`CommandSpec`] by the engine (known name, known keys, right kinds, in bounds).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InstrumentCommand {
     pub name: String,
     pub args: Vec<CommandArg>,

@@ -10,15 +10,30 @@
 //! * [`pitch_map`]: [`PitchMap`], a monotone Hz → press-position map interpolated in log-frequency.
 //! * [`calibration`]: the calibration file format a [`PitchMap`] is loaded from.
 //! * [`pitch`]: note names, MIDI numbers and Hz.
+//! * [`tuner`] and [`hardware`]: the controller-tuning and hardware plugin kinds.
+//! * [`abi`]: the frozen C ABI that dynamic plugins are loaded through.
 
+pub mod abi;
 pub mod calibration;
+pub mod guest;
+pub mod hardware;
 pub mod instrument;
 pub mod pitch;
 pub mod pitch_map;
+pub mod tuner;
+
+/// A plugin's own error, in its words.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct PluginError(pub String);
 
 pub use calibration::{Calibration, CalibrationError};
+pub use hardware::{Hardware, HardwareError, HardwareInfo, JointInfo};
 pub use instrument::{
     ArgValue, Articulation, CommandArg, CommandSpec, Instrument, InstrumentCommand,
     InstrumentError, InstrumentInfo, NoteRequest, ParamKind, ParamSpec, PressTarget, Timing,
 };
 pub use pitch_map::{CalibrationPoint, PitchMap, PitchMapError};
+pub use tuner::{
+    ActuatorLimits, Gains, IdentifiedModel, JointGains, JointModel, MotorParams, Tuner, TunerInfo,
+};

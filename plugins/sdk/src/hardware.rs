@@ -1,0 +1,72 @@
+//! The hardware plugin kind: a robot (or its simulator) that takes joint goals and reports
+//! joint states.
+//!
+//! Thread rules: `describe`, `open`, `close`, `set_gains` are `[setup]` and may block;
+//! `write_goals`, `read_states` and `read_audio` are `[control]`: called from the control thread
+//! at the control rate, into host-owned buffers, and must not allocate or block for long.
+//! A hardware plugin that panics or reports a device fault sends the engine to a safe stop.
+
+use serde::{Deserialize, Serialize};
+
+pub use crate::abi::{JointGoal, JointState};
+
+/// One joint as the hardware sees it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointInfo {
+    /// Matches the robot model's joint name.
+    pub name: String,
+    /// Limits in rad, rad/s, N·m.
+    pub min_position: f64,
+    pub max_position: f64,
+    pub max_velocity: f64,
+    pub max_effort: f64,
+}
+
+/// What a hardware plugin says about itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HardwareInfo {
+    pub name: String,
+    pub joints: Vec<JointInfo>,
+    /// The fastest control rate it supports, Hz.
+    pub max_rate_hz: f64,
+    /// Whether effort (current) goals are accepted.
+    pub supports_effort: bool,
+    /// Whether `read_audio` delivers sound.
+    pub has_audio: bool,
+}
+
+/// Why a hardware call failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum HardwareError {
+    /// The device reported a fault: stop safely.
+    #[error("device fault: {0}")]
+    Fault(String),
+    /// The plugin cannot do this (e.g. effort goals, audio).
+    #[error("not supported: {0}")]
+    Unsupported(String),
+    #[error("{0}")]
+    Other(String),
+}
+
+/// A hardware plugin.
+pub trait Hardware: Send {
+    /// `[any]`
+    fn describe(&self) -> HardwareInfo;
+    /// Connects and prepares the device. `[setup]`
+    fn open(&mut self) -> Result<(), HardwareError>;
+    /// Leaves the device safe (torque off or at rest). `[setup]`
+    fn close(&mut self) -> Result<(), HardwareError>;
+    /// `[setup]`
+    fn set_gains(&mut self, gains: &crate::Gains) -> Result<(), HardwareError>;
+    /// One goal per joint, in [`HardwareInfo::joints`] order. `[control]`
+    fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError>;
+    /// Fills `states` (one per joint) and returns how many were written. `[control]`
+    fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError>;
+    /// Audio captured since the last call: (samples written, sample rate in Hz). `[control]`
+    fn read_audio(&mut self, samples: &mut [f32]) -> Result<(usize, f64), HardwareError> {
+        let _ = samples;
+        Err(HardwareError::Unsupported(
+            "this hardware has no audio input".into(),
+        ))
+    }
+}
