@@ -181,6 +181,158 @@ pub fn parse_annotations(text: &str) -> Annotations {
     out
 }
 
+/// The target folder and profile folder name the running test executable was built into
+/// (`target/<profile>/deps/<test>` → (`target`, `<profile>`)).
+fn test_target_dir() -> (PathBuf, String) {
+    let exe = std::env::current_exe().expect("the test executable's path");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("the test executable is in target/<profile>/deps/");
+    let profile = profile_dir
+        .file_name()
+        .expect("target/<profile>")
+        .to_string_lossy()
+        .into_owned();
+    let target = profile_dir
+        .parent()
+        .expect("target/<profile> has a parent folder")
+        .to_path_buf();
+    (target, profile)
+}
+
+/// The arguments made safe for a file name: runs of characters other than ASCII letters and digits
+/// become one `-` (`-C panic=abort` → `C-panic-abort`).
+fn file_name_tag(args: &[&str]) -> String {
+    let joined = args.join(" ");
+    let mut tag = String::new();
+    for c in joined.chars() {
+        if c.is_ascii_alphanumeric() {
+            tag.push(c);
+        } else if !tag.is_empty() && !tag.ends_with('-') {
+            tag.push('-');
+        }
+    }
+    tag.trim_end_matches('-').to_string()
+}
+
+/// What [`build_plugin`] was asked to build: the package and its extra rustc arguments.
+type BuildRequest = (String, Vec<String>);
+
+/// The builds [`build_plugin`] has done in this process, and the library each gave.
+static BUILT: std::sync::Mutex<Vec<(BuildRequest, PathBuf)>> = std::sync::Mutex::new(Vec::new());
+
+/// Builds the workspace package `package` (a plugin `cdylib`) with the running test's profile
+/// (`debug`, or `release` when the test itself was built with `--release`) and returns the path
+/// of the library file (`target/<profile>/libservoscore_test_plugin_panicky.so` on Linux).
+///
+/// * Without `extra_rustc_args` it runs `$CARGO build -p <package>`.
+/// * With them (`&["-C", "panic=abort"]`) it runs `$CARGO rustc -p <package> --lib -- <args>`
+///   in a separate target folder (`target/plugin-variants/`, so the variant never replaces the
+///   normal build), then copies the library to its own name beside the normal one
+///   (`libservoscore_test_plugin_abort-C-panic-abort.so`), so that no later build changes what a
+///   test loads. The copy replaces an older one by renaming (a new file, never an overwrite of
+///   a library some process may have mapped).
+///
+/// `$CARGO` is the cargo running the tests (fallback `cargo`). Builds are serialised by a
+/// process-wide lock (cargo's own lock on the target folder serialises test processes) and
+/// remembered: the same package and arguments are built once per process. Panics with cargo's
+/// output when the build fails.
+pub fn build_plugin(package: &str, extra_rustc_args: &[&str]) -> PathBuf {
+    let key: BuildRequest = (
+        package.to_string(),
+        extra_rustc_args
+            .iter()
+            .map(|a| a.to_string())
+            .collect::<Vec<_>>(),
+    );
+    // A panicking test that held the lock leaves nothing half-done behind it: keep going.
+    let mut built = BUILT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((_, path)) = built.iter().find(|(k, _)| *k == key) {
+        return path.clone();
+    }
+
+    let (target, profile) = test_target_dir();
+    let target = if extra_rustc_args.is_empty() {
+        target
+    } else {
+        target.join("plugin-variants")
+    };
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut command = std::process::Command::new(&cargo);
+    command.current_dir(workspace_root());
+    if extra_rustc_args.is_empty() {
+        command.args(["build", "-p", package]);
+    } else {
+        command.args(["rustc", "-p", package, "--lib"]);
+    }
+    command.arg("--target-dir").arg(&target);
+    match profile.as_str() {
+        "debug" => {}
+        "release" => {
+            command.arg("--release");
+        }
+        other => {
+            command.args(["--profile", other]);
+        }
+    }
+    if !extra_rustc_args.is_empty() {
+        command.arg("--").args(extra_rustc_args);
+    }
+    let output = command
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.to_string_lossy()));
+    assert!(
+        output.status.success(),
+        "building {package} failed ({:?}):\n{}",
+        command,
+        String::from_utf8_lossy(&output.stderr)
+    );
+
+    let crate_name = package.replace('-', "_");
+    let file_name = |tag: &str| {
+        format!(
+            "{}{crate_name}{tag}{}",
+            std::env::consts::DLL_PREFIX,
+            std::env::consts::DLL_SUFFIX
+        )
+    };
+    let library = target.join(&profile).join(file_name(""));
+    assert!(
+        library.is_file(),
+        "cargo built {package} but {} is missing: is it a cdylib?",
+        library.display()
+    );
+    let library = if extra_rustc_args.is_empty() {
+        library
+    } else {
+        let (normal_target, _) = test_target_dir();
+        let copy = normal_target
+            .join(&profile)
+            .join(file_name(&format!("-{}", file_name_tag(extra_rustc_args))));
+        let partial = copy.with_extension(format!("partial-{}", std::process::id()));
+        std::fs::copy(&library, &partial).unwrap_or_else(|e| {
+            panic!(
+                "cannot copy {} to {}: {e}",
+                library.display(),
+                partial.display()
+            )
+        });
+        std::fs::rename(&partial, &copy).unwrap_or_else(|e| {
+            panic!(
+                "cannot rename {} to {}: {e}",
+                partial.display(),
+                copy.display()
+            )
+        });
+        copy
+    };
+    built.push((key, library.clone()));
+    library
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -204,5 +356,11 @@ mod tests {
             (Level::Warning, 2, 7)
         );
         assert_eq!((a.expected[2].line, a.expected[2].col), (8, 1));
+    }
+
+    #[test]
+    fn variant_file_names_keep_letters_and_digits() {
+        assert_eq!(file_name_tag(&["-C", "panic=abort"]), "C-panic-abort");
+        assert_eq!(file_name_tag(&["--cfg", "feature=\"x\""]), "cfg-feature-x");
     }
 }

@@ -94,7 +94,8 @@ pub fn build(
     instrument: &mut dyn Instrument,
     diags: &mut Vec<Diagnostic>,
 ) -> Vec<Keyframe> {
-    let notes = &performance.notes;
+    let adjusted = strike_what_cannot_be_joined(&performance.notes, &instrument.describe(), diags);
+    let notes = adjusted.as_deref().unwrap_or(&performance.notes);
     let mut frames: Vec<Keyframe> = Vec::with_capacity(notes.len() * 3);
     let mut commands = performance.commands.iter().peekable();
     let mut targets: Vec<Option<PressTarget>> = Vec::with_capacity(notes.len());
@@ -240,6 +241,53 @@ pub fn build(
         }
     }
     frames
+}
+
+/// An instrument that does not list `legato` (or `slide`) among its articulations cannot join
+/// notes that way (a xylophone cannot slur): such notes are struck separately instead, with one
+/// warning per kind. `None` when nothing needs to change.
+fn strike_what_cannot_be_joined(
+    notes: &[Note],
+    info: &InstrumentInfo,
+    diags: &mut Vec<Diagnostic>,
+) -> Option<Vec<Note>> {
+    let can = |name: &str| info.articulations.iter().any(|a| a == name);
+    let (slurs, slides) = (can("legato"), can("slide"));
+    let refused = |n: &Note| match n.approach {
+        Approach::Legato => !slurs,
+        Approach::Slide(_) => !slides,
+        Approach::Detached => false,
+    };
+    if !notes.iter().any(refused) {
+        return None;
+    }
+    let mut warned = (false, false);
+    let mut adjusted = notes.to_vec();
+    for note in adjusted.iter_mut().filter(|n| refused(n)) {
+        let (what, seen) = match note.approach {
+            Approach::Legato => ("slurs", &mut warned.0),
+            _ => ("slides", &mut warned.1),
+        };
+        if !*seen {
+            *seen = true;
+            diags.push(
+                Diagnostic::warning(
+                    note.span.clone(),
+                    format!(
+                        "the {} cannot play {what}: these notes are struck separately",
+                        info.name
+                    ),
+                )
+                .with_help(format!(
+                    "the {} plays: {}",
+                    info.name,
+                    info.articulations.join(", ")
+                )),
+            );
+        }
+        note.approach = Approach::Detached;
+    }
+    Some(adjusted)
 }
 
 /// When the finger lifts off `note`, or `None` when the next note is joined to it.

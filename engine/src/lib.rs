@@ -18,6 +18,7 @@ pub mod front_matter;
 pub mod fsutil;
 pub mod keyframes;
 pub mod output;
+pub mod plugins;
 pub mod syntax;
 pub mod theory;
 

@@ -5,8 +5,10 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use servoscore::plugins::rig::{Rig, RigError};
+use servoscore::plugins::{self, PluginSource};
 use servoscore::{CompileOptions, Diagnostic, SourceFile, Transpose, output};
-use servoscore_otamatone::Otamatone;
+use servoscore_plugin_sdk::Instrument;
 
 #[derive(Parser)]
 #[command(
@@ -50,10 +52,23 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// List the built-in plugins and the plugins a rig uses.
+    #[command(
+        after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
+    )]
+    Plugins {
+        /// The rig file; default: the built-in simulated rig.
+        #[arg(long, value_name = "RIG")]
+        rig: Option<PathBuf>,
+    },
 }
 
 #[derive(clap::Args)]
 struct Common {
+    /// The rig file naming the instrument (and later hardware) plugins; default: the built-in
+    /// simulated rig.
+    #[arg(long, value_name = "RIG")]
+    rig: Option<PathBuf>,
     /// The otamatone calibration file (Hz → stem position); default: the built-in nominal one.
     #[arg(long, value_name = "CAL")]
     calibration: Option<PathBuf>,
@@ -83,7 +98,46 @@ fn parse_transpose(text: &str) -> Result<Transpose, String> {
     }
 }
 
+/// The engine's log on standard error; `SERVOSCORE_LOG=error|warn|info|debug|trace` sets how
+/// much (default `warn`). Plugins' log lines arrive here too, under `plugin`.
+struct StderrLog;
+
+impl log::Log for StderrLog {
+    fn enabled(&self, metadata: &log::Metadata<'_>) -> bool {
+        metadata.level() <= log::max_level()
+    }
+
+    fn log(&self, record: &log::Record<'_>) {
+        if self.enabled(record.metadata()) {
+            eprintln!(
+                "{}: {}: {}",
+                record.level().as_str().to_lowercase(),
+                record.target(),
+                record.args()
+            );
+        }
+    }
+
+    fn flush(&self) {}
+}
+
+fn init_log() {
+    static LOG: StderrLog = StderrLog;
+    let level = match std::env::var("SERVOSCORE_LOG").as_deref() {
+        Ok("error") => log::LevelFilter::Error,
+        Ok("info") => log::LevelFilter::Info,
+        Ok("debug") => log::LevelFilter::Debug,
+        Ok("trace") => log::LevelFilter::Trace,
+        Ok("off") => log::LevelFilter::Off,
+        _ => log::LevelFilter::Warn,
+    };
+    if log::set_logger(&LOG).is_ok() {
+        log::set_max_level(level);
+    }
+}
+
 fn main() -> ExitCode {
+    init_log();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
@@ -97,17 +151,17 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Check { files, common } => {
-            let mut instrument = instrument(common.calibration.as_deref())?;
+            let mut instrument = instrument(&common)?;
             let mut failed = false;
             let mut warnings = 0;
             for file in &files {
                 let source = read_source(file)?;
-                let outcome = servoscore::compile(&source, &mut instrument, options(&common));
+                let outcome = servoscore::compile(&source, &mut *instrument, options(&common));
                 report(&source, &outcome.diagnostics);
                 warnings += outcome.diagnostics.iter().filter(|d| !d.is_error()).count();
                 failed |= outcome.has_errors();
                 // Each file starts with a fresh instrument: commands in one score do not leak.
-                instrument = self::instrument(common.calibration.as_deref())?;
+                instrument = self::instrument(&common)?;
             }
             if !failed {
                 eprintln!(
@@ -127,15 +181,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::SUCCESS
             })
         }
+        Command::Plugins { rig } => list_plugins(rig.as_deref()),
         Command::Compile {
             file,
             format,
             output: out,
             common,
         } => {
-            let mut instrument = instrument(common.calibration.as_deref())?;
+            let mut instrument = instrument(&common)?;
             let source = read_source(&file)?;
-            let outcome = servoscore::compile(&source, &mut instrument, options(&common));
+            let outcome = servoscore::compile(&source, &mut *instrument, options(&common));
             report(&source, &outcome.diagnostics);
             let Some(compiled) = outcome.compiled else {
                 return Ok(ExitCode::from(1));
@@ -190,17 +245,88 @@ fn read_source(path: &Path) -> Result<SourceFile> {
     Ok(SourceFile::new(path.display().to_string(), text))
 }
 
-/// The otamatone, with the calibration at `path` or the built-in nominal one.
-fn instrument(path: Option<&Path>) -> Result<Otamatone> {
-    let Some(path) = path else {
-        return Ok(Otamatone::nominal());
-    };
-    let source = read_source(path)?;
-    Otamatone::from_calibration_toml(source.text(), source.name()).map_err(|err| {
-        let span = err.span().unwrap_or(0..0);
-        let d = Diagnostic::error(span, err.to_string())
-            .with_help("a calibration file lists [[point]] entries with hz and position_mm");
-        anyhow::anyhow!("invalid calibration file\n{}", source.render(&d))
+/// The rig from `--rig`, or the built-in simulated one.
+fn rig(path: Option<&Path>) -> Result<Rig> {
+    match path {
+        Some(path) => Rig::load(path).map_err(|e| anyhow::anyhow!("invalid rig\n{}", e.render())),
+        None => Ok(Rig::builtin()),
+    }
+}
+
+/// The rig's instrument; `--calibration` overrides the rig's calibration.
+fn instrument(common: &Common) -> Result<Box<dyn Instrument>> {
+    rig(common.rig.as_deref())?
+        .instrument(common.calibration.as_deref())
+        .map_err(|e| match e {
+            RigError::Invalid { .. } => anyhow::anyhow!("invalid calibration file\n{}", e.render()),
+            other => anyhow::anyhow!("{}", other.render()),
+        })
+}
+
+/// `servoscore plugins`: every built-in plugin, then what the rig uses.
+fn list_plugins(rig_path: Option<&Path>) -> Result<ExitCode> {
+    let rig = rig(rig_path)?;
+    println!(
+        "{:<18} {:<12} {:<9} {:<4} origin",
+        "kind", "name", "version", "ABI"
+    );
+    for m in plugins::builtin_plugins() {
+        println!(
+            "{:<18} {:<12} {:<9} {:<4} {}",
+            m.kind.to_string(),
+            m.name,
+            m.version,
+            m.abi_version,
+            m.origin
+        );
+    }
+    println!(
+        "\nrig '{}' ({}){}",
+        rig.name,
+        rig.origin,
+        if rig.description.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", rig.description)
+        }
+    );
+    let mut failed = false;
+    let uses = [
+        ("instrument", Some(&rig.instrument)),
+        ("tuning", rig.tuning.as_ref()),
+        ("hardware", rig.hardware.as_ref()),
+    ];
+    for (role, plugin) in uses {
+        let Some(plugin) = plugin else {
+            println!("  {role:<11} (none)");
+            continue;
+        };
+        match &plugin.source {
+            PluginSource::Builtin(name) => {
+                let known = plugins::builtin_plugins().iter().any(|m| &m.name == name);
+                let note = if known {
+                    "built-in"
+                } else {
+                    "not available in this build"
+                };
+                println!("  {role:<11} {name} ({note})");
+            }
+            PluginSource::Path(path) => match plugins::load_library(path) {
+                Ok(m) => println!(
+                    "  {role:<11} {} {} ({} plugin, ABI {}, SDK {}) from {}",
+                    m.name, m.version, m.kind, m.abi_version, m.sdk_version, m.origin
+                ),
+                Err(e) => {
+                    failed = true;
+                    println!("  {role:<11} error: {e}");
+                }
+            },
+        }
+    }
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
     })
 }
 

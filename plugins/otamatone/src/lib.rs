@@ -702,3 +702,33 @@ mod tests {
         assert_eq!(boxed.describe().name, "otamatone");
     }
 }
+
+/// The otamatone's rig configuration (`[instrument.config]`). The engine fills both keys from
+/// the rig's `calibration` file; without them the built-in nominal calibration is used.
+#[derive(Debug, Clone, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OtamatoneConfig {
+    /// The text of a calibration file.
+    pub calibration_toml: Option<String>,
+    /// Where that text came from, for messages and reports.
+    pub calibration_source: Option<String>,
+}
+
+impl servoscore_plugin_sdk::guest::InstrumentPlugin for Otamatone {
+    const NAME: &'static str = "otamatone";
+    const VERSION: &'static str = env!("CARGO_PKG_VERSION");
+    type Config = OtamatoneConfig;
+
+    fn new(config: OtamatoneConfig) -> Result<Self, servoscore_plugin_sdk::PluginError> {
+        match config.calibration_toml {
+            None => Ok(Otamatone::nominal()),
+            Some(text) => {
+                let source = config
+                    .calibration_source
+                    .unwrap_or_else(|| "calibration".into());
+                Otamatone::from_calibration_toml(&text, &source)
+                    .map_err(|e| servoscore_plugin_sdk::PluginError(format!("{source}: {e}")))
+            }
+        }
+    }
+}

@@ -279,7 +279,8 @@ pub struct JointState {
     pub reserved: u32,
 }
 
-/// The hardware kind's functions. `open`, `close`, `set_gains`, `describe`: `[setup]`, may block.
+/// The hardware kind's functions. `describe`: `[any]`, cheap. `open`, `close`, `set_gains`:
+/// `[setup]`, may block.
 /// `write_goals`, `read_states`, `read_audio`: `[control]`, called from the control thread at
 /// the control rate; they must not allocate or block for long.
 #[repr(C)]

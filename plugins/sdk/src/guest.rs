@@ -121,6 +121,15 @@ fn from_json<T: DeserializeOwned>(text: FfiStr) -> Result<T, (Status, String)> {
 
 static HOST: OnceLock<HostApi> = OnceLock::new();
 
+/// This library's plugin name, for its log lines (set by the entry point).
+static PLUGIN_NAME: OnceLock<&'static str> = OnceLock::new();
+
+/// Remembers the plugin's name; called by the entry point that
+/// [`export_plugin!`](crate::export_plugin) writes.
+pub fn remember_name(name: &'static str) {
+    let _ = PLUGIN_NAME.set(name);
+}
+
 struct HostLogger;
 
 impl log::Log for HostLogger {
@@ -132,11 +141,17 @@ impl log::Log for HostLogger {
     fn log(&self, record: &log::Record<'_>) {
         if let Some(host) = HOST.get().filter(|_| self.enabled(record.metadata())) {
             let message = record.args().to_string();
+            // The target says which plugin speaks: `xylophone/servoscore_example_xylophone`.
+            let target = format!(
+                "{}/{}",
+                PLUGIN_NAME.get().unwrap_or(&"plugin"),
+                record.target()
+            );
             // SAFETY: the host's log function is valid for the life of the process.
             unsafe {
                 (host.log)(
                     record.level() as u32,
-                    FfiStr::new(record.target()),
+                    FfiStr::new(&target),
                     FfiStr::new(&message),
                 )
             }
@@ -626,6 +641,7 @@ macro_rules! export_plugin {
         /// The servoscore plugin entry point.
         #[unsafe(no_mangle)]
         pub extern "C" fn servoscore_plugin_entry() -> *const $crate::abi::PluginDescriptor {
+            $crate::guest::remember_name(<$t as $plugin>::NAME);
             static VTABLE: $vt = $vtable;
             static DESCRIPTOR: $crate::abi::PluginDescriptor = $crate::guest::descriptor(
                 $kind,

@@ -1,7 +1,8 @@
 //! The hardware plugin kind: a robot (or its simulator) that takes joint goals and reports
 //! joint states.
 //!
-//! Thread rules: `describe`, `open`, `close`, `set_gains` are `[setup]` and may block;
+//! Thread rules: `describe` is `[any]` and cheap; `open`, `close`, `set_gains` are `[setup]` and
+//! may block;
 //! `write_goals`, `read_states` and `read_audio` are `[control]`: called from the control thread
 //! at the control rate, into host-owned buffers, and must not allocate or block for long.
 //! A hardware plugin that panics or reports a device fault sends the engine to a safe stop.

@@ -28,7 +28,7 @@ pub mod tuner;
 pub struct PluginError(pub String);
 
 pub use calibration::{Calibration, CalibrationError};
-pub use hardware::{Hardware, HardwareError, HardwareInfo, JointInfo};
+pub use hardware::{Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState};
 pub use instrument::{
     ArgValue, Articulation, CommandArg, CommandSpec, Instrument, InstrumentCommand,
     InstrumentError, InstrumentInfo, NoteRequest, ParamKind, ParamSpec, PressTarget, Timing,

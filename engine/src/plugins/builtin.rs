@@ -1,0 +1,91 @@
+//! The plugins linked into the engine. They are created through the same construction traits
+//! and configuration parser as dynamic plugins, so a configuration means the same either way.
+
+use servoscore_otamatone::Otamatone;
+use servoscore_plugin_sdk::abi::ABI_VERSION;
+use servoscore_plugin_sdk::guest::{self, InstrumentPlugin, SDK_VERSION, TunerPlugin};
+use servoscore_plugin_sdk::{Hardware, Instrument, Tuner};
+use servoscore_tuner_default::FactoryGains;
+
+use super::{PluginError, PluginKind, PluginMeta, PluginSource};
+
+fn meta(kind: PluginKind, name: &str, version: &str) -> PluginMeta {
+    PluginMeta {
+        kind,
+        name: name.to_string(),
+        version: version.to_string(),
+        sdk_version: SDK_VERSION.to_string(),
+        abi_version: ABI_VERSION,
+        origin: "built-in".to_string(),
+    }
+}
+
+/// Every built-in plugin.
+pub fn builtin_plugins() -> Vec<PluginMeta> {
+    vec![
+        meta(PluginKind::Instrument, Otamatone::NAME, Otamatone::VERSION),
+        meta(PluginKind::Tuner, FactoryGains::NAME, FactoryGains::VERSION),
+    ]
+}
+
+fn available(kind: PluginKind) -> String {
+    let names: Vec<String> = builtin_plugins()
+        .into_iter()
+        .filter(|m| m.kind == kind)
+        .map(|m| m.name)
+        .collect();
+    if names.is_empty() {
+        "none yet".to_string()
+    } else {
+        names.join(", ")
+    }
+}
+
+fn create_error(name: &str, message: String) -> PluginError {
+    PluginError::Create {
+        plugin: PluginSource::Builtin(name.to_string()),
+        message,
+    }
+}
+
+pub(super) fn instrument(name: &str, config: &str) -> Result<Box<dyn Instrument>, PluginError> {
+    match name {
+        Otamatone::NAME => {
+            let config = guest::parse_config(config).map_err(|e| create_error(name, e.0))?;
+            Ok(Box::new(
+                <Otamatone as InstrumentPlugin>::new(config)
+                    .map_err(|e| create_error(name, e.0))?,
+            ))
+        }
+        _ => Err(PluginError::UnknownBuiltin {
+            kind: PluginKind::Instrument,
+            name: name.to_string(),
+            available: available(PluginKind::Instrument),
+        }),
+    }
+}
+
+pub(super) fn tuner(name: &str, config: &str) -> Result<Box<dyn Tuner>, PluginError> {
+    match name {
+        FactoryGains::NAME => {
+            let config = guest::parse_config(config).map_err(|e| create_error(name, e.0))?;
+            Ok(Box::new(
+                <FactoryGains as TunerPlugin>::new(config).map_err(|e| create_error(name, e.0))?,
+            ))
+        }
+        _ => Err(PluginError::UnknownBuiltin {
+            kind: PluginKind::Tuner,
+            name: name.to_string(),
+            available: available(PluginKind::Tuner),
+        }),
+    }
+}
+
+/// No hardware is built in yet: the simulator (`sim`) arrives with its own stage.
+pub(super) fn hardware(name: &str, _config: &str) -> Result<Box<dyn Hardware>, PluginError> {
+    Err(PluginError::UnknownBuiltin {
+        kind: PluginKind::Hardware,
+        name: name.to_string(),
+        available: available(PluginKind::Hardware),
+    })
+}

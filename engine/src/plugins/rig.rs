@@ -1,0 +1,303 @@
+//! Rig files: which instrument, controller-tuning and hardware plugins a performance uses,
+//! their configuration, the instrument's calibration and the robot model.
+//!
+//! ```toml
+//! name = "sim"
+//! [instrument]
+//! plugin = "otamatone"              # a built-in, or: path = "libmy_instrument.so"
+//! calibration = "my-otamatone.toml" # optional; relative to the rig file
+//! [instrument.config]               # optional; the plugin's own table
+//! [tuning]
+//! plugin = "default"
+//! [hardware]
+//! plugin = "sim"
+//! [robot]
+//! model = "sciurus17_left_arm"
+//! ```
+//!
+//! Paths in a rig file are relative to the rig file. The built-in simulated rig
+//! (`rigs/sim.toml`, compiled in) is used when no `--rig` is given.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use servoscore_plugin_sdk::{Calibration, Instrument};
+
+use super::{PluginError, PluginSource};
+use crate::diagnostic::{Diagnostic, SourceFile};
+
+/// The built-in simulated rig.
+pub const BUILTIN_RIG_TOML: &str = include_str!("../../../rigs/sim.toml");
+
+/// One plugin of a rig.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PluginRef {
+    pub source: PluginSource,
+    /// The plugin's `config` table, as TOML text.
+    pub config_toml: String,
+    /// The instrument's calibration file, resolved against the rig's folder.
+    pub calibration: Option<PathBuf>,
+}
+
+/// A rig: what plays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rig {
+    pub name: String,
+    pub description: String,
+    /// The rig file's path, or `built-in` for the default rig.
+    pub origin: String,
+    pub instrument: PluginRef,
+    pub tuning: Option<PluginRef>,
+    pub hardware: Option<PluginRef>,
+    /// The `[robot]` table as written (used by the robot stage).
+    pub robot: Option<toml::Table>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRig {
+    name: Option<String>,
+    description: Option<String>,
+    instrument: RawPlugin,
+    tuning: Option<RawPlugin>,
+    hardware: Option<RawPlugin>,
+    robot: Option<toml::Table>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlugin {
+    plugin: Option<Spanned<String>>,
+    path: Option<Spanned<String>>,
+    calibration: Option<Spanned<String>>,
+    config: Option<toml::Table>,
+}
+
+impl Rig {
+    /// The built-in simulated rig.
+    pub fn builtin() -> Rig {
+        let source = SourceFile::new("built-in rig rigs/sim.toml", BUILTIN_RIG_TOML);
+        let mut rig =
+            Rig::parse(&source, Path::new(".")).expect("the built-in rig is valid (tested)");
+        rig.origin = "built-in".to_string();
+        rig
+    }
+
+    /// Reads the rig file at `path`.
+    pub fn load(path: &Path) -> Result<Rig, RigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| RigError::Read {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        let source = SourceFile::new(path.display().to_string(), text);
+        let base = path.parent().unwrap_or(Path::new("."));
+        Rig::parse(&source, base).map_err(|diagnostics| RigError::Invalid {
+            file: source,
+            diagnostics,
+        })
+    }
+
+    /// Parses a rig from `source`; relative paths are resolved against `base`.
+    pub fn parse(source: &SourceFile, base: &Path) -> Result<Rig, Vec<Diagnostic>> {
+        let raw: RawRig = toml::from_str(source.text()).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            vec![
+                Diagnostic::error(span, format!("rig file: {}", e.message().trim())).with_help(
+                    "a rig has name, description, [instrument], [tuning], [hardware] and [robot]; each plugin table has plugin or path, and optional calibration and [….config]",
+                ),
+            ]
+        })?;
+        let mut diags = Vec::new();
+        let instrument = plugin_ref("instrument", raw.instrument, base, &mut diags);
+        let tuning = raw
+            .tuning
+            .map(|t| plugin_ref("tuning", t, base, &mut diags));
+        let hardware = raw
+            .hardware
+            .map(|h| plugin_ref("hardware", h, base, &mut diags));
+        if !diags.is_empty() {
+            return Err(diags);
+        }
+        Ok(Rig {
+            name: raw.name.unwrap_or_else(|| "rig".to_string()),
+            description: raw.description.unwrap_or_default(),
+            origin: source.name().to_string(),
+            instrument: instrument.expect("no diagnostics"),
+            tuning: tuning.map(|t| t.expect("no diagnostics")),
+            hardware: hardware.map(|h| h.expect("no diagnostics")),
+            robot: raw.robot,
+        })
+    }
+
+    /// Creates the rig's instrument; `calibration` (from `--calibration`) overrides the rig's.
+    /// The calibration file is checked here so that its errors name its file, line and column.
+    pub fn instrument(&self, calibration: Option<&Path>) -> Result<Box<dyn Instrument>, RigError> {
+        let mut config: toml::Table =
+            toml::from_str(&self.instrument.config_toml).unwrap_or_default();
+        if let Some(path) = calibration.or(self.instrument.calibration.as_deref()) {
+            let text = std::fs::read_to_string(path).map_err(|e| RigError::Read {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            })?;
+            let source = SourceFile::new(path.display().to_string(), text);
+            // Checked for the instrument it will be given to, so that a file made for another
+            // instrument is refused at its `instrument` key.
+            let instrument_name = match &self.instrument.source {
+                PluginSource::Builtin(name) => name.clone(),
+                PluginSource::Path(path) => {
+                    super::load_library(path).map_err(RigError::Plugin)?.name
+                }
+            };
+            if let Err(err) = Calibration::from_toml_str_for(source.text(), &instrument_name) {
+                let d = Diagnostic::error(err.span().unwrap_or(0..0), err.to_string()).with_help(
+                    "a calibration file lists [[point]] entries with hz and position_mm",
+                );
+                return Err(RigError::Invalid {
+                    file: source,
+                    diagnostics: vec![d],
+                });
+            }
+            config.insert(
+                "calibration_toml".into(),
+                toml::Value::String(source.text().to_string()),
+            );
+            config.insert(
+                "calibration_source".into(),
+                toml::Value::String(source.name().to_string()),
+            );
+        }
+        let config_toml = toml::to_string(&config).unwrap_or_default();
+        super::instrument(&self.instrument.source, &config_toml).map_err(|e| match e {
+            PluginError::Create { plugin, message } if message.contains("calibration_toml") => {
+                RigError::Plugin(PluginError::Create {
+                    plugin,
+                    message: "this instrument takes no calibration file (remove `calibration` from the rig, or --calibration)".into(),
+                })
+            }
+            other => RigError::Plugin(other),
+        })
+    }
+}
+
+fn plugin_ref(
+    table: &str,
+    raw: RawPlugin,
+    base: &Path,
+    diags: &mut Vec<Diagnostic>,
+) -> Option<PluginRef> {
+    let source = match (raw.plugin, raw.path) {
+        (Some(name), None) => PluginSource::Builtin(name.into_inner()),
+        (None, Some(path)) => PluginSource::Path(base.join(path.into_inner())),
+        (Some(name), Some(_)) => {
+            diags.push(Diagnostic::error(
+                name.span(),
+                format!("[{table}] names both a built-in plugin and a path: keep one"),
+            ));
+            return None;
+        }
+        (None, None) => {
+            diags.push(
+                Diagnostic::error(
+                    0..0,
+                    format!("[{table}] needs plugin = \"<built-in name>\" or path = \"<library>\""),
+                )
+                .with_help("servoscore plugins lists the built-in plugins"),
+            );
+            return None;
+        }
+    };
+    let config_toml = raw
+        .config
+        .map(|c| toml::to_string(&c).unwrap_or_default())
+        .unwrap_or_default();
+    Some(PluginRef {
+        source,
+        config_toml,
+        calibration: raw.calibration.map(|c| base.join(c.into_inner())),
+    })
+}
+
+/// Why a rig could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    #[error("cannot read '{}': {reason}", path.display())]
+    Read { path: PathBuf, reason: String },
+    #[error("{} is not valid", file.name())]
+    Invalid {
+        file: SourceFile,
+        diagnostics: Vec<Diagnostic>,
+    },
+    #[error(transparent)]
+    Plugin(PluginError),
+}
+
+impl RigError {
+    /// The error as a user sees it, with file, line and caret where there is one.
+    pub fn render(&self) -> String {
+        match self {
+            RigError::Invalid { file, diagnostics } => diagnostics
+                .iter()
+                .map(|d| file.render(d))
+                .collect::<Vec<_>>()
+                .join("\n"),
+            other => other.to_string(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_rig_is_the_simulated_otamatone() {
+        let rig = Rig::builtin();
+        assert_eq!(
+            rig.instrument.source,
+            PluginSource::Builtin("otamatone".into())
+        );
+        assert_eq!(
+            rig.tuning.unwrap().source,
+            PluginSource::Builtin("default".into())
+        );
+        assert_eq!(
+            rig.hardware.unwrap().source,
+            PluginSource::Builtin("sim".into())
+        );
+        assert_eq!(rig.origin, "built-in");
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        let source = SourceFile::new(
+            "bad.toml",
+            "name = \"x\"\n[instrument]\nplugn = \"otamatone\"\n",
+        );
+        let diags = Rig::parse(&source, Path::new(".")).unwrap_err();
+        assert_eq!(source.line_col(diags[0].span.start).0, 3);
+        assert!(
+            diags[0].message.contains("unknown field `plugn`"),
+            "{}",
+            diags[0].message
+        );
+    }
+
+    #[test]
+    fn paths_are_relative_to_the_rig() {
+        let source = SourceFile::new(
+            "r.toml",
+            "[instrument]\npath = \"lib/x.so\"\ncalibration = \"c.toml\"\n",
+        );
+        let rig = Rig::parse(&source, Path::new("/rigs")).unwrap();
+        assert_eq!(
+            rig.instrument.source,
+            PluginSource::Path("/rigs/lib/x.so".into())
+        );
+        assert_eq!(
+            rig.instrument.calibration,
+            Some(PathBuf::from("/rigs/c.toml"))
+        );
+    }
+}
