@@ -140,3 +140,26 @@ fn an_instrument_without_calibration_refuses_one_clearly() {
     let err = text(&o.stderr);
     assert!(err.contains("xylophone"), "{err}");
 }
+
+#[test]
+fn a_plugins_log_lines_reach_the_engines_log_with_its_name() {
+    let library = build_plugin("servoscore-test-plugin-panicky", &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("panicky.toml");
+    std::fs::write(
+        &rig,
+        format!("[instrument]\npath = {:?}\n", library.display().to_string()),
+    )
+    .unwrap();
+    let o = Command::new(servoscore_bin())
+        .args(["check", "scores/mary.score", "--rig", rig.to_str().unwrap()])
+        .env("SERVOSCORE_LOG", "info")
+        .current_dir(workspace_root())
+        .output()
+        .unwrap();
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("info: plugin: panicky/servoscore_test_plugin_panicky: keys 10 mm apart"),
+        "{err}"
+    );
+}

@@ -110,6 +110,8 @@ impl InstrumentPlugin for Panicky {
                 config.spacing_mm
             )));
         }
+        // Proves that a plugin's log lines reach the engine's log (tests/tests/rigs.rs).
+        log::info!("keys {} mm apart", config.spacing_mm);
         Ok(Panicky {
             spacing_mm: config.spacing_mm,
         })
