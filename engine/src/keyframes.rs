@@ -76,7 +76,8 @@ pub struct Keyframe {
     pub position_mm: f64,
     /// Index of the note this keyframe belongs to.
     pub note: usize,
-    /// The pitch expected at this position.
+    /// The note's pitch as written (after tuning and transposition); an instrument with
+    /// discrete keys may sound its nearest key (`Instrument::pitch_at`).
     pub hz: f64,
     /// Press depth (0 for `move` and `release`).
     pub depth_mm: f64,
