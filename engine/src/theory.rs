@@ -69,45 +69,32 @@ pub struct Frac {
     pub den: i64,
 }
 
-/// Stein's binary GCD in 64 bits: no divisions, which matters at one fraction per note.
-fn gcd64(a: u64, b: u64) -> u64 {
-    if a == 0 || b == 0 {
-        return (a | b).max(1);
-    }
-    let shift = (a | b).trailing_zeros();
-    let mut a = a >> a.trailing_zeros();
-    let mut b = b;
-    loop {
-        b >>= b.trailing_zeros();
-        if a > b {
-            std::mem::swap(&mut a, &mut b);
+/// Stein's binary GCD: no divisions, which matters at one fraction per note. Defined for u64
+/// (the common case, where it is fastest) and u128 (the fallback) from one body.
+macro_rules! binary_gcd {
+    ($name:ident, $t:ty) => {
+        fn $name(a: $t, b: $t) -> $t {
+            if a == 0 || b == 0 {
+                return (a | b).max(1);
+            }
+            let shift = (a | b).trailing_zeros();
+            let mut a = a >> a.trailing_zeros();
+            let mut b = b;
+            loop {
+                b >>= b.trailing_zeros();
+                if a > b {
+                    std::mem::swap(&mut a, &mut b);
+                }
+                b -= a;
+                if b == 0 {
+                    return a << shift;
+                }
+            }
         }
-        b -= a;
-        if b == 0 {
-            return a << shift;
-        }
-    }
+    };
 }
-
-/// Stein's binary GCD.
-fn gcd(a: u128, b: u128) -> u128 {
-    if a == 0 || b == 0 {
-        return (a | b).max(1);
-    }
-    let shift = (a | b).trailing_zeros();
-    let mut a = a >> a.trailing_zeros();
-    let mut b = b;
-    loop {
-        b >>= b.trailing_zeros();
-        if a > b {
-            std::mem::swap(&mut a, &mut b);
-        }
-        b -= a;
-        if b == 0 {
-            return a << shift;
-        }
-    }
-}
+binary_gcd!(gcd64, u64);
+binary_gcd!(gcd, u128);
 
 impl Frac {
     pub const ZERO: Frac = Frac { num: 0, den: 1 };

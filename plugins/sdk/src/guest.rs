@@ -213,6 +213,34 @@ unsafe extern "C" fn destroy<T>(instance: Instance) {
     }
 }
 
+/// The body of every kind's `create`: parse the configuration, build, hand out the instance.
+///
+/// # Safety
+/// `config` must be a valid string and `out` a valid place for the instance pointer.
+unsafe fn create_instance<C: DeserializeOwned, T>(
+    config: FfiStr,
+    out: *mut Instance,
+    err: StrSink,
+    new: impl FnOnce(C) -> Result<T, PluginError>,
+) -> Status {
+    guard(err, || {
+        // SAFETY: forwarded from the caller.
+        let text = unsafe { config_text(config) }?;
+        let config = parse_config::<C>(text).map_err(error)?;
+        store(out, new(config).map_err(error)?);
+        Ok(())
+    })
+}
+
+/// The body of every kind's `describe`: the description as JSON into `out`.
+fn describe_into<D: serde::Serialize>(
+    out: StrSink,
+    description: &D,
+) -> Result<(), (Status, String)> {
+    write(out, &to_json(description)?);
+    Ok(())
+}
+
 fn store<T>(out: *mut Instance, value: T) {
     // SAFETY: the host passes a valid place for the instance pointer.
     unsafe { *out = Box::into_raw(Box::new(value)) as *mut c_void }
@@ -228,13 +256,8 @@ mod instrument_shims {
         out: *mut Instance,
         err: StrSink,
     ) -> Status {
-        guard(err, || {
-            // SAFETY: the host passes a valid string.
-            let text = unsafe { config_text(config) }?;
-            let config = parse_config::<T::Config>(text).map_err(error)?;
-            store(out, T::new(config).map_err(error)?);
-            Ok(())
-        })
+        // SAFETY: forwarded from the host.
+        unsafe { create_instance(config, out, err, T::new) }
     }
 
     pub unsafe extern "C" fn describe<T: InstrumentPlugin>(
@@ -242,11 +265,9 @@ mod instrument_shims {
         out: StrSink,
         err: StrSink,
     ) -> Status {
+        // SAFETY: the host passes an instance of `T`.
         guard(err, || {
-            // SAFETY: the host passes an instance of `T`.
-            let json = to_json(&unsafe { instance::<T>(this) }.describe())?;
-            write(out, &json);
-            Ok(())
+            describe_into(out, &unsafe { instance::<T>(this) }.describe())
         })
     }
 
@@ -360,13 +381,8 @@ mod tuner_shims {
         out: *mut Instance,
         err: StrSink,
     ) -> Status {
-        guard(err, || {
-            // SAFETY: the host passes a valid string.
-            let text = unsafe { config_text(config) }?;
-            let config = parse_config::<T::Config>(text).map_err(error)?;
-            store(out, T::new(config).map_err(error)?);
-            Ok(())
-        })
+        // SAFETY: forwarded from the host.
+        unsafe { create_instance(config, out, err, T::new) }
     }
 
     pub unsafe extern "C" fn describe<T: TunerPlugin>(
@@ -374,11 +390,9 @@ mod tuner_shims {
         out: StrSink,
         err: StrSink,
     ) -> Status {
+        // SAFETY: the host passes an instance of `T`.
         guard(err, || {
-            // SAFETY: the host passes an instance of `T`.
-            let json = to_json(&unsafe { instance::<T>(this) }.describe())?;
-            write(out, &json);
-            Ok(())
+            describe_into(out, &unsafe { instance::<T>(this) }.describe())
         })
     }
 
@@ -430,13 +444,8 @@ mod hardware_shims {
         out: *mut Instance,
         err: StrSink,
     ) -> Status {
-        guard(err, || {
-            // SAFETY: the host passes a valid string.
-            let text = unsafe { config_text(config) }?;
-            let config = parse_config::<T::Config>(text).map_err(error)?;
-            store(out, T::new(config).map_err(error)?);
-            Ok(())
-        })
+        // SAFETY: forwarded from the host.
+        unsafe { create_instance(config, out, err, T::new) }
     }
 
     pub unsafe extern "C" fn describe<T: HardwarePlugin>(
@@ -444,11 +453,9 @@ mod hardware_shims {
         out: StrSink,
         err: StrSink,
     ) -> Status {
+        // SAFETY: the host passes an instance of `T`.
         guard(err, || {
-            // SAFETY: the host passes an instance of `T`.
-            let json = to_json(&unsafe { instance::<T>(this) }.describe())?;
-            write(out, &json);
-            Ok(())
+            describe_into(out, &unsafe { instance::<T>(this) }.describe())
         })
     }
 
