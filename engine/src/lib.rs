@@ -19,6 +19,7 @@ pub mod fsutil;
 pub mod keyframes;
 pub mod output;
 pub mod plugins;
+pub mod robot;
 pub mod syntax;
 pub mod theory;
 
