@@ -20,6 +20,7 @@ pub mod keyframes;
 pub mod output;
 pub mod plugins;
 pub mod robot;
+pub mod stem;
 pub mod syntax;
 pub mod theory;
 

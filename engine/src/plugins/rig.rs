@@ -6,6 +6,11 @@
 //! [instrument]
 //! plugin = "otamatone"              # a built-in, or: path = "libmy_instrument.so"
 //! calibration = "my-otamatone.toml" # optional; relative to the rig file
+//! [instrument.placement]            # optional; where the instrument lies (see `stem`)
+//! top = [0.25, 0.10, 0.15]
+//! toward = [0.25, 0.30, 0.15]
+//! normal = [0.0, 0.0, 1.0]
+//! length_mm = 150
 //! [instrument.config]               # optional; the plugin's own table
 //! [tuning]
 //! plugin = "default"
@@ -39,6 +44,8 @@ pub struct PluginRef {
     pub config_toml: String,
     /// The instrument's calibration file, resolved against the rig's folder.
     pub calibration: Option<PathBuf>,
+    /// Where the instrument lies in the robot's frame (`[instrument.placement]`).
+    pub placement: Option<crate::stem::StemPlacement>,
 }
 
 /// A rig: what plays.
@@ -72,6 +79,7 @@ struct RawPlugin {
     plugin: Option<Spanned<String>>,
     path: Option<Spanned<String>>,
     calibration: Option<Spanned<String>>,
+    placement: Option<crate::stem::StemPlacement>,
     config: Option<toml::Table>,
 }
 
@@ -216,6 +224,7 @@ fn plugin_ref(
         source,
         config_toml,
         calibration: raw.calibration.map(|c| base.join(c.into_inner())),
+        placement: raw.placement,
     })
 }
 
@@ -267,6 +276,20 @@ mod tests {
             PluginSource::Builtin("sim".into())
         );
         assert_eq!(rig.origin, "built-in");
+    }
+
+    #[test]
+    fn the_builtin_rigs_stem_is_within_the_arms_reach() {
+        let rig = Rig::builtin();
+        let placement = rig
+            .instrument
+            .placement
+            .expect("the built-in rig places the otamatone");
+        let stem = crate::stem::Stem::from_placement(&placement).unwrap();
+        assert_eq!(stem.length_mm, 150.0);
+        let arm = crate::robot::RobotModel::sciurus17_left_arm();
+        stem.check_reach(&arm, &nalgebra::Vector3::zeros(), 4.0, 10.0)
+            .unwrap();
     }
 
     #[test]
