@@ -23,6 +23,7 @@ pub mod robot;
 pub mod stem;
 pub mod syntax;
 pub mod theory;
+pub mod trajectory;
 
 pub use diagnostic::{Diagnostic, Severity, SourceFile};
 use servoscore_plugin_sdk::{Instrument, InstrumentInfo};

@@ -18,6 +18,9 @@ use serde::Deserialize;
 /// The Sciurus17 left arm's model file, compiled in.
 pub const SCIURUS17_LEFT_ARM_TOML: &str = include_str!("../../rigs/robots/sciurus17_left_arm.toml");
 
+/// The highest acceleration limit [`RobotModel::acceleration_limits`] gives, rad/s².
+pub const MAX_ACCELERATION: f64 = 1000.0;
+
 /// One revolute joint.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Joint {
@@ -234,6 +237,38 @@ impl RobotModel {
             jacobian.set_column(i, &axis.cross(&(tip - origin)));
         }
         jacobian
+    }
+
+    /// Each joint's acceleration limit, rad/s²: its effort limit over the inertia of the links
+    /// it moves about its axis, at joint angles `q` (links as point masses at their centres of
+    /// mass; gravity ignored), and at most [`MAX_ACCELERATION`] (the point masses of the wrist
+    /// sit almost on its axes). The model gives no acceleration limits; this is the bound the
+    /// servos' effort limit sets.
+    pub fn acceleration_limits(&self, q: &[f64]) -> Vec<f64> {
+        let frames = self.frames(q);
+        let masses: Vec<(f64, Vector3<f64>)> = self
+            .links
+            .iter()
+            .take(self.dof())
+            .zip(&frames)
+            .map(|(link, frame)| (link.mass, (frame * nalgebra::Point3::from(link.com)).coords))
+            .collect();
+        self.joints
+            .iter()
+            .enumerate()
+            .map(|(j, joint)| {
+                let axis = frames[j].rotation * joint.axis.into_inner();
+                let origin = frames[j].translation.vector;
+                let inertia: f64 = masses[j..]
+                    .iter()
+                    .map(|(m, p)| {
+                        let r = p - origin;
+                        m * (r - axis * r.dot(&axis)).norm_squared()
+                    })
+                    .sum();
+                (joint.effort / inertia.max(1e-9)).min(MAX_ACCELERATION)
+            })
+            .collect()
     }
 
     /// Joint angles that put the tool point at `target`, starting from `start` and pulled toward

@@ -41,7 +41,7 @@ pub struct StemPlacement {
 }
 
 fn default_lift_mm() -> f64 {
-    15.0
+    4.0
 }
 
 /// Why a placement cannot be used.

@@ -1,0 +1,410 @@
+//! Keyframes → a smooth fingertip path on the stem → joint trajectories at the control rate.
+//!
+//! Between two keyframes the fingertip moves along the stem (y, mm) and along its normal (z, mm
+//! above the surface; negative is pressed in) with minimum-jerk segments, so it is on the note's
+//! position, pressed, at the note's onset and lifted at its release. A slide keeps the finger
+//! pressed and follows the slide's start, duration and curve; vibrato oscillates along the stem.
+//! Every sample is solved by IK (warm-started from the previous one), then the joint velocity
+//! and acceleration are checked against the limits: a passage that is too fast is an error that
+//! names the note, its line and column, the joint and the limit.
+
+use nalgebra::Vector3;
+
+use crate::eval::Note;
+use crate::keyframes::{Action, Keyframe};
+use crate::robot::{IkOptions, RobotModel};
+use crate::stem::Stem;
+use crate::syntax::ast::SlideCurve;
+
+/// Settings of [`plan`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryOptions {
+    /// Samples per second (the host control rate).
+    pub rate_hz: f64,
+    /// Time before the first keyframe to start from the rest pose, s.
+    pub lead_in_s: f64,
+    /// Time after the last keyframe, s.
+    pub tail_s: f64,
+    /// The fraction of each joint's acceleration limit
+    /// ([`RobotModel::acceleration_limits`] at the rest pose) a passage may use.
+    pub acceleration_fraction: f64,
+}
+
+impl Default for TrajectoryOptions {
+    fn default() -> TrajectoryOptions {
+        TrajectoryOptions {
+            rate_hz: 200.0,
+            lead_in_s: 1.5,
+            tail_s: 0.5,
+            acceleration_fraction: 1.0,
+        }
+    }
+}
+
+/// A fingertip point in stem coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StemPoint {
+    pub position_mm: f64,
+    pub height_mm: f64,
+}
+
+/// The planned motion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointTrajectory {
+    pub rate_hz: f64,
+    /// Time of the first sample (negative: before the first beat), s.
+    pub start_s: f64,
+    /// The fingertip path, one point per sample.
+    pub path: Vec<StemPoint>,
+    /// Joint angles, one row per sample, inside the joint limits.
+    pub joints: Vec<Vec<f64>>,
+}
+
+impl JointTrajectory {
+    pub fn time_of(&self, sample: usize) -> f64 {
+        self.start_s + sample as f64 / self.rate_hz
+    }
+}
+
+/// Why a performance cannot be played.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrajectoryError {
+    #[error(
+        "note {note} (line {line}, column {col}) is too fast for {joint}: it needs {value:.2} {unit}, the limit is {limit:.2} {unit}"
+    )]
+    TooFast {
+        note: usize,
+        line: usize,
+        col: usize,
+        joint: String,
+        value: f64,
+        limit: f64,
+        unit: &'static str,
+    },
+    #[error(
+        "note {note} (line {line}, column {col}) is out of the arm's reach: the fingertip stops {miss_mm:.1} mm short"
+    )]
+    Unreachable {
+        note: usize,
+        line: usize,
+        col: usize,
+        miss_mm: f64,
+    },
+}
+
+/// Minimum-jerk blend from 0 to 1 over `x` in 0..1.
+fn min_jerk(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
+}
+
+/// How long the finger takes to press into the ribbon after contact, and to come back to the
+/// surface before it lets go, s (at most a third of the press).
+pub const PRESS_IN_S: f64 = 0.030;
+
+/// The fingertip at time `t` between keyframes (in time order), and the note it serves.
+///
+/// * before a `press`: descending from the hover point, touching the surface (height 0) exactly
+///   at the onset, then pressing in to the press depth within [`PRESS_IN_S`];
+/// * pressed: held (with vibrato), or following a `slide`'s start, duration and curve;
+/// * before a `release`: back at the surface exactly at the release time, so the sound stops
+///   then; afterwards rising to the hover height and travelling to the next `move` point.
+fn fingertip(t: f64, frames: &[Keyframe], stem: &Stem) -> (StemPoint, usize) {
+    let next = frames.partition_point(|k| k.time_s <= t);
+    let Some(prev) = next.checked_sub(1).map(|i| &frames[i]) else {
+        let first = &frames[0];
+        let point = StemPoint {
+            position_mm: first.position_mm,
+            height_mm: stem.lift_mm,
+        };
+        return (point, first.note);
+    };
+    let blend = |a: f64, b: f64, x: f64| a + (b - a) * x;
+    let Some(to) = frames.get(next) else {
+        // After the last keyframe (a release): rise to the hover height.
+        let point = StemPoint {
+            position_mm: prev.position_mm,
+            height_mm: stem.lift_mm * min_jerk((t - prev.time_s) / 0.05),
+        };
+        return (point, prev.note);
+    };
+    let span = (to.time_s - prev.time_s).max(1e-9);
+    let x = min_jerk((t - prev.time_s) / span);
+    // Between a release and the next press the finger travels along the stem over the whole gap
+    // (rising to the hover height by the `move` keyframe, touching down at the press), which
+    // halves the time-squared its acceleration scales with.
+    let gap = |release: &Keyframe, press: &Keyframe| {
+        min_jerk((t - release.time_s) / (press.time_s - release.time_s).max(1e-9))
+    };
+    let point = match (prev.action, to.action) {
+        (Action::Move, Action::Press) => {
+            let position = match next.checked_sub(2).map(|i| &frames[i]) {
+                Some(release) if release.action == Action::Release => {
+                    blend(release.position_mm, to.position_mm, gap(release, to))
+                }
+                _ => blend(prev.position_mm, to.position_mm, x),
+            };
+            StemPoint {
+                position_mm: position,
+                height_mm: blend(stem.lift_mm, 0.0, x),
+            }
+        }
+        (Action::Press | Action::Slide, _) => {
+            // Pressed from `prev` until `to`.
+            let depth = prev.depth_mm;
+            let press_in = PRESS_IN_S.min(span / 3.0);
+            let since = t - prev.time_s;
+            let until = to.time_s - t;
+            let mut height = -depth;
+            if prev.action == Action::Press && since < press_in {
+                height = blend(0.0, -depth, min_jerk(since / press_in));
+            }
+            if to.action == Action::Release && until < press_in {
+                height = blend(0.0, -depth, min_jerk(until / press_in));
+            }
+            let mut position = prev.position_mm;
+            if let (Action::Slide, Some(slide)) = (to.action, &to.slide) {
+                let y = ((t - slide.start_s) / slide.duration_s.max(1e-6)).clamp(0.0, 1.0);
+                let shape = match slide.curve {
+                    SlideCurve::Linear => y,
+                    SlideCurve::Exp => (1.0 - (-4.0 * y).exp()) / (1.0 - (-4.0f64).exp()),
+                };
+                position = blend(slide.from_mm, to.position_mm, shape);
+                height = blend(-depth, -to.depth_mm, shape);
+            }
+            if let Some(v) = &prev.vibrato {
+                let since = t - prev.time_s - v.delay_s;
+                if since > 0.0 {
+                    position +=
+                        v.amplitude_mm * (2.0 * std::f64::consts::PI * v.rate_hz * since).sin();
+                }
+            }
+            StemPoint {
+                position_mm: position,
+                height_mm: height,
+            }
+        }
+        (Action::Release, Action::Move) => {
+            let position = match frames.get(next + 1) {
+                Some(press) if press.action == Action::Press => {
+                    blend(prev.position_mm, press.position_mm, gap(prev, press))
+                }
+                _ => blend(prev.position_mm, to.position_mm, x),
+            };
+            StemPoint {
+                position_mm: position,
+                height_mm: blend(0.0, stem.lift_mm, x),
+            }
+        }
+        (Action::Release, _) => StemPoint {
+            position_mm: blend(prev.position_mm, to.position_mm, x),
+            height_mm: blend(0.0, stem.lift_mm, x),
+        },
+        _ => StemPoint {
+            position_mm: blend(prev.position_mm, to.position_mm, x),
+            height_mm: stem.lift_mm,
+        },
+    };
+    let note = if matches!(prev.action, Action::Press | Action::Slide) {
+        prev.note
+    } else {
+        to.note
+    };
+    (point, note)
+}
+
+/// Plans the joint trajectory of `frames` (the keyframes of `notes`) on `stem` for `arm`.
+pub fn plan(
+    frames: &[Keyframe],
+    notes: &[Note],
+    stem: &Stem,
+    arm: &RobotModel,
+    tool: &Vector3<f64>,
+    options: &TrajectoryOptions,
+) -> Result<JointTrajectory, TrajectoryError> {
+    let dt = 1.0 / options.rate_hz;
+    let rest_q = arm.init_pose.clone();
+    let Some(first) = frames.first() else {
+        return Ok(JointTrajectory {
+            rate_hz: options.rate_hz,
+            start_s: 0.0,
+            path: Vec::new(),
+            joints: Vec::new(),
+        });
+    };
+    let start_s = first.time_s - options.lead_in_s;
+    let end_s = frames.last().expect("non-empty").time_s + options.tail_s;
+    let samples = ((end_s - start_s) / dt).ceil() as usize + 1;
+    let ik = IkOptions::default();
+    let mut path = Vec::with_capacity(samples);
+    let mut joints: Vec<Vec<f64>> = Vec::with_capacity(samples);
+    let describe = |note: usize| {
+        notes
+            .get(note)
+            .map_or((note + 1, 0, 0), |n| (n.index + 1, n.line, n.col))
+    };
+    // The lead-in moves from the rest pose to the hover point of the first note in joint space
+    // (a straight line in the stem's coordinates could pass anywhere).
+    let hover = stem.target(first.position_mm, stem.lift_mm);
+    let first_q = arm.ik(&hover, tool, &rest_q, &rest_q, &ik);
+    if !first_q.converged && first_q.error_m > 1e-4 {
+        let (note, line, col) = describe(first.note);
+        return Err(TrajectoryError::Unreachable {
+            note,
+            line,
+            col,
+            miss_mm: first_q.error_m * 1000.0,
+        });
+    }
+    let acceleration_limits: Vec<f64> = arm
+        .acceleration_limits(&rest_q)
+        .iter()
+        .map(|a| a * options.acceleration_fraction)
+        .collect();
+    let mut q = rest_q.clone();
+    for s in 0..samples {
+        let t = start_s + s as f64 * dt;
+        let (point, note) = fingertip(t, frames, stem);
+        if t < first.time_s {
+            let x = min_jerk((t - start_s) / (first.time_s - start_s));
+            q = rest_q
+                .iter()
+                .zip(&first_q.q)
+                .map(|(a, b)| a + (b - a) * x)
+                .collect();
+        } else {
+            let target = stem.target(point.position_mm, point.height_mm);
+            let solution = arm.ik(&target, tool, &q, &rest_q, &ik);
+            if !solution.converged && solution.error_m > 1e-4 {
+                let (note, line, col) = describe(note);
+                return Err(TrajectoryError::Unreachable {
+                    note,
+                    line,
+                    col,
+                    miss_mm: solution.error_m * 1000.0,
+                });
+            }
+            q = solution.q;
+        }
+        // Velocity and acceleration by finite differences against the limits.
+        if let Some(prev) = joints.last() {
+            for (j, joint) in arm.joints.iter().enumerate() {
+                let velocity = (q[j] - prev[j]) / dt;
+                let acceleration = joints
+                    .len()
+                    .checked_sub(2)
+                    .map(|k| (q[j] - 2.0 * prev[j] + joints[k][j]) / (dt * dt));
+                let (value, limit, unit) = if velocity.abs() > joint.velocity {
+                    (velocity.abs(), joint.velocity, "rad/s")
+                } else if let Some(a) = acceleration.filter(|a| a.abs() > acceleration_limits[j]) {
+                    (a.abs(), acceleration_limits[j], "rad/s²")
+                } else {
+                    continue;
+                };
+                let (note, line, col) = describe(note);
+                return Err(TrajectoryError::TooFast {
+                    note,
+                    line,
+                    col,
+                    joint: joint.name.clone(),
+                    value,
+                    limit,
+                    unit,
+                });
+            }
+        }
+        path.push(point);
+        joints.push(q.clone());
+    }
+    Ok(JointTrajectory {
+        rate_hz: options.rate_hz,
+        start_s,
+        path,
+        joints,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plugins::rig::Rig;
+    use crate::{CompileOptions, SourceFile};
+
+    fn planned(score: &str) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
+        let rig = Rig::builtin();
+        let mut instrument = rig.instrument(None).unwrap();
+        let source = SourceFile::new("t.score", score);
+        let outcome = crate::compile(&source, &mut *instrument, CompileOptions::default());
+        let compiled = outcome.compiled.expect("compiles");
+        let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
+        let arm = RobotModel::sciurus17_left_arm();
+        let plan = plan(
+            &compiled.keyframes,
+            &compiled.performance.notes,
+            &stem,
+            &arm,
+            &Vector3::zeros(),
+            &TrajectoryOptions::default(),
+        );
+        (compiled, plan)
+    }
+
+    #[test]
+    fn mary_is_playable_and_the_finger_is_on_each_note_at_its_onset() {
+        let mary =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scores/mary.score"))
+                .unwrap();
+        let (compiled, plan) = planned(&mary);
+        let plan = plan.expect("Mary is within the arm's limits");
+        let arm = RobotModel::sciurus17_left_arm();
+        for row in &plan.joints {
+            for (q, joint) in row.iter().zip(&arm.joints) {
+                assert!(*q >= joint.lower && *q <= joint.upper);
+            }
+        }
+        for k in compiled
+            .keyframes
+            .iter()
+            .filter(|k| k.action == Action::Press)
+        {
+            // Touching the surface exactly at the onset, pressed in fully PRESS_IN_S later.
+            let sample = ((k.time_s - plan.start_s) * plan.rate_hz).round() as usize;
+            let p = plan.path[sample];
+            assert!(
+                (p.position_mm - k.position_mm).abs() < 1e-6,
+                "{p:?} vs {k:?}"
+            );
+            assert!(p.height_mm.abs() < 1e-6, "{p:?} vs {k:?}");
+            let pressed = plan.path[sample + (PRESS_IN_S * plan.rate_hz).round() as usize];
+            assert!(
+                (pressed.height_mm + k.depth_mm).abs() < 1e-6,
+                "{pressed:?} vs {k:?}"
+            );
+        }
+        // Back at the surface exactly when the note is let go.
+        for k in compiled
+            .keyframes
+            .iter()
+            .filter(|k| k.action == Action::Release)
+        {
+            let sample = ((k.time_s - plan.start_s) * plan.rate_hz).round() as usize;
+            if (plan.time_of(sample) - k.time_s).abs() < 1e-9 {
+                assert!(
+                    plan.path[sample].height_mm.abs() < 1e-6,
+                    "{:?} vs {k:?}",
+                    plan.path[sample]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_passage_too_fast_for_the_arm_names_its_note() {
+        // 64th notes leaping across the whole stem at a very fast tempo.
+        let (_, plan) = planned("\\tempo 4=400 o3 d64 d''' d d''' d d''' d d''' |");
+        let err = plan.unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("is too fast for l_arm_joint"), "{text}");
+        assert!(text.contains("(line 1, column"), "{text}");
+    }
+}
