@@ -961,7 +961,7 @@ impl<'a> Evaluator<'a> {
             match self.notes.last_mut() {
                 Some(prev) if (prev.midi - midi).abs() < 1e-9 && self.after_note => {
                     prev.duration_s += seconds;
-                    self.marks_after_tie(note, &span);
+                    self.marks_after_tie(note);
                     return;
                 }
                 _ => {
@@ -1083,7 +1083,7 @@ impl<'a> Evaluator<'a> {
     }
 
     /// Marks on the second note of a tie: a tie or slide continues from it; others are ignored.
-    fn marks_after_tie(&mut self, note: &ast::Note, _span: &Span) {
+    fn marks_after_tie(&mut self, note: &ast::Note) {
         for mark in &note.marks {
             match &mark.kind {
                 ast::NoteMarkKind::Tie => self.start_tie(mark.span.clone()),
