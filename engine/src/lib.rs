@@ -19,7 +19,7 @@ pub mod fsutil;
 pub mod keyframes;
 pub mod output;
 pub mod plugins;
-pub mod robot;
+pub use servoscore_robot as robot;
 pub mod stem;
 pub mod syntax;
 pub mod theory;

@@ -16,7 +16,8 @@ use nalgebra::{
 use serde::Deserialize;
 
 /// The Sciurus17 left arm's model file, compiled in.
-pub const SCIURUS17_LEFT_ARM_TOML: &str = include_str!("../../rigs/robots/sciurus17_left_arm.toml");
+pub const SCIURUS17_LEFT_ARM_TOML: &str =
+    include_str!("../../../rigs/robots/sciurus17_left_arm.toml");
 
 /// The highest acceleration limit [`RobotModel::acceleration_limits`] gives, rad/s².
 pub const MAX_ACCELERATION: f64 = 1000.0;
