@@ -240,12 +240,9 @@ impl RobotModel {
         jacobian
     }
 
-    /// Each joint's acceleration limit, rad/s²: its effort limit over the inertia of the links
-    /// it moves about its axis, at joint angles `q` (links as point masses at their centres of
-    /// mass; gravity ignored), and at most [`MAX_ACCELERATION`] (the point masses of the wrist
-    /// sit almost on its axes). The model gives no acceleration limits; this is the bound the
-    /// servos' effort limit sets.
-    pub fn acceleration_limits(&self, q: &[f64]) -> Vec<f64> {
+    /// Each joint's moment of inertia about its axis at joint angles `q`, kg·m²: the links it
+    /// moves, as point masses at their centres of mass.
+    pub fn axis_inertias(&self, q: &[f64]) -> Vec<f64> {
         let frames = self.frames(q);
         let masses: Vec<(f64, Vector3<f64>)> = self
             .links
@@ -260,15 +257,26 @@ impl RobotModel {
             .map(|(j, joint)| {
                 let axis = frames[j].rotation * joint.axis.into_inner();
                 let origin = frames[j].translation.vector;
-                let inertia: f64 = masses[j..]
+                masses[j..]
                     .iter()
                     .map(|(m, p)| {
                         let r = p - origin;
                         m * (r - axis * r.dot(&axis)).norm_squared()
                     })
-                    .sum();
-                (joint.effort / inertia.max(1e-9)).min(MAX_ACCELERATION)
+                    .sum()
             })
+            .collect()
+    }
+
+    /// Each joint's acceleration limit, rad/s²: its effort limit over [`Self::axis_inertias`]
+    /// (gravity ignored), and at most [`MAX_ACCELERATION`] (the point masses of the wrist sit
+    /// almost on its axes). The model gives no acceleration limits; this is the bound the servos'
+    /// effort limit sets.
+    pub fn acceleration_limits(&self, q: &[f64]) -> Vec<f64> {
+        self.axis_inertias(q)
+            .iter()
+            .zip(&self.joints)
+            .map(|(inertia, joint)| (joint.effort / inertia.max(1e-9)).min(MAX_ACCELERATION))
             .collect()
     }
 

@@ -3,8 +3,11 @@
 
 use servoscore_otamatone::Otamatone;
 use servoscore_plugin_sdk::abi::ABI_VERSION;
-use servoscore_plugin_sdk::guest::{self, InstrumentPlugin, SDK_VERSION, TunerPlugin};
+use servoscore_plugin_sdk::guest::{
+    self, HardwarePlugin, InstrumentPlugin, SDK_VERSION, TunerPlugin,
+};
 use servoscore_plugin_sdk::{Hardware, Instrument, Tuner};
+use servoscore_sim::Sim;
 use servoscore_tuner_default::FactoryGains;
 
 use super::{PluginError, PluginKind, PluginMeta, PluginSource};
@@ -25,6 +28,7 @@ pub fn builtin_plugins() -> Vec<PluginMeta> {
     vec![
         meta(PluginKind::Instrument, Otamatone::NAME, Otamatone::VERSION),
         meta(PluginKind::Tuner, FactoryGains::NAME, FactoryGains::VERSION),
+        meta(PluginKind::Hardware, Sim::NAME, Sim::VERSION),
     ]
 }
 
@@ -81,11 +85,18 @@ pub(super) fn tuner(name: &str, config: &str) -> Result<Box<dyn Tuner>, PluginEr
     }
 }
 
-/// No hardware is built in yet: the simulator (`sim`) arrives with its own stage.
-pub(super) fn hardware(name: &str, _config: &str) -> Result<Box<dyn Hardware>, PluginError> {
-    Err(PluginError::UnknownBuiltin {
-        kind: PluginKind::Hardware,
-        name: name.to_string(),
-        available: available(PluginKind::Hardware),
-    })
+pub(super) fn hardware(name: &str, config: &str) -> Result<Box<dyn Hardware>, PluginError> {
+    match name {
+        Sim::NAME => {
+            let config = guest::parse_config(config).map_err(|e| create_error(name, e.0))?;
+            Ok(Box::new(
+                <Sim as HardwarePlugin>::new(config).map_err(|e| create_error(name, e.0))?,
+            ))
+        }
+        _ => Err(PluginError::UnknownBuiltin {
+            kind: PluginKind::Hardware,
+            name: name.to_string(),
+            available: available(PluginKind::Hardware),
+        }),
+    }
 }

@@ -293,6 +293,19 @@ mod tests {
     }
 
     #[test]
+    fn the_builtin_rigs_hardware_is_the_simulator() {
+        let rig = Rig::builtin();
+        let hardware = rig.hardware.unwrap();
+        let mut sim = crate::plugins::hardware(&hardware.source, &hardware.config_toml).unwrap();
+        let info = sim.describe();
+        assert_eq!(info.joints.len(), 7);
+        assert_eq!(info.joints[0].name, "l_arm_joint1");
+        let mut states = vec![servoscore_plugin_sdk::JointState::default(); 7];
+        assert_eq!(sim.read_states(&mut states).unwrap(), 7);
+        assert_eq!(states[0].stamp_ns, 5_000_000);
+    }
+
+    #[test]
     fn errors_name_the_line() {
         let source = SourceFile::new(
             "bad.toml",

@@ -1,0 +1,546 @@
+//! # The `sim` hardware plugin: a simulated Sciurus17 left arm
+//!
+//! Per joint, the study's block diagram: the servo's own position PID in its raw units
+//! (X series: KPP = P/128, KPI = I/65536, KPD = D/16, on the error in encoder pulses, output in
+//! PWM units saturating at ±885 of a 12 V supply) → DC motor (L, R, Kt, Kv at the output shaft)
+//! → mechanics. The encoder is quantised to 4096 pulses per turn with seeded noise. The physics
+//! runs in sub-steps of at most 0.5 ms (2 kHz); every `read_states` advances one host control
+//! period (the rig's rate, default 200 Hz), on a simulated clock.
+//!
+//! Two parameter presets:
+//! * `paper` — the study's Tables II and III: Kv 0.678 V·s/rad; Kt 2.409 / 1.783 / 1.659 N·m/A,
+//!   R 2.5 / 5.2 / 2.7 Ω for joints 1–2 / 3, 5, 6, 7 / 4, L 0.05 H; mechanics
+//!   M(s) = A/(s² + B s + C) from torque to angle (about the starting angle) with
+//!   A, B, C = 0.112, 1.985, 1.308 (joints 1–2), 0.264, 1.532, 0.897 (3, 5, 6, 7),
+//!   0.137, 1.352, 0.805 (joint 4).
+//! * `datasheet` — ROBOTIS' specifications at 12 V (XM540-W270 on joints 1–2, XM540-W150 on
+//!   joint 4, XM430-W350 on 3, 5, 6, 7; the study's "XM540-W350" does not exist): Kt = stall
+//!   torque / stall current, R = 12 V / stall current, Kv = 12 V / no-load speed; an assumed
+//!   L = 1 mH (not published); inertia and gravity from the robot model's link masses in the
+//!   current configuration; an assumed viscous friction of 0.05 N·m·s/rad.
+//!
+//! The otamatone's contact and sound arrive with the audio stage; this plugin has no audio yet
+//! (`read_audio` reports it as unsupported).
+
+use serde::Deserialize;
+use servoscore_plugin_sdk::abi::{GOAL_EFFORT, STATE_FAULT};
+use servoscore_plugin_sdk::guest::HardwarePlugin;
+use servoscore_plugin_sdk::{
+    Gains, Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState, PluginError,
+};
+use servoscore_robot::RobotModel;
+
+/// Encoder pulses per revolution.
+pub const PULSES_PER_REV: f64 = 4096.0;
+/// The PWM command's full scale.
+pub const PWM_LIMIT: f64 = 885.0;
+/// Supply voltage, V.
+pub const SUPPLY_V: f64 = 12.0;
+/// The longest physics sub-step, s.
+pub const MAX_SUBSTEP_S: f64 = 0.0005;
+/// Factory Position P Gain register value.
+pub const FACTORY_P: f64 = 800.0;
+
+/// Motor and mechanics of one joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointParams {
+    pub kt: f64,
+    pub kv: f64,
+    pub resistance: f64,
+    pub inductance: f64,
+    pub mechanics: Mechanics,
+}
+
+/// How torque becomes motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mechanics {
+    /// θ'' = A τ − B θ' − C (θ − θ₀): the study's identified second-order model.
+    Identified { a: f64, b: f64, c: f64 },
+    /// J θ'' = τ − b θ' − τ_gravity, with J and gravity from the robot model.
+    Rigid { viscous: f64 },
+}
+
+/// A parameter preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    Paper,
+    Datasheet,
+}
+
+/// The parameters of joint `index` (0-based) under `preset`.
+pub fn joint_params(preset: Preset, index: usize) -> JointParams {
+    // Groups: joints 1–2, joint 4, the rest.
+    let group = match index {
+        0 | 1 => 0,
+        3 => 2,
+        _ => 1,
+    };
+    match preset {
+        Preset::Paper => {
+            let (kt, r) = [(2.409, 2.5), (1.783, 5.2), (1.659, 2.7)][group];
+            let (a, b, c) = [
+                (0.112, 1.985, 1.308),
+                (0.264, 1.532, 0.897),
+                (0.137, 1.352, 0.805),
+            ][group];
+            JointParams {
+                kt,
+                kv: 0.678,
+                resistance: r,
+                inductance: 0.05,
+                mechanics: Mechanics::Identified { a, b, c },
+            }
+        }
+        Preset::Datasheet => {
+            // (stall torque N·m, stall current A, no-load speed rev/min) at 12 V.
+            let (torque, current, rpm) =
+                [(10.6, 4.4, 30.0), (4.1, 2.3, 46.0), (7.3, 4.4, 53.0)][group];
+            let speed = rpm * std::f64::consts::TAU / 60.0;
+            JointParams {
+                kt: torque / current,
+                kv: SUPPLY_V / speed,
+                resistance: SUPPLY_V / current,
+                inductance: 1e-3,
+                mechanics: Mechanics::Rigid { viscous: 0.05 },
+            }
+        }
+    }
+}
+
+/// The simulator's configuration (`[hardware.config]` of a rig).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    #[serde(default = "default_preset")]
+    pub preset: Preset,
+    /// The host control rate, Hz.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Seed of the sensor noise.
+    #[serde(default)]
+    pub seed: u64,
+    /// Standard deviation of the encoder noise, pulses.
+    #[serde(default = "default_noise")]
+    pub noise_pulses: f64,
+}
+
+fn default_preset() -> Preset {
+    Preset::Datasheet
+}
+fn default_rate() -> f64 {
+    200.0
+}
+fn default_noise() -> f64 {
+    0.5
+}
+
+impl Default for SimConfig {
+    fn default() -> SimConfig {
+        SimConfig {
+            preset: default_preset(),
+            rate_hz: default_rate(),
+            seed: 0,
+            noise_pulses: default_noise(),
+        }
+    }
+}
+
+/// One joint's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct JointSim {
+    params: JointParams,
+    angle: f64,
+    velocity: f64,
+    current: f64,
+    rest_angle: f64,
+    goal_pulses: f64,
+    effort_goal: Option<f64>,
+    integral: f64,
+    previous_error: f64,
+    /// Raw P, I, D register values.
+    gains: [f64; 3],
+}
+
+/// The simulated arm.
+pub struct Sim {
+    model: RobotModel,
+    joints: Vec<JointSim>,
+    rate_hz: f64,
+    time_s: f64,
+    noise_pulses: f64,
+    rng: u64,
+    open: bool,
+}
+
+fn to_pulses(angle: f64) -> f64 {
+    angle * PULSES_PER_REV / std::f64::consts::TAU
+}
+
+fn to_angle(pulses: f64) -> f64 {
+    pulses * std::f64::consts::TAU / PULSES_PER_REV
+}
+
+impl Sim {
+    /// A simulated arm at its rest pose.
+    pub fn new(config: &SimConfig) -> Result<Sim, PluginError> {
+        if !(config.rate_hz > 0.0 && config.rate_hz <= 10_000.0) {
+            return Err(PluginError(format!(
+                "rate_hz = {} must be in (0, 10000]",
+                config.rate_hz
+            )));
+        }
+        if !(config.noise_pulses >= 0.0 && config.noise_pulses.is_finite()) {
+            return Err(PluginError("noise_pulses must not be negative".into()));
+        }
+        let model = RobotModel::sciurus17_left_arm();
+        let joints = model
+            .init_pose
+            .iter()
+            .enumerate()
+            .map(|(i, &angle)| JointSim {
+                params: joint_params(config.preset, i),
+                angle,
+                velocity: 0.0,
+                current: 0.0,
+                rest_angle: angle,
+                goal_pulses: to_pulses(angle),
+                effort_goal: None,
+                integral: 0.0,
+                previous_error: 0.0,
+                gains: [FACTORY_P, 0.0, 0.0],
+            })
+            .collect();
+        Ok(Sim {
+            model,
+            joints,
+            rate_hz: config.rate_hz,
+            time_s: 0.0,
+            noise_pulses: config.noise_pulses,
+            rng: config.seed ^ 0x9E37_79B9_7F4A_7C15,
+            open: false,
+        })
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Joint angles, rad (exact, not as measured).
+    pub fn angles(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.angle).collect()
+    }
+
+    /// A standard normal sample (xorshift64* and Box–Muller): seeded, so runs repeat.
+    fn gaussian(&mut self) -> f64 {
+        let mut next = || {
+            self.rng ^= self.rng >> 12;
+            self.rng ^= self.rng << 25;
+            self.rng ^= self.rng >> 27;
+            (self.rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (u, v) = (next().max(1e-300), next());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
+    /// Gravity torque on every joint for the current angles, N·m (rigid mechanics only).
+    fn gravity(&self) -> Vec<f64> {
+        let q = self.angles();
+        let frames = self.model.frames(&q);
+        let g = nalgebra::Vector3::new(0.0, 0.0, -9.81);
+        let coms: Vec<(f64, nalgebra::Vector3<f64>)> = self
+            .model
+            .links
+            .iter()
+            .zip(&frames)
+            .map(|(l, f)| (l.mass, (f * nalgebra::Point3::from(l.com)).coords))
+            .collect();
+        (0..self.joints.len())
+            .map(|j| {
+                let axis = frames[j].rotation * self.model.joints[j].axis.into_inner();
+                let origin = frames[j].translation.vector;
+                // τ = Σ axis · ((p − o) × m g) over the links the joint carries.
+                coms[j..]
+                    .iter()
+                    .map(|(m, p)| axis.dot(&(p - origin).cross(&(g * *m))))
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// Advances the physics by `dt` seconds.
+    pub fn advance(&mut self, dt: f64) {
+        let steps = (dt / MAX_SUBSTEP_S).ceil().max(1.0) as usize;
+        let h = dt / steps as f64;
+        for _ in 0..steps {
+            let gravity = self.gravity();
+            let inertia = self.model.axis_inertias(&self.angles());
+            for (i, joint) in self.joints.iter_mut().enumerate() {
+                let p = joint.params;
+                // The servo: current mode for effort goals, its position PID otherwise.
+                let volts = match joint.effort_goal {
+                    Some(effort) => {
+                        joint.current = effort / p.kt;
+                        None
+                    }
+                    None => {
+                        let error = joint.goal_pulses - to_pulses(joint.angle);
+                        joint.integral += error * h;
+                        let derivative = (error - joint.previous_error) / h;
+                        joint.previous_error = error;
+                        let [kp, ki, kd] = joint.gains;
+                        // Register values are per control period of the firmware (1 ms); the
+                        // integral and derivative are scaled to it.
+                        let pwm = kp / 128.0 * error
+                            + ki / 65536.0 * joint.integral * 1000.0
+                            + kd / 16.0 * derivative * 0.001;
+                        Some(pwm.clamp(-PWM_LIMIT, PWM_LIMIT) / PWM_LIMIT * SUPPLY_V)
+                    }
+                };
+                if let Some(v) = volts {
+                    // The winding, integrated exactly over the sub-step (it is stiff).
+                    let steady = (v - p.kv * joint.velocity) / p.resistance;
+                    let decay = (-p.resistance * h / p.inductance).exp();
+                    joint.current = steady + (joint.current - steady) * decay;
+                }
+                let torque = p.kt * joint.current;
+                let acceleration = match p.mechanics {
+                    Mechanics::Identified { a, b, c } => {
+                        a * torque - b * joint.velocity - c * (joint.angle - joint.rest_angle)
+                    }
+                    Mechanics::Rigid { viscous } => {
+                        // A floor for the wrist, whose point masses sit on its axes.
+                        let j = inertia[i].max(1e-4);
+                        (torque - viscous * joint.velocity + gravity[i]) / j
+                    }
+                };
+                joint.velocity += acceleration * h;
+                joint.angle += joint.velocity * h;
+                // The hard stops.
+                let limits = &self.model.joints[i];
+                if joint.angle < limits.lower || joint.angle > limits.upper {
+                    joint.angle = joint.angle.clamp(limits.lower, limits.upper);
+                    joint.velocity = 0.0;
+                }
+            }
+            self.time_s += h;
+        }
+    }
+}
+
+impl Hardware for Sim {
+    fn describe(&self) -> HardwareInfo {
+        HardwareInfo {
+            name: "sim".into(),
+            joints: self
+                .model
+                .joints
+                .iter()
+                .map(|j| JointInfo {
+                    name: j.name.clone(),
+                    min_position: j.lower,
+                    max_position: j.upper,
+                    max_velocity: j.velocity,
+                    max_effort: j.effort,
+                })
+                .collect(),
+            max_rate_hz: 1000.0,
+            supports_effort: true,
+            has_audio: false,
+        }
+    }
+
+    fn open(&mut self) -> Result<(), HardwareError> {
+        self.open = true;
+        Ok(())
+    }
+
+    fn close(&mut self) -> Result<(), HardwareError> {
+        self.open = false;
+        Ok(())
+    }
+
+    fn set_gains(&mut self, gains: &Gains) -> Result<(), HardwareError> {
+        for g in &gains.joints {
+            let Some(i) = self.model.joints.iter().position(|j| j.name == g.joint) else {
+                return Err(HardwareError::Other(format!("no joint named {}", g.joint)));
+            };
+            let raw = |value: f64, scale: f64| (value * scale).round().clamp(0.0, 16383.0);
+            self.joints[i].gains = [raw(g.kp, 128.0), raw(g.ki, 65536.0), raw(g.kd, 16.0)];
+        }
+        Ok(())
+    }
+
+    fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError> {
+        if goals.len() != self.joints.len() {
+            return Err(HardwareError::Other(format!(
+                "{} goals for {} joints",
+                goals.len(),
+                self.joints.len()
+            )));
+        }
+        for ((joint, goal), limits) in self.joints.iter_mut().zip(goals).zip(&self.model.joints) {
+            if goal.mode == GOAL_EFFORT {
+                joint.effort_goal = Some(goal.effort.clamp(-limits.effort, limits.effort));
+            } else {
+                joint.effort_goal = None;
+                // The servo's own position limits: it never moves outside them.
+                joint.goal_pulses = to_pulses(limits.clamp(goal.position)).round();
+            }
+        }
+        Ok(())
+    }
+
+    fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError> {
+        self.advance(1.0 / self.rate_hz);
+        let stamp_ns = (self.time_s * 1e9).round() as u64;
+        let n = states.len().min(self.joints.len());
+        for (i, state) in states.iter_mut().enumerate().take(n) {
+            let noise = self.gaussian() * self.noise_pulses;
+            let joint = self.joints[i];
+            *state = JointState {
+                position: to_angle((to_pulses(joint.angle) + noise).round()),
+                velocity: joint.velocity,
+                effort: joint.params.kt * joint.current,
+                stamp_ns,
+                flags: if joint.current.abs() * joint.params.kt > 2.0 * self.model.joints[i].effort
+                {
+                    STATE_FAULT
+                } else {
+                    0
+                },
+                reserved: 0,
+            };
+        }
+        Ok(n)
+    }
+}
+
+impl HardwarePlugin for Sim {
+    const NAME: &'static str = "sim";
+    const VERSION: &'static str = env!("CARGO_PKG_VERSION");
+    type Config = SimConfig;
+
+    fn new(config: SimConfig) -> Result<Self, PluginError> {
+        Sim::new(&config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quiet(preset: Preset) -> Sim {
+        Sim::new(&SimConfig {
+            preset,
+            noise_pulses: 0.0,
+            ..SimConfig::default()
+        })
+        .unwrap()
+    }
+
+    /// The paper preset under a constant effort follows its own closed form: the winding is
+    /// bypassed (current mode), so θ'' + B θ' + C θ = A τ, underdamped for joint 1.
+    #[test]
+    fn effort_step_matches_the_closed_form() {
+        let mut sim = quiet(Preset::Paper);
+        let tau = 0.5;
+        let mut goals = vec![JointGoal::default(); 7];
+        for (g, q) in goals.iter_mut().zip(sim.angles()) {
+            g.position = q;
+        }
+        goals[0] = JointGoal {
+            effort: tau,
+            mode: GOAL_EFFORT,
+            ..JointGoal::default()
+        };
+        sim.write_goals(&goals).unwrap();
+        let (a, b, c) = (0.112f64, 1.985f64, 1.308f64);
+        let wn = c.sqrt();
+        let zeta = b / (2.0 * wn);
+        let wd = wn * (1.0 - zeta * zeta).sqrt();
+        let steady = a * tau / c;
+        let mut states = vec![JointState::default(); 7];
+        for step in 1..=400 {
+            sim.read_states(&mut states).unwrap();
+            let t = step as f64 / 200.0;
+            let expected = steady
+                * (1.0
+                    - (-zeta * wn * t).exp()
+                        * ((wd * t).cos() + zeta / (1.0 - zeta * zeta).sqrt() * (wd * t).sin()));
+            let got = sim.angles()[0];
+            assert!(
+                (got - expected).abs() < 1e-4,
+                "t = {t}: {got} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn factory_gains_hold_a_position_step_within_a_degree() {
+        let mut sim = quiet(Preset::Datasheet);
+        let mut goals: Vec<JointGoal> = sim
+            .angles()
+            .iter()
+            .map(|&q| JointGoal {
+                position: q,
+                ..JointGoal::default()
+            })
+            .collect();
+        goals[0].position += 0.2;
+        sim.write_goals(&goals).unwrap();
+        let mut states = vec![JointState::default(); 7];
+        for _ in 0..400 {
+            sim.read_states(&mut states).unwrap();
+        }
+        let error = (sim.angles()[0] - goals[0].position).abs();
+        assert!(
+            error < 1f64.to_radians(),
+            "joint 1 settles {error} rad from its goal"
+        );
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_run() {
+        let run = |seed| {
+            let mut sim = Sim::new(&SimConfig {
+                seed,
+                ..SimConfig::default()
+            })
+            .unwrap();
+            let mut states = vec![JointState::default(); 7];
+            let mut out = Vec::new();
+            for _ in 0..50 {
+                sim.read_states(&mut states).unwrap();
+                out.push(states[2].position);
+            }
+            out
+        };
+        assert_eq!(run(7), run(7));
+        assert_ne!(run(7), run(8));
+    }
+
+    #[test]
+    fn goals_outside_the_limits_are_held_at_the_limits() {
+        let mut sim = quiet(Preset::Datasheet);
+        let goals: Vec<JointGoal> = (0..7)
+            .map(|_| JointGoal {
+                position: 10.0,
+                ..JointGoal::default()
+            })
+            .collect();
+        sim.write_goals(&goals).unwrap();
+        let mut states = vec![JointState::default(); 7];
+        for _ in 0..200 {
+            sim.read_states(&mut states).unwrap();
+        }
+        for (q, j) in sim
+            .angles()
+            .iter()
+            .zip(&RobotModel::sciurus17_left_arm().joints)
+        {
+            assert!(*q >= j.lower && *q <= j.upper, "{} = {q}", j.name);
+        }
+    }
+}
