@@ -14,6 +14,7 @@
 
 pub mod diagnostic;
 pub mod eval;
+pub mod executor;
 pub mod front_matter;
 pub mod fsutil;
 pub mod keyframes;

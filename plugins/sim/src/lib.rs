@@ -273,9 +273,11 @@ impl Sim {
     pub fn advance(&mut self, dt: f64) {
         let steps = (dt / MAX_SUBSTEP_S).ceil().max(1.0) as usize;
         let h = dt / steps as f64;
+        // Gravity and inertia change slowly with the configuration: once per call (one host
+        // period, a few ms) is enough, and it keeps the simulator fast.
+        let gravity = self.gravity();
+        let inertia = self.model.axis_inertias(&self.angles());
         for _ in 0..steps {
-            let gravity = self.gravity();
-            let inertia = self.model.axis_inertias(&self.angles());
             for (i, joint) in self.joints.iter_mut().enumerate() {
                 let p = joint.params;
                 // The servo: current mode for effort goals, its position PID otherwise.
