@@ -136,6 +136,26 @@ impl Handle {
     }
 }
 
+/// Creates an instance and asks for its description: the start of every kind's adapter.
+/// An instance whose description cannot be read is destroyed again.
+fn start<T: serde::de::DeserializeOwned>(
+    library: &'static Library,
+    (create, destroy, describe): (abi::CreateFn, abi::DestroyFn, abi::DescribeFn),
+    config: &str,
+) -> Result<(Handle, T), LoadError> {
+    let handle = Handle::create(library, create, config)?;
+    match describe_json(&handle, describe) {
+        Ok(info) => Ok((handle, info)),
+        Err(message) => {
+            handle.destroy(destroy);
+            Err(LoadError::Create {
+                plugin: PluginSource::Path(library.path.clone()),
+                message,
+            })
+        }
+    }
+}
+
 /// Reads a JSON description through a kind's `describe`.
 fn describe_json<T: serde::de::DeserializeOwned>(
     handle: &Handle,
@@ -165,12 +185,11 @@ impl DynInstrument {
     pub fn create(library: &'static Library, config: &str) -> Result<DynInstrument, LoadError> {
         // SAFETY: the loader checked that this library is an instrument.
         let vtable: &'static abi::InstrumentVTable = unsafe { library.vtable() };
-        let handle = Handle::create(library, vtable.create, config)?;
-        let info =
-            describe_json(&handle, vtable.describe).map_err(|message| LoadError::Create {
-                plugin: PluginSource::Path(library.path.clone()),
-                message,
-            })?;
+        let (handle, info) = start(
+            library,
+            (vtable.create, vtable.destroy, vtable.describe),
+            config,
+        )?;
         Ok(DynInstrument {
             handle,
             vtable,
@@ -288,12 +307,11 @@ impl DynTuner {
     pub fn create(library: &'static Library, config: &str) -> Result<DynTuner, LoadError> {
         // SAFETY: the loader checked that this library is a tuner.
         let vtable: &'static abi::TunerVTable = unsafe { library.vtable() };
-        let handle = Handle::create(library, vtable.create, config)?;
-        let info =
-            describe_json(&handle, vtable.describe).map_err(|message| LoadError::Create {
-                plugin: PluginSource::Path(library.path.clone()),
-                message,
-            })?;
+        let (handle, info) = start(
+            library,
+            (vtable.create, vtable.destroy, vtable.describe),
+            config,
+        )?;
         Ok(DynTuner {
             handle,
             vtable,
@@ -352,12 +370,11 @@ impl DynHardware {
     pub fn create(library: &'static Library, config: &str) -> Result<DynHardware, LoadError> {
         // SAFETY: the loader checked that this library is a hardware plugin.
         let vtable: &'static abi::HardwareVTable = unsafe { library.vtable() };
-        let handle = Handle::create(library, vtable.create, config)?;
-        let info =
-            describe_json(&handle, vtable.describe).map_err(|message| LoadError::Create {
-                plugin: PluginSource::Path(library.path.clone()),
-                message,
-            })?;
+        let (handle, info) = start(
+            library,
+            (vtable.create, vtable.destroy, vtable.describe),
+            config,
+        )?;
         Ok(DynHardware {
             handle,
             vtable,
