@@ -146,34 +146,17 @@ pub fn error_norm(
 mod tests {
     use super::*;
     use crate::plugins::rig::Rig;
-    use crate::trajectory::{TrajectoryOptions, plan};
-    use crate::{CompileOptions, SourceFile};
     use nalgebra::Vector3;
 
     fn mary_on_the_simulator(seed: u64) -> (RunLog, (f64, f64)) {
-        let rig = Rig::builtin();
-        let mut instrument = rig.instrument(None).unwrap();
         let mary =
             std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scores/mary.score"))
                 .unwrap();
-        let compiled = crate::compile(
-            &SourceFile::new("mary", mary),
-            &mut *instrument,
-            CompileOptions::default(),
-        )
-        .compiled
-        .unwrap();
+        let (_, trajectory) = crate::trajectory::tests::planned(&mary);
+        let trajectory = trajectory.unwrap();
+        let rig = Rig::builtin();
         let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
         let arm = RobotModel::sciurus17_left_arm();
-        let trajectory = plan(
-            &compiled.keyframes,
-            &compiled.performance.notes,
-            &stem,
-            &arm,
-            &Vector3::zeros(),
-            &TrajectoryOptions::default(),
-        )
-        .unwrap();
         let hardware = rig.hardware.unwrap();
         let config = hardware
             .config_toml

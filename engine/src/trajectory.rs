@@ -325,12 +325,15 @@ pub fn plan(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::plugins::rig::Rig;
     use crate::{CompileOptions, SourceFile};
 
-    fn planned(score: &str) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
+    /// Compiles `score` on the built-in rig and plans it (shared with the executor's tests).
+    pub(crate) fn planned(
+        score: &str,
+    ) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
         let rig = Rig::builtin();
         let mut instrument = rig.instrument(None).unwrap();
         let source = SourceFile::new("t.score", score);
