@@ -3,12 +3,14 @@
 //! One control cycle per trajectory sample: write the joint goals, read the joint states, log
 //! both. Against the simulator the clock is simulated (as fast as possible: the plugin advances
 //! its own time per cycle); against real hardware it is the monotonic clock, and the loop's
-//! jitter is measured. The loop allocates nothing: goals and states live in buffers made once.
+//! jitter is measured. When the hardware has an audio input, the sound captured during each
+//! cycle is appended to the log. The loop allocates nothing per cycle beyond the log's own
+//! growth: goals, states and the audio buffer are made once.
 //! A device fault or panic leads to a safe stop: the last measured position is held.
 
 use std::time::{Duration, Instant};
 
-use servoscore_plugin_sdk::{Hardware, HardwareError, JointGoal, JointState};
+use servoscore_plugin_sdk::{Gains, Hardware, HardwareError, JointGoal, JointState};
 
 use crate::robot::RobotModel;
 use crate::stem::Stem;
@@ -36,6 +38,16 @@ pub struct RunLog {
     pub max_jitter_s: f64,
     /// Wall time of the run, s.
     pub wall_s: f64,
+    /// The hardware's audio input over the run (sample 0 at the first cycle's start), if any.
+    pub audio: Vec<f32>,
+    pub audio_rate_hz: Option<f64>,
+}
+
+impl RunLog {
+    /// Score time of cycle `cycle`'s command, s (its measurement is one period later).
+    pub fn time_of(&self, cycle: usize) -> f64 {
+        self.start_s + cycle as f64 / self.rate_hz
+    }
 }
 
 /// Why a run stopped early.
@@ -43,6 +55,8 @@ pub struct RunLog {
 pub enum ExecError {
     #[error("the hardware could not start: {0}")]
     Open(HardwareError),
+    #[error("the hardware refused the gains: {0}")]
+    Gains(HardwareError),
     #[error(
         "safe stop at cycle {cycle} ({time_s:.3} s): {error}; the arm holds its last measured position"
     )]
@@ -64,10 +78,14 @@ fn goals_from(q: &[f64], goals: &mut [JointGoal]) {
     }
 }
 
-/// Runs `trajectory` on `hardware`.
+/// Audio read per call of `read_audio`, samples.
+const AUDIO_CHUNK: usize = 4096;
+
+/// Opens `hardware`, sets `gains` (when given), runs `trajectory` and closes it.
 pub fn execute(
     trajectory: &JointTrajectory,
     hardware: &mut dyn Hardware,
+    gains: Option<&Gains>,
     clock: Clock,
 ) -> Result<RunLog, ExecError> {
     let n = trajectory.joints.first().map_or(0, Vec::len);
@@ -81,6 +99,14 @@ pub fn execute(
         ..RunLog::default()
     };
     hardware.open().map_err(ExecError::Open)?;
+    if let Some(gains) = gains
+        && let Err(e) = hardware.set_gains(gains)
+    {
+        let _ = hardware.close();
+        return Err(ExecError::Gains(e));
+    }
+    let has_audio = hardware.describe().has_audio;
+    let mut chunk = vec![0.0f32; if has_audio { AUDIO_CHUNK } else { 0 }];
     let mut goals = vec![JointGoal::default(); n];
     let mut states = vec![JointState::default(); n];
     let period = Duration::from_secs_f64(1.0 / trajectory.rate_hz);
@@ -96,9 +122,27 @@ pub fn execute(
             }
         }
         goals_from(q, &mut goals);
-        let result = hardware
+        let mut result = hardware
             .write_goals(&goals)
-            .and_then(|()| hardware.read_states(&mut states));
+            .and_then(|()| hardware.read_states(&mut states))
+            .map(|_| ());
+        // Drain the sound of this cycle.
+        while has_audio && result.is_ok() {
+            match hardware.read_audio(&mut chunk) {
+                Ok((n, rate)) => {
+                    if log.audio_rate_hz.is_none() {
+                        log.audio_rate_hz = Some(rate);
+                        log.audio
+                            .reserve((rate * cycles as f64 / trajectory.rate_hz) as usize);
+                    }
+                    log.audio.extend_from_slice(&chunk[..n.min(chunk.len())]);
+                    if n < chunk.len() {
+                        break;
+                    }
+                }
+                Err(e) => result = Err(e),
+            }
+        }
         if let Err(error) = result {
             // Safe stop: hold what was last measured (or commanded, before any measurement).
             let hold = log.measured.last().cloned().unwrap_or_else(|| q.clone());
@@ -135,57 +179,10 @@ pub fn error_norm(
     let dt = 1.0 / log.rate_hz;
     let (mut y, mut z) = (0.0, 0.0);
     for (commanded, measured) in log.commanded.iter().zip(&log.measured) {
-        let d = arm.tool_position(commanded, tool) - arm.tool_position(measured, tool);
-        y += (d.dot(&stem.along) * 1000.0).powi(2) * dt;
-        z += (d.dot(&stem.normal) * 1000.0).powi(2) * dt;
+        let c = stem.coordinates(&arm.tool_position(commanded, tool));
+        let m = stem.coordinates(&arm.tool_position(measured, tool));
+        y += (c.position_mm - m.position_mm).powi(2) * dt;
+        z += (c.height_mm - m.height_mm).powi(2) * dt;
     }
     (y.sqrt(), z.sqrt())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::plugins::rig::Rig;
-    use nalgebra::Vector3;
-
-    fn mary_on_the_simulator(seed: u64) -> (RunLog, (f64, f64)) {
-        let mary =
-            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scores/mary.score"))
-                .unwrap();
-        let (_, trajectory) = crate::trajectory::tests::planned(&mary);
-        let trajectory = trajectory.unwrap();
-        let rig = Rig::builtin();
-        let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
-        let arm = RobotModel::sciurus17_left_arm();
-        let hardware = rig.hardware.unwrap();
-        let config = hardware
-            .config_toml
-            .replace("seed = 0", &format!("seed = {seed}"));
-        let mut sim = crate::plugins::hardware(&hardware.source, &config).unwrap();
-        let log = execute(&trajectory, &mut *sim, Clock::Simulated).unwrap();
-        let norm = error_norm(&log, &arm, &stem, &Vector3::zeros());
-        (log, norm)
-    }
-
-    #[test]
-    fn mary_runs_on_the_simulator_and_the_same_seed_repeats() {
-        let (log, (y, z)) = mary_on_the_simulator(1);
-        eprintln!("Mary on the simulator: error norm y {y:.2} mm·s^½, z {z:.2} mm·s^½");
-        // 24 s of music plus the lead-in and tail at 200 Hz.
-        assert!(
-            log.commanded.len() > 200 * 24,
-            "{} cycles",
-            log.commanded.len()
-        );
-        assert_eq!(log.commanded.len(), log.measured.len());
-        // The simulated clock advanced one period per cycle.
-        assert_eq!(log.stamps_ns[199], 1_000_000_000);
-        assert!(
-            y.is_finite() && z.is_finite() && y > 0.0 && z > 0.0,
-            "{y} {z}"
-        );
-        let (again, norm_again) = mary_on_the_simulator(1);
-        assert_eq!(log.measured, again.measured);
-        assert_eq!((y, z), norm_again);
-    }
 }

@@ -12,6 +12,7 @@
 //! [`compile`] runs them all. Every stage returns its result *and* diagnostics, so one run
 //! reports every problem it can find; nothing panics on bad input.
 
+pub mod audio;
 pub mod diagnostic;
 pub mod eval;
 pub mod executor;
@@ -19,7 +20,10 @@ pub mod front_matter;
 pub mod fsutil;
 pub mod keyframes;
 pub mod output;
+pub mod perform;
+pub mod plots;
 pub mod plugins;
+pub mod report;
 pub use servoscore_robot as robot;
 pub mod stem;
 pub mod syntax;

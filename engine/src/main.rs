@@ -5,9 +5,12 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use servoscore::executor::ExecError;
+use servoscore::perform::{PerformError, PerformOptions, perform};
 use servoscore::plugins::rig::{Rig, RigError};
 use servoscore::plugins::{self, PluginSource};
 use servoscore::{CompileOptions, Diagnostic, SourceFile, Transpose, output};
+use servoscore_plugin_sdk::Gains;
 use servoscore_plugin_sdk::Instrument;
 
 #[derive(Parser)]
@@ -15,7 +18,7 @@ use servoscore_plugin_sdk::Instrument;
     name = "servoscore",
     version,
     about = "Compile music scores to robot keyframes and play them on an instrument.",
-    after_help = "Examples:\n  servoscore check scores/*.score\n  servoscore compile scores/mary.score --format table\n\nRun `servoscore help <command>` for each command's options."
+    after_help = "Examples:\n  servoscore play scores/mary.score\n  servoscore check scores/*.score\n  servoscore compile scores/mary.score --format table\n\nRun `servoscore help <command>` for each command's options."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -49,6 +52,27 @@ enum Command {
         /// Write the result here (atomically) instead of to standard output.
         #[arg(short = 'o', long = "output", value_name = "OUT")]
         output: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Play a score on the rig (default: the built-in simulated one) and report how it went.
+    #[command(
+        after_help = "Examples:\n  servoscore play scores/mary.score\n  servoscore play scores/mary.score --out results/mary --seed 3\n  servoscore play song.score --rig my-rig.toml --calibration my-otamatone.toml --gains tuned.toml\n\nWrites into DIR (default out/<score name>/): report.json (per note: index, line, target_hz,\nmeasured_hz, cents_error, onset_error_ms, separated; error_norm_mm y and z; duration_s; wall_s),\nperformance.wav (what the rig heard), run-log.csv (every command and measurement),\nfingertip.svg (y and z, command against measured) and pitch.svg (pitch heard over the notes).\nPrints a summary table. Exit status 1 when the score has errors or the run stopped early."
+    )]
+    Play {
+        /// The score file.
+        #[arg(value_name = "SCORE")]
+        file: PathBuf,
+        /// PID gains (a TOML file of [[joints]] with joint, kp, ki, kd) instead of the rig's
+        /// controller-tuning plugin.
+        #[arg(long, value_name = "GAINS")]
+        gains: Option<PathBuf>,
+        /// Where to write the outputs; default out/<score name>/.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// The simulator's noise seed (overrides the rig's); the same seed gives the same report.
+        #[arg(long)]
+        seed: Option<u64>,
         #[command(flatten)]
         common: Common,
     },
@@ -182,6 +206,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             })
         }
         Command::Plugins { rig } => list_plugins(rig.as_deref()),
+        Command::Play {
+            file,
+            gains,
+            out,
+            seed,
+            common,
+        } => play(&file, gains.as_deref(), out, seed, &common),
         Command::Compile {
             file,
             format,
@@ -261,6 +292,79 @@ fn instrument(common: &Common) -> Result<Box<dyn Instrument>> {
             RigError::Invalid { .. } => anyhow::anyhow!("invalid calibration file\n{}", e.render()),
             other => anyhow::anyhow!("{}", other.render()),
         })
+}
+
+/// Reads a gains file; its errors name the file, line and column.
+fn read_gains(path: &Path) -> Result<Gains> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the gains file '{}'", path.display()))?;
+    toml::from_str(&text).map_err(|e| {
+        let source = SourceFile::new(path.display().to_string(), text.clone());
+        let d = Diagnostic::error(e.span().unwrap_or(0..0), format!("gains file: {}", e.message().trim()))
+            .with_help("a gains file lists [[joints]] tables with joint = \"l_arm_joint1\", kp, ki, kd (controller units: the register value / 128, / 65536, / 16)");
+        anyhow::anyhow!("invalid gains file\n{}", source.render(&d))
+    })
+}
+
+/// `servoscore play`: the whole pipeline, then the outputs and the summary.
+fn play(
+    file: &Path,
+    gains: Option<&Path>,
+    out: Option<PathBuf>,
+    seed: Option<u64>,
+    common: &Common,
+) -> Result<ExitCode> {
+    let source = read_source(file)?;
+    let rig = rig(common.rig.as_deref())?;
+    let gains = gains.map(read_gains).transpose()?;
+    let options = PerformOptions {
+        calibration: common.calibration.as_deref(),
+        gains,
+        compile: options(common),
+        seed,
+    };
+    let performed = match perform(&source, &rig, &options) {
+        Ok(performed) => performed,
+        Err(PerformError::Score(diagnostics)) => {
+            report(&source, &diagnostics);
+            return Ok(ExitCode::from(1));
+        }
+        Err(PerformError::Exec(ExecError::SafeStop {
+            cycle,
+            time_s,
+            error,
+            ..
+        })) => {
+            anyhow::bail!(
+                "the performance stopped safely at cycle {cycle} ({time_s:.3} s): {error}; the finger was lifted and the arm holds its position"
+            );
+        }
+        Err(e) => return Err(anyhow::anyhow!("{e}")),
+    };
+    report(&source, &performed.diagnostics);
+    let name = file
+        .file_stem()
+        .map_or("score".to_string(), |s| s.to_string_lossy().into_owned());
+    let dir = out.unwrap_or_else(|| Path::new("out").join(&name));
+    let title = performed.compiled.performance.title.clone().unwrap_or(name);
+    let arm = servoscore::robot::RobotModel::sciurus17_left_arm();
+    let written = servoscore::report::write_outputs(
+        &dir,
+        &title,
+        &performed,
+        &arm,
+        &nalgebra::Vector3::zeros(),
+    )?;
+    print!("{}", servoscore::report::to_table(&performed.report));
+    eprintln!(
+        "wrote {}",
+        written
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `servoscore plugins`: every built-in plugin, then what the rig uses.

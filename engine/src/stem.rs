@@ -95,6 +95,16 @@ impl Stem {
             + self.normal.into_inner() * (height_mm / 1000.0)
     }
 
+    /// Where `p` (m, arm base frame) is in stem coordinates: the inverse of [`Self::target`]
+    /// (the part across the stem is dropped).
+    pub fn coordinates(&self, p: &Vector3<f64>) -> crate::trajectory::StemPoint {
+        let r = p - self.top;
+        crate::trajectory::StemPoint {
+            position_mm: r.dot(&self.along) * 1000.0,
+            height_mm: r.dot(&self.normal) * 1000.0,
+        }
+    }
+
     /// Checks, before anything moves, that the fingertip reaches the whole stem, lifted and
     /// pressed `press_depth_mm` deep, by inverse kinematics every `step_mm`.
     pub fn check_reach(
@@ -151,6 +161,8 @@ mod tests {
             Stem::from_placement(&placement([0.25, 0.10, 0.15], [0.25, 0.30, 0.15])).unwrap();
         let p = stem.target(100.0, -3.0);
         assert!((p - Vector3::new(0.25, 0.20, 0.147)).norm() < 1e-12, "{p}");
+        let back = stem.coordinates(&p);
+        assert!((back.position_mm - 100.0).abs() < 1e-9 && (back.height_mm + 3.0).abs() < 1e-9);
     }
 
     #[test]

@@ -28,6 +28,9 @@ pub struct TrajectoryOptions {
     /// The fraction of each joint's acceleration limit
     /// ([`RobotModel::acceleration_limits`] at the rest pose) a passage may use.
     pub acceleration_fraction: f64,
+    /// The fingertip's largest acceleration off and back onto the stem between notes, m/s²: in a
+    /// short gap the finger rises less than the stem's hover height.
+    pub lift_acceleration: f64,
 }
 
 impl Default for TrajectoryOptions {
@@ -37,6 +40,7 @@ impl Default for TrajectoryOptions {
             lead_in_s: 1.5,
             tail_s: 0.5,
             acceleration_fraction: 1.0,
+            lift_acceleration: 40.0,
         }
     }
 }
@@ -102,14 +106,61 @@ fn min_jerk(x: f64) -> f64 {
 /// surface before it lets go, s (at most a third of the press).
 pub const PRESS_IN_S: f64 = 0.030;
 
+/// The fraction of a slide over which its speed builds up (and dies away at its end).
+const SLIDE_EASE: f64 = 0.15;
+
+/// Time warp of a slide: constant speed in the middle, speeding up from rest over the first
+/// [`SLIDE_EASE`] and slowing to rest over the last (a trapezoidal speed profile). A slide's
+/// curve then starts and ends at rest: an arm cannot change its speed in an instant.
+fn ease_ends(y: f64) -> f64 {
+    let b = SLIDE_EASE;
+    let v = 1.0 / (1.0 - b);
+    let y = y.clamp(0.0, 1.0);
+    if y < b {
+        v * y * y / (2.0 * b)
+    } else if y > 1.0 - b {
+        1.0 - v * (1.0 - y) * (1.0 - y) / (2.0 * b)
+    } else {
+        v * (y - b / 2.0)
+    }
+}
+
+/// Peak acceleration of a minimum-jerk move of unit length in unit time (10/√3).
+const MIN_JERK_PEAK_ACCELERATION: f64 = 5.773_502_691_896_258;
+
+/// How high the finger rises between the release at `frames[release]` and the next press, mm:
+/// the stem's hover height, or less when the gap is too short to rise and come down again
+/// within `lift_acceleration` (the rise ends at the `move` keyframe, the descent at the press).
+fn gap_lift_mm(frames: &[Keyframe], release: usize, stem: &Stem, lift_acceleration: f64) -> f64 {
+    let (Some(r), Some(m), Some(p)) = (
+        frames.get(release),
+        frames.get(release + 1),
+        frames.get(release + 2),
+    ) else {
+        return stem.lift_mm;
+    };
+    if (m.action, p.action) != (Action::Move, Action::Press) {
+        return stem.lift_mm;
+    }
+    let half = (m.time_s - r.time_s).min(p.time_s - m.time_s).max(0.0);
+    let reachable_mm = lift_acceleration * half * half / MIN_JERK_PEAK_ACCELERATION * 1000.0;
+    stem.lift_mm.min(reachable_mm)
+}
+
 /// The fingertip at time `t` between keyframes (in time order), and the note it serves.
 ///
 /// * before a `press`: descending from the hover point, touching the surface (height 0) exactly
 ///   at the onset, then pressing in to the press depth within [`PRESS_IN_S`];
 /// * pressed: held (with vibrato), or following a `slide`'s start, duration and curve;
 /// * before a `release`: back at the surface exactly at the release time, so the sound stops
-///   then; afterwards rising to the hover height and travelling to the next `move` point.
-fn fingertip(t: f64, frames: &[Keyframe], stem: &Stem) -> (StemPoint, usize) {
+///   then; afterwards rising to the hover height (see [`gap_lift_mm`]) and travelling to the
+///   next `move` point.
+fn fingertip(
+    t: f64,
+    frames: &[Keyframe],
+    stem: &Stem,
+    lift_acceleration: f64,
+) -> (StemPoint, usize) {
     let next = frames.partition_point(|k| k.time_s <= t);
     let Some(prev) = next.checked_sub(1).map(|i| &frames[i]) else {
         let first = &frames[0];
@@ -138,15 +189,16 @@ fn fingertip(t: f64, frames: &[Keyframe], stem: &Stem) -> (StemPoint, usize) {
     };
     let point = match (prev.action, to.action) {
         (Action::Move, Action::Press) => {
-            let position = match next.checked_sub(2).map(|i| &frames[i]) {
-                Some(release) if release.action == Action::Release => {
-                    blend(release.position_mm, to.position_mm, gap(release, to))
-                }
-                _ => blend(prev.position_mm, to.position_mm, x),
+            let (position, lift) = match next.checked_sub(2).map(|i| (i, &frames[i])) {
+                Some((i, release)) if release.action == Action::Release => (
+                    blend(release.position_mm, to.position_mm, gap(release, to)),
+                    gap_lift_mm(frames, i, stem, lift_acceleration),
+                ),
+                _ => (blend(prev.position_mm, to.position_mm, x), stem.lift_mm),
             };
             StemPoint {
                 position_mm: position,
-                height_mm: blend(stem.lift_mm, 0.0, x),
+                height_mm: blend(lift, 0.0, x),
             }
         }
         (Action::Press | Action::Slide, _) => {
@@ -165,12 +217,14 @@ fn fingertip(t: f64, frames: &[Keyframe], stem: &Stem) -> (StemPoint, usize) {
             let mut position = prev.position_mm;
             if let (Action::Slide, Some(slide)) = (to.action, &to.slide) {
                 let y = ((t - slide.start_s) / slide.duration_s.max(1e-6)).clamp(0.0, 1.0);
+                let y = ease_ends(y);
                 let shape = match slide.curve {
                     SlideCurve::Linear => y,
                     SlideCurve::Exp => (1.0 - (-4.0 * y).exp()) / (1.0 - (-4.0f64).exp()),
                 };
                 position = blend(slide.from_mm, to.position_mm, shape);
-                height = blend(-depth, -to.depth_mm, shape);
+                // The press deepens or eases toward the slide's end; the press-in above stays.
+                height += (depth - to.depth_mm) * shape;
             }
             if let Some(v) = &prev.vibrato {
                 let since = t - prev.time_s - v.delay_s;
@@ -193,7 +247,11 @@ fn fingertip(t: f64, frames: &[Keyframe], stem: &Stem) -> (StemPoint, usize) {
             };
             StemPoint {
                 position_mm: position,
-                height_mm: blend(0.0, stem.lift_mm, x),
+                height_mm: blend(
+                    0.0,
+                    gap_lift_mm(frames, next - 1, stem, lift_acceleration),
+                    x,
+                ),
             }
         }
         (Action::Release, _) => StemPoint {
@@ -264,7 +322,7 @@ pub fn plan(
     let mut q = rest_q.clone();
     for s in 0..samples {
         let t = start_s + s as f64 * dt;
-        let (point, note) = fingertip(t, frames, stem);
+        let (point, note) = fingertip(t, frames, stem, options.lift_acceleration);
         if t < first.time_s {
             let x = min_jerk((t - start_s) / (first.time_s - start_s));
             q = rest_q
@@ -325,15 +383,13 @@ pub fn plan(
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
     use crate::plugins::rig::Rig;
     use crate::{CompileOptions, SourceFile};
 
-    /// Compiles `score` on the built-in rig and plans it (shared with the executor's tests).
-    pub(crate) fn planned(
-        score: &str,
-    ) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
+    /// Compiles `score` on the built-in rig and plans it.
+    fn planned(score: &str) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
         let rig = Rig::builtin();
         let mut instrument = rig.instrument(None).unwrap();
         let source = SourceFile::new("t.score", score);
@@ -409,5 +465,64 @@ pub(crate) mod tests {
         let text = err.to_string();
         assert!(text.contains("is too fast for l_arm_joint"), "{text}");
         assert!(text.contains("(line 1, column"), "{text}");
+    }
+
+    /// A random melody in the otamatone's range: (note, octave mark, duration) triples.
+    fn melody() -> impl proptest::strategy::Strategy<Value = String> {
+        use proptest::prelude::*;
+        let note = (
+            prop::sample::select(vec!["c", "d", "e", "f", "g", "a", "b", "c'", "d'"]),
+            prop::sample::select(vec!["", "#", "b"]),
+            prop::sample::select(vec!["4", "8", "16", "2", "8.", "4-.", "4->"]),
+        );
+        (
+            60u32..200,
+            prop::collection::vec(note, 1..12),
+            prop::bool::ANY,
+        )
+            .prop_map(|(tempo, notes, slurred)| {
+                let body: Vec<String> = notes
+                    .iter()
+                    .map(|(n, accidental, d)| {
+                        let (letter, octave) = n.split_at(1);
+                        format!("{letter}{accidental}{octave}{d}")
+                    })
+                    .collect();
+                let body = body.join(" ");
+                let body = if slurred && notes.len() > 1 {
+                    let (first, rest) = body.split_once(' ').unwrap();
+                    format!("{first}( {rest})")
+                } else {
+                    body
+                };
+                format!("\\tempo 4={tempo} o4 {body}")
+            })
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Whatever melody is played, every commanded joint angle is inside its limits, and a
+        /// passage the arm cannot follow is an error, never a trajectory.
+        #[test]
+        fn no_commanded_joint_ever_leaves_its_limits(score in melody()) {
+            let (_, plan) = planned(&score);
+            let arm = RobotModel::sciurus17_left_arm();
+            match plan {
+                Ok(plan) => {
+                    for row in &plan.joints {
+                        for (q, joint) in row.iter().zip(&arm.joints) {
+                            proptest::prop_assert!(
+                                *q >= joint.lower && *q <= joint.upper,
+                                "{} = {q} in {score}", joint.name
+                            );
+                        }
+                    }
+                }
+                Err(e) => {
+                    let text = e.to_string();
+                    proptest::prop_assert!(text.contains("too fast") || text.contains("reach"), "{text}");
+                }
+            }
+        }
     }
 }

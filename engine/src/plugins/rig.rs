@@ -292,6 +292,30 @@ mod tests {
             .unwrap();
     }
 
+    /// The simulated world holds the otamatone where the planner believes it is.
+    #[test]
+    fn the_builtin_rigs_simulated_otamatone_lies_where_the_rig_places_it() {
+        let rig = Rig::builtin();
+        let placement = rig.instrument.placement.unwrap();
+        let config: toml::Table = toml::from_str(&rig.hardware.unwrap().config_toml).unwrap();
+        let world = &config["otamatone"];
+        let floats = |key: &str| -> Vec<f64> {
+            world[key]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_float().or(v.as_integer().map(|i| i as f64)).unwrap())
+                .collect()
+        };
+        assert_eq!(floats("top"), placement.top);
+        assert_eq!(floats("toward"), placement.toward);
+        assert_eq!(floats("normal"), placement.normal);
+        assert_eq!(
+            world["length_mm"].as_integer().unwrap() as f64,
+            placement.length_mm
+        );
+    }
+
     #[test]
     fn the_builtin_rigs_hardware_is_the_simulator() {
         let rig = Rig::builtin();

@@ -34,6 +34,10 @@ pub struct HardwareInfo {
     pub supports_effort: bool,
     /// Whether `read_audio` delivers sound.
     pub has_audio: bool,
+    /// Whether the hardware keeps its own simulated clock (each `read_states` advances it by one
+    /// control period), so the engine runs it as fast as possible instead of in real time.
+    #[serde(default)]
+    pub simulated: bool,
 }
 
 /// Why a hardware call failed.

@@ -17,11 +17,17 @@
 //!   joint 4, XM430-W350 on 3, 5, 6, 7; the study's "XM540-W350" does not exist): Kt = stall
 //!   torque / stall current, R = 12 V / stall current, Kv = 12 V / no-load speed; an assumed
 //!   L = 1 mH (not published); inertia and gravity from the robot model's link masses in the
-//!   current configuration; an assumed viscous friction of 0.05 N·m·s/rad.
+//!   current configuration plus an assumed reflected rotor inertia (see [`joint_params`]); an
+//!   assumed viscous friction of 0.05 N·m·s/rad.
 //!
-//! The otamatone's contact and sound arrive with the audio stage; this plugin has no audio yet
-//! (`read_audio` reports it as unsupported).
+//! With an `[otamatone]` table the simulated world holds the instrument ([`otamatone`]): the
+//! fingertip (the tip of the last link) presses its stem with a contact stiffness, the reaction
+//! acts on the arm, and the ribbon's sound at 44.1 kHz is the rig's audio input (`read_audio`).
+//! Without it the arm moves in free space and has no audio.
 
+pub mod otamatone;
+
+use nalgebra::Vector3;
 use serde::Deserialize;
 use servoscore_plugin_sdk::abi::{GOAL_EFFORT, STATE_FAULT};
 use servoscore_plugin_sdk::guest::HardwarePlugin;
@@ -29,6 +35,9 @@ use servoscore_plugin_sdk::{
     Gains, Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState, PluginError,
 };
 use servoscore_robot::RobotModel;
+use std::collections::VecDeque;
+
+use otamatone::{AUDIO_RATE_HZ, Contact, Otamatone, OtamatoneWorld};
 
 /// Encoder pulses per revolution.
 pub const PULSES_PER_REV: f64 = 4096.0;
@@ -56,8 +65,9 @@ pub struct JointParams {
 pub enum Mechanics {
     /// θ'' = A τ − B θ' − C (θ − θ₀): the study's identified second-order model.
     Identified { a: f64, b: f64, c: f64 },
-    /// J θ'' = τ − b θ' − τ_gravity, with J and gravity from the robot model.
-    Rigid { viscous: f64 },
+    /// (J + J_rotor) θ'' = τ − b θ' − τ_gravity, with J and gravity from the robot model and
+    /// J_rotor the motor's rotor inertia reflected through the gear.
+    Rigid { viscous: f64, rotor_inertia: f64 },
 }
 
 /// A parameter preset.
@@ -93,16 +103,26 @@ pub fn joint_params(preset: Preset, index: usize) -> JointParams {
             }
         }
         Preset::Datasheet => {
-            // (stall torque N·m, stall current A, no-load speed rev/min) at 12 V.
-            let (torque, current, rpm) =
-                [(10.6, 4.4, 30.0), (4.1, 2.3, 46.0), (7.3, 4.4, 53.0)][group];
+            // (stall torque N·m, stall current A, no-load speed rev/min) at 12 V, and the
+            // reflected rotor inertia: ROBOTIS publishes no rotor inertia; we assume 1e-7 kg·m²
+            // for the XM540's motor and 4e-8 for the XM430's, times the gear ratio squared
+            // (272.5, 353.5, 152.3). It dominates the wrist, whose links weigh almost nothing
+            // about their own axes.
+            let (torque, current, rpm, rotor_inertia) = [
+                (10.6, 4.4, 30.0, 1e-7 * 272.5f64.powi(2)),
+                (4.1, 2.3, 46.0, 4e-8 * 353.5f64.powi(2)),
+                (7.3, 4.4, 53.0, 1e-7 * 152.3f64.powi(2)),
+            ][group];
             let speed = rpm * std::f64::consts::TAU / 60.0;
             JointParams {
                 kt: torque / current,
                 kv: SUPPLY_V / speed,
                 resistance: SUPPLY_V / current,
                 inductance: 1e-3,
-                mechanics: Mechanics::Rigid { viscous: 0.05 },
+                mechanics: Mechanics::Rigid {
+                    viscous: 0.05,
+                    rotor_inertia,
+                },
             }
         }
     }
@@ -123,6 +143,9 @@ pub struct SimConfig {
     /// Standard deviation of the encoder noise, pulses.
     #[serde(default = "default_noise")]
     pub noise_pulses: f64,
+    /// The instrument in the simulated world, if any.
+    #[serde(default)]
+    pub otamatone: Option<OtamatoneWorld>,
 }
 
 fn default_preset() -> Preset {
@@ -142,6 +165,7 @@ impl Default for SimConfig {
             rate_hz: default_rate(),
             seed: 0,
             noise_pulses: default_noise(),
+            otamatone: None,
         }
     }
 }
@@ -171,7 +195,19 @@ pub struct Sim {
     noise_pulses: f64,
     rng: u64,
     open: bool,
+    instrument: Option<Otamatone>,
+    /// The fingertip's contact with the stem at the last sub-step.
+    contact: Contact,
+    /// Sound not yet read by the host; at most [`AUDIO_BUFFER_S`] of it.
+    audio: VecDeque<f32>,
+    /// Audio samples due but not yet synthesised (fractions of a sample carry over).
+    audio_due: f64,
+    /// Samples dropped because the host did not read the audio in time.
+    dropped_samples: u64,
 }
+
+/// How much unread sound the simulator keeps, s.
+pub const AUDIO_BUFFER_S: f64 = 2.0;
 
 fn to_pulses(angle: f64) -> f64 {
     angle * PULSES_PER_REV / std::f64::consts::TAU
@@ -193,6 +229,12 @@ impl Sim {
         if !(config.noise_pulses >= 0.0 && config.noise_pulses.is_finite()) {
             return Err(PluginError("noise_pulses must not be negative".into()));
         }
+        let instrument = config
+            .otamatone
+            .as_ref()
+            .map(Otamatone::new)
+            .transpose()
+            .map_err(PluginError)?;
         let model = RobotModel::sciurus17_left_arm();
         let joints = model
             .init_pose
@@ -219,6 +261,11 @@ impl Sim {
             noise_pulses: config.noise_pulses,
             rng: config.seed ^ 0x9E37_79B9_7F4A_7C15,
             open: false,
+            instrument,
+            contact: Contact::default(),
+            audio: VecDeque::with_capacity((AUDIO_BUFFER_S * AUDIO_RATE_HZ) as usize),
+            audio_due: 0.0,
+            dropped_samples: 0,
         })
     }
 
@@ -230,6 +277,21 @@ impl Sim {
     /// Joint angles, rad (exact, not as measured).
     pub fn angles(&self) -> Vec<f64> {
         self.joints.iter().map(|j| j.angle).collect()
+    }
+
+    /// The fingertip's contact with the instrument at the last sub-step.
+    pub fn contact(&self) -> Contact {
+        self.contact
+    }
+
+    /// The simulated instrument, if the world has one.
+    pub fn instrument(&self) -> Option<&Otamatone> {
+        self.instrument.as_ref()
+    }
+
+    /// Audio samples dropped because they were not read in time.
+    pub fn dropped_samples(&self) -> u64 {
+        self.dropped_samples
     }
 
     /// A standard normal sample (xorshift64* and Box–Muller): seeded, so runs repeat.
@@ -269,15 +331,76 @@ impl Sim {
             .collect()
     }
 
-    /// Advances the physics by `dt` seconds.
+    /// Advances the physics (and the instrument's sound) by `dt` seconds.
     pub fn advance(&mut self, dt: f64) {
-        let steps = (dt / MAX_SUBSTEP_S).ceil().max(1.0) as usize;
+        let q0 = self.angles();
+        let inertia = self.model.axis_inertias(&q0);
+        // The back-EMF and friction damp each joint at the rate c/J; the explicit sub-steps must
+        // stay well inside its stability bound (h·c/J < 2), whatever the parameters.
+        let fastest = self
+            .joints
+            .iter()
+            .zip(&inertia)
+            .map(|(joint, &j)| match joint.params.mechanics {
+                Mechanics::Rigid {
+                    viscous,
+                    rotor_inertia,
+                } => {
+                    let p = joint.params;
+                    (p.kt * p.kv / p.resistance + viscous) / (j + rotor_inertia)
+                }
+                Mechanics::Identified { b, .. } => b,
+            })
+            .fold(0.0, f64::max);
+        let steps = (dt / MAX_SUBSTEP_S)
+            .max(dt * fastest / 0.5)
+            .ceil()
+            .clamp(1.0, 1e6) as usize;
         let h = dt / steps as f64;
-        // Gravity and inertia change slowly with the configuration: once per call (one host
-        // period, a few ms) is enough, and it keeps the simulator fast.
+        // Gravity, inertia and the fingertip's Jacobian change slowly with the configuration:
+        // once per call (one host period, a few ms) is enough, and it keeps the simulator fast.
+        // Within the call the fingertip moves with the linearised kinematics p0 + J (q − q0).
         let gravity = self.gravity();
-        let inertia = self.model.axis_inertias(&self.angles());
+        let tip = Vector3::zeros();
+        let kinematics = self.instrument.as_ref().map(|_| {
+            (
+                self.model.tool_position(&q0, &tip),
+                self.model.jacobian(&q0, &tip),
+            )
+        });
+        let mut contact_torque = [0.0; 16];
+        let mut chunk = [0.0f32; 64];
         for _ in 0..steps {
+            if let (Some(instrument), Some((p0, jacobian))) = (&self.instrument, &kinematics) {
+                let mut p = *p0;
+                for (i, joint) in self.joints.iter().enumerate() {
+                    p += jacobian.column(i) * (joint.angle - q0[i]);
+                }
+                let contact = instrument.contact(&p);
+                // The surface pushes the finger out along its normal: τ = Jᵀ F.
+                let force = instrument.normal() * contact.force_n;
+                for (i, torque) in contact_torque
+                    .iter_mut()
+                    .enumerate()
+                    .take(self.joints.len())
+                {
+                    *torque = jacobian.column(i).dot(&force);
+                }
+                self.audio_due += h * AUDIO_RATE_HZ;
+                let n = (self.audio_due.floor() as usize).min(chunk.len());
+                self.audio_due -= n as f64;
+                let previous = std::mem::replace(&mut self.contact, contact);
+                if let Some(instrument) = &mut self.instrument {
+                    instrument.synthesise(&previous, &contact, &mut chunk[..n]);
+                }
+                for &sample in &chunk[..n] {
+                    if self.audio.len() == self.audio.capacity() {
+                        self.audio.pop_front();
+                        self.dropped_samples += 1;
+                    }
+                    self.audio.push_back(sample);
+                }
+            }
             for (i, joint) in self.joints.iter_mut().enumerate() {
                 let p = joint.params;
                 // The servo: current mode for effort goals, its position PID otherwise.
@@ -306,15 +429,17 @@ impl Sim {
                     let decay = (-p.resistance * h / p.inductance).exp();
                     joint.current = steady + (joint.current - steady) * decay;
                 }
-                let torque = p.kt * joint.current;
+                let torque = p.kt * joint.current + contact_torque[i];
                 let acceleration = match p.mechanics {
                     Mechanics::Identified { a, b, c } => {
                         a * torque - b * joint.velocity - c * (joint.angle - joint.rest_angle)
                     }
-                    Mechanics::Rigid { viscous } => {
-                        // A floor for the wrist, whose point masses sit on its axes.
-                        let j = inertia[i].max(1e-4);
-                        (torque - viscous * joint.velocity + gravity[i]) / j
+                    Mechanics::Rigid {
+                        viscous,
+                        rotor_inertia,
+                    } => {
+                        (torque - viscous * joint.velocity + gravity[i])
+                            / (inertia[i] + rotor_inertia)
                     }
                 };
                 joint.velocity += acceleration * h;
@@ -349,7 +474,8 @@ impl Hardware for Sim {
                 .collect(),
             max_rate_hz: 1000.0,
             supports_effort: true,
-            has_audio: false,
+            has_audio: self.instrument.is_some(),
+            simulated: true,
         }
     }
 
@@ -416,6 +542,25 @@ impl Hardware for Sim {
             };
         }
         Ok(n)
+    }
+
+    fn read_audio(&mut self, samples: &mut [f32]) -> Result<(usize, f64), HardwareError> {
+        self.read_audio_into(samples)
+    }
+}
+
+impl Sim {
+    fn read_audio_into(&mut self, samples: &mut [f32]) -> Result<(usize, f64), HardwareError> {
+        if self.instrument.is_none() {
+            return Err(HardwareError::Unsupported(
+                "this simulated world has no instrument (add [hardware.config.otamatone])".into(),
+            ));
+        }
+        let n = samples.len().min(self.audio.len());
+        for (out, sample) in samples.iter_mut().zip(self.audio.drain(..n)) {
+            *out = sample;
+        }
+        Ok((n, AUDIO_RATE_HZ))
     }
 }
 

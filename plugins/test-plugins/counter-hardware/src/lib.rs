@@ -80,6 +80,7 @@ impl Hardware for CounterHardware {
             max_rate_hz: 10_000.0,
             supports_effort: true,
             has_audio: false,
+            simulated: true,
         }
     }
 

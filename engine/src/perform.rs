@@ -1,0 +1,355 @@
+//! The whole performance, top to bottom: score → notes → keyframes → joint trajectory →
+//! hardware → measurements → report.
+//!
+//! [`perform`] is the one pipeline `servoscore play`, the benchmark and the tests share: it
+//! compiles the score on the rig's instrument, places the stem, checks that the arm reaches it
+//! before anything moves, plans the joint trajectory, sets the gains (from `--gains`, or the
+//! rig's controller-tuning plugin), streams the trajectory to the rig's hardware and analyses
+//! what came back ([`crate::report`]).
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use servoscore_plugin_sdk::{Gains, IdentifiedModel, JointModel};
+
+use crate::diagnostic::{Diagnostic, SourceFile};
+use crate::executor::{self, Clock, ExecError, RunLog};
+use crate::plugins::rig::{Rig, RigError};
+use crate::plugins::{self, PluginError};
+use crate::report::{self, Report};
+use crate::robot::RobotModel;
+use crate::stem::{Stem, StemError};
+use crate::trajectory::{self, JointTrajectory, TrajectoryError, TrajectoryOptions};
+use crate::{CompileOptions, Compiled};
+
+/// Settings of [`perform`].
+#[derive(Debug, Clone, Default)]
+pub struct PerformOptions<'a> {
+    /// A calibration file overriding the rig's.
+    pub calibration: Option<&'a Path>,
+    /// Gains overriding the rig's controller-tuning plugin.
+    pub gains: Option<Gains>,
+    pub compile: CompileOptions,
+    /// Overrides the simulator's seed (`seed` in the hardware's config), if given.
+    pub seed: Option<u64>,
+}
+
+/// Everything a performance produced.
+#[derive(Debug, Clone)]
+pub struct Performed {
+    pub compiled: Compiled,
+    pub stem: Stem,
+    pub trajectory: JointTrajectory,
+    pub gains: Gains,
+    pub log: RunLog,
+    pub report: Report,
+    /// Warnings of the compilation (errors stop it: [`PerformError::Score`]).
+    pub diagnostics: Vec<Diagnostic>,
+}
+
+/// Why a performance did not happen (or stopped).
+#[derive(Debug, thiserror::Error)]
+pub enum PerformError {
+    /// The score has errors; render them with the score's [`SourceFile`].
+    #[error("the score has errors")]
+    Score(Vec<Diagnostic>),
+    #[error("{}", .0.render())]
+    Rig(RigError),
+    #[error(
+        "the rig has no [instrument.placement]: say where the instrument lies in the robot's frame"
+    )]
+    NoPlacement,
+    #[error("the rig has no [hardware]: name a hardware plugin (e.g. plugin = \"sim\")")]
+    NoHardware,
+    #[error("{0}")]
+    Stem(#[from] StemError),
+    #[error("{0}")]
+    Trajectory(#[from] TrajectoryError),
+    #[error("{0}")]
+    Plugin(#[from] PluginError),
+    #[error("the controller-tuning plugin failed: {0}")]
+    Tuning(String),
+    #[error("the gains name joint '{joint}', which the robot does not have (joints: {joints})")]
+    UnknownJoint { joint: String, joints: String },
+    #[error("{0}")]
+    Exec(#[from] ExecError),
+}
+
+/// The joint models the tuner gets until the joints are identified on the robot: the study's
+/// identified models (Tables II and III), with each joint's servo model.
+pub fn published_joint_models(arm: &RobotModel) -> IdentifiedModel {
+    IdentifiedModel {
+        joints: arm
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, joint)| {
+                let params = servoscore_sim::joint_params(servoscore_sim::Preset::Paper, i);
+                let servoscore_sim::Mechanics::Identified { a, b, c } = params.mechanics else {
+                    unreachable!("the paper preset is identified")
+                };
+                JointModel {
+                    joint: joint.name.clone(),
+                    a,
+                    b,
+                    c,
+                    motor: None,
+                    limits: None,
+                    servo_model: Some(joint.servo_model.clone()),
+                }
+            })
+            .collect(),
+    }
+}
+
+/// Plays `source` on `rig`.
+pub fn perform(
+    source: &SourceFile,
+    rig: &Rig,
+    options: &PerformOptions<'_>,
+) -> Result<Performed, PerformError> {
+    let mut instrument = rig
+        .instrument(options.calibration)
+        .map_err(PerformError::Rig)?;
+    let outcome = crate::compile(source, &mut *instrument, options.compile);
+    let Some(compiled) = outcome.compiled else {
+        return Err(PerformError::Score(outcome.diagnostics));
+    };
+    let placement = rig
+        .instrument
+        .placement
+        .as_ref()
+        .ok_or(PerformError::NoPlacement)?;
+    let hardware_ref = rig.hardware.as_ref().ok_or(PerformError::NoHardware)?;
+    let stem = Stem::from_placement(placement)?;
+    let arm = RobotModel::sciurus17_left_arm();
+    let tool = Vector3::zeros();
+    let deepest = compiled
+        .keyframes
+        .iter()
+        .map(|k| k.depth_mm)
+        .fold(0.0, f64::max);
+    stem.check_reach(&arm, &tool, deepest, 5.0)?;
+    let mut config: toml::Table = toml::from_str(&hardware_ref.config_toml).unwrap_or_default();
+    if let Some(seed) = options.seed {
+        config.insert("seed".into(), toml::Value::Integer(seed as i64));
+    }
+    let mut hardware = plugins::hardware(
+        &hardware_ref.source,
+        &toml::to_string(&config).unwrap_or_default(),
+    )?;
+    let info = hardware.describe();
+    let trajectory = trajectory::plan(
+        &compiled.keyframes,
+        &compiled.performance.notes,
+        &stem,
+        &arm,
+        &tool,
+        &TrajectoryOptions {
+            rate_hz: rate_of(&config, info.max_rate_hz),
+            ..TrajectoryOptions::default()
+        },
+    )?;
+    let gains = match &options.gains {
+        Some(gains) => gains.clone(),
+        None => match &rig.tuning {
+            Some(tuning) => plugins::tuner(&tuning.source, &tuning.config_toml)?
+                .compute_gains(&published_joint_models(&arm))
+                .map_err(|e| PerformError::Tuning(e.0))?,
+            None => Gains::default(),
+        },
+    };
+    if let Some(g) = gains
+        .joints
+        .iter()
+        .find(|g| !arm.joints.iter().any(|j| j.name == g.joint))
+    {
+        return Err(PerformError::UnknownJoint {
+            joint: g.joint.clone(),
+            joints: arm
+                .joints
+                .iter()
+                .map(|j| j.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        });
+    }
+    let clock = if info.simulated {
+        Clock::Simulated
+    } else {
+        Clock::RealTime
+    };
+    let log = executor::execute(&trajectory, &mut *hardware, Some(&gains), clock)?;
+    let report = report::analyse(&compiled, &log, &arm, &stem, &tool);
+    Ok(Performed {
+        compiled,
+        stem,
+        trajectory,
+        gains,
+        log,
+        report,
+        diagnostics: outcome.diagnostics,
+    })
+}
+
+/// The control rate: the hardware config's `rate_hz` (the simulator's), else 200 Hz, at most
+/// what the hardware supports.
+fn rate_of(config: &toml::Table, max_rate_hz: f64) -> f64 {
+    let rate = match config.get("rate_hz") {
+        Some(toml::Value::Integer(i)) => *i as f64,
+        Some(toml::Value::Float(f)) => *f,
+        _ => 200.0,
+    };
+    rate.min(max_rate_hz)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::audio::SimplePitchEstimator;
+    use crate::robot::IkOptions;
+    use servoscore_plugin_sdk::{Hardware, JointGoal, JointState};
+    use servoscore_sim::{Sim, SimConfig};
+
+    fn mary() -> SourceFile {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scores/mary.score"))
+                .unwrap();
+        SourceFile::new("mary.score", text)
+    }
+
+    /// The sound the simulator makes while the finger is held pressed is the stem law's pitch at
+    /// the contact point, as the report's estimator hears it.
+    #[test]
+    fn a_held_press_sounds_the_stem_law_at_its_contact_point() {
+        let rig = Rig::builtin();
+        let config: SimConfig = toml::from_str(&rig.hardware.unwrap().config_toml).unwrap();
+        let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
+        let arm = RobotModel::sciurus17_left_arm();
+        let tool = Vector3::zeros();
+        for position_mm in [10.0, 75.0, 140.0] {
+            let mut sim = Sim::new(&config).unwrap();
+            let target = stem.target(position_mm, -3.0);
+            let q = arm
+                .ik(
+                    &target,
+                    &tool,
+                    &arm.init_pose,
+                    &arm.init_pose,
+                    &IkOptions::default(),
+                )
+                .q;
+            let mut states = vec![JointState::default(); 7];
+            let mut audio = vec![0.0f32; 44_100];
+            let mut heard = Vec::new();
+            // Two seconds to get there, one second held.
+            for cycle in 0..600 {
+                let x = (cycle as f64 / 400.0).min(1.0);
+                let goals: Vec<JointGoal> = arm
+                    .init_pose
+                    .iter()
+                    .zip(&q)
+                    .map(|(rest, q)| JointGoal {
+                        position: rest + (q - rest) * x,
+                        ..JointGoal::default()
+                    })
+                    .collect();
+                sim.write_goals(&goals).unwrap();
+                sim.read_states(&mut states).unwrap();
+                let (n, rate) = sim.read_audio(&mut audio).unwrap();
+                assert_eq!(rate, 44_100.0);
+                if cycle >= 500 {
+                    heard.extend_from_slice(&audio[..n]);
+                }
+            }
+            let contact = sim.contact();
+            let instrument = sim.instrument().unwrap();
+            assert!(instrument.sounds(&contact), "{contact:?}");
+            let law = instrument.hz_at(contact.position_mm);
+            let mut estimator = SimplePitchEstimator::new(44_100.0, 4096, 100.0, 1600.0).unwrap();
+            let (hz, confidence) = estimator.estimate(&heard[heard.len() - 4096..]);
+            let cents = 1200.0 * (hz / law).log2();
+            assert!(
+                cents.abs() < 2.0 && confidence > 0.9,
+                "{position_mm} mm: heard {hz:.2} Hz, the law gives {law:.2} Hz at {:.2} mm ({cents:+.2} cents)",
+                contact.position_mm
+            );
+        }
+    }
+
+    #[test]
+    fn mary_is_heard_note_by_note_and_the_same_seed_gives_the_same_report() {
+        let rig = Rig::builtin();
+        let run = |seed| {
+            let options = PerformOptions {
+                seed: Some(seed),
+                ..PerformOptions::default()
+            };
+            let mut performed = perform(&mary(), &rig, &options).unwrap();
+            performed.report.wall_s = 0.0;
+            performed
+        };
+        let first = run(1);
+        let report = &first.report;
+        eprintln!("{}", report::to_table(report));
+        assert_eq!(report.notes.len(), 26);
+        assert_eq!(report.summary.heard, 26, "every note sounds");
+        assert_eq!(
+            report.summary.separated, 26,
+            "every note is struck on its own"
+        );
+        // The simulated otamatone is 1.5–2 % off the nominal calibration: flat by 26–57 cents.
+        for note in &report.notes {
+            let cents = note.cents_error.unwrap();
+            assert!((-70.0..-20.0).contains(&cents), "{note:?}");
+            assert!(note.onset_error_ms.unwrap().abs() < 100.0, "{note:?}");
+        }
+        assert!(report.error_norm_mm.y > 0.0 && report.error_norm_mm.z > 0.0);
+        // 24 s of music plus the lead-in and tail at 200 Hz; the audio covers the whole run.
+        assert!(first.log.commanded.len() > 200 * 24);
+        assert_eq!(first.log.stamps_ns[199], 1_000_000_000);
+        let expected = (first.log.commanded.len() as f64 * 44_100.0 / 200.0) as usize;
+        assert!(
+            first.log.audio.len().abs_diff(expected) <= 1,
+            "{}",
+            first.log.audio.len()
+        );
+        let again = run(1);
+        assert_eq!(report, &again.report);
+        assert_eq!(first.log.audio, again.log.audio);
+        assert_ne!(report, &run(2).report, "the seed changes the sensor noise");
+    }
+
+    #[test]
+    fn an_unreachable_stem_is_refused_before_anything_moves() {
+        let text = crate::plugins::rig::BUILTIN_RIG_TOML
+            .replacen("top = [0.25, 0.10, 0.15]", "top = [0.95, 0.10, 0.15]", 1)
+            .replacen(
+                "toward = [0.25, 0.30, 0.15]",
+                "toward = [0.95, 0.30, 0.15]",
+                1,
+            );
+        let rig = Rig::parse(&SourceFile::new("far.toml", text), Path::new(".")).unwrap();
+        let err = perform(&mary(), &rig, &PerformOptions::default()).unwrap_err();
+        assert!(err.to_string().contains("out of the arm's reach"), "{err}");
+    }
+
+    #[test]
+    fn gains_for_a_joint_the_robot_lacks_are_refused() {
+        let options = PerformOptions {
+            gains: Some(Gains {
+                joints: vec![servoscore_plugin_sdk::JointGains {
+                    joint: "r_arm_joint1".into(),
+                    kp: 1.0,
+                    ki: 0.0,
+                    kd: 0.0,
+                    feedforward_velocity: 0.0,
+                    feedforward_acceleration: 0.0,
+                }],
+            }),
+            ..PerformOptions::default()
+        };
+        let err = perform(&mary(), &Rig::builtin(), &options).unwrap_err();
+        assert!(err.to_string().contains("'r_arm_joint1'"), "{err}");
+    }
+}

@@ -1,0 +1,481 @@
+//! What a performance sounded like, judged against the score: per note the pitch heard, its
+//! error in cents, how late or early it began, and whether it was heard as its own note; and
+//! the study's error norm of the fingertip path.
+//!
+//! The audio is analysed, not the simulator's internals, so a report on a real robot (with a
+//! microphone) means the same thing:
+//! * the level envelope (1 ms RMS) finds each sound's onset: the envelope rising through a
+//!   threshold (a tenth of the loud level, the 95th percentile of the envelope) near the note's
+//!   onset. A note that begins with such a rise is *separated*: silence came before it;
+//! * a note that starts without silence (slurred, or the finger never lifted) is still its own
+//!   note when its pitch differs from the previous one's by at least [`LEGATO_CHANGE_CENTS`]; its
+//!   onset is when the pitch track crosses over to it;
+//! * the pitch heard is the median of the pitch track (46 ms windows every 10 ms) over the held
+//!   part of the note, from [`SETTLE_S`] after its onset to [`RELEASE_GUARD_S`] before its
+//!   release.
+//!
+//! [`write_outputs`] writes the report and its companions: `report.json`, `performance.wav`,
+//! `run-log.csv`, `fingertip.svg` and `pitch.svg`.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::Compiled;
+use crate::audio::{self, PitchEstimate};
+use crate::executor::{self, RunLog};
+use crate::keyframes::Action;
+use crate::plots::{self, Series, TargetNote};
+use crate::robot::RobotModel;
+use crate::stem::Stem;
+
+/// Pitch analysis window, samples (46 ms at 44.1 kHz: two periods of the lowest note, 147 Hz).
+pub const PITCH_WINDOW: usize = 2048;
+/// Time between pitch estimates, s.
+pub const PITCH_HOP_S: f64 = 0.010;
+/// The pitch search range, Hz: the otamatone's range (D3–D6) with a margin.
+pub const PITCH_RANGE_HZ: (f64, f64) = (100.0, 1600.0);
+/// Time after the onset before the pitch counts, s (the press settles).
+pub const SETTLE_S: f64 = 0.040;
+/// Time before the release after which the pitch no longer counts, s.
+pub const RELEASE_GUARD_S: f64 = 0.025;
+/// A slurred note is its own note when it differs from the previous one by this much.
+pub const LEGATO_CHANGE_CENTS: f64 = 50.0;
+/// How far from its onset a note's sound may begin to count as that note's, s.
+pub const ONSET_SEARCH_S: (f64, f64) = (0.100, 0.200);
+/// A note is in tune within this many cents (a trained ear hears about 5–10 cents).
+pub const IN_TUNE_CENTS: f64 = 10.0;
+
+/// One note as heard.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NoteReport {
+    /// 1-based, in playing order.
+    pub index: usize,
+    pub line: usize,
+    pub col: usize,
+    pub target_hz: f64,
+    /// `null` when nothing was heard.
+    pub measured_hz: Option<f64>,
+    pub cents_error: Option<f64>,
+    /// When the score says the note begins, s.
+    pub onset_s: f64,
+    /// Heard onset − score onset, ms; `null` when no onset was heard.
+    pub onset_error_ms: Option<f64>,
+    /// Whether the note was heard as its own note, not run together with the previous one.
+    pub separated: bool,
+}
+
+/// The study's error norm, mm·s^½.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ErrorNorm {
+    pub y: f64,
+    pub z: f64,
+}
+
+/// Totals over the notes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub notes: usize,
+    pub heard: usize,
+    pub separated: usize,
+    pub in_tune: usize,
+    pub mean_abs_cents: Option<f64>,
+    pub max_abs_cents: Option<f64>,
+    pub mean_abs_onset_ms: Option<f64>,
+    pub max_abs_onset_ms: Option<f64>,
+}
+
+/// The performance report (`report.json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    pub notes: Vec<NoteReport>,
+    pub error_norm_mm: ErrorNorm,
+    /// Length of the run (lead-in, music, tail), s.
+    pub duration_s: f64,
+    /// Wall time of the whole performance (compile, plan, run, analyse), s.
+    pub wall_s: f64,
+    pub summary: Summary,
+    /// The loop's worst lateness against its schedule, ms (0 on a simulated clock).
+    pub max_jitter_ms: f64,
+}
+
+/// The sound's analysis, kept for the plots.
+#[derive(Debug, Clone, Default)]
+pub struct Heard {
+    /// Score time of each estimate, s.
+    pub track: Vec<PitchEstimate>,
+}
+
+fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    })
+}
+
+fn cents(hz: f64, reference: f64) -> f64 {
+    1200.0 * (hz / reference).log2()
+}
+
+/// The pitch track of the run's audio, in score time.
+pub fn hear(log: &RunLog) -> Heard {
+    let Some(rate) = log.audio_rate_hz else {
+        return Heard::default();
+    };
+    let hop = (PITCH_HOP_S * rate).round().max(1.0) as usize;
+    let mut track = audio::pitch_track(
+        &log.audio,
+        rate,
+        PITCH_WINDOW,
+        hop,
+        PITCH_RANGE_HZ.0,
+        PITCH_RANGE_HZ.1,
+    )
+    .unwrap_or_default();
+    for estimate in &mut track {
+        estimate.time_s += log.start_s;
+    }
+    Heard { track }
+}
+
+/// Analyses the run of `compiled`.
+pub fn analyse(
+    compiled: &Compiled,
+    log: &RunLog,
+    arm: &RobotModel,
+    stem: &Stem,
+    tool: &Vector3<f64>,
+) -> Report {
+    let heard = hear(log);
+    let notes = judge_notes(compiled, log, &heard);
+    let (y, z) = executor::error_norm(log, arm, stem, tool);
+    let summary = summarise(&notes);
+    Report {
+        notes,
+        error_norm_mm: ErrorNorm { y, z },
+        duration_s: log.commanded.len() as f64 / log.rate_hz,
+        wall_s: log.wall_s,
+        summary,
+        max_jitter_ms: log.max_jitter_s * 1000.0,
+    }
+}
+
+/// Each note of `compiled` as heard in the run's audio.
+fn judge_notes(compiled: &Compiled, log: &RunLog, heard: &Heard) -> Vec<NoteReport> {
+    let notes = &compiled.performance.notes;
+    // The pitch each note was played at (after transposition) and its release time.
+    let mut target = vec![None; notes.len()];
+    let mut release = vec![None; notes.len()];
+    for k in &compiled.keyframes {
+        match k.action {
+            Action::Press if target.get(k.note) == Some(&None) => target[k.note] = Some(k.hz),
+            Action::Release => {
+                if let Some(r) = release.get_mut(k.note) {
+                    *r = Some(k.time_s);
+                }
+            }
+            _ => {}
+        }
+    }
+    // The level envelope, 1 ms hops, in score time.
+    let (envelope, env_dt, threshold) = match log.audio_rate_hz {
+        Some(rate) if !log.audio.is_empty() => {
+            let hop = (rate / 1000.0).round().max(1.0) as usize;
+            let envelope = audio::rms_envelope(&log.audio, hop);
+            let mut sorted = envelope.clone();
+            sorted.sort_by(f32::total_cmp);
+            let loud = sorted[(sorted.len() * 95 / 100).min(sorted.len() - 1)];
+            (envelope, hop as f64 / rate, (loud * 0.1).max(1e-4))
+        }
+        _ => (Vec::new(), 1.0, f32::INFINITY),
+    };
+    let env_time = |i: usize| log.start_s + (i as f64 + 0.5) * env_dt;
+    let env_index = |t: f64| ((t - log.start_s) / env_dt).floor().max(0.0) as usize;
+    let mut previous_hz: Option<f64> = None;
+    let mut reports = Vec::with_capacity(notes.len());
+    for (i, note) in notes.iter().enumerate() {
+        let target_hz = target[i].unwrap_or(note.hz);
+        let onset = note.start_s;
+        let end = release[i].unwrap_or(onset + note.duration_s * note.gate);
+        // The pitch over the held part (or, for a very short note, all of it).
+        let voiced_between = |from: f64, to: f64| -> Vec<f64> {
+            heard
+                .track
+                .iter()
+                .filter(|e| e.hz > 0.0 && e.time_s >= from && e.time_s <= to)
+                .map(|e| e.hz)
+                .collect()
+        };
+        let mut held = voiced_between(onset + SETTLE_S, end - RELEASE_GUARD_S);
+        if held.is_empty() {
+            held = voiced_between(onset, end);
+        }
+        let measured_hz = median(&mut held);
+        // A rise of the level near the onset: the note was struck after a silence.
+        let from = env_index(onset - ONSET_SEARCH_S.0).max(1);
+        let to = env_index((onset + ONSET_SEARCH_S.1).min(end)).min(envelope.len());
+        let rise = (from..to).find(|&k| envelope[k] >= threshold && envelope[k - 1] < threshold);
+        let (separated, heard_onset) = match (rise, measured_hz, previous_hz) {
+            (Some(k), _, _) => {
+                // Interpolate the crossing within the hop.
+                let (a, b) = (f64::from(envelope[k - 1]), f64::from(envelope[k]));
+                let x = (f64::from(threshold) - a) / (b - a).max(1e-12);
+                (true, Some(env_time(k - 1) + x * env_dt))
+            }
+            (None, Some(now), Some(before)) if cents(now, before).abs() >= LEGATO_CHANGE_CENTS => {
+                // Slurred: the note begins when the pitch crosses over to it.
+                let middle = (now * before).sqrt();
+                let upward = now > before;
+                let crossing = heard
+                    .track
+                    .iter()
+                    .filter(|e| {
+                        e.hz > 0.0
+                            && e.time_s >= onset - ONSET_SEARCH_S.0
+                            && e.time_s <= onset + ONSET_SEARCH_S.1
+                    })
+                    .find(|e| (e.hz > middle) == upward)
+                    .map(|e| e.time_s);
+                (true, crossing)
+            }
+            _ => (false, None),
+        };
+        if measured_hz.is_some() {
+            previous_hz = measured_hz;
+        }
+        reports.push(NoteReport {
+            index: i + 1,
+            line: note.line,
+            col: note.col,
+            target_hz,
+            measured_hz,
+            cents_error: measured_hz.map(|hz| cents(hz, target_hz)),
+            onset_s: onset,
+            onset_error_ms: heard_onset.map(|t| (t - onset) * 1000.0),
+            separated,
+        });
+    }
+    reports
+}
+
+fn summarise(notes: &[NoteReport]) -> Summary {
+    let abs_cents: Vec<f64> = notes
+        .iter()
+        .filter_map(|n| n.cents_error.map(f64::abs))
+        .collect();
+    let abs_onsets: Vec<f64> = notes
+        .iter()
+        .filter_map(|n| n.onset_error_ms.map(f64::abs))
+        .collect();
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let max = |v: &[f64]| v.iter().copied().reduce(f64::max);
+    Summary {
+        notes: notes.len(),
+        heard: abs_cents.len(),
+        separated: notes.iter().filter(|n| n.separated).count(),
+        in_tune: abs_cents.iter().filter(|c| **c <= IN_TUNE_CENTS).count(),
+        mean_abs_cents: mean(&abs_cents),
+        max_abs_cents: max(&abs_cents),
+        mean_abs_onset_ms: mean(&abs_onsets),
+        max_abs_onset_ms: max(&abs_onsets),
+    }
+}
+
+/// The report as pretty JSON.
+pub fn to_json(report: &Report) -> String {
+    serde_json::to_string_pretty(report).expect("a report is plain data") + "\n"
+}
+
+/// The summary table `servoscore play` prints.
+pub fn to_table(report: &Report) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let opt =
+        |v: Option<f64>, digits: usize| v.map_or("—".to_string(), |v| format!("{v:+.digits$}"));
+    let _ = writeln!(
+        out,
+        "{:>4} {:>5} {:>9} {:>9} {:>7} {:>9} {:>9}",
+        "note", "line", "target Hz", "heard Hz", "cents", "onset ms", "separated"
+    );
+    for n in &report.notes {
+        let _ = writeln!(
+            out,
+            "{:>4} {:>5} {:>9.2} {:>9} {:>7} {:>9} {:>9}",
+            n.index,
+            n.line,
+            n.target_hz,
+            n.measured_hz
+                .map_or("—".to_string(), |hz| format!("{hz:.2}")),
+            opt(n.cents_error, 1),
+            opt(n.onset_error_ms, 1),
+            if n.separated { "yes" } else { "no" }
+        );
+    }
+    let s = &report.summary;
+    let plain = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.1}"));
+    let _ = writeln!(
+        out,
+        "\n{} notes: {} heard, {} separated, {} in tune (within {IN_TUNE_CENTS} cents)",
+        s.notes, s.heard, s.separated, s.in_tune
+    );
+    let _ = writeln!(
+        out,
+        "pitch error: mean |{}| cents, max |{}|; onset error: mean |{}| ms, max |{}|",
+        plain(s.mean_abs_cents),
+        plain(s.max_abs_cents),
+        plain(s.mean_abs_onset_ms),
+        plain(s.max_abs_onset_ms)
+    );
+    let _ = writeln!(
+        out,
+        "error norm sqrt(∫(command − measured)² dt): y {:.2} mm·s^½, z {:.2} mm·s^½",
+        report.error_norm_mm.y, report.error_norm_mm.z
+    );
+    let _ = writeln!(
+        out,
+        "{:.1} s performed in {:.2} s wall ({:.0}× real time)",
+        report.duration_s,
+        report.wall_s,
+        report.duration_s / report.wall_s.max(1e-9)
+    );
+    out
+}
+
+/// The run log as CSV: per control cycle the time, the commanded and measured joint angles,
+/// and the fingertip's commanded and measured position in stem coordinates.
+pub fn run_log_csv(log: &RunLog, arm: &RobotModel, stem: &Stem, tool: &Vector3<f64>) -> String {
+    use std::fmt::Write;
+    let mut out = String::from("cycle,time_s,measured_at_s");
+    for which in ["command", "measured"] {
+        for joint in &arm.joints {
+            let _ = write!(out, ",{which}_{}_rad", joint.name);
+        }
+    }
+    out.push_str(",y_command_mm,y_measured_mm,z_command_mm,z_measured_mm\n");
+    for (cycle, (commanded, measured)) in log.commanded.iter().zip(&log.measured).enumerate() {
+        let t = log.time_of(cycle);
+        let _ = write!(out, "{cycle},{t:.4},{:.4}", t + 1.0 / log.rate_hz);
+        for q in commanded.iter().chain(measured) {
+            let _ = write!(out, ",{q:.6}");
+        }
+        let c = stem.coordinates(&arm.tool_position(commanded, tool));
+        let m = stem.coordinates(&arm.tool_position(measured, tool));
+        let _ = writeln!(
+            out,
+            ",{:.4},{:.4},{:.4},{:.4}",
+            c.position_mm, m.position_mm, c.height_mm, m.height_mm
+        );
+    }
+    out
+}
+
+/// Why the outputs could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    #[error("cannot write {path}: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+/// Writes the report, the audio, the run log and the plots into `dir` (created if needed).
+/// Every file is written atomically. Returns the paths written.
+pub fn write_outputs(
+    dir: &Path,
+    title: &str,
+    performed: &crate::perform::Performed,
+    arm: &RobotModel,
+    tool: &Vector3<f64>,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let fail = |path: &Path, reason: String| OutputError::Write {
+        path: path.to_path_buf(),
+        reason,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| fail(dir, e.to_string()))?;
+    let mut written = Vec::new();
+    let log = &performed.log;
+    let path = dir.join("report.json");
+    crate::fsutil::write_atomic(&path, to_json(&performed.report).as_bytes())
+        .map_err(|e| fail(&path, e.to_string()))?;
+    written.push(path);
+    if let Some(rate) = log.audio_rate_hz {
+        let path = dir.join("performance.wav");
+        audio::write_wav(&path, &log.audio, rate.round() as u32)
+            .map_err(|e| fail(&path, e.to_string()))?;
+        written.push(path);
+    }
+    let path = dir.join("run-log.csv");
+    crate::fsutil::write_atomic(
+        &path,
+        run_log_csv(log, arm, &performed.stem, tool).as_bytes(),
+    )
+    .map_err(|e| fail(&path, e.to_string()))?;
+    written.push(path);
+    // The fingertip, commanded against measured (the study's Fig. 12/13).
+    let times: Vec<f64> = (0..log.commanded.len()).map(|k| log.time_of(k)).collect();
+    let (mut y_command, mut y_measured, mut z_command, mut z_measured) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (commanded, measured) in log.commanded.iter().zip(&log.measured) {
+        let c = performed
+            .stem
+            .coordinates(&arm.tool_position(commanded, tool));
+        let m = performed
+            .stem
+            .coordinates(&arm.tool_position(measured, tool));
+        y_command.push(c.position_mm);
+        y_measured.push(m.position_mm);
+        z_command.push(c.height_mm);
+        z_measured.push(m.height_mm);
+    }
+    let path = dir.join("fingertip.svg");
+    let series = |label, values| Series {
+        label,
+        times_s: &times,
+        values,
+    };
+    plots::fingertip_svg(
+        &path,
+        &format!("{title}: fingertip, command against measured"),
+        [
+            series("command", &y_command),
+            series("measured", &y_measured),
+        ],
+        [
+            series("command", &z_command),
+            series("measured", &z_measured),
+        ],
+    )
+    .map_err(|e| fail(&path, e.to_string()))?;
+    written.push(path);
+    // The pitch heard over the notes asked for.
+    let heard = hear(log);
+    let track_times: Vec<f64> = heard.track.iter().map(|e| e.time_s).collect();
+    let track_hz: Vec<f64> = heard.track.iter().map(|e| e.hz).collect();
+    let targets: Vec<TargetNote> = performed
+        .report
+        .notes
+        .iter()
+        .zip(&performed.compiled.performance.notes)
+        .map(|(r, n)| TargetNote {
+            start_s: n.start_s,
+            end_s: n.start_s + n.duration_s * n.gate,
+            hz: r.target_hz,
+        })
+        .collect();
+    let path = dir.join("pitch.svg");
+    plots::pitch_svg(
+        &path,
+        &format!("{title}: pitch heard over the notes"),
+        &track_times,
+        &track_hz,
+        &targets,
+    )
+    .map_err(|e| fail(&path, e.to_string()))?;
+    written.push(path);
+    Ok(written)
+}
