@@ -6,10 +6,14 @@
 //! jitter is measured. When the hardware has an audio input, the sound captured during each
 //! cycle is appended to the log. The loop allocates nothing per cycle beyond the log's own
 //! growth: goals, states and the audio buffer are made once.
-//! A device fault or panic leads to a safe stop: the last measured position is held.
+//! A device fault (an error, or a joint state flagged as faulted), a panic in the plugin, or an
+//! interrupt (Ctrl-C) leads to a safe stop: from the last measured position the finger is lifted
+//! clear of the instrument over [`LIFT_S`], and the arm holds there.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use servoscore_plugin_sdk::abi::STATE_FAULT;
 use servoscore_plugin_sdk::{Gains, Hardware, HardwareError, JointGoal, JointState};
 
 use crate::robot::RobotModel;
@@ -58,15 +62,51 @@ pub enum ExecError {
     #[error("the hardware refused the gains: {0}")]
     Gains(HardwareError),
     #[error(
-        "safe stop at cycle {cycle} ({time_s:.3} s): {error}; the arm holds its last measured position"
+        "safe stop at cycle {cycle} ({time_s:.3} s): {reason}; the finger was lifted and the arm holds its position"
     )]
     SafeStop {
         cycle: usize,
         time_s: f64,
-        error: HardwareError,
+        reason: StopReason,
         /// What was recorded up to the stop.
         log: Box<RunLog>,
     },
+}
+
+/// Why a run stopped safely.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StopReason {
+    #[error("{0}")]
+    Hardware(HardwareError),
+    #[error("joint {joint} reports a fault")]
+    JointFault { joint: usize },
+    #[error("interrupted")]
+    Interrupted,
+}
+
+/// How long the safe stop takes to lift the finger, s.
+pub const LIFT_S: f64 = 0.4;
+
+/// Joint angles with the finger lifted clear of the instrument, from joint angles `q`.
+pub type LiftFn<'a> = &'a dyn Fn(&[f64]) -> Vec<f64>;
+
+/// What the executor needs to stop safely.
+#[derive(Default, Clone, Copy)]
+pub struct Safety<'a> {
+    /// Set (by Ctrl-C, say) to stop the run at the next cycle.
+    pub interrupt: Option<&'a AtomicBool>,
+    /// Joint angles with the finger lifted clear of the instrument, from joint angles `q`;
+    /// without it the arm holds where it was measured last.
+    pub lift: Option<LiftFn<'a>>,
+}
+
+impl std::fmt::Debug for Safety<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Safety")
+            .field("interrupt", &self.interrupt)
+            .field("lift", &self.lift.is_some())
+            .finish()
+    }
 }
 
 fn goals_from(q: &[f64], goals: &mut [JointGoal]) {
@@ -81,12 +121,51 @@ fn goals_from(q: &[f64], goals: &mut [JointGoal]) {
 /// Audio read per call of `read_audio`, samples.
 const AUDIO_CHUNK: usize = 4096;
 
+/// Lifts the finger from `hold` over [`LIFT_S`] and leaves the arm there (best effort: a
+/// hardware that fails again is left holding its last goal).
+fn lift_and_hold(
+    hold: &[f64],
+    hardware: &mut dyn Hardware,
+    safety: &Safety<'_>,
+    clock: Clock,
+    rate_hz: f64,
+    goals: &mut [JointGoal],
+    states: &mut [JointState],
+) {
+    goals_from(hold, goals);
+    if hardware.write_goals(goals).is_err() {
+        return;
+    }
+    let Some(lift) = safety.lift else {
+        return;
+    };
+    let lifted = lift(hold);
+    let steps = (LIFT_S * rate_hz).ceil().max(1.0) as usize;
+    for step in 1..=steps {
+        let x = step as f64 / steps as f64;
+        let x = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+        let q: Vec<f64> = hold
+            .iter()
+            .zip(&lifted)
+            .map(|(a, b)| a + (b - a) * x)
+            .collect();
+        goals_from(&q, goals);
+        if hardware.write_goals(goals).is_err() || hardware.read_states(states).is_err() {
+            return;
+        }
+        if clock == Clock::RealTime {
+            std::thread::sleep(Duration::from_secs_f64(1.0 / rate_hz));
+        }
+    }
+}
+
 /// Opens `hardware`, sets `gains` (when given), runs `trajectory` and closes it.
 pub fn execute(
     trajectory: &JointTrajectory,
     hardware: &mut dyn Hardware,
     gains: Option<&Gains>,
     clock: Clock,
+    safety: &Safety<'_>,
 ) -> Result<RunLog, ExecError> {
     let n = trajectory.joints.first().map_or(0, Vec::len);
     let cycles = trajectory.joints.len();
@@ -122,10 +201,20 @@ pub fn execute(
             }
         }
         goals_from(q, &mut goals);
-        let mut result = hardware
-            .write_goals(&goals)
-            .and_then(|()| hardware.read_states(&mut states))
-            .map(|_| ());
+        let mut result = if safety.interrupt.is_some_and(|i| i.load(Ordering::Relaxed)) {
+            Err(StopReason::Interrupted)
+        } else {
+            hardware
+                .write_goals(&goals)
+                .and_then(|()| hardware.read_states(&mut states))
+                .map_err(StopReason::Hardware)
+                .and_then(
+                    |_| match states.iter().position(|s| s.flags & STATE_FAULT != 0) {
+                        Some(joint) => Err(StopReason::JointFault { joint }),
+                        None => Ok(()),
+                    },
+                )
+        };
         // Drain the sound of this cycle.
         while has_audio && result.is_ok() {
             match hardware.read_audio(&mut chunk) {
@@ -140,20 +229,28 @@ pub fn execute(
                         break;
                     }
                 }
-                Err(e) => result = Err(e),
+                Err(e) => result = Err(StopReason::Hardware(e)),
             }
         }
-        if let Err(error) = result {
-            // Safe stop: hold what was last measured (or commanded, before any measurement).
+        if let Err(reason) = result {
+            // Safe stop: from what was last measured (or commanded, before any measurement),
+            // lift the finger and hold.
             let hold = log.measured.last().cloned().unwrap_or_else(|| q.clone());
-            goals_from(&hold, &mut goals);
-            let _ = hardware.write_goals(&goals);
+            lift_and_hold(
+                &hold,
+                hardware,
+                safety,
+                clock,
+                trajectory.rate_hz,
+                &mut goals,
+                &mut states,
+            );
             let _ = hardware.close();
             log.wall_s = started.elapsed().as_secs_f64();
             return Err(ExecError::SafeStop {
                 cycle,
                 time_s: trajectory.time_of(cycle),
-                error,
+                reason,
                 log: Box::new(log),
             });
         }
@@ -185,4 +282,137 @@ pub fn error_norm(
         z += (c.height_mm - m.height_mm).powi(2) * dt;
     }
     (y.sqrt(), z.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use servoscore_plugin_sdk::{HardwareInfo, JointInfo};
+
+    /// A one-joint device that follows its goals exactly, fails on cycle `fail_at`, and
+    /// remembers every goal it was sent.
+    struct Flaky {
+        fail_at: usize,
+        cycle: usize,
+        position: f64,
+        goals: Vec<f64>,
+        closed: bool,
+    }
+
+    impl Hardware for Flaky {
+        fn describe(&self) -> HardwareInfo {
+            HardwareInfo {
+                name: "flaky".into(),
+                joints: vec![JointInfo {
+                    name: "j".into(),
+                    min_position: -1.0,
+                    max_position: 1.0,
+                    max_velocity: 1.0,
+                    max_effort: 1.0,
+                }],
+                max_rate_hz: 1000.0,
+                supports_effort: false,
+                has_audio: false,
+                simulated: true,
+            }
+        }
+        fn open(&mut self) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn close(&mut self) -> Result<(), HardwareError> {
+            self.closed = true;
+            Ok(())
+        }
+        fn set_gains(&mut self, _: &Gains) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError> {
+            self.goals.push(goals[0].position);
+            self.position = goals[0].position;
+            Ok(())
+        }
+        fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError> {
+            self.cycle += 1;
+            if self.cycle == self.fail_at {
+                return Err(HardwareError::Fault("overload".into()));
+            }
+            states[0].position = self.position;
+            Ok(1)
+        }
+    }
+
+    fn ramp() -> JointTrajectory {
+        JointTrajectory {
+            rate_hz: 100.0,
+            start_s: 0.0,
+            path: Vec::new(),
+            joints: (0..100).map(|k| vec![k as f64 * 0.001]).collect(),
+        }
+    }
+
+    #[test]
+    fn a_fault_lifts_the_finger_from_the_last_measured_position_and_holds() {
+        let mut device = Flaky {
+            fail_at: 30,
+            cycle: 0,
+            position: 0.0,
+            goals: Vec::new(),
+            closed: false,
+        };
+        let lift = |q: &[f64]| vec![q[0] + 0.5];
+        let safety = Safety {
+            interrupt: None,
+            lift: Some(&lift),
+        };
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        let ExecError::SafeStop {
+            cycle, reason, log, ..
+        } = err
+        else {
+            panic!("{err}")
+        };
+        assert_eq!(cycle, 29);
+        assert_eq!(
+            reason,
+            StopReason::Hardware(HardwareError::Fault("overload".into()))
+        );
+        assert_eq!(log.measured.len(), 29);
+        // After the fault: hold the last measurement (0.028), then rise smoothly to 0.528.
+        let after = &device.goals[30..];
+        assert!((after[0] - 0.028).abs() < 1e-12, "{after:?}");
+        assert!((after.last().unwrap() - 0.528).abs() < 1e-12, "{after:?}");
+        assert!(after.windows(2).all(|w| w[1] >= w[0]), "{after:?}");
+        assert_eq!(after.len(), 1 + (LIFT_S * 100.0) as usize);
+        assert!(device.closed);
+    }
+
+    #[test]
+    fn an_interrupt_stops_at_the_next_cycle() {
+        let mut device = Flaky {
+            fail_at: usize::MAX,
+            cycle: 0,
+            position: 0.0,
+            goals: Vec::new(),
+            closed: false,
+        };
+        let interrupt = AtomicBool::new(true);
+        let safety = Safety {
+            interrupt: Some(&interrupt),
+            lift: None,
+        };
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ExecError::SafeStop {
+                    cycle: 0,
+                    reason: StopReason::Interrupted,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().contains("interrupted"), "{err}");
+        assert!(device.closed);
+    }
 }

@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -317,11 +318,18 @@ fn play(
     let source = read_source(file)?;
     let rig = rig(common.rig.as_deref())?;
     let gains = gains.map(read_gains).transpose()?;
+    // Ctrl-C stops the performance safely (the finger is lifted) instead of killing the engine
+    // with the arm wherever it is.
+    static INTERRUPT: AtomicBool = AtomicBool::new(false);
+    if let Err(e) = ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed)) {
+        log::warn!("Ctrl-C will not stop the performance safely: {e}");
+    }
     let options = PerformOptions {
         calibration: common.calibration.as_deref(),
         gains,
         compile: options(common),
         seed,
+        interrupt: Some(&INTERRUPT),
     };
     let performed = match perform(&source, &rig, &options) {
         Ok(performed) => performed,
@@ -332,11 +340,11 @@ fn play(
         Err(PerformError::Exec(ExecError::SafeStop {
             cycle,
             time_s,
-            error,
+            reason,
             ..
         })) => {
             anyhow::bail!(
-                "the performance stopped safely at cycle {cycle} ({time_s:.3} s): {error}; the finger was lifted and the arm holds its position"
+                "the performance stopped safely at cycle {cycle} ({time_s:.3} s): {reason}; the finger was lifted and the arm holds its position"
             );
         }
         Err(e) => return Err(anyhow::anyhow!("{e}")),

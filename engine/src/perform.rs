@@ -32,7 +32,12 @@ pub struct PerformOptions<'a> {
     pub compile: CompileOptions,
     /// Overrides the simulator's seed (`seed` in the hardware's config), if given.
     pub seed: Option<u64>,
+    /// Set (by Ctrl-C) to stop the performance safely.
+    pub interrupt: Option<&'a std::sync::atomic::AtomicBool>,
 }
+
+/// How far the safe stop lifts the finger off the instrument, mm.
+pub const SAFE_LIFT_MM: f64 = 30.0;
 
 /// Everything a performance produced.
 #[derive(Debug, Clone)]
@@ -108,6 +113,7 @@ pub fn perform(
     rig: &Rig,
     options: &PerformOptions<'_>,
 ) -> Result<Performed, PerformError> {
+    let started = std::time::Instant::now();
     let mut instrument = rig
         .instrument(options.calibration)
         .map_err(PerformError::Rig)?;
@@ -179,8 +185,25 @@ pub fn perform(
     } else {
         Clock::RealTime
     };
-    let log = executor::execute(&trajectory, &mut *hardware, Some(&gains), clock)?;
-    let report = report::analyse(&compiled, &log, &arm, &stem, &tool);
+    let lift = |q: &[f64]| {
+        let target =
+            arm.tool_position(q, &tool) + stem.normal.into_inner() * (SAFE_LIFT_MM / 1000.0);
+        arm.ik(
+            &target,
+            &tool,
+            q,
+            &arm.init_pose,
+            &crate::robot::IkOptions::default(),
+        )
+        .q
+    };
+    let safety = executor::Safety {
+        interrupt: options.interrupt,
+        lift: Some(&lift),
+    };
+    let log = executor::execute(&trajectory, &mut *hardware, Some(&gains), clock, &safety)?;
+    let mut report = report::analyse(&compiled, &log, &arm, &stem, &tool);
+    report.wall_s = started.elapsed().as_secs_f64();
     Ok(Performed {
         compiled,
         stem,

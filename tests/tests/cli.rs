@@ -442,6 +442,7 @@ fn help_of_every_subcommand_shows_an_example() {
         vec!["compile", "--help"],
         vec!["help", "check"],
         vec!["help", "compile"],
+        vec!["play", "--help"],
     ] {
         let o = run(&args);
         assert_exit(&o, 0);
@@ -493,5 +494,162 @@ fn non_utf8_input_is_a_clear_error() {
         stderr(&o).contains("is not UTF-8 text (invalid byte at offset 6)"),
         "{}",
         stderr(&o)
+    );
+}
+
+// ---------------------------------------------------------------- play
+
+/// `servoscore play` as a newcomer runs it: every output is written, and the report holds what
+/// the issue asks for.
+#[test]
+fn play_writes_the_report_the_audio_the_log_and_the_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("mary-run");
+    let o = run(&[
+        "play",
+        mary_path().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    let table = stdout(&o);
+    assert!(table.contains("26 notes: 26 heard"), "{table}");
+    assert!(table.contains("error norm"), "{table}");
+    for name in [
+        "report.json",
+        "performance.wav",
+        "run-log.csv",
+        "fingertip.svg",
+        "pitch.svg",
+    ] {
+        let path = out.join(name);
+        let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 100, "{} is missing or empty", path.display());
+    }
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let notes = report["notes"].as_array().unwrap();
+    assert_eq!(notes.len(), 26);
+    for key in [
+        "index",
+        "line",
+        "target_hz",
+        "measured_hz",
+        "cents_error",
+        "onset_error_ms",
+        "separated",
+    ] {
+        assert!(
+            notes.iter().all(|n| n.get(key).is_some()),
+            "a note lacks {key}"
+        );
+    }
+    assert_eq!(notes[0]["line"], 8);
+    assert!((notes[0]["target_hz"].as_f64().unwrap() - 329.63).abs() < 0.01);
+    assert!(report["error_norm_mm"]["y"].as_f64().unwrap() > 0.0);
+    assert!(report["error_norm_mm"]["z"].as_f64().unwrap() > 0.0);
+    assert!(report["duration_s"].as_f64().unwrap() > 24.0);
+    assert!(report["wall_s"].as_f64().unwrap() > 0.0);
+    // The WAV is 44.1 kHz mono 16-bit and as long as the run.
+    let wav = std::fs::read(out.join("performance.wav")).unwrap();
+    assert_eq!(&wav[..4], b"RIFF");
+    assert_eq!(u32::from_le_bytes(wav[24..28].try_into().unwrap()), 44_100);
+    let seconds = (wav.len() - 44) as f64 / 2.0 / 44_100.0;
+    assert!(
+        (seconds - report["duration_s"].as_f64().unwrap()).abs() < 0.01,
+        "{seconds} s"
+    );
+    let log = std::fs::read_to_string(out.join("run-log.csv")).unwrap();
+    assert!(log.starts_with("cycle,time_s,measured_at_s,command_l_arm_joint1_rad"));
+    assert!(log.lines().count() > 200 * 24);
+}
+
+#[test]
+fn play_twice_with_the_same_seed_gives_the_same_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let o = run(&[
+            "play",
+            mary_path().to_str().unwrap(),
+            "--seed",
+            seed,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_exit(&o, 0);
+        let mut v: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap())
+                .unwrap();
+        v["wall_s"] = Value::Null;
+        v
+    };
+    assert_eq!(report("a", "5"), report("b", "5"));
+}
+
+#[test]
+fn play_reports_score_errors_and_bad_gains_files_with_their_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad_score = write(dir.path(), "bad.score", "c4 d4 | e4 q4 |\n");
+    let o = run(&[
+        "play",
+        bad_score.to_str().unwrap(),
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert_exit(&o, 1);
+    assert!(stderr(&o).contains("bad.score:1:"), "{}", stderr(&o));
+    assert!(
+        !dir.path().join("x").exists(),
+        "nothing is written for a score with errors"
+    );
+    let gains = write(
+        dir.path(),
+        "gains.toml",
+        "[[joints]]\njoint = \"l_arm_joint1\"\nkp = 6.25\nki = 0\nkd = 0\n\n[[joints]]\njoint = \"l_arm_joint2\"\nkp = \"fast\"\n",
+    );
+    let o = run(&[
+        "play",
+        mary_path().to_str().unwrap(),
+        "--gains",
+        gains.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 1);
+    let err = stderr(&o);
+    assert!(err.contains("gains.toml:9:6"), "{err}");
+    let unknown = write(
+        dir.path(),
+        "unknown.toml",
+        "[[joints]]\njoint = \"elbow\"\nkp = 1\nki = 0\nkd = 0\n",
+    );
+    let o = run(&[
+        "play",
+        mary_path().to_str().unwrap(),
+        "--gains",
+        unknown.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 1);
+    assert!(stderr(&o).contains("'elbow'"), "{}", stderr(&o));
+}
+
+#[test]
+fn play_refuses_a_passage_too_fast_for_the_arm_naming_the_note() {
+    let dir = tempfile::tempdir().unwrap();
+    let fast = write(
+        dir.path(),
+        "fast.score",
+        "\\tempo 4=400 o3 d64 d''' d d''' d d''' d d''' |\n",
+    );
+    let o = run(&[
+        "play",
+        fast.to_str().unwrap(),
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert_exit(&o, 1);
+    let err = stderr(&o);
+    assert!(
+        err.contains("too fast for l_arm_joint") && err.contains("(line 1, column"),
+        "{err}"
     );
 }

@@ -47,6 +47,8 @@ pub const PWM_LIMIT: f64 = 885.0;
 pub const SUPPLY_V: f64 = 12.0;
 /// The longest physics sub-step, s.
 pub const MAX_SUBSTEP_S: f64 = 0.0005;
+/// The fastest host control rate the simulator takes, Hz (it reports it as `max_rate_hz`).
+pub const MAX_RATE_HZ: f64 = 1000.0;
 /// Factory Position P Gain register value.
 pub const FACTORY_P: f64 = 800.0;
 
@@ -220,9 +222,9 @@ fn to_angle(pulses: f64) -> f64 {
 impl Sim {
     /// A simulated arm at its rest pose.
     pub fn new(config: &SimConfig) -> Result<Sim, PluginError> {
-        if !(config.rate_hz > 0.0 && config.rate_hz <= 10_000.0) {
+        if !(config.rate_hz > 0.0 && config.rate_hz <= MAX_RATE_HZ) {
             return Err(PluginError(format!(
-                "rate_hz = {} must be in (0, 10000]",
+                "rate_hz = {} must be in (0, 1000]",
                 config.rate_hz
             )));
         }
@@ -472,7 +474,7 @@ impl Hardware for Sim {
                     max_effort: j.effort,
                 })
                 .collect(),
-            max_rate_hz: 1000.0,
+            max_rate_hz: MAX_RATE_HZ,
             supports_effort: true,
             has_audio: self.instrument.is_some(),
             simulated: true,
