@@ -347,6 +347,8 @@ mod tests {
             start_s: 0.0,
             path: Vec::new(),
             joints: (0..100).map(|k| vec![k as f64 * 0.001]).collect(),
+            frames: Vec::new(),
+            adjustments: Vec::new(),
         }
     }
 

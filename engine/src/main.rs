@@ -350,6 +350,9 @@ fn play(
         Err(e) => return Err(anyhow::anyhow!("{e}")),
     };
     report(&source, &performed.diagnostics);
+    for adjustment in &performed.trajectory.adjustments {
+        eprintln!("note: {}: {adjustment}", source.name());
+    }
     let name = file
         .file_stem()
         .map_or("score".to_string(), |s| s.to_string_lossy().into_owned());

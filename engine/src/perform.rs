@@ -202,7 +202,7 @@ pub fn perform(
         lift: Some(&lift),
     };
     let log = executor::execute(&trajectory, &mut *hardware, Some(&gains), clock, &safety)?;
-    let mut report = report::analyse(&compiled, &log, &arm, &stem, &tool);
+    let mut report = report::analyse(&compiled, &trajectory, &log, &arm, &stem, &tool);
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(Performed {
         compiled,

@@ -29,6 +29,7 @@ use crate::keyframes::Action;
 use crate::plots::{self, Series, TargetNote};
 use crate::robot::RobotModel;
 use crate::stem::Stem;
+use crate::trajectory::JointTrajectory;
 
 /// Pitch analysis window, samples (46 ms at 44.1 kHz: two periods of the lowest note, 147 Hz).
 pub const PITCH_WINDOW: usize = 2048;
@@ -98,6 +99,17 @@ pub struct Report {
     pub summary: Summary,
     /// The loop's worst lateness against its schedule, ms (0 on a simulated clock).
     pub max_jitter_ms: f64,
+    /// Notes the planner let go early so that the arm reaches the next one in time.
+    pub adjustments: Vec<AdjustedNote>,
+}
+
+/// A note let go early (see [`crate::trajectory::Adjustment`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AdjustedNote {
+    pub index: usize,
+    pub line: usize,
+    pub col: usize,
+    pub earlier_ms: f64,
 }
 
 /// The sound's analysis, kept for the plots.
@@ -148,13 +160,14 @@ pub fn hear(log: &RunLog) -> Heard {
 /// Analyses the run of `compiled`.
 pub fn analyse(
     compiled: &Compiled,
+    trajectory: &JointTrajectory,
     log: &RunLog,
     arm: &RobotModel,
     stem: &Stem,
     tool: &Vector3<f64>,
 ) -> Report {
     let heard = hear(log);
-    let notes = judge_notes(compiled, log, &heard);
+    let notes = judge_notes(compiled, &trajectory.frames, log, &heard);
     let (y, z) = executor::error_norm(log, arm, stem, tool);
     let summary = summarise(&notes);
     Report {
@@ -164,16 +177,31 @@ pub fn analyse(
         wall_s: log.wall_s,
         summary,
         max_jitter_ms: log.max_jitter_s * 1000.0,
+        adjustments: trajectory
+            .adjustments
+            .iter()
+            .map(|a| AdjustedNote {
+                index: a.note,
+                line: a.line,
+                col: a.col,
+                earlier_ms: a.earlier_s * 1000.0,
+            })
+            .collect(),
     }
 }
 
-/// Each note of `compiled` as heard in the run's audio.
-fn judge_notes(compiled: &Compiled, log: &RunLog, heard: &Heard) -> Vec<NoteReport> {
+/// Each note of `compiled`, played as `frames`, as heard in the run's audio.
+fn judge_notes(
+    compiled: &Compiled,
+    frames: &[crate::keyframes::Keyframe],
+    log: &RunLog,
+    heard: &Heard,
+) -> Vec<NoteReport> {
     let notes = &compiled.performance.notes;
     // The pitch each note was played at (after transposition) and its release time.
     let mut target = vec![None; notes.len()];
     let mut release = vec![None; notes.len()];
-    for k in &compiled.keyframes {
+    for k in frames {
         match k.action {
             Action::Press if target.get(k.note) == Some(&None) => target[k.note] = Some(k.hz),
             Action::Release => {
@@ -333,6 +361,13 @@ pub fn to_table(report: &Report) -> String {
         plain(s.mean_abs_onset_ms),
         plain(s.max_abs_onset_ms)
     );
+    if !report.adjustments.is_empty() {
+        let _ = writeln!(
+            out,
+            "{} note(s) let go early so that the arm reaches the next in time (see adjustments in report.json)",
+            report.adjustments.len()
+        );
+    }
     let _ = writeln!(
         out,
         "error norm sqrt(∫(command − measured)² dt): y {:.2} mm·s^½, z {:.2} mm·s^½",

@@ -62,6 +62,10 @@ pub struct JointTrajectory {
     pub path: Vec<StemPoint>,
     /// Joint angles, one row per sample, inside the joint limits.
     pub joints: Vec<Vec<f64>>,
+    /// The keyframes as played: the compiled ones, with the [`adjustments`](Self::adjustments).
+    pub frames: Vec<Keyframe>,
+    /// Notes let go early so that the arm reaches the next in time.
+    pub adjustments: Vec<Adjustment>,
 }
 
 impl JointTrajectory {
@@ -271,7 +275,44 @@ fn fingertip(
     (point, note)
 }
 
+/// The most of a note's pressed time the planner may give to the move after it.
+pub const MAX_BORROW_FRACTION: f64 = 0.5;
+/// Each retry borrows this much more of the note's pressed time.
+const BORROW_STEP: f64 = 0.1;
+
+/// A note the planner let go early (or a glide it began early) so that the arm reaches the
+/// next note in time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adjustment {
+    /// 1-based index, line and column of the note that was shortened.
+    pub note: usize,
+    pub line: usize,
+    pub col: usize,
+    /// How much earlier the finger leaves it, s.
+    pub earlier_s: f64,
+}
+
+impl std::fmt::Display for Adjustment {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "note {} (line {}, column {}) is let go {:.0} ms early so that the arm reaches the next note in time",
+            self.note,
+            self.line,
+            self.col,
+            self.earlier_s * 1000.0
+        )
+    }
+}
+
 /// Plans the joint trajectory of `frames` (the keyframes of `notes`) on `stem` for `arm`.
+///
+/// Where the move from one note to the next is too fast for the arm, the planner takes time
+/// from the note before it, as a player would: its release (or the start of the glide out of
+/// it) comes earlier, by up to [`MAX_BORROW_FRACTION`] of its pressed time. Only when that is
+/// not enough is the passage an error. Every such change is listed in
+/// [`JointTrajectory::adjustments`]; the keyframes actually played are in
+/// [`JointTrajectory::frames`].
 pub fn plan(
     frames: &[Keyframe],
     notes: &[Note],
@@ -280,6 +321,134 @@ pub fn plan(
     tool: &Vector3<f64>,
     options: &TrajectoryOptions,
 ) -> Result<JointTrajectory, TrajectoryError> {
+    let mut frames = frames.to_vec();
+    let original = frames.clone();
+    loop {
+        match plan_once(&frames, notes, stem, arm, tool, options) {
+            Ok(mut trajectory) => {
+                trajectory.adjustments = adjustments(&original, &frames, notes);
+                trajectory.frames = frames;
+                return Ok(trajectory);
+            }
+            Err((error @ TrajectoryError::TooFast { .. }, t)) => {
+                // The acceleration at `t` is a second difference over the two samples before
+                // it: the move at fault may have ended a sample or two earlier.
+                let dt = 1.0 / options.rate_hz;
+                let borrowed = [t - 2.0 * dt, t - dt, t]
+                    .iter()
+                    .any(|&at| borrow_time(&mut frames, &original, at));
+                if !borrowed {
+                    return Err(error);
+                }
+            }
+            Err((error, _)) => return Err(error),
+        }
+    }
+}
+
+/// Gives the move that is too fast at time `t` more time, from the note before it; false when
+/// that note has nothing more to give.
+fn borrow_time(frames: &mut [Keyframe], original: &[Keyframe], t: f64) -> bool {
+    let next = frames.partition_point(|k| k.time_s <= t);
+    // The keyframe that ends the pressed time to borrow from, and the press that began it.
+    let (end, press) = match (frames.get(next).map(|k| k.action), next.checked_sub(1)) {
+        // In a gap: release → move → press.
+        (Some(Action::Move), Some(i)) if frames[i].action == Action::Release => {
+            (i, i.checked_sub(1))
+        }
+        (Some(Action::Press), Some(i)) if frames[i].action == Action::Move => {
+            match i.checked_sub(1) {
+                Some(r) if frames[r].action == Action::Release => (r, r.checked_sub(1)),
+                _ => return false,
+            }
+        }
+        // Lifting off a held note toward the gap after it.
+        (Some(Action::Release), Some(i)) => (next, Some(i)),
+        // In a glide or slide out of a held note.
+        (Some(Action::Slide), Some(i)) => (next, Some(i)),
+        _ => return false,
+    };
+    let Some(press) = press else { return false };
+    if !matches!(frames[press].action, Action::Press | Action::Slide) {
+        return false;
+    }
+    let held = |k: &Keyframe, held_from: f64| match k.action {
+        Action::Slide => k.slide.as_ref().map_or(k.time_s, |s| s.start_s) - held_from,
+        _ => k.time_s - held_from,
+    };
+    let pressed_at = frames[press].time_s;
+    let original_held = held(&original[end], original[press].time_s);
+    let step = original_held * BORROW_STEP;
+    let floor = pressed_at + original_held * (1.0 - MAX_BORROW_FRACTION);
+    match frames[end].action {
+        Action::Release => {
+            let release = frames[end].time_s - step;
+            if release < floor || end + 2 >= frames.len() {
+                return false;
+            }
+            // The move keyframe keeps its place in the gap, in proportion.
+            let press_next = frames[end + 2].time_s;
+            let (old_release, old_move) = (frames[end].time_s, frames[end + 1].time_s);
+            let share = (old_move - old_release) / (press_next - old_release).max(1e-9);
+            frames[end].time_s = release;
+            frames[end + 1].time_s = release + (press_next - release) * share;
+            true
+        }
+        Action::Slide => {
+            let Some(slide) = frames[end].slide.as_mut() else {
+                return false;
+            };
+            let start = slide.start_s - step;
+            if start < floor {
+                return false;
+            }
+            slide.duration_s += slide.start_s - start;
+            slide.start_s = start;
+            true
+        }
+        _ => false,
+    }
+}
+
+/// The notes whose pressed time `planned` shortened, against `original`.
+fn adjustments(original: &[Keyframe], planned: &[Keyframe], notes: &[Note]) -> Vec<Adjustment> {
+    original
+        .iter()
+        .zip(planned)
+        .enumerate()
+        .filter_map(|(i, (before, after))| {
+            let earlier_s = match (before.action, &before.slide, &after.slide) {
+                (Action::Release, _, _) => before.time_s - after.time_s,
+                (Action::Slide, Some(b), Some(a)) => b.start_s - a.start_s,
+                _ => 0.0,
+            };
+            // The note shortened is the one pressed before this keyframe.
+            let held = original[..i]
+                .iter()
+                .rev()
+                .find(|k| matches!(k.action, Action::Press | Action::Slide))?;
+            (earlier_s > 1e-9).then(|| {
+                let note = notes.get(held.note);
+                Adjustment {
+                    note: note.map_or(held.note + 1, |n| n.index + 1),
+                    line: note.map_or(0, |n| n.line),
+                    col: note.map_or(0, |n| n.col),
+                    earlier_s,
+                }
+            })
+        })
+        .collect()
+}
+
+/// One planning pass over `frames`; a failure comes with the time it happened at.
+fn plan_once(
+    frames: &[Keyframe],
+    notes: &[Note],
+    stem: &Stem,
+    arm: &RobotModel,
+    tool: &Vector3<f64>,
+    options: &TrajectoryOptions,
+) -> Result<JointTrajectory, (TrajectoryError, f64)> {
     let dt = 1.0 / options.rate_hz;
     let rest_q = arm.init_pose.clone();
     let Some(first) = frames.first() else {
@@ -288,6 +457,8 @@ pub fn plan(
             start_s: 0.0,
             path: Vec::new(),
             joints: Vec::new(),
+            frames: Vec::new(),
+            adjustments: Vec::new(),
         });
     };
     let start_s = first.time_s - options.lead_in_s;
@@ -307,12 +478,15 @@ pub fn plan(
     let first_q = arm.ik(&hover, tool, &rest_q, &rest_q, &ik);
     if !first_q.converged && first_q.error_m > 1e-4 {
         let (note, line, col) = describe(first.note);
-        return Err(TrajectoryError::Unreachable {
-            note,
-            line,
-            col,
-            miss_mm: first_q.error_m * 1000.0,
-        });
+        return Err((
+            TrajectoryError::Unreachable {
+                note,
+                line,
+                col,
+                miss_mm: first_q.error_m * 1000.0,
+            },
+            first.time_s,
+        ));
     }
     let acceleration_limits: Vec<f64> = arm
         .acceleration_limits(&rest_q)
@@ -335,12 +509,15 @@ pub fn plan(
             let solution = arm.ik(&target, tool, &q, &rest_q, &ik);
             if !solution.converged && solution.error_m > 1e-4 {
                 let (note, line, col) = describe(note);
-                return Err(TrajectoryError::Unreachable {
-                    note,
-                    line,
-                    col,
-                    miss_mm: solution.error_m * 1000.0,
-                });
+                return Err((
+                    TrajectoryError::Unreachable {
+                        note,
+                        line,
+                        col,
+                        miss_mm: solution.error_m * 1000.0,
+                    },
+                    t,
+                ));
             }
             q = solution.q;
         }
@@ -360,15 +537,18 @@ pub fn plan(
                     continue;
                 };
                 let (note, line, col) = describe(note);
-                return Err(TrajectoryError::TooFast {
-                    note,
-                    line,
-                    col,
-                    joint: joint.name.clone(),
-                    value,
-                    limit,
-                    unit,
-                });
+                return Err((
+                    TrajectoryError::TooFast {
+                        note,
+                        line,
+                        col,
+                        joint: joint.name.clone(),
+                        value,
+                        limit,
+                        unit,
+                    },
+                    t,
+                ));
             }
         }
         path.push(point);
@@ -379,6 +559,8 @@ pub fn plan(
         start_s,
         path,
         joints,
+        frames: Vec::new(),
+        adjustments: Vec::new(),
     })
 }
 
@@ -465,6 +647,70 @@ mod tests {
         let text = err.to_string();
         assert!(text.contains("is too fast for l_arm_joint"), "{text}");
         assert!(text.contains("(line 1, column"), "{text}");
+    }
+
+    /// A leap of a fifth in a short gap is too fast as written; the planner lets the note
+    /// before it go early (as a player would), says so, and the finger still presses the next
+    /// note exactly at its onset.
+    #[test]
+    fn a_leap_too_fast_as_written_borrows_time_from_the_note_before_it() {
+        let score = "\\tempo 4=112 o4 e4 a,2 |";
+        let rig = Rig::builtin();
+        let mut instrument = rig.instrument(None).unwrap();
+        let compiled = crate::compile(
+            &SourceFile::new("t.score", score),
+            &mut *instrument,
+            CompileOptions::default(),
+        )
+        .compiled
+        .unwrap();
+        let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
+        let arm = RobotModel::sciurus17_left_arm();
+        let options = TrajectoryOptions::default();
+        let as_written = plan_once(
+            &compiled.keyframes,
+            &compiled.performance.notes,
+            &stem,
+            &arm,
+            &Vector3::zeros(),
+            &options,
+        );
+        assert!(
+            matches!(as_written, Err((TrajectoryError::TooFast { .. }, _))),
+            "the leap should be too fast as written"
+        );
+        let (_, plan) = planned(score);
+        let plan = plan.expect("playable once the first note lets go early");
+        assert_eq!(plan.adjustments.len(), 1, "{:?}", plan.adjustments);
+        let adjustment = &plan.adjustments[0];
+        assert_eq!(
+            (adjustment.note, adjustment.line, adjustment.col),
+            (1, 1, 17)
+        );
+        let release = |frames: &[Keyframe]| {
+            frames
+                .iter()
+                .find(|k| k.action == Action::Release)
+                .unwrap()
+                .time_s
+        };
+        let earlier = release(&compiled.keyframes) - release(&plan.frames);
+        assert!((earlier - adjustment.earlier_s).abs() < 1e-12);
+        let pressed_for = release(&compiled.keyframes) - compiled.keyframes[1].time_s;
+        assert!(earlier > 0.0 && earlier <= MAX_BORROW_FRACTION * pressed_for + 1e-9);
+        assert!(adjustment.to_string().contains("let go"), "{adjustment}");
+        // The second note is still touched at its onset (to within a sample of the grid).
+        let press = plan
+            .frames
+            .iter()
+            .rfind(|k| k.action == Action::Press)
+            .unwrap();
+        let sample = ((press.time_s - plan.start_s) * plan.rate_hz).round() as usize;
+        assert!(
+            plan.path[sample].height_mm.abs() < 1e-2,
+            "{:?}",
+            plan.path[sample]
+        );
     }
 
     /// A random melody in the otamatone's range: (note, octave mark, duration) triples.
