@@ -570,15 +570,20 @@ mod tests {
     use crate::plugins::rig::Rig;
     use crate::{CompileOptions, SourceFile};
 
-    /// Compiles `score` on the built-in rig and plans it.
-    fn planned(score: &str) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
+    /// Compiles `score` on the built-in rig; with the rig's stem and the arm.
+    fn compiled(score: &str) -> (crate::Compiled, Stem, RobotModel) {
         let rig = Rig::builtin();
         let mut instrument = rig.instrument(None).unwrap();
         let source = SourceFile::new("t.score", score);
         let outcome = crate::compile(&source, &mut *instrument, CompileOptions::default());
         let compiled = outcome.compiled.expect("compiles");
         let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
-        let arm = RobotModel::sciurus17_left_arm();
+        (compiled, stem, RobotModel::sciurus17_left_arm())
+    }
+
+    /// Compiles `score` on the built-in rig and plans it.
+    fn planned(score: &str) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
+        let (compiled, stem, arm) = compiled(score);
         let plan = plan(
             &compiled.keyframes,
             &compiled.performance.notes,
@@ -655,17 +660,7 @@ mod tests {
     #[test]
     fn a_leap_too_fast_as_written_borrows_time_from_the_note_before_it() {
         let score = "\\tempo 4=112 o4 e4 a,2 |";
-        let rig = Rig::builtin();
-        let mut instrument = rig.instrument(None).unwrap();
-        let compiled = crate::compile(
-            &SourceFile::new("t.score", score),
-            &mut *instrument,
-            CompileOptions::default(),
-        )
-        .compiled
-        .unwrap();
-        let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
-        let arm = RobotModel::sciurus17_left_arm();
+        let (compiled, stem, arm) = compiled(score);
         let options = TrajectoryOptions::default();
         let as_written = plan_once(
             &compiled.keyframes,
