@@ -47,6 +47,8 @@ pub struct Performed {
     pub trajectory: JointTrajectory,
     pub gains: Gains,
     pub log: RunLog,
+    /// The pitch track of the run's audio, in score time.
+    pub heard: report::Heard,
     pub report: Report,
     /// Warnings of the compilation (errors stop it: [`PerformError::Score`]).
     pub diagnostics: Vec<Diagnostic>,
@@ -202,7 +204,8 @@ pub fn perform(
         lift: Some(&lift),
     };
     let log = executor::execute(&trajectory, &mut *hardware, Some(&gains), clock, &safety)?;
-    let mut report = report::analyse(&compiled, &trajectory, &log, &arm, &stem, &tool);
+    let heard = report::hear(&log);
+    let mut report = report::analyse(&compiled, &trajectory, &log, &heard, &arm, &stem, &tool);
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(Performed {
         compiled,
@@ -210,6 +213,7 @@ pub fn perform(
         trajectory,
         gains,
         log,
+        heard,
         report,
         diagnostics: outcome.diagnostics,
     })

@@ -29,7 +29,7 @@ use crate::keyframes::Action;
 use crate::plots::{self, Series, TargetNote};
 use crate::robot::RobotModel;
 use crate::stem::Stem;
-use crate::trajectory::JointTrajectory;
+use crate::trajectory::{JointTrajectory, StemPoint};
 
 /// Pitch analysis window, samples (46 ms at 44.1 kHz: two periods of the lowest note, 147 Hz).
 pub const PITCH_WINDOW: usize = 2048;
@@ -157,17 +157,17 @@ pub fn hear(log: &RunLog) -> Heard {
     Heard { track }
 }
 
-/// Analyses the run of `compiled`.
+/// Analyses the run of `compiled`, whose audio gave `heard` ([`hear`]).
 pub fn analyse(
     compiled: &Compiled,
     trajectory: &JointTrajectory,
     log: &RunLog,
+    heard: &Heard,
     arm: &RobotModel,
     stem: &Stem,
     tool: &Vector3<f64>,
 ) -> Report {
-    let heard = hear(log);
-    let notes = judge_notes(compiled, &trajectory.frames, log, &heard);
+    let notes = judge_notes(compiled, &trajectory.frames, log, heard);
     let (y, z) = executor::error_norm(log, arm, stem, tool);
     let summary = summarise(&notes);
     Report {
@@ -383,9 +383,28 @@ pub fn to_table(report: &Report) -> String {
     out
 }
 
+/// The fingertip in stem coordinates, (commanded, measured), one pair per control cycle.
+pub fn fingertip_path(
+    log: &RunLog,
+    arm: &RobotModel,
+    stem: &Stem,
+    tool: &Vector3<f64>,
+) -> Vec<(StemPoint, StemPoint)> {
+    log.commanded
+        .iter()
+        .zip(&log.measured)
+        .map(|(commanded, measured)| {
+            (
+                stem.coordinates(&arm.tool_position(commanded, tool)),
+                stem.coordinates(&arm.tool_position(measured, tool)),
+            )
+        })
+        .collect()
+}
+
 /// The run log as CSV: per control cycle the time, the commanded and measured joint angles,
 /// and the fingertip's commanded and measured position in stem coordinates.
-pub fn run_log_csv(log: &RunLog, arm: &RobotModel, stem: &Stem, tool: &Vector3<f64>) -> String {
+pub fn run_log_csv(log: &RunLog, arm: &RobotModel, path: &[(StemPoint, StemPoint)]) -> String {
     use std::fmt::Write;
     let mut out = String::from("cycle,time_s,measured_at_s");
     for which in ["command", "measured"] {
@@ -394,14 +413,13 @@ pub fn run_log_csv(log: &RunLog, arm: &RobotModel, stem: &Stem, tool: &Vector3<f
         }
     }
     out.push_str(",y_command_mm,y_measured_mm,z_command_mm,z_measured_mm\n");
-    for (cycle, (commanded, measured)) in log.commanded.iter().zip(&log.measured).enumerate() {
+    let cycles = log.commanded.iter().zip(&log.measured).zip(path);
+    for (cycle, ((commanded, measured), (c, m))) in cycles.enumerate() {
         let t = log.time_of(cycle);
         let _ = write!(out, "{cycle},{t:.4},{:.4}", t + 1.0 / log.rate_hz);
         for q in commanded.iter().chain(measured) {
             let _ = write!(out, ",{q:.6}");
         }
-        let c = stem.coordinates(&arm.tool_position(commanded, tool));
-        let m = stem.coordinates(&arm.tool_position(measured, tool));
         let _ = writeln!(
             out,
             ",{:.4},{:.4},{:.4},{:.4}",
@@ -444,29 +462,19 @@ pub fn write_outputs(
             .map_err(|e| fail(&path, e.to_string()))?;
         written.push(path);
     }
+    let fingertip = fingertip_path(log, arm, &performed.stem, tool);
     let path = dir.join("run-log.csv");
-    crate::fsutil::write_atomic(
-        &path,
-        run_log_csv(log, arm, &performed.stem, tool).as_bytes(),
-    )
-    .map_err(|e| fail(&path, e.to_string()))?;
+    crate::fsutil::write_atomic(&path, run_log_csv(log, arm, &fingertip).as_bytes())
+        .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     // The fingertip, commanded against measured (the study's Fig. 12/13).
     let times: Vec<f64> = (0..log.commanded.len()).map(|k| log.time_of(k)).collect();
-    let (mut y_command, mut y_measured, mut z_command, mut z_measured) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for (commanded, measured) in log.commanded.iter().zip(&log.measured) {
-        let c = performed
-            .stem
-            .coordinates(&arm.tool_position(commanded, tool));
-        let m = performed
-            .stem
-            .coordinates(&arm.tool_position(measured, tool));
-        y_command.push(c.position_mm);
-        y_measured.push(m.position_mm);
-        z_command.push(c.height_mm);
-        z_measured.push(m.height_mm);
-    }
+    let column =
+        |f: fn(&(StemPoint, StemPoint)) -> f64| fingertip.iter().map(f).collect::<Vec<_>>();
+    let y_command = column(|(c, _)| c.position_mm);
+    let y_measured = column(|(_, m)| m.position_mm);
+    let z_command = column(|(c, _)| c.height_mm);
+    let z_measured = column(|(_, m)| m.height_mm);
     let path = dir.join("fingertip.svg");
     let series = |label, values| Series {
         label,
@@ -488,7 +496,7 @@ pub fn write_outputs(
     .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     // The pitch heard over the notes asked for.
-    let heard = hear(log);
+    let heard = &performed.heard;
     let track_times: Vec<f64> = heard.track.iter().map(|e| e.time_s).collect();
     let track_hz: Vec<f64> = heard.track.iter().map(|e| e.hz).collect();
     let targets: Vec<TargetNote> = performed
