@@ -142,8 +142,7 @@ fn lift_and_hold(
     let lifted = lift(hold);
     let steps = (LIFT_S * rate_hz).ceil().max(1.0) as usize;
     for step in 1..=steps {
-        let x = step as f64 / steps as f64;
-        let x = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+        let x = crate::trajectory::min_jerk(step as f64 / steps as f64);
         let q: Vec<f64> = hold
             .iter()
             .zip(&lifted)
@@ -159,6 +158,187 @@ fn lift_and_hold(
     }
 }
 
+/// An open connection to the hardware, one control cycle at a time: what [`execute`] streams a
+/// whole trajectory through, and what a closed loop (the scale search, [`crate::calibrate`])
+/// drives cycle by cycle, deciding each goal from what it has measured.
+///
+/// Every [`step`](Session::step) writes one set of joint goals, reads the joint states and
+/// drains the audio of that cycle into the [`RunLog`]; a failing step is answered by
+/// [`stop`](Session::stop), the safe stop. Thread rules: a session lives on the thread that
+/// opened it (the hardware's own rule); only the interrupt flag is shared.
+pub struct Session<'h, 's> {
+    hardware: &'h mut dyn Hardware,
+    clock: Clock,
+    safety: Safety<'s>,
+    has_audio: bool,
+    chunk: Vec<f32>,
+    goals: Vec<JointGoal>,
+    states: Vec<JointState>,
+    period: Duration,
+    started: Instant,
+    log: RunLog,
+}
+
+impl std::fmt::Debug for Session<'_, '_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("clock", &self.clock)
+            .field("cycles", &self.log.commanded.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'h, 's> Session<'h, 's> {
+    /// Opens `hardware` to run at `rate_hz` and sets `gains` (when given); the first cycle is at
+    /// score time `start_s`.
+    pub fn open(
+        hardware: &'h mut dyn Hardware,
+        gains: Option<&Gains>,
+        clock: Clock,
+        safety: Safety<'s>,
+        rate_hz: f64,
+        start_s: f64,
+    ) -> Result<Session<'h, 's>, ExecError> {
+        hardware.open().map_err(ExecError::Open)?;
+        if let Some(gains) = gains
+            && let Err(e) = hardware.set_gains(gains)
+        {
+            let _ = hardware.close();
+            return Err(ExecError::Gains(e));
+        }
+        let info = hardware.describe();
+        let (has_audio, joints) = (info.has_audio, info.joints.len());
+        Ok(Session {
+            hardware,
+            clock,
+            safety,
+            has_audio,
+            chunk: vec![0.0f32; if has_audio { AUDIO_CHUNK } else { 0 }],
+            goals: vec![JointGoal::default(); joints],
+            states: vec![JointState::default(); joints],
+            period: Duration::from_secs_f64(1.0 / rate_hz),
+            started: Instant::now(),
+            log: RunLog {
+                rate_hz,
+                start_s,
+                ..RunLog::default()
+            },
+        })
+    }
+
+    /// Makes room in the log for `cycles` more cycles (so that a long run does not reallocate).
+    pub fn reserve(&mut self, cycles: usize) {
+        self.log.commanded.reserve(cycles);
+        self.log.measured.reserve(cycles);
+        self.log.stamps_ns.reserve(cycles);
+    }
+
+    /// The log so far.
+    pub fn log(&self) -> &RunLog {
+        &self.log
+    }
+
+    /// The joint angles measured last (none before the first step).
+    pub fn measured(&self) -> Option<&[f64]> {
+        self.log.measured.last().map(Vec::as_slice)
+    }
+
+    /// One control cycle: waits for its slot (real-time clock), sends `q`, reads the states and
+    /// the cycle's sound. Fails, with nothing logged for this cycle, on an interrupt, a hardware
+    /// error or a joint that reports a fault; answer that with [`stop`](Session::stop).
+    pub fn step(&mut self, q: &[f64]) -> Result<(), StopReason> {
+        let cycle = self.log.commanded.len();
+        if self.clock == Clock::RealTime {
+            let due = self.started + self.period * cycle as u32;
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            } else {
+                self.log.max_jitter_s = self.log.max_jitter_s.max((now - due).as_secs_f64());
+            }
+        }
+        if self
+            .safety
+            .interrupt
+            .is_some_and(|i| i.load(Ordering::Relaxed))
+        {
+            return Err(StopReason::Interrupted);
+        }
+        goals_from(q, &mut self.goals);
+        self.hardware
+            .write_goals(&self.goals)
+            .and_then(|()| self.hardware.read_states(&mut self.states))
+            .map_err(StopReason::Hardware)?;
+        if let Some(joint) = self.states.iter().position(|s| s.flags & STATE_FAULT != 0) {
+            return Err(StopReason::JointFault { joint });
+        }
+        // Drain the sound of this cycle.
+        while self.has_audio {
+            let (n, rate) = self
+                .hardware
+                .read_audio(&mut self.chunk)
+                .map_err(StopReason::Hardware)?;
+            if self.log.audio_rate_hz.is_none() {
+                self.log.audio_rate_hz = Some(rate);
+                let cycles = self.log.commanded.capacity() as f64;
+                self.log
+                    .audio
+                    .reserve((rate * cycles / self.log.rate_hz) as usize);
+            }
+            self.log
+                .audio
+                .extend_from_slice(&self.chunk[..n.min(self.chunk.len())]);
+            if n < self.chunk.len() {
+                break;
+            }
+        }
+        self.log.commanded.push(q.to_vec());
+        self.log
+            .measured
+            .push(self.states.iter().map(|s| s.position).collect());
+        self.log
+            .stamps_ns
+            .push(self.states.first().map_or(0, |s| s.stamp_ns));
+        Ok(())
+    }
+
+    /// The safe stop after a failed step: from what was measured last (or `fallback`, before any
+    /// measurement) the finger is lifted and the arm holds; the hardware is closed.
+    pub fn stop(mut self, reason: StopReason, fallback: &[f64]) -> ExecError {
+        let cycle = self.log.commanded.len();
+        let hold = self
+            .log
+            .measured
+            .last()
+            .cloned()
+            .unwrap_or_else(|| fallback.to_vec());
+        lift_and_hold(
+            &hold,
+            self.hardware,
+            &self.safety,
+            self.clock,
+            self.log.rate_hz,
+            &mut self.goals,
+            &mut self.states,
+        );
+        let _ = self.hardware.close();
+        self.log.wall_s = self.started.elapsed().as_secs_f64();
+        ExecError::SafeStop {
+            cycle,
+            time_s: self.log.time_of(cycle),
+            reason,
+            log: Box::new(self.log),
+        }
+    }
+
+    /// Closes the hardware → everything commanded and measured.
+    pub fn finish(mut self) -> RunLog {
+        let _ = self.hardware.close();
+        self.log.wall_s = self.started.elapsed().as_secs_f64();
+        self.log
+    }
+}
+
 /// Opens `hardware`, sets `gains` (when given), runs `trajectory` and closes it.
 pub fn execute(
     trajectory: &JointTrajectory,
@@ -167,101 +347,21 @@ pub fn execute(
     clock: Clock,
     safety: &Safety<'_>,
 ) -> Result<RunLog, ExecError> {
-    let n = trajectory.joints.first().map_or(0, Vec::len);
-    let cycles = trajectory.joints.len();
-    let mut log = RunLog {
-        rate_hz: trajectory.rate_hz,
-        start_s: trajectory.start_s,
-        commanded: Vec::with_capacity(cycles),
-        measured: Vec::with_capacity(cycles),
-        stamps_ns: Vec::with_capacity(cycles),
-        ..RunLog::default()
-    };
-    hardware.open().map_err(ExecError::Open)?;
-    if let Some(gains) = gains
-        && let Err(e) = hardware.set_gains(gains)
-    {
-        let _ = hardware.close();
-        return Err(ExecError::Gains(e));
+    let mut session = Session::open(
+        hardware,
+        gains,
+        clock,
+        *safety,
+        trajectory.rate_hz,
+        trajectory.start_s,
+    )?;
+    session.reserve(trajectory.joints.len());
+    for q in &trajectory.joints {
+        if let Err(reason) = session.step(q) {
+            return Err(session.stop(reason, q));
+        }
     }
-    let has_audio = hardware.describe().has_audio;
-    let mut chunk = vec![0.0f32; if has_audio { AUDIO_CHUNK } else { 0 }];
-    let mut goals = vec![JointGoal::default(); n];
-    let mut states = vec![JointState::default(); n];
-    let period = Duration::from_secs_f64(1.0 / trajectory.rate_hz);
-    let started = Instant::now();
-    for (cycle, q) in trajectory.joints.iter().enumerate() {
-        if clock == Clock::RealTime {
-            let due = started + period * cycle as u32;
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
-            } else {
-                log.max_jitter_s = log.max_jitter_s.max((now - due).as_secs_f64());
-            }
-        }
-        goals_from(q, &mut goals);
-        let mut result = if safety.interrupt.is_some_and(|i| i.load(Ordering::Relaxed)) {
-            Err(StopReason::Interrupted)
-        } else {
-            hardware
-                .write_goals(&goals)
-                .and_then(|()| hardware.read_states(&mut states))
-                .map_err(StopReason::Hardware)
-                .and_then(
-                    |_| match states.iter().position(|s| s.flags & STATE_FAULT != 0) {
-                        Some(joint) => Err(StopReason::JointFault { joint }),
-                        None => Ok(()),
-                    },
-                )
-        };
-        // Drain the sound of this cycle.
-        while has_audio && result.is_ok() {
-            match hardware.read_audio(&mut chunk) {
-                Ok((n, rate)) => {
-                    if log.audio_rate_hz.is_none() {
-                        log.audio_rate_hz = Some(rate);
-                        log.audio
-                            .reserve((rate * cycles as f64 / trajectory.rate_hz) as usize);
-                    }
-                    log.audio.extend_from_slice(&chunk[..n.min(chunk.len())]);
-                    if n < chunk.len() {
-                        break;
-                    }
-                }
-                Err(e) => result = Err(StopReason::Hardware(e)),
-            }
-        }
-        if let Err(reason) = result {
-            // Safe stop: from what was last measured (or commanded, before any measurement),
-            // lift the finger and hold.
-            let hold = log.measured.last().cloned().unwrap_or_else(|| q.clone());
-            lift_and_hold(
-                &hold,
-                hardware,
-                safety,
-                clock,
-                trajectory.rate_hz,
-                &mut goals,
-                &mut states,
-            );
-            let _ = hardware.close();
-            log.wall_s = started.elapsed().as_secs_f64();
-            return Err(ExecError::SafeStop {
-                cycle,
-                time_s: trajectory.time_of(cycle),
-                reason,
-                log: Box::new(log),
-            });
-        }
-        log.commanded.push(q.clone());
-        log.measured
-            .push(states.iter().map(|s| s.position).collect());
-        log.stamps_ns.push(states.first().map_or(0, |s| s.stamp_ns));
-    }
-    let _ = hardware.close();
-    log.wall_s = started.elapsed().as_secs_f64();
-    Ok(log)
+    Ok(session.finish())
 }
 
 /// The study's error norm of the fingertip path, sqrt(∫(commanded − measured)² dt), along the
@@ -309,6 +409,7 @@ mod tests {
                     max_position: 1.0,
                     max_velocity: 1.0,
                     max_effort: 1.0,
+                    resolution_rad: 0.0,
                 }],
                 max_rate_hz: 1000.0,
                 supports_effort: false,

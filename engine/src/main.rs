@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use servoscore::calibrate;
 use servoscore::executor::ExecError;
 use servoscore::perform::{PerformError, PerformOptions, perform};
 use servoscore::plugins::rig::{Rig, RigError};
@@ -76,6 +77,49 @@ enum Command {
         seed: Option<u64>,
         #[command(flatten)]
         common: Common,
+    },
+    /// Find where each note is on the instrument by listening (the scale search) and write a
+    /// calibration file.
+    #[command(
+        after_help = "Examples:\n  servoscore calibrate\n  servoscore calibrate --notes c4,d4,e4,g4 -o my-otamatone.toml\n  servoscore calibrate --range c4..c6 --rig my-rig.toml\n  servoscore play scores/mary.score --calibration sim-calibration.toml\n\nFor each pitch: press where the current map says it is, listen, and correct the press position\nwith a PID loop on the pitch error until it stays within ±3 cents; then fit the map through\nthe points, play each pitch again from it (the residuals), and write the file atomically (an\ninterrupted calibration leaves an existing file as it was). Pitches that cannot be reached are\nreported by name and the rest go on. Default: the instrument's whole chromatic range, written\nto <rig name>-calibration.toml. Exit status 1 when no calibration could be made."
+    )]
+    Calibrate {
+        /// The rig file; default: the built-in simulated rig.
+        #[arg(long, value_name = "RIG")]
+        rig: Option<PathBuf>,
+        /// The calibration to start from (its map gives the first guesses); default: the rig's.
+        #[arg(long, value_name = "CAL")]
+        calibration: Option<PathBuf>,
+        /// The notes to find, e.g. c4,d4,e4,g4 (sharps # or s, flats b).
+        #[arg(long, value_name = "NOTES", conflicts_with = "range")]
+        notes: Option<String>,
+        /// Every semitone from one note to another, e.g. c4..c6.
+        #[arg(long, value_name = "LOW..HIGH")]
+        range: Option<String>,
+        /// Where to write the calibration; default <rig name>-calibration.toml.
+        #[arg(short = 'o', long = "output", value_name = "CAL")]
+        output: Option<PathBuf>,
+        /// PID gains for the arm (a TOML file of [[joints]]) instead of the rig's tuning plugin.
+        #[arg(long, value_name = "GAINS")]
+        gains: Option<PathBuf>,
+        /// The simulator's noise seed (overrides the rig's).
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// Print the pitch track of a recording (WAV), to check an instrument by ear and by numbers.
+    #[command(
+        after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
+    )]
+    Pitch {
+        /// The recording.
+        #[arg(value_name = "FILE.wav")]
+        file: PathBuf,
+        /// Also write the track as CSV here (atomically).
+        #[arg(long, value_name = "OUT")]
+        csv: Option<PathBuf>,
+        /// Also plot it as SVG here.
+        #[arg(long, value_name = "OUT.svg")]
+        plot: Option<PathBuf>,
     },
     /// List the built-in plugins and the plugins a rig uses.
     #[command(
@@ -207,6 +251,24 @@ fn run(cli: Cli) -> Result<ExitCode> {
             })
         }
         Command::Plugins { rig } => list_plugins(rig.as_deref()),
+        Command::Calibrate {
+            rig,
+            calibration,
+            notes,
+            range,
+            output,
+            gains,
+            seed,
+        } => calibrate(CalibrateArgs {
+            rig,
+            calibration,
+            notes,
+            range,
+            output,
+            gains,
+            seed,
+        }),
+        Command::Pitch { file, csv, plot } => pitch(&file, csv.as_deref(), plot.as_deref()),
         Command::Play {
             file,
             gains,
@@ -318,18 +380,12 @@ fn play(
     let source = read_source(file)?;
     let rig = rig(common.rig.as_deref())?;
     let gains = gains.map(read_gains).transpose()?;
-    // Ctrl-C stops the performance safely (the finger is lifted) instead of killing the engine
-    // with the arm wherever it is.
-    static INTERRUPT: AtomicBool = AtomicBool::new(false);
-    if let Err(e) = ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed)) {
-        log::warn!("Ctrl-C will not stop the performance safely: {e}");
-    }
     let options = PerformOptions {
         calibration: common.calibration.as_deref(),
         gains,
         compile: options(common),
         seed,
-        interrupt: Some(&INTERRUPT),
+        interrupt: Some(interrupt_flag()),
     };
     let performed = match perform(&source, &rig, &options) {
         Ok(performed) => performed,
@@ -374,6 +430,269 @@ fn play(
             .map(|p| p.display().to_string())
             .collect::<Vec<_>>()
             .join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The Ctrl-C flag: set, a run stops safely (the finger is lifted) instead of the engine being
+/// killed with the arm wherever it is.
+fn interrupt_flag() -> &'static AtomicBool {
+    static INTERRUPT: AtomicBool = AtomicBool::new(false);
+    if let Err(e) = ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed)) {
+        log::warn!("Ctrl-C will not stop the run safely: {e}");
+    }
+    &INTERRUPT
+}
+
+struct CalibrateArgs {
+    rig: Option<PathBuf>,
+    calibration: Option<PathBuf>,
+    notes: Option<String>,
+    range: Option<String>,
+    output: Option<PathBuf>,
+    gains: Option<PathBuf>,
+    seed: Option<u64>,
+}
+
+/// A note name for `--notes` / `--range`, as a MIDI number.
+fn note_arg(flag: &str, name: &str) -> Result<i32> {
+    servoscore_plugin_sdk::pitch::parse_note_name(name).ok_or_else(|| {
+        anyhow::anyhow!(
+            "{flag}: '{name}' is not a note; write a letter a–g, optional # or b, and an octave, e.g. c4, f#3, bb4"
+        )
+    })
+}
+
+/// The targets `--notes` or `--range` ask for (empty: the instrument's range).
+fn targets(notes: Option<&str>, range: Option<&str>) -> Result<Vec<calibrate::Target>> {
+    let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
+    if let Some(notes) = notes {
+        let mut targets = Vec::new();
+        for name in notes.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+            let midi = note_arg("--notes", name)?;
+            if !targets
+                .iter()
+                .any(|t: &calibrate::Target| t.name == calibrate::Target::note(midi, a4).name)
+            {
+                targets.push(calibrate::Target::note(midi, a4));
+            }
+        }
+        anyhow::ensure!(
+            !targets.is_empty(),
+            "--notes: name at least one note, e.g. c4,d4,e4,g4"
+        );
+        return Ok(targets);
+    }
+    if let Some(range) = range {
+        let (low, high) = range.split_once("..").ok_or_else(|| {
+            anyhow::anyhow!("--range: '{range}' is not a range; write LOW..HIGH, e.g. c4..c6")
+        })?;
+        let (low, high) = (note_arg("--range", low)?, note_arg("--range", high)?);
+        return Ok(calibrate::chromatic(low, high, a4));
+    }
+    Ok(Vec::new())
+}
+
+/// `servoscore calibrate`: the scale search, with a progress bar, then the file.
+fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
+    let rig = rig(args.rig.as_deref())?;
+    let targets = targets(args.notes.as_deref(), args.range.as_deref())?;
+    let gains = args.gains.as_deref().map(read_gains).transpose()?;
+    let output = args
+        .output
+        .unwrap_or_else(|| PathBuf::from(format!("{}-calibration.toml", rig.name)));
+    let options = calibrate::CalibrateOptions {
+        targets,
+        calibration: args.calibration.as_deref(),
+        gains,
+        seed: args.seed,
+        search: calibrate::SearchSettings::default(),
+        interrupt: Some(interrupt_flag()),
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix:>9} [{bar:32}] {pos}/{len} {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    // Each result is a line above the bar; without a terminal (the bar hidden) a plain line.
+    let say = |line: String| {
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
+    let mut on_event = |event: calibrate::Event<'_>| match event {
+        calibrate::Event::Searching { total } => {
+            bar.set_length(total as u64);
+            bar.set_position(0);
+            bar.set_prefix("searching");
+            say(format!("searching {total} pitch(es) on rig '{}'", rig.name));
+        }
+        calibrate::Event::Searched { outcome, .. } => {
+            bar.inc(1);
+            match outcome {
+                Ok(f) => {
+                    bar.set_message(f.target.name.clone());
+                    say(format!(
+                        "  {:<4} {:>8.2} Hz  found at {:>7.2} mm  {:>+5.1} cents  spread {:.1}  {} step(s)  {:.1} s",
+                        f.target.name,
+                        f.target.hz,
+                        f.position_mm,
+                        f.cents_error,
+                        f.spread_cents,
+                        f.steps,
+                        f.search_s
+                    ));
+                }
+                Err(m) => {
+                    bar.set_message(m.target.name.clone());
+                    say(format!("  {:<4} not found: {}", m.target.name, m.reason));
+                }
+            }
+        }
+        calibrate::Event::Checking { total } => {
+            bar.set_length(total as u64);
+            bar.set_position(0);
+            bar.set_prefix("checking");
+            say(format!("checking the fitted map at {total} pitch(es)"));
+        }
+        calibrate::Event::Checked { checked, .. } => {
+            bar.inc(1);
+            bar.set_message(checked.target.name.clone());
+            say(match checked.residual_cents {
+                Some(r) => format!(
+                    "  {:<4} at {:>7.2} mm  {:>+5.1} cents{}",
+                    checked.target.name,
+                    checked.position_mm,
+                    r,
+                    if r.abs() > options.search.tolerance_cents {
+                        "  (outside the tolerance)"
+                    } else {
+                        ""
+                    }
+                ),
+                None => format!(
+                    "  {:<4} at {:>7.2} mm  no sound",
+                    checked.target.name, checked.position_mm
+                ),
+            });
+        }
+    };
+    let result = calibrate::calibrate(&rig, &options, &mut on_event);
+    bar.finish_and_clear();
+    let run = match result {
+        Ok(run) => run,
+        Err(e) => {
+            if output.exists() {
+                eprintln!("{} was left as it was", output.display());
+            }
+            return Err(anyhow::anyhow!("{e}"));
+        }
+    };
+    servoscore::fsutil::write_atomic(&output, run.calibration.to_toml_string().as_bytes())
+        .with_context(|| format!("cannot write the calibration '{}'", output.display()))?;
+    let tolerance = options.search.tolerance_cents;
+    let outside = run
+        .checked
+        .iter()
+        .filter(|c| c.residual_cents.is_none_or(|r| r.abs() > tolerance))
+        .count();
+    println!(
+        "wrote {}: {} point(s), {} not found, check {}",
+        output.display(),
+        run.found.len(),
+        run.missed.len(),
+        match run.worst_residual_cents() {
+            Some(worst) if outside == 0 => format!("within ±{tolerance} cents (worst {worst:.1})"),
+            _ => format!("{outside} point(s) outside ±{tolerance} cents"),
+        }
+    );
+    for m in &run.missed {
+        println!("  not found: {m}");
+    }
+    println!(
+        "play with it: servoscore play SCORE --calibration {}{}",
+        output.display(),
+        args.rig
+            .as_deref()
+            .map(|r| format!(" --rig {}", r.display()))
+            .unwrap_or_default()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `servoscore pitch`: a recording's pitch track, printed, and as CSV and SVG on request.
+fn pitch(file: &Path, csv: Option<&Path>, plot: Option<&Path>) -> Result<ExitCode> {
+    use servoscore_plugin_sdk::pitch::{hz_to_midi, note_name};
+    use std::fmt::Write as _;
+    let (samples, rate) = servoscore::audio::read_wav(file)?;
+    anyhow::ensure!(
+        !samples.is_empty(),
+        "'{}' holds no audio samples; record something and try again",
+        file.display()
+    );
+    let rate = f64::from(rate);
+    let track = servoscore::audio::pitch_track(&samples, rate, 2048, 441, 100.0, 1600.0) // TEMP
+        .map_err(|e| anyhow::anyhow!("cannot analyse '{}': {e}", file.display()))?;
+    let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
+    let mut table = String::from("time_s,hz,note,cents,confidence\n");
+    for e in &track {
+        if e.hz > 0.0 {
+            let midi = hz_to_midi(e.hz, a4);
+            let _ = writeln!(
+                table,
+                "{:.4},{:.3},{},{:+.1},{:.3}",
+                e.time_s,
+                e.hz,
+                note_name(midi.round()),
+                (midi - midi.round()) * 100.0,
+                e.confidence
+            );
+        } else {
+            let _ = writeln!(table, "{:.4},0,,,{:.3}", e.time_s, e.confidence);
+        }
+    }
+    if let Some(path) = csv {
+        servoscore::fsutil::write_atomic(path, table.as_bytes())
+            .with_context(|| format!("cannot write '{}'", path.display()))?;
+    }
+    if let Some(path) = plot {
+        let times: Vec<f64> = track.iter().map(|e| e.time_s).collect();
+        let hz: Vec<f64> = track.iter().map(|e| e.hz).collect();
+        let title = format!("pitch of {}", file.display());
+        servoscore::plots::pitch_svg(path, &title, &times, &hz, &[])?;
+    }
+    {
+        use std::io::Write;
+        let text = table.replace(',', "\t");
+        match std::io::stdout().lock().write_all(text.as_bytes()) {
+            Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                return Err(e).context("cannot write to standard output");
+            }
+            _ => {}
+        }
+    }
+    let voiced: Vec<f64> = track.iter().filter(|e| e.hz > 0.0).map(|e| e.hz).collect();
+    eprintln!(
+        "{}: {:.2} s at {} Hz, {} estimates, {:.0} % voiced{}",
+        file.display(),
+        samples.len() as f64 / rate,
+        rate,
+        track.len(),
+        100.0 * voiced.len() as f64 / track.len().max(1) as f64,
+        if voiced.is_empty() {
+            String::new()
+        } else {
+            let mut sorted = voiced.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = sorted[sorted.len() / 2];
+            format!(
+                ", median {median:.2} Hz ({})",
+                note_name(hz_to_midi(median, a4))
+            )
+        }
     );
     Ok(ExitCode::SUCCESS)
 }

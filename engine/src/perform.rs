@@ -10,7 +10,7 @@
 use std::path::Path;
 
 use nalgebra::Vector3;
-use servoscore_plugin_sdk::{Gains, IdentifiedModel, JointModel};
+use servoscore_plugin_sdk::{Gains, Hardware, IdentifiedModel, JointModel};
 
 use crate::diagnostic::{Diagnostic, SourceFile};
 use crate::executor::{self, Clock, ExecError, RunLog};
@@ -123,100 +123,166 @@ pub fn perform(
     let Some(compiled) = outcome.compiled else {
         return Err(PerformError::Score(outcome.diagnostics));
     };
-    let placement = rig
-        .instrument
-        .placement
-        .as_ref()
-        .ok_or(PerformError::NoPlacement)?;
-    let hardware_ref = rig.hardware.as_ref().ok_or(PerformError::NoHardware)?;
-    let stem = Stem::from_placement(placement)?;
-    let arm = RobotModel::sciurus17_left_arm();
-    let tool = Vector3::zeros();
+    let mut setup = RigSetup::new(rig, options.gains.as_ref(), options.seed)?;
     let deepest = compiled
         .keyframes
         .iter()
         .map(|k| k.depth_mm)
         .fold(0.0, f64::max);
-    stem.check_reach(&arm, &tool, deepest, 5.0)?;
-    let mut config: toml::Table = toml::from_str(&hardware_ref.config_toml).unwrap_or_default();
-    if let Some(seed) = options.seed {
-        config.insert("seed".into(), toml::Value::Integer(seed as i64));
-    }
-    let mut hardware = plugins::hardware(
-        &hardware_ref.source,
-        &toml::to_string(&config).unwrap_or_default(),
-    )?;
-    let info = hardware.describe();
-    let trajectory = trajectory::plan(
+    setup
+        .stem
+        .check_reach(&setup.arm, &setup.tool, deepest, 5.0)?;
+    let mut trajectory = trajectory::plan(
         &compiled.keyframes,
         &compiled.performance.notes,
-        &stem,
-        &arm,
-        &tool,
+        &setup.stem,
+        &setup.arm,
+        &setup.tool,
         &TrajectoryOptions {
-            rate_hz: rate_of(&config, info.max_rate_hz),
+            rate_hz: setup.rate_hz,
             ..TrajectoryOptions::default()
         },
     )?;
-    let gains = match &options.gains {
-        Some(gains) => gains.clone(),
-        None => match &rig.tuning {
-            Some(tuning) => plugins::tuner(&tuning.source, &tuning.config_toml)?
-                .compute_gains(&published_joint_models(&arm))
-                .map_err(|e| PerformError::Tuning(e.0))?,
-            None => Gains::default(),
-        },
-    };
-    if let Some(g) = gains
-        .joints
-        .iter()
-        .find(|g| !arm.joints.iter().any(|j| j.name == g.joint))
-    {
-        return Err(PerformError::UnknownJoint {
-            joint: g.joint.clone(),
-            joints: arm
-                .joints
-                .iter()
-                .map(|j| j.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", "),
-        });
-    }
-    let clock = if info.simulated {
-        Clock::Simulated
-    } else {
-        Clock::RealTime
-    };
-    let lift = |q: &[f64]| {
-        let target =
-            arm.tool_position(q, &tool) + stem.normal.into_inner() * (SAFE_LIFT_MM / 1000.0);
-        arm.ik(
-            &target,
-            &tool,
-            q,
-            &arm.init_pose,
-            &crate::robot::IkOptions::default(),
-        )
-        .q
-    };
+    trajectory::snap_still_samples(
+        &mut trajectory,
+        &setup.arm,
+        &setup.tool,
+        &setup.stem,
+        &setup.steps,
+    );
+    let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
+    let lift = |q: &[f64]| safe_lift(arm, stem, tool, q);
     let safety = executor::Safety {
         interrupt: options.interrupt,
         lift: Some(&lift),
     };
-    let log = executor::execute(&trajectory, &mut *hardware, Some(&gains), clock, &safety)?;
+    let log = executor::execute(
+        &trajectory,
+        &mut *setup.hardware,
+        Some(&setup.gains),
+        setup.clock,
+        &safety,
+    )?;
     let heard = report::hear(&log);
-    let mut report = report::analyse(&compiled, &trajectory, &log, &heard, &arm, &stem, &tool);
+    let mut report = report::analyse(&compiled, &trajectory, &log, &heard, arm, stem, tool);
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(Performed {
         compiled,
-        stem,
+        stem: setup.stem.clone(),
         trajectory,
-        gains,
+        gains: setup.gains.clone(),
         log,
         heard,
         report,
         diagnostics: outcome.diagnostics,
     })
+}
+
+/// A rig made ready to move: where its instrument lies, the arm, the hardware (created, not yet
+/// opened), the control rate, the gains and the clock. [`perform`] and the scale search
+/// ([`crate::calibrate`]) both start from it.
+pub struct RigSetup {
+    pub stem: Stem,
+    pub arm: RobotModel,
+    /// The tool point in the last link's frame (the fingertip), m.
+    pub tool: Vector3<f64>,
+    pub hardware: Box<dyn Hardware>,
+    /// The control rate: the hardware config's `rate_hz`, else 200 Hz, at most the hardware's.
+    pub rate_hz: f64,
+    /// Each joint's goal resolution, rad (the hardware's [`JointInfo::resolution_rad`]; 0:
+    /// continuous).
+    ///
+    /// [`JointInfo::resolution_rad`]: servoscore_plugin_sdk::JointInfo::resolution_rad
+    pub steps: Vec<f64>,
+    /// `--gains`, else the rig's controller-tuning plugin's, fed [`published_joint_models`].
+    pub gains: Gains,
+    pub clock: Clock,
+}
+
+impl std::fmt::Debug for RigSetup {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RigSetup")
+            .field("stem", &self.stem)
+            .field("rate_hz", &self.rate_hz)
+            .field("clock", &self.clock)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RigSetup {
+    /// Places the rig's instrument, creates its hardware (with `seed` overriding the config's
+    /// `seed`) and decides the gains (`gains`, else the rig's tuner's).
+    pub fn new(rig: &Rig, gains: Option<&Gains>, seed: Option<u64>) -> Result<Self, PerformError> {
+        let placement = rig
+            .instrument
+            .placement
+            .as_ref()
+            .ok_or(PerformError::NoPlacement)?;
+        let hardware_ref = rig.hardware.as_ref().ok_or(PerformError::NoHardware)?;
+        let stem = Stem::from_placement(placement)?;
+        let arm = RobotModel::sciurus17_left_arm();
+        let mut config: toml::Table = toml::from_str(&hardware_ref.config_toml).unwrap_or_default();
+        if let Some(seed) = seed {
+            config.insert("seed".into(), toml::Value::Integer(seed as i64));
+        }
+        let hardware = plugins::hardware(
+            &hardware_ref.source,
+            &toml::to_string(&config).unwrap_or_default(),
+        )?;
+        let info = hardware.describe();
+        let gains = match gains {
+            Some(gains) => gains.clone(),
+            None => match &rig.tuning {
+                Some(tuning) => plugins::tuner(&tuning.source, &tuning.config_toml)?
+                    .compute_gains(&published_joint_models(&arm))
+                    .map_err(|e| PerformError::Tuning(e.0))?,
+                None => Gains::default(),
+            },
+        };
+        if let Some(g) = gains
+            .joints
+            .iter()
+            .find(|g| !arm.joints.iter().any(|j| j.name == g.joint))
+        {
+            return Err(PerformError::UnknownJoint {
+                joint: g.joint.clone(),
+                joints: arm
+                    .joints
+                    .iter()
+                    .map(|j| j.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
+        Ok(RigSetup {
+            stem,
+            arm,
+            tool: Vector3::zeros(),
+            hardware,
+            rate_hz: rate_of(&config, info.max_rate_hz),
+            steps: info.joints.iter().map(|j| j.resolution_rad).collect(),
+            gains,
+            clock: if info.simulated {
+                Clock::Simulated
+            } else {
+                Clock::RealTime
+            },
+        })
+    }
+}
+
+/// Joint angles with the finger lifted [`SAFE_LIFT_MM`] along the stem's normal from `q`: where
+/// the safe stop takes the arm.
+pub fn safe_lift(arm: &RobotModel, stem: &Stem, tool: &Vector3<f64>, q: &[f64]) -> Vec<f64> {
+    let target = arm.tool_position(q, tool) + stem.normal.into_inner() * (SAFE_LIFT_MM / 1000.0);
+    arm.ik(
+        &target,
+        tool,
+        q,
+        &arm.init_pose,
+        &crate::robot::IkOptions::default(),
+    )
+    .q
 }
 
 /// The control rate: the hardware config's `rate_hz` (the simulator's), else 200 Hz, at most

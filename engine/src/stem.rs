@@ -105,6 +105,14 @@ impl Stem {
         }
     }
 
+    /// The weight of a fingertip error, for choosing servo steps
+    /// ([`RobotModel::snap_to_steps`]): along the stem (the pitch) it counts fully; along the
+    /// normal (the press depth, forgiving by millimetres) and across the stem, a thousandth.
+    pub fn snap_metric(&self) -> nalgebra::Matrix3<f64> {
+        let along = self.along.into_inner();
+        along * along.transpose() + nalgebra::Matrix3::identity() * 1e-3
+    }
+
     /// Checks, before anything moves, that the fingertip reaches the whole stem, lifted and
     /// pressed `press_depth_mm` deep, by inverse kinematics every `step_mm`.
     pub fn check_reach(

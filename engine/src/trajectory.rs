@@ -101,7 +101,7 @@ pub enum TrajectoryError {
 }
 
 /// Minimum-jerk blend from 0 to 1 over `x` in 0..1.
-fn min_jerk(x: f64) -> f64 {
+pub(crate) fn min_jerk(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
 }
@@ -343,6 +343,45 @@ pub fn plan(
             }
             Err((error, _)) => return Err(error),
         }
+    }
+}
+
+/// Puts every sample where the finger stands still (the same fingertip point as the sample
+/// before or after it: a held note, a rest on the ribbon) on the servos' step grids, `steps[i]`
+/// rad per step for joint `i` (0: continuous), through [`RobotModel::snap_to_steps`] weighted
+/// by [`Stem::snap_metric`]: the press lands where the map says to within micrometres along the
+/// stem instead of the tenths of a millimetre that each servo rounding its own goal leaves.
+/// Moving samples are left to the servos' own rounding, so that no joint chatters between
+/// steps while the arm moves.
+pub fn snap_still_samples(
+    trajectory: &mut JointTrajectory,
+    arm: &RobotModel,
+    tool: &Vector3<f64>,
+    stem: &Stem,
+    steps: &[f64],
+) {
+    if !steps.iter().any(|&s| s > 0.0) {
+        return;
+    }
+    let metric = stem.snap_metric();
+    let n = trajectory.joints.len().min(trajectory.path.len());
+    let still: Vec<bool> = (0..n)
+        .map(|k| {
+            let same = |j: usize| trajectory.path.get(j) == Some(&trajectory.path[k]);
+            (k > 0 && same(k - 1)) || same(k + 1)
+        })
+        .collect();
+    let mut last: Option<(Vec<f64>, Vec<f64>)> = None;
+    for (q, still) in trajectory.joints.iter_mut().zip(still) {
+        if !still {
+            continue;
+        }
+        let snapped = match &last {
+            Some((from, to)) if from == q => to.clone(),
+            _ => arm.snap_to_steps(q, tool, steps, &metric),
+        };
+        last = Some((q.clone(), snapped.clone()));
+        *q = snapped;
     }
 }
 

@@ -11,13 +11,18 @@
 //! or not it reached the target.
 
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3xX, Translation3, Unit, UnitQuaternion, Vector3,
+    DMatrix, DVector, Isometry3, Matrix3, Matrix3xX, Translation3, Unit, UnitQuaternion, Vector3,
 };
 use serde::Deserialize;
 
 /// The Sciurus17 left arm's model file, compiled in.
 pub const SCIURUS17_LEFT_ARM_TOML: &str =
     include_str!("../../../rigs/robots/sciurus17_left_arm.toml");
+
+/// The most joints [`RobotModel::snap_to_steps`] puts on their grids (the rest keep their angles).
+pub const MAX_SNAP_JOINTS: usize = 12;
+/// How far [`RobotModel::snap_to_steps`] may move a joint from its angle, in steps.
+pub const MAX_SNAP_STEPS: f64 = 3.0;
 
 /// The highest acceleration limit [`RobotModel::acceleration_limits`] gives, rad/s².
 pub const MAX_ACCELERATION: f64 = 1000.0;
@@ -280,6 +285,114 @@ impl RobotModel {
             .collect()
     }
 
+    /// `q` moved onto the servos' step grids (`steps[i]` rad per step for joint `i`; 0 leaves the
+    /// joint continuous), choosing the steps of all joints together so that the tool point
+    /// moves least, measured as `eᵀ·metric·e` for the tool's displacement `e` (to first order,
+    /// through the Jacobian).
+    ///
+    /// A servo rounds its goal to its own grid anyway; rounding each joint on its own leaves the
+    /// tool up to a few tenths of a millimetre off (one step of a shoulder joint moves the hand
+    /// that much). A redundant arm can do better: a wrist step moves the hand far less, so a
+    /// combination of steps lands much closer. The search: the best of "below or above" for
+    /// every joint (all combinations), then single-joint moves of ±1 or ±2 steps and two-joint
+    /// moves of ±1 step each while they help, each joint staying within [`MAX_SNAP_STEPS`] of
+    /// `q`. Always inside the joint limits; no allocation beyond the result.
+    pub fn snap_to_steps(
+        &self,
+        q: &[f64],
+        tool: &Vector3<f64>,
+        steps: &[f64],
+        metric: &Matrix3<f64>,
+    ) -> Vec<f64> {
+        let n = self.dof().min(q.len()).min(MAX_SNAP_JOINTS);
+        let jacobian = self.jacobian(q, tool);
+        let step_of = |i: usize| {
+            let step = steps.get(i).copied().unwrap_or(0.0);
+            (step > 0.0 && step.is_finite()).then_some(step)
+        };
+        // Joint i's grid index k gives the angle k·step; `base[i]` is the index just below q.
+        let mut base = [0i64; MAX_SNAP_JOINTS];
+        let mut offset = [0i64; MAX_SNAP_JOINTS];
+        let mut column = [Vector3::zeros(); MAX_SNAP_JOINTS];
+        let mut stepped = [false; MAX_SNAP_JOINTS];
+        for i in 0..n {
+            if let Some(step) = step_of(i) {
+                base[i] = (q[i] / step).floor() as i64;
+                column[i] = jacobian.column(i).into_owned();
+                stepped[i] = true;
+            }
+        }
+        let angle = |i: usize, k: i64| -> Option<f64> {
+            let step = step_of(i)?;
+            let a = k as f64 * step;
+            let joint = &self.joints[i];
+            (a >= joint.lower && a <= joint.upper && (a - q[i]).abs() <= MAX_SNAP_STEPS * step)
+                .then_some(a)
+        };
+        let displacement = |offset: &[i64; MAX_SNAP_JOINTS]| -> Option<Vector3<f64>> {
+            let mut e = Vector3::zeros();
+            for i in (0..n).filter(|&i| stepped[i]) {
+                e += column[i] * (angle(i, base[i] + offset[i])? - q[i]);
+            }
+            Some(e)
+        };
+        let cost = |offset: &[i64; MAX_SNAP_JOINTS]| {
+            displacement(offset).map_or(f64::INFINITY, |e| e.dot(&(metric * e)))
+        };
+        // Below or above, every combination.
+        let free: Vec<usize> = (0..n).filter(|&i| stepped[i]).collect();
+        let mut best = f64::INFINITY;
+        for mask in 0..(1usize << free.len()) {
+            let mut candidate = [0i64; MAX_SNAP_JOINTS];
+            for (bit, &i) in free.iter().enumerate() {
+                candidate[i] = ((mask >> bit) & 1) as i64;
+            }
+            let c = cost(&candidate);
+            if c < best {
+                best = c;
+                offset = candidate;
+            }
+        }
+        // Then local moves while they help.
+        loop {
+            let mut improved = None;
+            let mut try_move = |moves: &[(usize, i64)], best: &mut f64| {
+                let mut candidate = offset;
+                for &(i, d) in moves {
+                    candidate[i] += d;
+                }
+                let c = cost(&candidate);
+                if c < *best {
+                    *best = c;
+                    improved = Some(candidate);
+                }
+            };
+            for &i in &free {
+                for d in [-2, -1, 1, 2] {
+                    try_move(&[(i, d)], &mut best);
+                }
+            }
+            for (a, &i) in free.iter().enumerate() {
+                for &j in &free[a + 1..] {
+                    for (di, dj) in [(-1, -1), (-1, 1), (1, -1), (1, 1)] {
+                        try_move(&[(i, di), (j, dj)], &mut best);
+                    }
+                }
+            }
+            match improved {
+                Some(candidate) => offset = candidate,
+                None => break,
+            }
+        }
+        let mut snapped = q.to_vec();
+        for &i in &free {
+            // A joint with no grid point in reach (a limit between) keeps its own angle.
+            snapped[i] =
+                angle(i, base[i] + offset[i]).unwrap_or_else(|| self.joints[i].clamp(q[i]));
+        }
+        snapped
+    }
+
     /// Joint angles that put the tool point at `target`, starting from `start` and pulled toward
     /// `posture` in the null space of the task. Always inside the joint limits.
     pub fn ik(
@@ -293,12 +406,12 @@ impl RobotModel {
         let n = self.dof();
         let mut q = start.to_vec();
         self.clamp(&mut q);
-        let mut error = f64::INFINITY;
         for iteration in 0..options.max_iterations {
             let position = self.tool_position(&q, tool);
             let e = target - position;
-            error = e.norm();
-            if error <= options.tolerance_m {
+            let error = e.norm();
+            let on_target = error <= options.tolerance_m;
+            if on_target && options.posture_tolerance_rad <= 0.0 {
                 return IkSolution {
                     q,
                     error_m: error,
@@ -320,6 +433,7 @@ impl RobotModel {
             // step afterwards instead would stall the arm against its limits.
             let mut locked = vec![false; n];
             let mut delta = DVector::zeros(n);
+            let mut posture_step = 0.0;
             for _ in 0..=n {
                 let mut j = full.clone();
                 for (i, &lock) in locked.iter().enumerate() {
@@ -345,9 +459,14 @@ impl RobotModel {
                 }
                 delta = match (&j * &jt).try_inverse() {
                     Some(exact) => {
-                        task + (DMatrix::<f64>::identity(n, n) - &jt * exact * &j) * free_pull
+                        let null = (DMatrix::<f64>::identity(n, n) - &jt * exact * &j) * free_pull;
+                        posture_step = null.norm();
+                        task + null
                     }
-                    None => task,
+                    None => {
+                        posture_step = 0.0;
+                        task
+                    }
                 };
                 let mut changed = false;
                 for (i, joint) in self.joints.iter().enumerate() {
@@ -361,15 +480,25 @@ impl RobotModel {
                     break;
                 }
             }
+            if on_target && posture_step <= options.posture_tolerance_rad {
+                return IkSolution {
+                    q,
+                    error_m: error,
+                    iterations: iteration,
+                    converged: true,
+                };
+            }
             for (i, joint) in self.joints.iter().enumerate() {
                 q[i] = joint.clamp(q[i] + delta[i]);
             }
         }
+        // Out of iterations: on target (the posture still settling) counts as converged.
+        let error = (target - self.tool_position(&q, tool)).norm();
         IkSolution {
             q,
             error_m: error,
             iterations: options.max_iterations,
-            converged: false,
+            converged: error <= options.tolerance_m,
         }
     }
 }
@@ -386,6 +515,12 @@ pub struct IkOptions {
     pub max_step_m: f64,
     /// How strongly the posture term pulls, per iteration (0–1).
     pub posture_gain: f64,
+    /// On target, keep iterating until the posture term's step is below this, rad (0: stop as
+    /// soon as the tool is on target). Settling the posture makes the solution a function of
+    /// the target alone, not of the path that led there: the arm then stands the same way
+    /// (the same servo steps, the same sag) at a note however it arrived, so a calibration
+    /// measured one way holds when a score arrives another.
+    pub posture_tolerance_rad: f64,
 }
 
 impl Default for IkOptions {
@@ -395,7 +530,8 @@ impl Default for IkOptions {
             max_iterations: 500,
             damping: 0.01,
             max_step_m: 0.02,
-            posture_gain: 0.1,
+            posture_gain: 0.5,
+            posture_tolerance_rad: 1e-7,
         }
     }
 }
@@ -517,6 +653,106 @@ mod tests {
             assert!(solution.converged);
             q = solution.q;
         }
+    }
+
+    #[test]
+    fn the_solution_for_a_target_does_not_depend_on_the_path_that_led_there() {
+        let arm = arm();
+        let tool = Vector3::zeros();
+        let points = stem_points();
+        let target = points[15];
+        // Walk up the stem to the middle point, and down to it from the far end.
+        let walk = |path: &mut dyn Iterator<Item = &Vector3<f64>>| {
+            let mut q = arm.init_pose.clone();
+            for p in path {
+                q = arm
+                    .ik(p, &tool, &q, &arm.init_pose, &IkOptions::default())
+                    .q;
+            }
+            arm.ik(&target, &tool, &q, &arm.init_pose, &IkOptions::default())
+                .q
+        };
+        let up = walk(&mut points[..15].iter());
+        let down = walk(&mut points[16..].iter().rev());
+        let apart = up
+            .iter()
+            .zip(&down)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        // Well below one Dynamixel step (2π/4096 = 1.5e-3 rad).
+        assert!(
+            apart < 1e-5,
+            "the two ways differ by {apart:e} rad: {up:?} {down:?}"
+        );
+        // Without settling the posture they differ (so the test can fail).
+        let loose = IkOptions {
+            posture_tolerance_rad: 0.0,
+            posture_gain: 0.1,
+            ..IkOptions::default()
+        };
+        let walk_loose = |path: &mut dyn Iterator<Item = &Vector3<f64>>| {
+            let mut q = arm.init_pose.clone();
+            for p in path {
+                q = arm.ik(p, &tool, &q, &arm.init_pose, &loose).q;
+            }
+            arm.ik(&target, &tool, &q, &arm.init_pose, &loose).q
+        };
+        let up = walk_loose(&mut points[..15].iter());
+        let down = walk_loose(&mut points[16..].iter().rev());
+        let loose_apart = up
+            .iter()
+            .zip(&down)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(loose_apart > 1e-4, "{loose_apart:e}");
+    }
+
+    #[test]
+    fn snapping_to_servo_steps_lands_the_tool_far_closer_than_rounding_each_joint() {
+        let arm = arm();
+        let tool = Vector3::zeros();
+        let step = std::f64::consts::TAU / 4096.0;
+        let steps = vec![step; arm.dof()];
+        let points = stem_points();
+        // What matters is the error along the stem (the pitch); across it, a little.
+        let along = (points[1] - points[0]).normalize();
+        let metric = along * along.transpose() + Matrix3::identity() * 1e-3;
+        let (mut snapped_worst, mut rounded_sum, mut snapped_sum) = (0.0f64, 0.0, 0.0);
+        let mut q = arm.init_pose.clone();
+        for target in points {
+            q = arm
+                .ik(&target, &tool, &q, &arm.init_pose, &IkOptions::default())
+                .q;
+            let snapped = arm.snap_to_steps(&q, &tool, &steps, &metric);
+            for ((s, q), joint) in snapped.iter().zip(&q).zip(&arm.joints) {
+                let k = s / step;
+                assert!(
+                    (k - k.round()).abs() < 1e-9,
+                    "{} = {s} is off the grid",
+                    joint.name
+                );
+                assert!(
+                    (s - q).abs() <= MAX_SNAP_STEPS * step,
+                    "{}: moved too far",
+                    joint.name
+                );
+                assert!(*s >= joint.lower && *s <= joint.upper);
+            }
+            let rounded: Vec<f64> = q.iter().map(|q| (q / step).round() * step).collect();
+            let along_off = |qq: &[f64]| (arm.tool_position(qq, &tool) - target).dot(&along).abs();
+            let off = (arm.tool_position(&snapped, &tool) - target).norm();
+            assert!(off < 5e-4, "{off:e}");
+            snapped_worst = snapped_worst.max(along_off(&snapped));
+            snapped_sum += along_off(&snapped);
+            rounded_sum += along_off(&rounded);
+        }
+        // Rounding each joint leaves the hand a tenth of a millimetre off along the stem on
+        // average; choosing the steps together, under ten micrometres.
+        assert!(snapped_worst < 1e-5, "{snapped_worst:e}");
+        assert!(
+            snapped_sum * 20.0 < rounded_sum,
+            "{snapped_sum:e} vs {rounded_sum:e}"
+        );
     }
 
     #[test]

@@ -25,7 +25,7 @@
 //! stem ([`model`]): `f(x) = f_head · a / (a + L − x)` with `L = 150 mm`, `f_head` = D6 and
 //! `a = R0/ρ = L/7`, so the ribbon plays D3 (x = 0) to D6 (x = 150 mm), with A4 at about 114 mm.
 //! It is **nominal**: a real instrument differs, and should be measured with
-//! the planned `servoscore calibrate`, whose file [`Otamatone::from_calibration_toml`] loads.
+//! `servoscore calibrate` (the scale search), whose file [`Otamatone::from_calibration_toml`] loads.
 //!
 //! To regenerate the shipped file from the model after changing it:
 //! `UPDATE_CALIBRATION=1 cargo test -p servoscore-otamatone`.

@@ -46,7 +46,7 @@
 //!
 //! A real instrument differs (strip resistance, the fixed resistor's tolerance, battery voltage,
 //! the contact's own resistance), which is why this model only gives the *nominal* calibration,
-//! to be replaced by measurements (the planned `servoscore calibrate`).
+//! to be replaced by measurements (`servoscore calibrate`, the scale search).
 
 use std::collections::BTreeMap;
 

@@ -20,9 +20,34 @@
 //! position_mm = 85.7
 //! ```
 //!
+//! A measured file (written by `servoscore calibrate`, the scale search) also says how it was
+//! measured, and each point what was measured there:
+//!
+//! ```toml
+//! [measurement]
+//! rig = "sim"
+//! date = "2026-12-14T09:30:00Z"
+//! unreached = ["D6 (1174.66 Hz): above the highest pitch the stem gives"]
+//! [measurement.search]      # the search's settings (tolerance, PID gains, …): name = number
+//! tolerance_cents = 3.0
+//! [measurement.detector]    # the pitch detector's settings: name = number
+//! window = 705
+//!
+//! [[point]]
+//! hz = 261.63              # the target pitch
+//! position_mm = 77.93      # where it is: the map fitted through the measured points
+//! measured_hz = 261.71     # what the search measured (median over the listening window)
+//! commanded_mm = 77.9      # at this commanded press position
+//! spread_cents = 0.4       # the measured pitch's standard deviation
+//! residual_cents = -0.6    # the error measured again, pressing at position_mm as a score does
+//! search_s = 1.9           # how long the search took
+//! steps = 3                # how many corrections it made
+//! joints_rad = [0.1, …]    # the joint angles measured while it sounded
+//! ```
+//!
 //! * `instrument` names the instrument the file is for; a plugin may refuse a file for another.
 //! * `nominal` is `true` for a calibration computed from a model, `false` for one measured on the
-//!   instrument (by hand today, by the planned `servoscore calibrate` later).
+//!   instrument (by hand, or by `servoscore calibrate`, the scale search).
 //! * `source` says how the file was made, for people and for `servoscore` to report.
 //! * `a4_hz` is the tuning reference the points were named against (only used to write note
 //!   names next to the points); 440 if absent.
@@ -30,7 +55,10 @@
 //!   but does not interpret them.
 //! * each `[[point]]` is one press position (`position_mm`, in the instrument's own coordinates)
 //!   and the frequency it sounds (`hz`). At least two are needed, in any order; the positions must
-//!   be strictly monotone in pitch. Integers are accepted where numbers are expected.
+//!   be strictly monotone in pitch. Integers are accepted where numbers are expected. The other
+//!   point keys are optional records of a measurement ([`PointRecord`]); servoscore keeps them
+//!   but plays from `hz` and `position_mm` alone.
+//! * `[measurement]` is optional: how a measured calibration was made ([`Measurement`]).
 //!
 //! Unknown keys are errors, so that a misspelt key is not silently ignored. Every error carries
 //! the byte range in the text it is about ([`CalibrationError::span`]) where there is one.
@@ -60,6 +88,55 @@ pub struct Calibration {
     pub model: BTreeMap<String, f64>,
     /// The points, as a pitch map.
     pub map: PitchMap,
+    /// How the points were measured, if the file says.
+    pub measurement: Option<Measurement>,
+    /// What was measured at each point, in the order of [`PitchMap::points`] (sorted by pitch):
+    /// `None` for a point without a record.
+    pub records: Vec<Option<PointRecord>>,
+}
+
+/// How a measured calibration was made: the `[measurement]` table.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Measurement {
+    /// The rig it was measured on (its name).
+    pub rig: String,
+    /// When, as an RFC 3339 UTC time.
+    pub date: String,
+    /// The search's settings: tolerance, gains, timings.
+    #[serde(default)]
+    pub search: BTreeMap<String, f64>,
+    /// The pitch detector's settings.
+    #[serde(default)]
+    pub detector: BTreeMap<String, f64>,
+    /// The pitches that could not be measured, each with its reason.
+    #[serde(default)]
+    pub unreached: Vec<String>,
+}
+
+/// What was measured at one calibration point (all optional in the file).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PointRecord {
+    /// The pitch the search measured, Hz (within its tolerance of the point's `hz`).
+    pub measured_hz: Option<f64>,
+    /// The commanded press position where it measured it, mm.
+    pub commanded_mm: Option<f64>,
+    /// The standard deviation of the measured pitch while it was held, cents.
+    pub spread_cents: Option<f64>,
+    /// The pitch error measured again at the point's `position_mm`, cents.
+    pub residual_cents: Option<f64>,
+    /// How long the search for this point took, s.
+    pub search_s: Option<f64>,
+    /// How many corrections the search made.
+    pub steps: Option<u32>,
+    /// The joint angles measured while the point sounded, rad.
+    pub joints_rad: Vec<f64>,
+}
+
+impl PointRecord {
+    fn is_empty(&self) -> bool {
+        *self == PointRecord::default()
+    }
 }
 
 /// Why a calibration file could not be used. Each message says what to change.
@@ -88,6 +165,14 @@ pub enum CalibrationError {
     WrongInstrument {
         expected: String,
         found: String,
+        span: Range<usize>,
+    },
+    /// A point record value (`measured_hz`, `spread_cents`, …) or `[measurement]` setting that is
+    /// NaN or infinite.
+    #[error("{key} = {value} is not a finite number; write a finite number or remove it")]
+    BadRecordValue {
+        key: String,
+        value: f64,
         span: Range<usize>,
     },
     /// `a4_hz` that is not a positive finite frequency.
@@ -121,7 +206,8 @@ impl CalibrationError {
             CalibrationError::EmptyInstrument { span }
             | CalibrationError::WrongInstrument { span, .. }
             | CalibrationError::BadA4 { span, .. }
-            | CalibrationError::BadModelValue { span, .. } => Some(span.clone()),
+            | CalibrationError::BadModelValue { span, .. }
+            | CalibrationError::BadRecordValue { span, .. } => Some(span.clone()),
         }
     }
 }
@@ -138,6 +224,8 @@ struct RawCalibration {
     model: BTreeMap<String, Spanned<f64>>,
     #[serde(default)]
     point: Vec<RawPoint>,
+    #[serde(default)]
+    measurement: Option<Spanned<Measurement>>,
 }
 
 #[derive(Deserialize)]
@@ -145,6 +233,41 @@ struct RawCalibration {
 struct RawPoint {
     hz: Spanned<f64>,
     position_mm: Spanned<f64>,
+    measured_hz: Option<Spanned<f64>>,
+    commanded_mm: Option<Spanned<f64>>,
+    spread_cents: Option<Spanned<f64>>,
+    residual_cents: Option<Spanned<f64>>,
+    search_s: Option<Spanned<f64>>,
+    steps: Option<u32>,
+    #[serde(default)]
+    joints_rad: Vec<Spanned<f64>>,
+}
+
+impl RawPoint {
+    fn record(&self) -> Result<PointRecord, CalibrationError> {
+        let finite = |key: &str, value: &Option<Spanned<f64>>| match value {
+            None => Ok(None),
+            Some(v) if v.get_ref().is_finite() => Ok(Some(*v.get_ref())),
+            Some(v) => Err(CalibrationError::BadRecordValue {
+                key: key.to_string(),
+                value: *v.get_ref(),
+                span: v.span(),
+            }),
+        };
+        let mut joints_rad = Vec::with_capacity(self.joints_rad.len());
+        for q in &self.joints_rad {
+            joints_rad.push(finite("joints_rad", &Some(q.clone()))?.unwrap_or_default());
+        }
+        Ok(PointRecord {
+            measured_hz: finite("measured_hz", &self.measured_hz)?,
+            commanded_mm: finite("commanded_mm", &self.commanded_mm)?,
+            spread_cents: finite("spread_cents", &self.spread_cents)?,
+            residual_cents: finite("residual_cents", &self.residual_cents)?,
+            search_s: finite("search_s", &self.search_s)?,
+            steps: self.steps,
+            joints_rad,
+        })
+    }
 }
 
 impl Calibration {
@@ -161,7 +284,9 @@ impl Calibration {
             source: source.into(),
             a4_hz: DEFAULT_A4_HZ,
             model: BTreeMap::new(),
+            records: vec![None; map.points().len()],
             map,
+            measurement: None,
         }
     }
 
@@ -252,6 +377,37 @@ impl Calibration {
             CalibrationError::Points { error, span }
         })?;
 
+        // Records, in the map's (sorted) order: frequencies are unique, so each finds its point.
+        let mut records = vec![None; map.points().len()];
+        for p in &raw.point {
+            let record = p.record()?;
+            if !record.is_empty()
+                && let Some(i) = map.points().iter().position(|m| m.hz == *p.hz.get_ref())
+            {
+                records[i] = Some(record);
+            }
+        }
+        let measurement = match raw.measurement {
+            None => None,
+            Some(m) => {
+                let span = m.span();
+                let m = m.into_inner();
+                if let Some((key, value)) = m
+                    .search
+                    .iter()
+                    .chain(&m.detector)
+                    .find(|(_, v)| !v.is_finite())
+                {
+                    return Err(CalibrationError::BadRecordValue {
+                        key: format!("[measurement] {key}"),
+                        value: *value,
+                        span,
+                    });
+                }
+                Some(m)
+            }
+        };
+
         Ok(Calibration {
             instrument,
             nominal: raw.nominal,
@@ -259,6 +415,8 @@ impl Calibration {
             a4_hz,
             model,
             map,
+            measurement,
+            records,
         })
     }
 
@@ -275,8 +433,8 @@ impl Calibration {
                 "#\n\
                  # NOMINAL CALIBRATION: derived from a model, NOT measured on a real instrument.\n\
                  # Every instrument differs, so the notes it gives will be out of tune on yours.\n\
-                 # Replace it with measurements of your own instrument, in this format (the scale\n\
-                 # search, `servoscore calibrate`, is planned and will write it for you).\n",
+                 # Replace it with measurements of your own instrument: `servoscore calibrate`\n\
+                 # (the scale search) measures them and writes the file for you.\n",
             );
         } else {
             out.push_str(
@@ -295,12 +453,29 @@ impl Calibration {
                 let _ = writeln!(out, "{} = {}", toml_key(key), toml_float(*value));
             }
         }
+        if let Some(m) = &self.measurement {
+            out.push_str("\n[measurement]\n");
+            let _ = writeln!(out, "rig = {}", toml_string(&m.rig));
+            let _ = writeln!(out, "date = {}", toml_string(&m.date));
+            let unreached: Vec<String> = m.unreached.iter().map(|u| toml_string(u)).collect();
+            if unreached.is_empty() {
+                out.push_str("unreached = []\n");
+            } else {
+                let _ = writeln!(out, "unreached = [\n    {},\n]", unreached.join(",\n    "));
+            }
+            for (name, table) in [("search", &m.search), ("detector", &m.detector)] {
+                let _ = writeln!(out, "\n[measurement.{name}]");
+                for (key, value) in table {
+                    let _ = writeln!(out, "{} = {}", toml_key(key), toml_float(*value));
+                }
+            }
+        }
         let a4 = if self.a4_hz.is_finite() && self.a4_hz > 0.0 {
             self.a4_hz
         } else {
             DEFAULT_A4_HZ
         };
-        for p in self.map.points() {
+        for (i, p) in self.map.points().iter().enumerate() {
             let _ = write!(
                 out,
                 "\n[[point]]\nhz = {}  # {}\nposition_mm = {}\n",
@@ -308,6 +483,27 @@ impl Calibration {
                 note_name(hz_to_midi(p.hz, a4)),
                 toml_float(p.position_mm)
             );
+            let Some(Some(record)) = self.records.get(i) else {
+                continue;
+            };
+            for (key, value) in [
+                ("measured_hz", record.measured_hz),
+                ("commanded_mm", record.commanded_mm),
+                ("spread_cents", record.spread_cents),
+                ("residual_cents", record.residual_cents),
+                ("search_s", record.search_s),
+            ] {
+                if let Some(v) = value {
+                    let _ = writeln!(out, "{key} = {}", toml_float(v));
+                }
+            }
+            if let Some(steps) = record.steps {
+                let _ = writeln!(out, "steps = {steps}");
+            }
+            if !record.joints_rad.is_empty() {
+                let q: Vec<String> = record.joints_rad.iter().map(|&q| toml_float(q)).collect();
+                let _ = writeln!(out, "joints_rad = [{}]", q.join(", "));
+            }
         }
         out
     }
@@ -393,6 +589,45 @@ position_mm = 128.5
         assert!(c.model.is_empty());
         assert_eq!(c.map.points().len(), 3);
         assert_eq!(c.map.position_mm(293.66), Some(85.0));
+    }
+
+    #[test]
+    fn a_measured_file_keeps_its_measurement_and_point_records() {
+        let mut c = Calibration::from_toml_str(GOOD).unwrap();
+        c.measurement = Some(Measurement {
+            rig: "sim".into(),
+            date: "2026-12-14T09:30:00Z".into(),
+            search: BTreeMap::from([("tolerance_cents".to_string(), 3.0)]),
+            detector: BTreeMap::from([("window".to_string(), 705.0)]),
+            unreached: vec!["D6 (1174.66 Hz): above the stem's highest pitch".into()],
+        });
+        c.records[1] = Some(PointRecord {
+            measured_hz: Some(293.6648),
+            commanded_mm: Some(84.9),
+            spread_cents: Some(0.41),
+            residual_cents: Some(-0.6),
+            search_s: Some(1.9),
+            steps: Some(3),
+            joints_rad: vec![0.1, -0.25, 1.0 / 3.0],
+        });
+        let text = c.to_toml_string();
+        assert!(text.contains("[measurement]\nrig = \"sim\""), "{text}");
+        assert!(
+            text.contains("steps = 3\njoints_rad = [0.1, -0.25, 0.3333333333333333]"),
+            "{text}"
+        );
+        let back = Calibration::from_toml_str(&text).unwrap();
+        assert_eq!(back.measurement, c.measurement);
+        assert_eq!(back.records, c.records);
+        assert_eq!(back.map, c.map);
+        // A record value that is not a number is an error at its place.
+        let bad = text.replace("spread_cents = 0.41", "spread_cents = nan");
+        let e = err(&bad);
+        assert!(e.to_string().contains("spread_cents = NaN"), "{e}");
+        assert_eq!(spanned(&bad, &e), "nan");
+        // A misspelt key in the table is refused.
+        let e = err(&text.replace("rig = \"sim\"", "rgi = \"sim\""));
+        assert!(e.to_string().contains("unknown field `rgi`"), "{e}");
     }
 
     #[test]

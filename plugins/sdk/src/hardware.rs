@@ -21,6 +21,13 @@ pub struct JointInfo {
     pub max_position: f64,
     pub max_velocity: f64,
     pub max_effort: f64,
+    /// The smallest step of a position goal, rad: the joint takes goals on the grid
+    /// `k · resolution_rad` (a Dynamixel X servo: 2π/4096). 0 when continuous or unknown. The
+    /// engine puts its goals on this grid itself, choosing for each joint the step below or
+    /// above so that the fingertip lands closest to where it should (rounding each joint on
+    /// its own would leave it up to a few tenths of a millimetre off).
+    #[serde(default)]
+    pub resolution_rad: f64,
 }
 
 /// What a hardware plugin says about itself.

@@ -27,7 +27,7 @@ pub mod tuner;
 #[error("{0}")]
 pub struct PluginError(pub String);
 
-pub use calibration::{Calibration, CalibrationError};
+pub use calibration::{Calibration, CalibrationError, Measurement, PointRecord};
 pub use hardware::{Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState};
 pub use instrument::{
     ArgValue, Articulation, CommandArg, CommandSpec, Instrument, InstrumentCommand,

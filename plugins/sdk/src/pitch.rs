@@ -36,6 +36,39 @@ pub fn note_name(midi: f64) -> String {
     }
 }
 
+/// The MIDI number of a note written in scientific pitch notation, the inverse of
+/// [`note_name`] for whole notes: a letter `a`–`g` (either case), any number of sharps (`#`,
+/// `s`) or flats (`b`), and an octave number (`-1` to `9`): `"c4"` → 60, `"F#3"` → 54,
+/// `"bb3"` → 58, `"C-1"` → 0. `None` for anything else.
+pub fn parse_note_name(name: &str) -> Option<i32> {
+    let name = name.trim();
+    let mut chars = name.char_indices();
+    let (_, letter) = chars.next()?;
+    let base = match letter.to_ascii_lowercase() {
+        'c' => 0,
+        'd' => 2,
+        'e' => 4,
+        'f' => 5,
+        'g' => 7,
+        'a' => 9,
+        'b' => 11,
+        _ => return None,
+    };
+    let rest = &name[letter.len_utf8()..];
+    let digits_at = rest.find(|c: char| c == '-' || c.is_ascii_digit())?;
+    let (accidentals, octave) = rest.split_at(digits_at);
+    let mut shift = 0;
+    for c in accidentals.chars() {
+        shift += match c {
+            '#' | 's' | 'S' => 1,
+            'b' | 'B' => -1,
+            _ => return None,
+        };
+    }
+    let octave: i32 = octave.parse().ok().filter(|o| (-1..=9).contains(o))?;
+    Some((octave + 1) * 12 + base + shift)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,5 +89,24 @@ mod tests {
         assert_eq!(note_name(0.0), "C-1");
         assert_eq!(note_name(72.5), "C5+50c");
         assert_eq!(note_name(72.51), "C#5-49c");
+    }
+
+    #[test]
+    fn parsed_names() {
+        assert_eq!(parse_note_name("c4"), Some(60));
+        assert_eq!(parse_note_name("C4"), Some(60));
+        assert_eq!(parse_note_name("F#3"), Some(54));
+        assert_eq!(parse_note_name("fs3"), Some(54));
+        assert_eq!(parse_note_name("bb3"), Some(58));
+        assert_eq!(parse_note_name("Bb3"), Some(58));
+        assert_eq!(parse_note_name("b3"), Some(59));
+        assert_eq!(parse_note_name("C-1"), Some(0));
+        assert_eq!(parse_note_name(" g4 "), Some(67));
+        for bad in ["", "h4", "c", "c10", "c#", "cx4", "4c", "c4.5"] {
+            assert_eq!(parse_note_name(bad), None, "{bad}");
+        }
+        for midi in 0..=127 {
+            assert_eq!(parse_note_name(&note_name(f64::from(midi))), Some(midi));
+        }
     }
 }

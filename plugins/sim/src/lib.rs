@@ -472,6 +472,7 @@ impl Hardware for Sim {
                     max_position: j.upper,
                     max_velocity: j.velocity,
                     max_effort: j.effort,
+                    resolution_rad: to_angle(1.0),
                 })
                 .collect(),
             max_rate_hz: MAX_RATE_HZ,
