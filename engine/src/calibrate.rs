@@ -54,47 +54,7 @@ use servoscore_plugin_sdk::{
     PitchMap, PitchMapError, PointRecord,
 };
 
-use shim::{DetectorSettings, PitchDetector};
-mod shim {
-    // TEMPORARY until crate::detector lands.
-    pub struct DetectorSettings;
-    impl DetectorSettings {
-        pub fn otamatone(_: f64) -> Self {
-            DetectorSettings
-        }
-        pub fn describe(&self) -> std::collections::BTreeMap<String, f64> {
-            Default::default()
-        }
-    }
-    pub struct Estimate {
-        pub hz: f64,
-    }
-    impl Estimate {
-        pub fn voiced(&self) -> bool {
-            self.hz > 0.0
-        }
-    }
-    pub struct PitchDetector(crate::audio::SimplePitchEstimator, DetectorSettings);
-    impl PitchDetector {
-        pub fn new(s: DetectorSettings) -> Result<Self, crate::audio::AudioError> {
-            Ok(PitchDetector(
-                crate::audio::SimplePitchEstimator::new(44100.0, 2048, 100.0, 1600.0)?,
-                s,
-            ))
-        }
-        pub fn settings(&self) -> &DetectorSettings {
-            &self.1
-        }
-        pub fn window(&self) -> usize {
-            self.0.window()
-        }
-        pub fn estimate_near(&mut self, f: &[f32], _: f64, _: f64) -> Estimate {
-            Estimate {
-                hz: self.0.estimate(f).0,
-            }
-        }
-    }
-}
+use crate::detector::{DetectorSettings, PitchDetector};
 use crate::executor::{self, ExecError, RunLog, Session, StopReason};
 use crate::perform::{PerformError, RigSetup, safe_lift};
 use crate::plugins::rig::{Rig, RigError};
@@ -446,12 +406,15 @@ impl Finger<'_, '_, '_> {
         Ok(())
     }
 
-    /// Stands still for `seconds`, on the servos' step grid (as a held note does).
+    /// Stands still for `seconds` as a held note does: IK each cycle (the arm relaxes toward its
+    /// posture, see [`IkOptions::posture_steps_on_target`]) and the goals on the servos' step
+    /// grid.
     fn hold(&mut self, seconds: f64) -> Result<(), Halt> {
-        let q = self
-            .arm
-            .snap_to_steps(&self.q, self.tool, self.steps, &self.metric);
         for _ in 0..self.cycles(seconds) {
+            self.q = self.solve(self.at, &self.q)?;
+            let q = self
+                .arm
+                .snap_to_steps(&self.q, self.tool, self.steps, &self.metric);
             self.session.step(&q)?;
         }
         Ok(())
@@ -1041,4 +1004,192 @@ fn utc_now() -> String {
         rem % 3600 / 60,
         rem % 60
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diagnostic::SourceFile;
+    use std::sync::atomic::Ordering;
+
+    /// The built-in rig with its simulated otamatone `lower_mm` below where the rig says it is.
+    fn rig_with_instrument_lower_by(lower_mm: f64) -> Rig {
+        let z = 0.15 - lower_mm / 1000.0;
+        let text = crate::plugins::rig::BUILTIN_RIG_TOML.replace(
+            "[hardware.config.otamatone]\ntop = [0.25, 0.10, 0.15]\ntoward = [0.25, 0.30, 0.15]",
+            &format!(
+                "[hardware.config.otamatone]\ntop = [0.25, 0.10, {z}]\ntoward = [0.25, 0.30, {z}]"
+            ),
+        );
+        assert_ne!(text, crate::plugins::rig::BUILTIN_RIG_TOML);
+        Rig::parse(&SourceFile::new("lowered.toml", text), Path::new(".")).unwrap()
+    }
+
+    #[test]
+    fn the_search_finds_every_note_of_the_range_and_the_fitted_map_holds_them() {
+        let rig = Rig::builtin();
+        let mut events = Vec::new();
+        let run = calibrate(&rig, &CalibrateOptions::default(), &mut |e| {
+            events.push(match e {
+                Event::Searched { outcome, .. } => format!("{}", outcome.is_ok()),
+                other => format!("{other:?}"),
+            })
+        })
+        .unwrap();
+        // The nominal map's range is D3..D6; the simulated stem tops out below D6.
+        let names: Vec<&str> = run.found.iter().map(|f| f.target.name.as_str()).collect();
+        assert_eq!(names.len(), 36, "{names:?}");
+        assert_eq!((names[0], names[35]), ("D3", "C#6"));
+        assert_eq!(run.missed.len(), 1);
+        assert_eq!(run.missed[0].target.name, "D6");
+        assert!(
+            run.missed[0]
+                .reason
+                .contains("above the highest pitch the stem gives"),
+            "{}",
+            run.missed[0]
+        );
+        for f in &run.found {
+            assert!(
+                f.cents_error.abs() <= 3.0,
+                "{}: {:+.2} cents",
+                f.target,
+                f.cents_error
+            );
+            assert!(
+                f.spread_cents < 3.0,
+                "{}: spread {}",
+                f.target,
+                f.spread_cents
+            );
+            assert_eq!(f.joints_rad.len(), 7);
+            assert!(f.search_s > 0.0);
+        }
+        // Every point played again from the fitted map is within ±3 cents.
+        assert_eq!(run.checked.len(), 36);
+        for c in &run.checked {
+            let r = c.residual_cents.unwrap_or(f64::NAN);
+            assert!(
+                r.abs() <= 3.0,
+                "{}: {r:+.2} cents at {:.2} mm",
+                c.target,
+                c.position_mm
+            );
+        }
+        // The progress: 37 searches and 36 checks.
+        assert_eq!(events.iter().filter(|e| *e == "true").count(), 36);
+        assert_eq!(events.iter().filter(|e| *e == "false").count(), 1);
+        assert!(events.iter().filter(|e| e.starts_with("Checked")).count() == 36);
+        // The calibration: measured, the targets as its points, with its records; it reads back.
+        let c = &run.calibration;
+        assert!(!c.nominal);
+        assert_eq!(c.map.points().len(), 36);
+        let m = c.measurement.as_ref().unwrap();
+        assert_eq!(m.rig, "sim");
+        assert_eq!(m.unreached.len(), 1);
+        assert_eq!(m.search.get("tolerance_cents"), Some(&3.0));
+        assert!(!m.detector.is_empty());
+        assert!(
+            c.records
+                .iter()
+                .all(|r| r.as_ref().is_some_and(|r| r.residual_cents.is_some()))
+        );
+        let back = Calibration::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back.map, c.map);
+        assert_eq!(back.records, c.records);
+        // The simulated stem is not the nominal one: the map moved.
+        let nominal = servoscore_otamatone::nominal_calibration();
+        let c4 = Target::note(60, 440.0).hz;
+        let moved = c.map.position_mm(c4).unwrap() - nominal.map.position_mm(c4).unwrap();
+        assert!(moved.abs() > 0.5, "C4 moved {moved} mm");
+    }
+
+    #[test]
+    fn a_pitch_beyond_the_stem_is_reported_by_name_and_the_rest_go_on() {
+        let rig = Rig::builtin();
+        let options = CalibrateOptions {
+            targets: vec![
+                Target::note(86, 440.0),
+                Target::note(60, 440.0),
+                Target::note(67, 440.0),
+            ],
+            ..CalibrateOptions::default()
+        };
+        let run = calibrate(&rig, &options, &mut |_| {}).unwrap();
+        assert_eq!(run.found.len(), 2);
+        assert_eq!(run.missed.len(), 1);
+        let text = run.missed[0].to_string();
+        assert!(
+            text.starts_with("D6 (1174.66 Hz): above the highest pitch"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_press_that_does_not_reach_the_ribbon_is_no_sound_named_by_note() {
+        // The instrument lies 20 mm lower than the rig says: the finger presses air.
+        let rig = rig_with_instrument_lower_by(20.0);
+        let options = CalibrateOptions {
+            targets: vec![Target::note(60, 440.0), Target::note(64, 440.0)],
+            ..CalibrateOptions::default()
+        };
+        let err = calibrate(&rig, &options, &mut |_| {}).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("only 0 pitch(es) found"), "{text}");
+        assert!(text.contains("C4 (261.63 Hz): no sound"), "{text}");
+        assert!(text.contains("E4 (329.63 Hz): no sound"), "{text}");
+        assert!(text.contains("[instrument.placement]"), "{text}");
+    }
+
+    #[test]
+    fn an_interrupt_stops_the_search_safely_with_no_calibration() {
+        let rig = Rig::builtin();
+        let interrupt = AtomicBool::new(false);
+        let options = CalibrateOptions {
+            targets: chromatic(60, 67, 440.0),
+            interrupt: Some(&interrupt),
+            ..CalibrateOptions::default()
+        };
+        let mut searched = 0;
+        let err = calibrate(&rig, &options, &mut |e| {
+            if let Event::Searched { .. } = e {
+                searched += 1;
+                if searched == 2 {
+                    interrupt.store(true, Ordering::Relaxed);
+                }
+            }
+        })
+        .unwrap_err();
+        assert_eq!(searched, 2);
+        let CalibrateError::Stopped(ExecError::SafeStop { reason, log, .. }) = &err else {
+            panic!("{err}")
+        };
+        assert_eq!(*reason, StopReason::Interrupted);
+        assert!(!log.measured.is_empty());
+        assert!(
+            err.to_string().contains("no calibration was written"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn targets_cover_the_instrument_range_in_semitones() {
+        let otamatone = servoscore_otamatone::Otamatone::nominal();
+        let info = servoscore_plugin_sdk::Instrument::describe(&otamatone);
+        let range = instrument_range(&info, 440.0);
+        assert_eq!(range.len(), 37);
+        assert_eq!(range[0].name, "D3");
+        assert_eq!(range[36].name, "D6");
+        assert_eq!(chromatic(62, 60, 440.0).len(), 3);
+    }
+
+    #[test]
+    fn the_date_is_rfc3339_utc() {
+        let date = utc_now();
+        assert_eq!(date.len(), 20, "{date}");
+        assert!(
+            date.starts_with("20") && date.ends_with('Z') && &date[10..11] == "T",
+            "{date}"
+        );
+    }
 }

@@ -158,7 +158,10 @@ impl SourceFile {
         // costs the window, not the line).
         const WINDOW: usize = 60;
         let line_start = self.line_starts[line - 1];
-        let at = self.floor_char_boundary(diagnostic.span.start.min(self.text.len())) - line_start;
+        // A span may start on the line's own `\r` or `\n`, which `text` leaves out.
+        let at = (self.floor_char_boundary(diagnostic.span.start.min(self.text.len()))
+            - line_start)
+            .min(text.len());
         let before: Vec<char> = text[..at].chars().rev().take(WINDOW + 1).collect();
         let cut_before = before.len() > WINDOW;
         let shown_before: String = before.iter().take(WINDOW).rev().collect();
@@ -253,5 +256,16 @@ mod tests {
             "error: expected a duration like 4 or 8., found 'x'\n \
              --> bad.score:1:8\n  |\n1 | o4 c4 dx e\n  |        ^\n  = help: durations are 1 2 4 8 16 32 64\n"
         );
+    }
+
+    #[test]
+    fn a_span_on_a_line_ending_renders_after_the_line() {
+        // A span starting on the `\r` of a CRLF line ending (found by the robustness tests).
+        let f = SourceFile::new("crlf.score", "composer = \"\r\ntempo\n");
+        for start in [12, 13] {
+            let text = f.render(&Diagnostic::error(start..start + 1, "unclosed string"));
+            assert!(text.contains("1 | composer = \"\n"), "{text}");
+            assert!(text.contains("  |             ^\n"), "{text}");
+        }
     }
 }

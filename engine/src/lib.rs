@@ -13,8 +13,8 @@
 //! reports every problem it can find; nothing panics on bad input.
 
 pub mod audio;
-pub mod detector;
 pub mod calibrate;
+pub mod detector;
 pub mod diagnostic;
 pub mod eval;
 pub mod executor;

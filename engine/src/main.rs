@@ -536,7 +536,7 @@ fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
                 Ok(f) => {
                     bar.set_message(f.target.name.clone());
                     say(format!(
-                        "  {:<4} {:>8.2} Hz  found at {:>7.2} mm  {:>+5.1} cents  spread {:.1}  {} step(s)  {:.1} s",
+                        "  {:<4} {:>8.2} Hz  found at {:>7.2} mm  {:>+5.1} cents  spread {:.2}  {} step(s)  {:.1} s",
                         f.target.name,
                         f.target.hz,
                         f.position_mm,
@@ -634,7 +634,8 @@ fn pitch(file: &Path, csv: Option<&Path>, plot: Option<&Path>) -> Result<ExitCod
         file.display()
     );
     let rate = f64::from(rate);
-    let track = servoscore::audio::pitch_track(&samples, rate, 2048, 441, 100.0, 1600.0) // TEMP
+    let settings = servoscore::detector::DetectorSettings::otamatone(rate);
+    let track = servoscore::detector::pitch_track(&samples, rate, 0.010, &settings)
         .map_err(|e| anyhow::anyhow!("cannot analyse '{}': {e}", file.display()))?;
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
     let mut table = String::from("time_s,hz,note,cents,confidence\n");

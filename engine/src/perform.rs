@@ -299,7 +299,7 @@ fn rate_of(config: &toml::Table, max_rate_hz: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::audio::SimplePitchEstimator;
+    use crate::detector::{DetectorSettings, PitchDetector};
     use crate::robot::IkOptions;
     use servoscore_plugin_sdk::{Hardware, JointGoal, JointState};
     use servoscore_sim::{Sim, SimConfig};
@@ -359,8 +359,10 @@ mod tests {
             let instrument = sim.instrument().unwrap();
             assert!(instrument.sounds(&contact), "{contact:?}");
             let law = instrument.hz_at(contact.position_mm);
-            let mut estimator = SimplePitchEstimator::new(44_100.0, 4096, 100.0, 1600.0).unwrap();
-            let (hz, confidence) = estimator.estimate(&heard[heard.len() - 4096..]);
+            let mut detector = PitchDetector::new(DetectorSettings::otamatone(44_100.0)).unwrap();
+            let window = detector.window();
+            let estimate = detector.estimate(&heard[heard.len() - window..]);
+            let (hz, confidence) = (estimate.hz, estimate.confidence);
             let cents = 1200.0 * (hz / law).log2();
             assert!(
                 cents.abs() < 2.0 && confidence > 0.9,

@@ -10,9 +10,9 @@
 //! * a note that starts without silence (slurred, or the finger never lifted) is still its own
 //!   note when its pitch differs from the previous one's by at least [`LEGATO_CHANGE_CENTS`]; its
 //!   onset is when the pitch track crosses over to it;
-//! * the pitch heard is the median of the pitch track (46 ms windows every 10 ms) over the held
-//!   part of the note, from [`SETTLE_S`] after its onset to [`RELEASE_GUARD_S`] before its
-//!   release.
+//! * the pitch heard is the median of the pitch track ([`crate::detector`], 15 ms windows every
+//!   10 ms) over the held part of the note, from [`SETTLE_S`] after its onset to
+//!   [`RELEASE_GUARD_S`] before its release.
 //!
 //! [`write_outputs`] writes the report and its companions: `report.json`, `performance.wav`,
 //! `run-log.csv`, `fingertip.svg` and `pitch.svg`.
@@ -23,7 +23,8 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::Compiled;
-use crate::audio::{self, PitchEstimate};
+use crate::audio;
+use crate::detector::{self, DetectorSettings, PitchEstimate};
 use crate::executor::{self, RunLog};
 use crate::keyframes::Action;
 use crate::plots::{self, Series, TargetNote};
@@ -31,12 +32,9 @@ use crate::robot::RobotModel;
 use crate::stem::Stem;
 use crate::trajectory::{JointTrajectory, StemPoint};
 
-/// Pitch analysis window, samples (46 ms at 44.1 kHz: two periods of the lowest note, 147 Hz).
-pub const PITCH_WINDOW: usize = 2048;
-/// Time between pitch estimates, s.
+/// Time between pitch estimates, s. The detector is [`DetectorSettings::otamatone`] at the
+/// audio's rate (140–1300 Hz, a 15 ms window at 44.1 kHz).
 pub const PITCH_HOP_S: f64 = 0.010;
-/// The pitch search range, Hz: the otamatone's range (D3–D6) with a margin.
-pub const PITCH_RANGE_HZ: (f64, f64) = (100.0, 1600.0);
 /// Time after the onset before the pitch counts, s (the press settles).
 pub const SETTLE_S: f64 = 0.040;
 /// Time before the release after which the pitch no longer counts, s.
@@ -141,16 +139,9 @@ pub fn hear(log: &RunLog) -> Heard {
     let Some(rate) = log.audio_rate_hz else {
         return Heard::default();
     };
-    let hop = (PITCH_HOP_S * rate).round().max(1.0) as usize;
-    let mut track = audio::pitch_track(
-        &log.audio,
-        rate,
-        PITCH_WINDOW,
-        hop,
-        PITCH_RANGE_HZ.0,
-        PITCH_RANGE_HZ.1,
-    )
-    .unwrap_or_default();
+    let settings = DetectorSettings::otamatone(rate);
+    let mut track =
+        detector::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings).unwrap_or_default();
     for estimate in &mut track {
         estimate.time_s += log.start_s;
     }

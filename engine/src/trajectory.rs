@@ -349,7 +349,7 @@ pub fn plan(
 /// Puts every sample where the finger stands still (the same fingertip point as the sample
 /// before or after it: a held note, a rest on the ribbon) on the servos' step grids, `steps[i]`
 /// rad per step for joint `i` (0: continuous), through [`RobotModel::snap_to_steps`] weighted
-/// by [`Stem::snap_metric`]: the press lands where the map says to within micrometres along the
+/// by [`Stem::snap_metric`]: the press lands where the map says to within ~20 µm along the
 /// stem instead of the tenths of a millimetre that each servo rounding its own goal leaves.
 /// Moving samples are left to the servos' own rounding, so that no joint chatters between
 /// steps while the arm moves.

@@ -1,0 +1,329 @@
+//! `servoscore calibrate` (the scale search) and `servoscore pitch`, run as a user would.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+use servoscore_plugin_sdk::Calibration;
+use servoscore_tests::{servoscore_bin, workspace_root};
+
+fn run_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(servoscore_bin())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run servoscore")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+#[track_caller]
+fn assert_exit(o: &Output, code: i32) {
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "exit status {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        o.status,
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    assert!(!text(&o.stderr).contains("panicked"), "{}", text(&o.stderr));
+}
+
+fn mary() -> String {
+    workspace_root()
+        .join("scores/mary.score")
+        .display()
+        .to_string()
+}
+
+/// Each note's `cents_error` in a play report.
+fn cents_errors(out: &Path) -> Vec<f64> {
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    report["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["cents_error"].as_f64().expect("every note was heard"))
+        .collect()
+}
+
+/// The "done when": calibrate the simulated rig, then Mary plays every note within ±10
+/// cents, where the nominal calibration played it out of tune.
+#[test]
+fn calibrate_then_play_puts_every_note_of_mary_in_tune() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(dir.path(), &["calibrate"]);
+    assert_exit(&o, 0);
+    let out = text(&o.stdout);
+    assert!(
+        out.contains("wrote sim-calibration.toml: 36 point(s), 1 not found, check within ±3 cents"),
+        "{out}"
+    );
+    assert!(
+        out.contains("not found: D6 (1174.66 Hz): above the highest pitch"),
+        "{out}"
+    );
+    let progress = text(&o.stderr);
+    assert!(
+        progress.contains("searching 37 pitch(es) on rig 'sim'"),
+        "{progress}"
+    );
+    assert!(progress.contains("  C4 "), "{progress}");
+    let file = dir.path().join("sim-calibration.toml");
+    let calibration = Calibration::from_toml_str(&std::fs::read_to_string(&file).unwrap())
+        .expect("the written calibration reads back");
+    assert!(!calibration.nominal);
+    assert_eq!(calibration.map.points().len(), 36);
+    assert_eq!(calibration.measurement.as_ref().unwrap().rig, "sim");
+
+    let calibrated = dir.path().join("calibrated");
+    let o = run_in(
+        dir.path(),
+        &[
+            "play",
+            &mary(),
+            "--calibration",
+            file.to_str().unwrap(),
+            "--out",
+            calibrated.to_str().unwrap(),
+        ],
+    );
+    assert_exit(&o, 0);
+    let tuned = cents_errors(&calibrated);
+    assert_eq!(tuned.len(), 26);
+    assert!(
+        tuned.iter().all(|c| c.abs() <= 10.0),
+        "calibrated: {tuned:?}"
+    );
+
+    let nominal = dir.path().join("nominal");
+    let o = run_in(
+        dir.path(),
+        &["play", &mary(), "--out", nominal.to_str().unwrap()],
+    );
+    assert_exit(&o, 0);
+    let untuned = cents_errors(&nominal);
+    assert!(
+        untuned.iter().all(|c| c.abs() > 20.0),
+        "nominal: {untuned:?}"
+    );
+}
+
+/// A calibration that fails (here: the instrument lies lower than the rig says, so nothing
+/// sounds) names the notes and leaves the file it would have replaced as it was.
+#[test]
+fn a_failed_calibration_leaves_the_previous_file_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml")).unwrap();
+    let lowered = rig.replace(
+        "[hardware.config.otamatone]\ntop = [0.25, 0.10, 0.15]\ntoward = [0.25, 0.30, 0.15]",
+        "[hardware.config.otamatone]\ntop = [0.25, 0.10, 0.13]\ntoward = [0.25, 0.30, 0.13]",
+    );
+    assert_ne!(lowered, rig);
+    let rig_path = dir.path().join("lowered.toml");
+    std::fs::write(&rig_path, lowered).unwrap();
+    let previous = "# my previous calibration\n";
+    let cal = dir.path().join("mine.toml");
+    std::fs::write(&cal, previous).unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "calibrate",
+            "--rig",
+            rig_path.to_str().unwrap(),
+            "--notes",
+            "c4,e4",
+            "-o",
+            cal.to_str().unwrap(),
+        ],
+    );
+    assert_exit(&o, 1);
+    let err = text(&o.stderr);
+    assert!(err.contains("C4 (261.63 Hz): no sound"), "{err}");
+    assert!(err.contains("was left as it was"), "{err}");
+    assert_eq!(std::fs::read_to_string(&cal).unwrap(), previous);
+}
+
+#[test]
+fn calibrate_names_a_bad_note_or_range() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, expected) in [
+        (&["--notes", "c4,h4"][..], "--notes: 'h4' is not a note"),
+        (&["--range", "c4"][..], "--range: 'c4' is not a range"),
+        (&["--range", "c4..x9"][..], "--range: 'x9' is not a note"),
+    ] {
+        let mut all = vec!["calibrate"];
+        all.extend_from_slice(args);
+        let o = run_in(dir.path(), &all);
+        assert_exit(&o, 1);
+        assert!(text(&o.stderr).contains(expected), "{}", text(&o.stderr));
+    }
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "nothing written"
+    );
+}
+
+// ---------------------------------------------------------------- pitch
+
+/// A WAV file's bytes: `channels` interleaved, `bits` per sample (16 or 24 integer, 32 float).
+fn wav_bytes(samples: &[f64], rate: u32, channels: u16, bits: u16) -> Vec<u8> {
+    let float = bits == 32;
+    let bytes_per = usize::from(bits / 8);
+    let mut data = Vec::new();
+    for &x in samples {
+        for _ in 0..channels {
+            match bits {
+                16 => data.extend_from_slice(&((x * 32767.0).round() as i16).to_le_bytes()),
+                24 => {
+                    data.extend_from_slice(&((x * 8_388_607.0).round() as i32).to_le_bytes()[..3])
+                }
+                _ => data.extend_from_slice(&(x as f32).to_le_bytes()),
+            }
+        }
+    }
+    let block = channels * bits / 8;
+    let mut out = Vec::new();
+    out.extend_from_slice(b"RIFF");
+    out.extend_from_slice(&(36 + data.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"WAVEfmt ");
+    out.extend_from_slice(&16u32.to_le_bytes());
+    out.extend_from_slice(&(if float { 3u16 } else { 1u16 }).to_le_bytes());
+    out.extend_from_slice(&channels.to_le_bytes());
+    out.extend_from_slice(&rate.to_le_bytes());
+    out.extend_from_slice(&(rate * u32::from(block)).to_le_bytes());
+    out.extend_from_slice(&block.to_le_bytes());
+    out.extend_from_slice(&bits.to_le_bytes());
+    out.extend_from_slice(b"data");
+    out.extend_from_slice(&(data.len() as u32).to_le_bytes());
+    out.extend_from_slice(&data);
+    assert_eq!(
+        data.len(),
+        samples.len() * usize::from(channels) * bytes_per
+    );
+    out
+}
+
+/// Half a second of silence, then one second of a harmonic tone at `hz`, then silence.
+fn tone(hz: f64, rate: u32) -> Vec<f64> {
+    let r = f64::from(rate);
+    (0..(2.0 * r) as usize)
+        .map(|i| {
+            let t = i as f64 / r;
+            if !(0.5..1.5).contains(&t) {
+                return 0.0;
+            }
+            let w = std::f64::consts::TAU * hz * t;
+            0.4 * w.sin() + 0.2 * (2.0 * w).sin() + 0.1 * (3.0 * w).sin()
+        })
+        .collect()
+}
+
+/// The CSV rows (time, hz, note, cents, confidence) of `servoscore pitch --csv`.
+fn rows(csv: &str) -> Vec<(f64, f64, String, String)> {
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("time_s,hz,note,cents,confidence"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 5, "{l}");
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].to_string(),
+                f[3].to_string(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn pitch_reads_16_24_bit_and_float_wav_mono_or_stereo_at_any_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, hz, rate, channels, bits, note) in [
+        ("a4-16-mono-44k.wav", 440.0, 44_100, 1, 16, "A4"),
+        ("c4-24-stereo-48k.wav", 261.63, 48_000, 2, 24, "C4"),
+        ("e5-float-stereo-22k.wav", 659.26, 22_050, 2, 32, "E5"),
+    ] {
+        let wav = dir.path().join(name);
+        std::fs::write(&wav, wav_bytes(&tone(hz, rate), rate, channels, bits)).unwrap();
+        let csv = dir.path().join(format!("{name}.csv"));
+        let svg = dir.path().join(format!("{name}.svg"));
+        let o = run_in(
+            dir.path(),
+            &[
+                "pitch",
+                wav.to_str().unwrap(),
+                "--csv",
+                csv.to_str().unwrap(),
+                "--plot",
+                svg.to_str().unwrap(),
+            ],
+        );
+        assert_exit(&o, 0);
+        let rows = rows(&std::fs::read_to_string(&csv).unwrap());
+        // One row per 10 ms over the 2 s.
+        assert!(
+            (190..=201).contains(&rows.len()),
+            "{name}: {} rows",
+            rows.len()
+        );
+        for (t, f, n, c) in &rows {
+            if (0.6..1.4).contains(t) {
+                let cents = 1200.0 * (f / hz).log2();
+                assert!(
+                    cents.abs() < 2.0,
+                    "{name} at {t} s: {f} Hz ({cents:+.2} cents)"
+                );
+                assert_eq!(n, note, "{name} at {t} s");
+            } else if !(0.4..1.6).contains(t) {
+                assert_eq!(*f, 0.0, "{name} at {t} s: silence must be unvoiced");
+                assert!(n.is_empty() && c.is_empty(), "{name} at {t} s");
+            }
+        }
+        let printed = text(&o.stdout);
+        assert!(
+            printed.starts_with("time_s\thz\tnote\tcents\tconfidence\n"),
+            "{printed}"
+        );
+        assert!(
+            text(&o.stderr).contains(&format!("({note}")),
+            "{}",
+            text(&o.stderr)
+        );
+        assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+    }
+}
+
+#[test]
+fn pitch_gives_clear_errors_for_missing_and_broken_wav_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let not_wav = dir.path().join("notes.wav");
+    std::fs::write(&not_wav, "this is text, not audio\n").unwrap();
+    let truncated = dir.path().join("truncated.wav");
+    let full = wav_bytes(&tone(440.0, 8000), 8000, 1, 16);
+    std::fs::write(&truncated, &full[..30]).unwrap();
+    let empty = dir.path().join("empty.wav");
+    std::fs::write(&empty, wav_bytes(&[], 8000, 1, 16)).unwrap();
+    let missing: PathBuf = dir.path().join("missing.wav");
+    for (path, expected) in [
+        (&not_wav, "cannot read"),
+        (&truncated, "cannot read"),
+        (&empty, "holds no audio samples"),
+        (&missing, "cannot open audio file"),
+    ] {
+        let o = run_in(dir.path(), &["pitch", path.to_str().unwrap()]);
+        assert_exit(&o, 1);
+        let err = text(&o.stderr);
+        assert!(
+            err.contains(expected) && err.contains(path.file_name().unwrap().to_str().unwrap()),
+            "{}: {err}",
+            path.display()
+        );
+    }
+}
