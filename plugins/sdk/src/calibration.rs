@@ -438,8 +438,8 @@ impl Calibration {
             );
         } else {
             out.push_str(
-                "# Measured calibration: each [[point]] is a press position and the pitch it \
-                 sounded.\n",
+                "# Measured calibration: each [[point]] is a pitch (hz) and where to press for it \
+                 (position_mm);\n# the other keys of a point record what was measured there.\n",
             );
         }
         out.push('\n');
