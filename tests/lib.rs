@@ -49,6 +49,23 @@ pub fn servoscore_bin() -> PathBuf {
     bin
 }
 
+/// Asserts that the command exited with `code` and did not panic, showing its output if not.
+#[track_caller]
+pub fn assert_exit(o: &std::process::Output, code: i32) {
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "exit status {:?}\n--- stdout\n{stdout}\n--- stderr\n{stderr}",
+        o.status,
+    );
+    assert!(
+        !stderr.contains("panicked"),
+        "the binary panicked:\n{stderr}"
+    );
+}
+
 /// How bad an expected diagnostic is (the words used in annotations).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Level {

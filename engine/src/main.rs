@@ -83,29 +83,7 @@ enum Command {
     #[command(
         after_help = "Examples:\n  servoscore calibrate\n  servoscore calibrate --notes c4,d4,e4,g4 -o my-otamatone.toml\n  servoscore calibrate --range c4..c6 --rig my-rig.toml\n  servoscore play scores/mary.score --calibration sim-calibration.toml\n\nFor each pitch: press where the current map says it is, listen, and correct the press position\nwith a PID loop on the pitch error until it stays within ±3 cents; then fit the map through\nthe points, play each pitch again from it (the residuals), and write the file atomically (an\ninterrupted calibration leaves an existing file as it was). Pitches that cannot be reached are\nreported by name and the rest go on. Default: the instrument's whole chromatic range, written\nto <rig name>-calibration.toml. Exit status 1 when no calibration could be made."
     )]
-    Calibrate {
-        /// The rig file; default: the built-in simulated rig.
-        #[arg(long, value_name = "RIG")]
-        rig: Option<PathBuf>,
-        /// The calibration to start from (its map gives the first guesses); default: the rig's.
-        #[arg(long, value_name = "CAL")]
-        calibration: Option<PathBuf>,
-        /// The notes to find, e.g. c4,d4,e4,g4 (sharps # or s, flats b).
-        #[arg(long, value_name = "NOTES", conflicts_with = "range")]
-        notes: Option<String>,
-        /// Every semitone from one note to another, e.g. c4..c6.
-        #[arg(long, value_name = "LOW..HIGH")]
-        range: Option<String>,
-        /// Where to write the calibration; default <rig name>-calibration.toml.
-        #[arg(short = 'o', long = "output", value_name = "CAL")]
-        output: Option<PathBuf>,
-        /// PID gains for the arm (a TOML file of [[joints]]) instead of the rig's tuning plugin.
-        #[arg(long, value_name = "GAINS")]
-        gains: Option<PathBuf>,
-        /// The simulator's noise seed (overrides the rig's).
-        #[arg(long)]
-        seed: Option<u64>,
-    },
+    Calibrate(CalibrateArgs),
     /// Print the pitch track of a recording (WAV), to check an instrument by ear and by numbers.
     #[command(
         after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
@@ -251,23 +229,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             })
         }
         Command::Plugins { rig } => list_plugins(rig.as_deref()),
-        Command::Calibrate {
-            rig,
-            calibration,
-            notes,
-            range,
-            output,
-            gains,
-            seed,
-        } => calibrate(CalibrateArgs {
-            rig,
-            calibration,
-            notes,
-            range,
-            output,
-            gains,
-            seed,
-        }),
+        Command::Calibrate(args) => calibrate(args),
         Command::Pitch { file, csv, plot } => pitch(&file, csv.as_deref(), plot.as_deref()),
         Command::Play {
             file,
@@ -444,13 +406,28 @@ fn interrupt_flag() -> &'static AtomicBool {
     &INTERRUPT
 }
 
+#[derive(clap::Args)]
 struct CalibrateArgs {
+    /// The rig file; default: the built-in simulated rig.
+    #[arg(long, value_name = "RIG")]
     rig: Option<PathBuf>,
+    /// The calibration to start from (its map gives the first guesses); default: the rig's.
+    #[arg(long, value_name = "CAL")]
     calibration: Option<PathBuf>,
+    /// The notes to find, e.g. c4,d4,e4,g4 (sharps # or s, flats b).
+    #[arg(long, value_name = "NOTES", conflicts_with = "range")]
     notes: Option<String>,
+    /// Every semitone from one note to another, e.g. c4..c6.
+    #[arg(long, value_name = "LOW..HIGH")]
     range: Option<String>,
+    /// Where to write the calibration; default <rig name>-calibration.toml.
+    #[arg(short = 'o', long = "output", value_name = "CAL")]
     output: Option<PathBuf>,
+    /// PID gains for the arm (a TOML file of [[joints]]) instead of the rig's tuning plugin.
+    #[arg(long, value_name = "GAINS")]
     gains: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's).
+    #[arg(long)]
     seed: Option<u64>,
 }
 

@@ -5,7 +5,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 use servoscore_plugin_sdk::Calibration;
-use servoscore_tests::{servoscore_bin, workspace_root};
+use servoscore_tests::{assert_exit, servoscore_bin, workspace_root};
 
 fn run_in(dir: &Path, args: &[&str]) -> Output {
     Command::new(servoscore_bin())
@@ -17,19 +17,6 @@ fn run_in(dir: &Path, args: &[&str]) -> Output {
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
-}
-
-#[track_caller]
-fn assert_exit(o: &Output, code: i32) {
-    assert_eq!(
-        o.status.code(),
-        Some(code),
-        "exit status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        o.status,
-        text(&o.stdout),
-        text(&o.stderr)
-    );
-    assert!(!text(&o.stderr).contains("panicked"), "{}", text(&o.stderr));
 }
 
 fn mary() -> String {

@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 use servoscore_plugin_sdk::{CalibrationPoint, PitchMap};
-use servoscore_tests::{servoscore_bin, workspace_root};
+use servoscore_tests::{assert_exit, servoscore_bin, workspace_root};
 
 fn mary_path() -> PathBuf {
     workspace_root().join("scores/mary.score")
@@ -28,23 +28,6 @@ fn stdout(o: &Output) -> String {
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-#[track_caller]
-fn assert_exit(o: &Output, code: i32) {
-    assert_eq!(
-        o.status.code(),
-        Some(code),
-        "exit status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        o.status,
-        stdout(o),
-        stderr(o)
-    );
-    assert!(
-        !stderr(o).contains("panicked"),
-        "the binary panicked:\n{}",
-        stderr(o)
-    );
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
