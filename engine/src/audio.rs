@@ -11,47 +11,44 @@
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
-/// What went wrong reading or writing audio.
+/// What went wrong reading or writing audio. Each message is whole (the reason and what to do),
+/// so the reasons are plain fields, not error sources that a report would print a second time.
 #[derive(Debug, thiserror::Error)]
 pub enum AudioError {
     /// The file could not be opened at all (missing, a folder, no permission).
-    #[error("cannot open audio file `{}`: {source}; check the path and that the file is readable", path.display())]
+    #[error("cannot open audio file `{}`: {reason}; check the path and that the file is readable", path.display())]
     Open {
         /// The file.
         path: PathBuf,
         /// Why the system refused.
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// The file opened but is not a WAV file this module can decode.
     #[error(
-        "cannot read `{}` as a WAV file: {source}; use a RIFF/WAVE file with 8/16/24/32-bit integer or 32-bit float samples (e.g. `ffmpeg -i input -c:a pcm_s16le output.wav`)",
+        "cannot read `{}` as a WAV file: {reason}; use a RIFF/WAVE file with 8/16/24/32-bit integer or 32-bit float samples (e.g. `ffmpeg -i input -c:a pcm_s16le output.wav`)",
         path.display()
     )]
     Decode {
         /// The file.
         path: PathBuf,
         /// What the WAV decoder found wrong.
-        #[source]
-        source: hound::Error,
+        reason: hound::Error,
     },
     /// The samples could not be encoded as WAV (before anything was written to disk).
-    #[error("cannot encode WAV audio for `{}`: {source}", path.display())]
+    #[error("cannot encode WAV audio for `{}`: {reason}", path.display())]
     Encode {
         /// The file that was to be written.
         path: PathBuf,
         /// What the WAV encoder reported.
-        #[source]
-        source: hound::Error,
+        reason: hound::Error,
     },
     /// The encoded file could not be written; any previous file at the path is untouched.
-    #[error("cannot write audio file `{}`: {source}; check that the folder exists, is writable and the disk has space", path.display())]
+    #[error("cannot write audio file `{}`: {reason}; check that the folder exists, is writable and the disk has space", path.display())]
     Write {
         /// The file.
         path: PathBuf,
         /// Why the system refused.
-        #[source]
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// A sample rate of zero was asked for.
     #[error("cannot write `{}`: the sample rate must be at least 1 Hz, got {rate_hz} Hz", path.display())]
@@ -82,9 +79,9 @@ pub fn write_wav(path: &Path, samples: &[f32], rate_hz: u32) -> Result<(), Audio
         bits_per_sample: 16,
         sample_format: hound::SampleFormat::Int,
     };
-    let encode_err = |source| AudioError::Encode {
+    let encode_err = |reason| AudioError::Encode {
         path: path.to_path_buf(),
-        source,
+        reason,
     };
     let mut bytes = Vec::with_capacity(44 + 2 * samples.len());
     {
@@ -95,9 +92,9 @@ pub fn write_wav(path: &Path, samples: &[f32], rate_hz: u32) -> Result<(), Audio
         }
         writer.finalize().map_err(encode_err)?;
     }
-    crate::fsutil::write_atomic(path, &bytes).map_err(|source| AudioError::Write {
+    crate::fsutil::write_atomic(path, &bytes).map_err(|reason| AudioError::Write {
         path: path.to_path_buf(),
-        source,
+        reason,
     })
 }
 
@@ -119,13 +116,13 @@ fn to_i16(x: f32) -> i16 {
 /// channels are mixed down to mono by averaging each frame; a trailing incomplete frame is
 /// dropped.
 pub fn read_wav(path: &Path) -> Result<(Vec<f32>, u32), AudioError> {
-    let file = std::fs::File::open(path).map_err(|source| AudioError::Open {
+    let file = std::fs::File::open(path).map_err(|reason| AudioError::Open {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
-    let decode_err = |source| AudioError::Decode {
+    let decode_err = |reason| AudioError::Decode {
         path: path.to_path_buf(),
-        source,
+        reason,
     };
     let mut reader = hound::WavReader::new(std::io::BufReader::new(file)).map_err(decode_err)?;
     let spec = reader.spec();

@@ -298,11 +298,17 @@ fn pitch_gives_clear_errors_for_missing_and_broken_wav_files() {
     let empty = dir.path().join("empty.wav");
     std::fs::write(&empty, wav_bytes(&[], 8000, 1, 16)).unwrap();
     let missing: PathBuf = dir.path().join("missing.wav");
+    // A-law (format tag 6): a real WAV, but compressed.
+    let alaw = dir.path().join("alaw.wav");
+    let mut bytes = wav_bytes(&tone(440.0, 8000), 8000, 1, 16);
+    bytes[20..22].copy_from_slice(&6u16.to_le_bytes());
+    std::fs::write(&alaw, bytes).unwrap();
     for (path, expected) in [
         (&not_wav, "cannot read"),
         (&truncated, "cannot read"),
         (&empty, "holds no audio samples"),
         (&missing, "cannot open audio file"),
+        (&alaw, "not supported"),
     ] {
         let o = run_in(dir.path(), &["pitch", path.to_str().unwrap()]);
         assert_exit(&o, 1);
@@ -312,5 +318,19 @@ fn pitch_gives_clear_errors_for_missing_and_broken_wav_files() {
             "{}: {err}",
             path.display()
         );
+        // One error, said once, with what to do.
+        assert_eq!(err.matches("error:").count(), 1, "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        if path != &empty {
+            assert!(err.contains("; check") || err.contains("; use"), "{err}");
+        }
     }
+    // The reason is not repeated (it used to be printed again as the error's source).
+    let o = run_in(dir.path(), &["pitch", alaw.to_str().unwrap()]);
+    assert_eq!(
+        text(&o.stderr).matches("not supported").count(),
+        1,
+        "{}",
+        text(&o.stderr)
+    );
 }
