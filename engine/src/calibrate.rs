@@ -447,11 +447,11 @@ impl Finger<'_, '_, '_> {
         let mut start = 0;
         while start + window <= audio.len() {
             frames += 1;
-            // ±1 octave: wide enough for any first guess worth refining, narrow enough to keep
-            // the detector off the neighbouring octaves.
+            // ±700 cents (a fifth): wide enough for any first guess worth refining, and less
+            // than an octave either way, so the detector cannot land on a neighbouring octave.
             let estimate =
                 self.detector
-                    .estimate_near(&audio[start..start + window], expected_hz, 1200.0);
+                    .estimate_near(&audio[start..start + window], expected_hz, 700.0);
             if estimate.voiced() {
                 voiced.push(estimate.hz);
             }
