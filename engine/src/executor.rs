@@ -247,6 +247,26 @@ impl<'h, 's> Session<'h, 's> {
     /// the cycle's sound. Fails, with nothing logged for this cycle, on an interrupt, a hardware
     /// error or a joint that reports a fault; answer that with [`stop`](Session::stop).
     pub fn step(&mut self, q: &[f64]) -> Result<(), StopReason> {
+        goals_from(q, &mut self.goals);
+        self.cycle()
+    }
+
+    /// One control cycle with whole goals (position or effort per joint, as
+    /// [`JointGoal::mode`] says); otherwise as [`step`](Session::step). The log's commanded
+    /// angle of an effort goal is its `position` field.
+    pub fn step_goals(&mut self, goals: &[JointGoal]) -> Result<(), StopReason> {
+        for (mine, goal) in self.goals.iter_mut().zip(goals) {
+            *mine = *goal;
+        }
+        self.cycle()
+    }
+
+    /// The joint states read in the last cycle (defaults before the first).
+    pub fn states(&self) -> &[JointState] {
+        &self.states
+    }
+
+    fn cycle(&mut self) -> Result<(), StopReason> {
         let cycle = self.log.commanded.len();
         if self.clock == Clock::RealTime {
             let due = self.started + self.period * cycle as u32;
@@ -264,7 +284,6 @@ impl<'h, 's> Session<'h, 's> {
         {
             return Err(StopReason::Interrupted);
         }
-        goals_from(q, &mut self.goals);
         self.hardware
             .write_goals(&self.goals)
             .and_then(|()| self.hardware.read_states(&mut self.states))
@@ -292,7 +311,9 @@ impl<'h, 's> Session<'h, 's> {
                 break;
             }
         }
-        self.log.commanded.push(q.to_vec());
+        self.log
+            .commanded
+            .push(self.goals.iter().map(|g| g.position).collect());
         self.log
             .measured
             .push(self.states.iter().map(|s| s.position).collect());

@@ -20,6 +20,7 @@ pub mod eval;
 pub mod executor;
 pub mod front_matter;
 pub mod fsutil;
+pub mod identify;
 pub mod keyframes;
 pub mod output;
 pub mod perform;

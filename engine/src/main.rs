@@ -84,6 +84,17 @@ enum Command {
         after_help = "Examples:\n  servoscore calibrate\n  servoscore calibrate --notes c4,d4,e4,g4 -o my-otamatone.toml\n  servoscore calibrate --range c4..c6 --rig my-rig.toml\n  servoscore play scores/mary.score --calibration sim-calibration.toml\n\nFor each pitch: press where the current map says it is, listen, and correct the press position\nwith a PID loop on the pitch error until it stays within ±3 cents; then fit the map through\nthe points, play each pitch again from it (the residuals), and write the file atomically (an\ninterrupted calibration leaves an existing file as it was). Pitches that cannot be reached are\nreported by name and the rest go on. Default: the instrument's whole chromatic range, written\nto <rig name>-calibration.toml. Exit status 1 when no calibration could be made."
     )]
     Calibrate(CalibrateArgs),
+    /// Identify each joint's mechanics M(s) = A/(s² + B s + C) on the rig and write a model file.
+    #[command(
+        after_help = "Examples:\n  servoscore identify\n  servoscore identify --joints l_arm_joint1,l_arm_joint4 -o arm-model.toml\n  servoscore identify --rig my-rig.toml --seconds 60\n\nOne joint at a time, the others holding the rest pose: torque steps (a fraction of the joint's\neffort limit, held 0.2–0.5 s) plus a multisine about the torque that held it; a joint that\nleaves ±0.1 rad of its start is taken back to position control and reported. Each fit is\noutput-error least squares (as MATLAB's tfest); printed with standard errors and fit %, plotted\n(measured against model) into DIR, and written with the rig's motor parameters to MODEL\n(default <rig name>-model.toml), atomically."
+    )]
+    Identify(IdentifyArgs),
+    /// PID gains for each joint from an identified model (`servoscore identify`), by partial
+    /// model matching to a third-order reference (the `pmm` tuner) or another tuner.
+    #[command(
+        after_help = "Examples:\n  servoscore tune --model sim-model.toml -o tuned.toml\n  servoscore tune --model sim-model.toml --form binomial --wm 3\n  servoscore play scores/mary.score --gains tuned.toml\n\n--wm auto picks the fastest reference model for which every gain is ≥ 0, the loop is stable and\nthe servo's PWM stays inside its limit on a 0.2 rad step; an explicit --wm that gives a negative\ngain or an unstable loop is refused, naming the joint and the range that works. Gains are in\nthe servo's controller units (Dynamixel X: KPP = P/128 on the error in counts, I and D per\n1 ms cycle), within the X series' register range unless --gain-limits none."
+    )]
+    Tune(TuneArgs),
     /// Print the pitch track of a recording (WAV), to check an instrument by ear and by numbers.
     #[command(
         after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
@@ -230,6 +241,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Plugins { rig } => list_plugins(rig.as_deref()),
         Command::Calibrate(args) => calibrate(args),
+        Command::Identify(args) => identify(args),
+        Command::Tune(args) => tune(args),
         Command::Pitch { file, csv, plot } => pitch(&file, csv.as_deref(), plot.as_deref()),
         Command::Play {
             file,
@@ -429,6 +442,213 @@ struct CalibrateArgs {
     /// The simulator's noise seed (overrides the rig's).
     #[arg(long)]
     seed: Option<u64>,
+}
+
+#[derive(clap::Args)]
+struct IdentifyArgs {
+    /// The rig file; default: the built-in simulated rig.
+    #[arg(long, value_name = "RIG")]
+    rig: Option<PathBuf>,
+    /// The joints to identify, comma-separated; default: all.
+    #[arg(long, value_name = "JOINTS", value_delimiter = ',')]
+    joints: Vec<String>,
+    /// Where to write the model; default <rig name>-model.toml.
+    #[arg(short = 'o', long = "output", value_name = "MODEL")]
+    output: Option<PathBuf>,
+    /// Where to write the plots (identify-<joint>.svg); default out/identify/.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+    /// How long each joint is excited, s.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// The torque steps' size as a fraction of each joint's effort limit.
+    #[arg(long, default_value_t = 0.08)]
+    amplitude: f64,
+    /// Gains for the joints that hold still (a TOML file of [[joints]]).
+    #[arg(long, value_name = "GAINS")]
+    gains: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's).
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+/// `servoscore identify`: excite, fit, report, plot, write the model file.
+fn identify(args: IdentifyArgs) -> Result<ExitCode> {
+    use servoscore::identify::{IdentifyOptions, identify};
+    anyhow::ensure!(
+        args.seconds.is_finite() && args.seconds >= 2.0,
+        "--seconds {}: excite each joint for at least 2 s (30 s is the default)",
+        args.seconds
+    );
+    anyhow::ensure!(
+        args.amplitude.is_finite() && args.amplitude > 0.0 && args.amplitude <= 0.5,
+        "--amplitude {}: give a fraction of the effort limit above 0 and at most 0.5 (0.08 is the default)",
+        args.amplitude
+    );
+    let rig = rig(args.rig.as_deref())?;
+    let gains = args.gains.as_deref().map(read_gains).transpose()?;
+    let output = args
+        .output
+        .unwrap_or_else(|| PathBuf::from(format!("{}-model.toml", rig.name)));
+    let plots = args
+        .plots
+        .unwrap_or_else(|| Path::new("out").join("identify"));
+    let options = IdentifyOptions {
+        joints: args.joints,
+        gains,
+        seed: args.seed,
+        seconds: args.seconds,
+        amplitude_fraction: args.amplitude,
+        interrupt: Some(interrupt_flag()),
+        ..IdentifyOptions::default()
+    };
+    println!(
+        "{:<14} {:>20} {:>20} {:>20} {:>7}",
+        "joint", "A", "B", "C", "fit %"
+    );
+    let mut on_joint =
+        |result: Result<&servoscore::identify::IdentifiedJoint, (&str, &str)>| match result {
+            Ok(j) => println!(
+                "{:<14} {:>20} {:>20} {:>20} {:>7.2}",
+                j.joint,
+                format!("{:.4} ± {:.4}", j.fit.a, j.fit.a_se),
+                format!("{:.4} ± {:.4}", j.fit.b, j.fit.b_se),
+                format!("{:.4} ± {:.4}", j.fit.c, j.fit.c_se),
+                j.fit.fit_percent
+            ),
+            Err((joint, why)) => println!("{joint:<14} not identified: {why}"),
+        };
+    let run = identify(&rig, &options, &mut on_joint).map_err(|e| anyhow::anyhow!("{e}"))?;
+    std::fs::create_dir_all(&plots)
+        .with_context(|| format!("cannot create the plot folder '{}'", plots.display()))?;
+    for j in &run.joints {
+        let times: Vec<f64> = (1..=j.output.len()).map(|k| k as f64 * j.dt).collect();
+        let path = plots.join(format!("identify-{}.svg", j.joint));
+        let title = format!(
+            "{}: measured angle and the identified model (fit {:.1} %)",
+            j.joint, j.fit.fit_percent
+        );
+        servoscore::plots::two_series_svg(
+            &path,
+            &title,
+            "angle from the start (rad)",
+            [
+                servoscore::plots::Series {
+                    label: "measured",
+                    times_s: &times,
+                    values: &j.output,
+                },
+                servoscore::plots::Series {
+                    label: "model",
+                    times_s: &times,
+                    values: &j.fit.simulated,
+                },
+            ],
+        )?;
+    }
+    servoscore::fsutil::write_atomic(&output, run.model.to_toml_string().as_bytes())
+        .with_context(|| format!("cannot write the model '{}'", output.display()))?;
+    eprintln!(
+        "wrote {} ({} joint(s), {} not identified) and {} plot(s) in {}",
+        output.display(),
+        run.joints.len(),
+        run.failed.len(),
+        run.joints.len(),
+        plots.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args)]
+struct TuneArgs {
+    /// The joint model file (`servoscore identify` writes one).
+    #[arg(long, value_name = "MODEL")]
+    model: PathBuf,
+    /// The tuner: `pmm` (partial model matching) or `default` (the factory gains), or a path to
+    /// a tuner plugin library.
+    #[arg(long, default_value = "pmm")]
+    method: String,
+    /// The controller structure (pmm): pid, pi-d or i-pd (the latter two need a hardware that
+    /// applies them; see docs/control.md).
+    #[arg(long, default_value = "pid")]
+    structure: String,
+    /// The reference form (pmm): itae, itae-gl, binomial, butterworth, bessel, cdm.
+    #[arg(long, default_value = "itae")]
+    form: String,
+    /// The reference model's speed ωm in rad/s, or `auto`.
+    #[arg(long, default_value = "auto")]
+    wm: String,
+    /// Bound the gains to the hardware's registers: dynamixel-x or none.
+    #[arg(long, default_value = "dynamixel-x")]
+    gain_limits: String,
+    /// Where to write the gains (TOML, for `play --gains`); default: standard output.
+    #[arg(short = 'o', long = "output", value_name = "GAINS")]
+    output: Option<PathBuf>,
+}
+
+/// `servoscore tune`: a model file through a tuner plugin → a gains file.
+fn tune(args: TuneArgs) -> Result<ExitCode> {
+    let source = read_source(&args.model)?;
+    let model = servoscore::identify::ModelFile::parse(&source)
+        .map_err(|d| anyhow::anyhow!("invalid model file\n{}", source.render(&d)))?;
+    let (plugin, config) = match args.method.as_str() {
+        "pmm" => {
+            let wm = match args.wm.as_str() {
+                "auto" => "\"auto\"".to_string(),
+                text => {
+                    let wm: f64 = text.parse().map_err(|_| {
+                        anyhow::anyhow!("--wm {text}: give a speed in rad/s such as 3, or auto")
+                    })?;
+                    format!("{wm:?}")
+                }
+            };
+            let mut config = format!(
+                "structure = {:?}\nform = {:?}\nwm = {wm}\n",
+                args.structure, args.form
+            );
+            match args.gain_limits.as_str() {
+                "none" => {}
+                "dynamixel-x" => config.push_str("gain_limits = \"dynamixel-x\"\n"),
+                other => anyhow::bail!("--gain-limits {other}: give dynamixel-x or none"),
+            }
+            (PluginSource::Builtin("pmm".into()), config)
+        }
+        "default" => (PluginSource::Builtin("default".into()), String::new()),
+        path => (PluginSource::Path(PathBuf::from(path)), String::new()),
+    };
+    let tuner = plugins::tuner(&plugin, &config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let gains = tuner.compute_gains(&model.model()).map_err(|e| {
+        anyhow::anyhow!(
+            "the tuner refused the model {}: {}",
+            args.model.display(),
+            e.0
+        )
+    })?;
+    let info = tuner.describe();
+    eprintln!("{}: {}", info.name, info.description);
+    eprintln!("{:<14} {:>12} {:>12} {:>12}", "joint", "kp", "ki", "kd");
+    for g in &gains.joints {
+        eprintln!(
+            "{:<14} {:>12.5} {:>12.7} {:>12.4}",
+            g.joint, g.kp, g.ki, g.kd
+        );
+    }
+    let text = format!(
+        "# servoscore gains from {} by `servoscore tune` ({}: {})\n# controller units of the hardware: see docs/plugins.md\n\n{}",
+        args.model.display(),
+        info.name,
+        info.description,
+        toml::to_string(&gains).context("cannot write the gains as TOML")?
+    );
+    match &args.output {
+        Some(path) => {
+            servoscore::fsutil::write_atomic(path, text.as_bytes())
+                .with_context(|| format!("cannot write '{}'", path.display()))?;
+            eprintln!("wrote {}", path.display());
+        }
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// A note name for `--notes` / `--range`, as a MIDI number.

@@ -103,6 +103,8 @@ pub fn published_joint_models(arm: &RobotModel) -> IdentifiedModel {
                     motor: None,
                     limits: None,
                     servo_model: Some(joint.servo_model.clone()),
+                    counts_per_rad: None,
+                    controller_period_s: None,
                 }
             })
             .collect(),

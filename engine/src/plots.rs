@@ -111,6 +111,25 @@ pub fn fingertip_svg(
     write(path, &svg)
 }
 
+/// One panel of two series over time (`[reference, compared]`: e.g. a joint's measured angle
+/// against its identified model's), as the fingertip plot draws each axis.
+pub fn two_series_svg(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    series: [Series<'_>; 2],
+) -> Result<(), PlotError> {
+    let time = tight_range(series.iter().flat_map(|s| finite_points(s).map(|(t, _)| t)));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PITCH_SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(drawing)?;
+        draw_fingertip_panel(&root, title, y_desc, &series, time)?;
+        root.present().map_err(drawing)?;
+    }
+    write(path, &svg)
+}
+
 /// The detected pitch track over the target notes.
 ///
 /// `track_times_s[i]` is paired with `track_hz[i]`; `hz = 0` (or any non-positive or

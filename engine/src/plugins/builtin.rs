@@ -9,6 +9,7 @@ use servoscore_plugin_sdk::guest::{
 use servoscore_plugin_sdk::{Hardware, Instrument, Tuner};
 use servoscore_sim::Sim;
 use servoscore_tuner_default::FactoryGains;
+use servoscore_tuner_pmm::Pmm;
 
 use super::{PluginError, PluginKind, PluginMeta, PluginSource};
 
@@ -28,6 +29,7 @@ pub fn builtin_plugins() -> Vec<PluginMeta> {
     vec![
         meta(PluginKind::Instrument, Otamatone::NAME, Otamatone::VERSION),
         meta(PluginKind::Tuner, FactoryGains::NAME, FactoryGains::VERSION),
+        meta(PluginKind::Tuner, Pmm::NAME, Pmm::VERSION),
         meta(PluginKind::Hardware, Sim::NAME, Sim::VERSION),
     ]
 }
@@ -77,6 +79,12 @@ pub(super) fn tuner(name: &str, config: &str) -> Result<Box<dyn Tuner>, PluginEr
                 <FactoryGains as TunerPlugin>::new(config).map_err(|e| create_error(name, e.0))?,
             ))
         }
+        Pmm::NAME => {
+            let config = guest::parse_config(config).map_err(|e| create_error(name, e.0))?;
+            Ok(Box::new(
+                <Pmm as TunerPlugin>::new(config).map_err(|e| create_error(name, e.0))?,
+            ))
+        }
         _ => Err(PluginError::UnknownBuiltin {
             kind: PluginKind::Tuner,
             name: name.to_string(),
@@ -98,5 +106,30 @@ pub(super) fn hardware(name: &str, config: &str) -> Result<Box<dyn Hardware>, Pl
             name: name.to_string(),
             available: available(PluginKind::Hardware),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pmm_tuner_is_built_in() {
+        assert!(
+            builtin_plugins()
+                .iter()
+                .any(|m| m.kind == PluginKind::Tuner && m.name == "pmm")
+        );
+        let pmm = tuner("pmm", "structure = \"pid\"\nform = \"itae\"\nwm = \"auto\"").unwrap();
+        assert_eq!(pmm.describe().name, "pmm");
+        assert!(
+            pmm.describe()
+                .description
+                .contains("partial model matching")
+        );
+        let Err(err) = tuner("pmm", "form = \"chebyshev\"") else {
+            panic!("an unknown form is refused")
+        };
+        assert!(err.to_string().contains("chebyshev"), "{err}");
     }
 }

@@ -48,6 +48,18 @@ pub struct JointModel {
     /// The servo model (e.g. `XM430-W350`), for tuners that know factory settings.
     #[serde(default)]
     pub servo_model: Option<String>,
+    /// Position counts per radian that the hardware's controller measures its error in
+    /// (Dynamixel X: 4096 / 2π ≈ 651.9, as in the `sim` plugin). Absent: the error is in
+    /// radians. A tuner then divides its gains by this factor: gains per count.
+    #[serde(default)]
+    pub counts_per_rad: Option<f64>,
+    /// The time unit of the hardware controller's integral and derivative gains, s: its
+    /// integral term is `ki · Σ e` (the error summed once per period, `∫e dt / T`) and its
+    /// derivative term `kd · Δe` (the change of the error over one period, `T · de/dt`).
+    /// Dynamixel X, and the `sim` plugin: 0.001 (the firmware's 1 ms cycle). Absent: 1 s,
+    /// i.e. `ki` in 1/s and `kd` in s (continuous-time SI), so that ki = Ki·T, kd = Kd/T.
+    #[serde(default)]
+    pub controller_period_s: Option<f64>,
 }
 
 /// Every joint's model.

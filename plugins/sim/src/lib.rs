@@ -80,6 +80,27 @@ pub enum Preset {
     Datasheet,
 }
 
+/// Each joint group's gear ratio (motor turns per output turn): XM540-W270 (joints 1–2),
+/// XM430-W350 (3, 5, 6, 7), XM540-W150 (4), from ROBOTIS' specifications.
+pub const GEAR_RATIOS: [f64; 3] = [272.5, 353.5, 152.3];
+
+/// The motor of joint `index` under `preset`, as a model file records it (`servoscore identify`).
+pub fn motor_params(preset: Preset, index: usize) -> servoscore_plugin_sdk::MotorParams {
+    let p = joint_params(preset, index);
+    let group = match index {
+        0 | 1 => 0,
+        3 => 2,
+        _ => 1,
+    };
+    servoscore_plugin_sdk::MotorParams {
+        kt: p.kt,
+        kv: p.kv,
+        resistance: p.resistance,
+        inductance: p.inductance,
+        gear_ratio: GEAR_RATIOS[group],
+    }
+}
+
 /// The parameters of joint `index` (0-based) under `preset`.
 pub fn joint_params(preset: Preset, index: usize) -> JointParams {
     // Groups: joints 1–2, joint 4, the rest.
@@ -108,12 +129,12 @@ pub fn joint_params(preset: Preset, index: usize) -> JointParams {
             // (stall torque N·m, stall current A, no-load speed rev/min) at 12 V, and the
             // reflected rotor inertia: ROBOTIS publishes no rotor inertia; we assume 1e-7 kg·m²
             // for the XM540's motor and 4e-8 for the XM430's, times the gear ratio squared
-            // (272.5, 353.5, 152.3). It dominates the wrist, whose links weigh almost nothing
+            // (GEAR_RATIOS). It dominates the wrist, whose links weigh almost nothing
             // about their own axes.
             let (torque, current, rpm, rotor_inertia) = [
-                (10.6, 4.4, 30.0, 1e-7 * 272.5f64.powi(2)),
-                (4.1, 2.3, 46.0, 4e-8 * 353.5f64.powi(2)),
-                (7.3, 4.4, 53.0, 1e-7 * 152.3f64.powi(2)),
+                (10.6, 4.4, 30.0, 1e-7 * GEAR_RATIOS[0].powi(2)),
+                (4.1, 2.3, 46.0, 4e-8 * GEAR_RATIOS[1].powi(2)),
+                (7.3, 4.4, 53.0, 1e-7 * GEAR_RATIOS[2].powi(2)),
             ][group];
             let speed = rpm * std::f64::consts::TAU / 60.0;
             JointParams {

@@ -96,6 +96,8 @@ mod tests {
                     motor: None,
                     limits: None,
                     servo_model: None,
+                    counts_per_rad: None,
+                    controller_period_s: None,
                 })
                 .collect(),
         };

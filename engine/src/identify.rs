@@ -1,0 +1,1092 @@
+//! System identification of one joint: M(s) = A / (s² + B s + C) from torque to angle.
+//!
+//! The study modelled each joint's mechanics as a second-order transfer function from the
+//! servo's torque to the joint angle and identified A, B and C by nonlinear least squares. This
+//! module fits that model to a record of input (torque, one value per control period, held
+//! between samples) and output (the measured angle, relative to where it started, at rest) by
+//! **output error**, as MATLAB's `tfest` does: the model is simulated from the input alone, with
+//! the exact zero-order-hold discretisation of its state equations, and its parameters minimise
+//! the squared difference between the simulated and the measured angle. Output error is what
+//! makes encoder noise and quantisation harmless: they enter only the residual, never the
+//! regressors, so the estimate is unbiased.
+//!
+//! * The output is linear in A, so for any (B, C) the best A is a projection (variable
+//!   projection); the search runs over (ln B, ln C) only (both positive: a damped, stable joint).
+//! * Start: the best point of a logarithmic grid over B and C (robust where an equation-error
+//!   estimate from differentiated noisy angles is not), then Levenberg–Marquardt on the residual
+//!   with a finite-difference Jacobian.
+//! * Reported: the parameters, their standard errors (from the Jacobian of all three at the
+//!   optimum, scaled by the residual variance), and the normalised root-mean-square fit,
+//!   `100 · (1 − ‖y − ŷ‖ / ‖y − mean(y)‖)` %, as `tfest` reports it.
+
+use std::sync::atomic::AtomicBool;
+
+use nalgebra::{Matrix2, Matrix3, Vector2};
+use serde::{Deserialize, Serialize};
+use servoscore_plugin_sdk::abi::GOAL_EFFORT;
+use servoscore_plugin_sdk::{ActuatorLimits, Gains, IdentifiedModel, JointGoal, JointModel};
+
+use crate::diagnostic::{Diagnostic, SourceFile};
+
+use crate::executor::{self, ExecError, Session, StopReason};
+use crate::perform::{PerformError, RigSetup};
+use crate::plugins::rig::Rig;
+
+/// One joint's second-order model and how well it fits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SecondOrderFit {
+    pub a: f64,
+    pub b: f64,
+    pub c: f64,
+    /// Standard errors of `a`, `b`, `c`.
+    pub a_se: f64,
+    pub b_se: f64,
+    pub c_se: f64,
+    /// Normalised root-mean-square fit, % (100 = perfect).
+    pub fit_percent: f64,
+    /// The model's output for the record's input, rad.
+    pub simulated: Vec<f64>,
+}
+
+/// Why a record cannot be fitted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FitError {
+    #[error(
+        "the record has {samples} samples; identification needs at least {min} (a longer excitation)"
+    )]
+    TooShort { samples: usize, min: usize },
+    #[error("the input and output records differ in length ({input} and {output} samples)")]
+    Lengths { input: usize, output: usize },
+    #[error(
+        "the joint did not move (the output varies by {range_rad:e} rad): the excitation was too weak or the joint is blocked"
+    )]
+    NoMotion { range_rad: f64 },
+    #[error("the record holds a value that is not a number (sample {index})")]
+    NotFinite { index: usize },
+}
+
+/// The fewest samples worth fitting.
+pub const MIN_SAMPLES: usize = 50;
+
+/// Exact zero-order-hold discretisation of x' = [[0, 1], [−c, −b]] x + [0, a] u over `dt`.
+fn discretise(a: f64, b: f64, c: f64, dt: f64) -> (Matrix2<f64>, Vector2<f64>) {
+    // exp([[F, G], [0, 0]] dt) = [[Φ, Γ], [0, 1]].
+    let m = Matrix3::new(0.0, 1.0, 0.0, -c, -b, a, 0.0, 0.0, 0.0) * dt;
+    let e = m.exp();
+    (
+        Matrix2::new(e[(0, 0)], e[(0, 1)], e[(1, 0)], e[(1, 1)]),
+        Vector2::new(e[(0, 2)], e[(1, 2)]),
+    )
+}
+
+/// The model's angle for `input` (torque held over each period ending at its sample), from
+/// rest at 0: `out[k]` is the angle at the end of period `k`.
+pub fn simulate(a: f64, b: f64, c: f64, input: &[f64], dt: f64, out: &mut Vec<f64>) {
+    let (phi, gamma) = discretise(a, b, c, dt);
+    out.clear();
+    let mut x = Vector2::zeros();
+    for &u in input {
+        x = phi * x + gamma * u;
+        out.push(x[0]);
+    }
+}
+
+/// For (b, c), the best linear part of the model over `windows` of the record: a (the gain) and
+/// a·offset (a constant torque offset: the holding torque measured a little off) shared by all
+/// windows, and each window's own initial angle and velocity (free responses). With one window
+/// this is the plain output-error model started from an unknown state; with short windows it
+/// is multiple shooting, which keeps a fit bounded for a joint with no restoring force (a free
+/// or unstable M), whose simulation over a whole record would drift away. `fixed_a` fixes a.
+/// Returns (a, a·offset, the model's output, the squared residual).
+fn solve(
+    b: f64,
+    c: f64,
+    input: &[f64],
+    output: &[f64],
+    dt: f64,
+    windows: &[(usize, usize)],
+    fixed_a: Option<f64>,
+) -> (f64, f64, Vec<f64>, f64) {
+    let (phi, gamma) = discretise(1.0, b, c, dt);
+    // Per window: responses r0 (to the input), r1 (to a unit offset), f1, f2 (free).
+    let mut per_window = Vec::with_capacity(windows.len());
+    let mut normal: Matrix2<f64> = Matrix2::zeros();
+    let mut rhs: Vector2<f64> = Vector2::zeros();
+    for &(s, e) in windows {
+        let n = e - s;
+        let mut r = [
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        ];
+        let mut x = [
+            Vector2::zeros(),
+            Vector2::zeros(),
+            Vector2::new(1.0, 0.0),
+            Vector2::new(0.0, 1.0),
+        ];
+        for &u in &input[s..e] {
+            x[0] = phi * x[0] + gamma * u;
+            x[1] = phi * x[1] + gamma;
+            x[2] = phi * x[2];
+            x[3] = phi * x[3];
+            for (r, x) in r.iter_mut().zip(&x) {
+                r.push(x[0]);
+            }
+        }
+        let y = &output[s..e];
+        let dot = |u: &[f64], v: &[f64]| u.iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
+        let g = Matrix2::new(
+            dot(&r[2], &r[2]),
+            dot(&r[2], &r[3]),
+            dot(&r[3], &r[2]),
+            dot(&r[3], &r[3]),
+        );
+        let g_inv = (g + Matrix2::identity() * (g.trace() * 1e-12 + f64::MIN_POSITIVE))
+            .try_inverse()
+            .unwrap_or_else(Matrix2::zeros);
+        // ⟨P u, P v⟩ with P the projection off the free responses.
+        let fu = |u: &[f64]| Vector2::new(dot(&r[2], u), dot(&r[3], u));
+        let pdot = |u: &[f64], v: &[f64]| dot(u, v) - fu(u).dot(&(g_inv * fu(v)));
+        let y_shifted: Vec<f64> = match fixed_a {
+            Some(a) => y.iter().zip(&r[0]).map(|(y, r0)| y - a * r0).collect(),
+            None => y.to_vec(),
+        };
+        normal[(0, 0)] += pdot(&r[0], &r[0]);
+        normal[(0, 1)] += pdot(&r[0], &r[1]);
+        normal[(1, 0)] += pdot(&r[1], &r[0]);
+        normal[(1, 1)] += pdot(&r[1], &r[1]);
+        rhs[0] += pdot(&r[0], &y_shifted);
+        rhs[1] += pdot(&r[1], &y_shifted);
+        per_window.push((r, g_inv));
+    }
+    let (a, ad) = match fixed_a {
+        Some(a) => {
+            let ad = if normal[(1, 1)] > 0.0 {
+                rhs[1] / normal[(1, 1)]
+            } else {
+                0.0
+            };
+            (a, ad)
+        }
+        None => {
+            let ridge = normal.trace() * 1e-12 + f64::MIN_POSITIVE;
+            let coef: Vector2<f64> = (normal + Matrix2::<f64>::identity() * ridge)
+                .try_inverse()
+                .map_or(Vector2::zeros(), |m| m * rhs);
+            (coef[0], coef[1])
+        }
+    };
+    let mut model = vec![0.0; output.len()];
+    let mut ssr = 0.0;
+    for (&(s, e), (r, g_inv)) in windows.iter().zip(&per_window) {
+        let forced: Vec<f64> = (0..e - s).map(|k| a * r[0][k] + ad * r[1][k]).collect();
+        let rest: Vec<f64> = output[s..e]
+            .iter()
+            .zip(&forced)
+            .map(|(y, f)| y - f)
+            .collect();
+        let dot = |u: &[f64], v: &[f64]| u.iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
+        let x = g_inv * Vector2::new(dot(&r[2], &rest), dot(&r[3], &rest));
+        for k in 0..e - s {
+            let m = forced[k] + x[0] * r[2][k] + x[1] * r[3][k];
+            ssr += (m - output[s + k]).powi(2);
+            model[s + k] = m;
+        }
+    }
+    (a, ad, model, ssr)
+}
+
+/// Fits M(s) = A/(s² + B s + C) to `input` (torque per period) and `output` (angle relative to
+/// the start) sampled every `dt` seconds; see the [module documentation](self). Besides A, B and
+/// C the fit estimates a constant torque offset and each window's initial angle and velocity:
+/// `window` samples per window (multiple shooting, for closed-loop records of joints with
+/// little restoring force), or `None` for the whole record as one.
+pub fn fit_second_order(
+    input: &[f64],
+    output: &[f64],
+    dt: f64,
+    window: Option<usize>,
+) -> Result<SecondOrderFit, FitError> {
+    if input.len() != output.len() {
+        return Err(FitError::Lengths {
+            input: input.len(),
+            output: output.len(),
+        });
+    }
+    if output.len() < MIN_SAMPLES {
+        return Err(FitError::TooShort {
+            samples: output.len(),
+            min: MIN_SAMPLES,
+        });
+    }
+    if let Some(index) = input.iter().chain(output).position(|x| !x.is_finite()) {
+        return Err(FitError::NotFinite {
+            index: index % output.len(),
+        });
+    }
+    let (lo, hi) = output
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &y| {
+            (l.min(y), h.max(y))
+        });
+    if hi - lo <= 1e-9 {
+        return Err(FitError::NoMotion { range_rad: hi - lo });
+    }
+    let n = output.len();
+    let w = window.unwrap_or(n).clamp(MIN_SAMPLES.min(n), n);
+    let windows: Vec<(usize, usize)> = (0..n)
+        .step_by(w)
+        .map(|s| (s, (s + w).min(n)))
+        .filter(|(s, e)| e - s >= 10)
+        .collect();
+    // The search runs over (ln b, c): the damping is positive, the stiffness may be negative
+    // (gravity pulling a joint away from an upright pose, which a closed-loop record can show).
+    let cost = |p: [f64; 2]| solve(p[0].exp(), p[1], input, output, dt, &windows, None).3;
+    let residual = |p: [f64; 2]| -> Vec<f64> {
+        let (_, _, model, _) = solve(p[0].exp(), p[1], input, output, dt, &windows, None);
+        model.iter().zip(output).map(|(m, y)| m - y).collect()
+    };
+
+    // The grid: B from 0.01 to 1000 /s (16 points, logarithmic), C 0 and ±0.001 to ±10⁴ /s²
+    // (10 points each way, logarithmic); Levenberg–Marquardt does the rest.
+    let stiffnesses: Vec<f64> = std::iter::once(0.0)
+        .chain((0..10).flat_map(|j| {
+            let c = 10f64.powf(-3.0 + j as f64 * 7.0 / 9.0);
+            [c, -c]
+        }))
+        .collect();
+    let mut best = ([0.0; 2], f64::INFINITY);
+    for i in 0..16 {
+        for &c in &stiffnesses {
+            let p = [(0.01f64).ln() + i as f64 / 15.0 * (1e5f64).ln(), c];
+            let s = cost(p);
+            if s < best.1 {
+                best = (p, s);
+            }
+        }
+    }
+
+    // Levenberg–Marquardt on (ln b, c), the linear part projected out.
+    let (mut p, mut ssr) = best;
+    let mut lambda = 1e-2;
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+    for _ in 0..60 {
+        let r = residual(p);
+        let columns: Vec<Vec<f64>> = (0..2)
+            .map(|k| {
+                let h = if k == 0 {
+                    1e-6
+                } else {
+                    1e-6 * p[1].abs().max(1e-3)
+                };
+                let mut q = p;
+                q[k] += h;
+                residual(q)
+                    .iter()
+                    .zip(&r)
+                    .map(|(a, b)| (a - b) / h)
+                    .collect()
+            })
+            .collect();
+        let jtj = Matrix2::new(
+            dot(&columns[0], &columns[0]),
+            dot(&columns[0], &columns[1]),
+            dot(&columns[1], &columns[0]),
+            dot(&columns[1], &columns[1]),
+        );
+        let jtr = Vector2::new(dot(&columns[0], &r), dot(&columns[1], &r));
+        let mut improved = false;
+        for _ in 0..20 {
+            let damped = jtj + Matrix2::from_diagonal(&jtj.diagonal()) * lambda;
+            let Some(step) = damped.try_inverse().map(|m| -(m * jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let q = [p[0] + step[0], p[1] + step[1]];
+            let s = cost(q);
+            if s < ssr {
+                let gain = (ssr - s) / ssr.max(f64::MIN_POSITIVE);
+                p = q;
+                ssr = s;
+                lambda = (lambda / 3.0).max(1e-12);
+                improved = gain > 1e-12;
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+
+    let (b, c) = (p[0].exp(), p[1]);
+    let (a, _, simulated, ssr) = solve(b, c, input, output, dt, &windows, None);
+
+    // Standard errors of (a, b, c) from the Jacobian of the output with the linear nuisance
+    // (offset, initial states) re-fitted at each point (the variable-projection Jacobian).
+    let params = [a, b, c];
+    let jac: Vec<Vec<f64>> = (0..3)
+        .map(|k| {
+            let h = 1e-6 * params[k].abs().max(1e-9);
+            let mut q = params;
+            q[k] += h;
+            let (_, _, model, _) = solve(q[1], q[2], input, output, dt, &windows, Some(q[0]));
+            model
+                .iter()
+                .zip(&simulated)
+                .map(|(s, y)| (s - y) / h)
+                .collect()
+        })
+        .collect();
+    let jtj = Matrix3::from_fn(|r, k| dot(&jac[r], &jac[k]));
+    let free = 2 + 2 * windows.len();
+    let sigma2 = ssr / (n.saturating_sub(3 + free).max(1)) as f64;
+    let se = jtj
+        .try_inverse()
+        .map(|cov: Matrix3<f64>| [0usize, 1, 2].map(|k| (cov[(k, k)] * sigma2).max(0.0).sqrt()))
+        .unwrap_or([f64::INFINITY; 3]);
+    let mean = output.iter().sum::<f64>() / n as f64;
+    let spread = output
+        .iter()
+        .map(|y| (y - mean).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let fit_percent = 100.0 * (1.0 - ssr.sqrt() / spread);
+    Ok(SecondOrderFit {
+        a,
+        b,
+        c,
+        a_se: se[0],
+        b_se: se[1],
+        c_se: se[2],
+        fit_percent,
+        simulated,
+    })
+}
+
+/// A deterministic excitation: random torque steps of ±`amplitude` held 0.2–0.5 s, plus a
+/// multisine of a third of it at 0.3, 0.9 and 2.1 Hz, `samples` long at `dt`. Persistently
+/// exciting for a second-order model: the steps fill the low frequencies, the sines the middle.
+pub fn excitation(amplitude: f64, samples: usize, dt: f64, seed: u64) -> Vec<f64> {
+    let mut state = seed
+        .wrapping_mul(6_364_136_223_846_793_005)
+        .wrapping_add(1_442_695_040_888_963_407)
+        | 1;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut out = Vec::with_capacity(samples);
+    let mut level = amplitude;
+    let mut left = 0usize;
+    for k in 0..samples {
+        if left == 0 {
+            level = if next() < 0.5 { -amplitude } else { amplitude };
+            left = ((0.2 + 0.3 * next()) / dt).round().max(1.0) as usize;
+        }
+        left -= 1;
+        let t = k as f64 * dt;
+        let tau = std::f64::consts::TAU;
+        let sines =
+            (tau * 0.3 * t).sin() + (tau * 0.9 * t + 1.0).sin() + (tau * 2.1 * t + 2.0).sin();
+        out.push(level + amplitude / 3.0 * sines / 3.0);
+    }
+    out
+}
+
+// ---------------------------------------------------------------- the model file
+
+/// A joint model file: what `servoscore identify` writes and `servoscore tune --model` reads.
+///
+/// ```toml
+/// rig = "sim"
+/// date = "2026-12-14T03:00:00Z"
+/// not_identified = []
+///
+/// [[joints]]                 # one per joint: the SDK's JointModel
+/// joint = "l_arm_joint1"
+/// a = 0.112                  # M(s) = a / (s² + b s + c), torque (N·m) → angle (rad)
+/// b = 1.985
+/// c = 1.308
+/// servo_model = "XM540-W270"
+/// [joints.motor]             # kt N·m/A, kv V·s/rad, resistance Ω, inductance H, gear_ratio
+/// [joints.limits]            # supply_voltage V, pwm_limit, current_limit A
+///
+/// [[fit]]                    # how each joint was identified: standard errors, fit %, …
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// The rig it was identified on.
+    pub rig: String,
+    /// When, RFC 3339 UTC.
+    pub date: String,
+    /// Joints that could not be identified, with the reason.
+    #[serde(default)]
+    pub not_identified: Vec<String>,
+    pub joints: Vec<JointModel>,
+    #[serde(default)]
+    pub fit: Vec<FitRecord>,
+}
+
+/// How one joint's model was fitted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitRecord {
+    pub joint: String,
+    pub a_se: f64,
+    pub b_se: f64,
+    pub c_se: f64,
+    /// Normalised root-mean-square fit, %.
+    pub fit_percent: f64,
+    pub samples: usize,
+    pub dt_s: f64,
+    pub amplitude_nm: f64,
+    pub excitation: String,
+}
+
+impl ModelFile {
+    /// The file's text (TOML), with a header saying what it is.
+    pub fn to_toml_string(&self) -> String {
+        let body = toml::to_string(self).unwrap_or_default();
+        format!(
+            "# servoscore joint model: M(s) = a / (s² + b s + c) per joint, from torque (N·m) to angle (rad)\n# written by `servoscore identify`; read by `servoscore tune --model`\n\n{body}"
+        )
+    }
+
+    /// Reads a model file; an error is a diagnostic with the place in the file it is about.
+    pub fn parse(source: &SourceFile) -> Result<ModelFile, Diagnostic> {
+        let text = source.text();
+        let file: ModelFile = toml::from_str(text).map_err(|e| {
+            Diagnostic::error(e.span().unwrap_or(0..0), format!("model file: {}", e.message().trim()))
+                .with_help("a model file has rig, date and [[joints]] tables with joint, a, b, c (and optional motor, limits, servo_model); `servoscore identify` writes one")
+        })?;
+        if file.joints.is_empty() {
+            return Err(
+                Diagnostic::error(0..0, "model file: no [[joints]]").with_help(
+                    "a model file lists each joint as a [[joints]] table with joint, a, b, c",
+                ),
+            );
+        }
+        let place = |joint: &str| {
+            let needle = format!("\"{joint}\"");
+            text.find(&needle).map_or(0..0, |at| at..at + needle.len())
+        };
+        let mut seen = std::collections::HashSet::new();
+        for j in &file.joints {
+            if !seen.insert(j.joint.as_str()) {
+                return Err(Diagnostic::error(
+                    place(&j.joint),
+                    format!("joint '{}' is listed twice", j.joint),
+                )
+                .with_help("keep one [[joints]] table per joint"));
+            }
+            let bad = |what: String| {
+                Err(Diagnostic::error(place(&j.joint), format!("joint '{}': {what}", j.joint))
+                    .with_help("M(s) = a / (s² + b s + c) needs a > 0 (the inverse inertia) and b ≥ 0 (damping), and c (the stiffness; negative where gravity pulls the joint away) finite; identify the joint again"))
+            };
+            for (name, value) in [("a", j.a), ("b", j.b), ("c", j.c)] {
+                if !value.is_finite() {
+                    return bad(format!("{name} = {value} is not a number"));
+                }
+            }
+            if j.a <= 0.0 {
+                return bad(format!("a = {} is not positive", j.a));
+            }
+            if j.b < 0.0 {
+                return bad(format!("b = {} must not be negative", j.b));
+            }
+            if let Some(m) = &j.motor {
+                let values = [m.kt, m.kv, m.resistance, m.inductance, m.gear_ratio];
+                if values.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                    return bad(format!(
+                        "its motor needs positive kt, kv, resistance, inductance and gear_ratio, found {values:?}"
+                    ));
+                }
+            }
+            if let Some(l) = &j.limits {
+                let values = [l.supply_voltage, l.pwm_limit, l.current_limit];
+                if values.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                    return bad(format!(
+                        "its limits need positive supply_voltage, pwm_limit and current_limit, found {values:?}"
+                    ));
+                }
+            }
+        }
+        Ok(file)
+    }
+
+    /// The joints' models, as a tuner takes them.
+    pub fn model(&self) -> IdentifiedModel {
+        IdentifiedModel {
+            joints: self.joints.clone(),
+        }
+    }
+}
+
+// ---------------------------------------------------------------- on the rig
+
+/// Settings of [`identify`].
+#[derive(Debug, Clone)]
+pub struct IdentifyOptions<'a> {
+    /// The joints to identify, by name; empty: all.
+    pub joints: Vec<String>,
+    /// Gains for the joints that hold still (default: the rig's tuner's).
+    pub gains: Option<Gains>,
+    /// Overrides the simulator's seed.
+    pub seed: Option<u64>,
+    /// How long each joint is excited, s.
+    pub seconds: f64,
+    /// The torque steps' size, as a fraction of the joint's effort limit.
+    pub amplitude_fraction: f64,
+    /// How far from where it started a joint may move before its excitation is stopped, rad.
+    pub safe_band_rad: f64,
+    /// Set (by Ctrl-C) to stop safely.
+    pub interrupt: Option<&'a AtomicBool>,
+}
+
+impl Default for IdentifyOptions<'_> {
+    fn default() -> Self {
+        IdentifyOptions {
+            joints: Vec::new(),
+            gains: None,
+            seed: None,
+            seconds: 30.0,
+            amplitude_fraction: 0.08,
+            safe_band_rad: 0.1,
+            interrupt: None,
+        }
+    }
+}
+
+/// One joint identified on the rig.
+#[derive(Debug, Clone)]
+pub struct IdentifiedJoint {
+    pub joint: String,
+    /// How it was excited (open loop with torque goals, or closed loop).
+    pub excitation: String,
+    pub fit: SecondOrderFit,
+    /// The torque applied about the holding torque, N·m, per control period.
+    pub input: Vec<f64>,
+    /// The measured angle relative to its start, rad.
+    pub output: Vec<f64>,
+    pub dt: f64,
+    pub amplitude_nm: f64,
+}
+
+/// What [`identify`] tells its progress callback as each joint finishes: the joint, or its name
+/// and why it could not be identified.
+pub type JointOutcome<'a> = Result<&'a IdentifiedJoint, (&'a str, &'a str)>;
+
+/// What [`identify`] measured.
+#[derive(Debug, Clone)]
+pub struct IdentifyRun {
+    pub joints: Vec<IdentifiedJoint>,
+    /// Joints that could not be identified, with the reason.
+    pub failed: Vec<(String, String)>,
+    /// The model file's content.
+    pub model: ModelFile,
+}
+
+/// Why identification did not happen.
+#[derive(Debug, thiserror::Error)]
+pub enum IdentifyError {
+    #[error("{0}")]
+    Setup(#[from] PerformError),
+    #[error("no joint named '{joint}' (the arm's joints: {joints})")]
+    UnknownJoint { joint: String, joints: String },
+    #[error("{0}; no model was written")]
+    Stopped(ExecError),
+    #[error("no joint could be identified:\n  {}", .0.iter().map(|(j, why)| format!("{j}: {why}")).collect::<Vec<_>>().join("\n  "))]
+    NoneIdentified(Vec<(String, String)>),
+}
+
+/// Identifies each joint of `rig` (see the [module documentation](self)): the arm holds its
+/// rest pose; one joint at a time switches to torque goals, the torque that held it plus
+/// [`excitation`] steps, while the others hold; its measured angle and the applied torque are
+/// fitted. A joint that leaves [`IdentifyOptions::safe_band_rad`] of its start (no restoring
+/// force: gravity, no spring) is taken back to position control at once and reported. `progress`
+/// hears of each joint as it finishes.
+pub fn identify(
+    rig: &Rig,
+    options: &IdentifyOptions<'_>,
+    progress: &mut dyn FnMut(JointOutcome<'_>),
+) -> Result<IdentifyRun, IdentifyError> {
+    let mut setup = RigSetup::new(rig, options.gains.as_ref(), options.seed)?;
+    let info = setup.hardware.describe();
+    let arm = &setup.arm;
+    let names: Vec<&str> = arm.joints.iter().map(|j| j.name.as_str()).collect();
+    for j in &options.joints {
+        if !names.contains(&j.as_str()) {
+            return Err(IdentifyError::UnknownJoint {
+                joint: j.clone(),
+                joints: names.join(", "),
+            });
+        }
+    }
+    let chosen: Vec<usize> = (0..names.len())
+        .filter(|&i| options.joints.is_empty() || options.joints.iter().any(|j| j == names[i]))
+        .collect();
+    let rest = arm.init_pose.clone();
+    let (stem, tool) = (&setup.stem, &setup.tool);
+    let lift = |q: &[f64]| crate::perform::safe_lift(arm, stem, tool, q);
+    let safety = executor::Safety {
+        interrupt: options.interrupt,
+        lift: Some(&lift),
+    };
+    let rate = setup.rate_hz;
+    let dt = 1.0 / rate;
+    let mut session = Session::open(
+        &mut *setup.hardware,
+        Some(&setup.gains),
+        setup.clock,
+        safety,
+        rate,
+        0.0,
+    )
+    .map_err(IdentifyError::Stopped)?;
+    let hold_goals = |q: &[f64]| -> Vec<JointGoal> {
+        q.iter()
+            .map(|&position| JointGoal {
+                position,
+                ..JointGoal::default()
+            })
+            .collect()
+    };
+    let run_cycles = |session: &mut Session<'_, '_>, goals: &[JointGoal], n: usize| {
+        for _ in 0..n {
+            session.step_goals(goals)?;
+        }
+        Ok::<(), StopReason>(())
+    };
+    let stop = |session: Session<'_, '_>, reason: StopReason| {
+        IdentifyError::Stopped(session.stop(reason, &arm.init_pose))
+    };
+    // Settle at the rest pose.
+    if let Err(reason) = run_cycles(&mut session, &hold_goals(&rest), (1.5 * rate) as usize) {
+        return Err(stop(session, reason));
+    }
+    let samples = (options.seconds * rate).round() as usize;
+    let mut joints = Vec::new();
+    let mut failed = Vec::new();
+    // Moves the arm from `from` to `to` in joint space over 3 s (minimum jerk), then holds 1.5 s.
+    let travel = |session: &mut Session<'_, '_>, from: &[f64], to: &[f64]| {
+        let n = (3.0 * rate) as usize;
+        for k in 1..=n {
+            let x = crate::trajectory::min_jerk(k as f64 / n as f64);
+            let q: Vec<f64> = from.iter().zip(to).map(|(a, b)| a + (b - a) * x).collect();
+            session.step_goals(&hold_goals(&q))?;
+        }
+        run_cycles(session, &hold_goals(to), (1.5 * rate) as usize)
+    };
+    for &i in &chosen {
+        // The joint is excited away from its limits (the rest pose folds the arm against some
+        // of them): at least the safe band and a margin inside each.
+        let limits = &arm.joints[i];
+        let margin = options.safe_band_rad + 0.05;
+        let mut pose = rest.clone();
+        if limits.upper - limits.lower > 2.0 * margin {
+            pose[i] = rest[i].clamp(limits.lower + margin, limits.upper - margin);
+        }
+        if let Err(reason) = travel(&mut session, &rest, &pose) {
+            return Err(stop(session, reason));
+        }
+        // The torque that holds the joint still, averaged over a quarter second.
+        let mut holding = 0.0;
+        let average = (0.25 * rate).max(1.0) as usize;
+        for _ in 0..average {
+            if let Err(reason) = session.step_goals(&hold_goals(&pose)) {
+                return Err(stop(session, reason));
+            }
+            holding += session.states()[i].effort / average as f64;
+        }
+        let start = session.measured().map_or(pose[i], |q| q[i]);
+        let amplitude = options.amplitude_fraction * arm.joints[i].effort;
+        let torques = excitation(amplitude, samples, dt, 1000 + i as u64);
+        let mut goals = hold_goals(&pose);
+        let mut input = Vec::with_capacity(samples);
+        let mut output = Vec::with_capacity(samples);
+        // Open loop first, where the hardware takes torque goals: torque steps about the
+        // holding torque, the input known exactly.
+        let mut left_band = None;
+        if info.supports_effort {
+            for (k, &u) in torques.iter().enumerate() {
+                goals[i] = JointGoal {
+                    position: pose[i],
+                    effort: holding + u,
+                    mode: GOAL_EFFORT,
+                    ..JointGoal::default()
+                };
+                if let Err(reason) = session.step_goals(&goals) {
+                    return Err(stop(session, reason));
+                }
+                let angle = session.measured().map_or(start, |q| q[i]);
+                input.push(u);
+                output.push(angle - start);
+                if (angle - start).abs() > options.safe_band_rad {
+                    left_band = Some((k, angle - start));
+                    break;
+                }
+            }
+        }
+        // Closed loop otherwise, or when the joint ran away open-loop (no restoring force:
+        // gravity, no spring): position steps, the servo's own torque (its measured effort)
+        // the input, fitted in short windows.
+        let mut excited = "open loop: torque steps ±amplitude held 0.2–0.5 s + multisine 0.3/0.9/2.1 Hz, about the holding torque";
+        let mut window = None;
+        if left_band.is_some() || !info.supports_effort {
+            let back = session.measured().map_or(pose.clone(), <[f64]>::to_vec);
+            if let Err(reason) = travel(&mut session, &back, &pose) {
+                return Err(stop(session, reason));
+            }
+            let start_closed = session.measured().map_or(pose[i], |q| q[i]);
+            let steps = excitation(options.safe_band_rad / 2.0, samples, dt, 2000 + i as u64);
+            input.clear();
+            output.clear();
+            goals = hold_goals(&pose);
+            for &offset in &steps {
+                goals[i].position = pose[i] + offset;
+                if let Err(reason) = session.step_goals(&goals) {
+                    return Err(stop(session, reason));
+                }
+                input.push(session.states()[i].effort);
+                output.push(session.measured().map_or(start_closed, |q| q[i]) - start_closed);
+            }
+            excited = "closed loop: position steps ±safe_band/2 held 0.2–0.5 s + multisine, the servo's measured torque as input, 0.5 s windows";
+            window = Some((0.5 * rate).round() as usize);
+        }
+        // Back to position control where it started, then to the rest pose.
+        if let Err(reason) = run_cycles(&mut session, &hold_goals(&pose), (1.5 * rate) as usize)
+            .and_then(|()| {
+                let now = session.measured().map_or(pose.clone(), <[f64]>::to_vec);
+                travel(&mut session, &now, &rest)
+            })
+        {
+            return Err(stop(session, reason));
+        }
+        let name = names[i].to_string();
+        if let Some((k, moved)) = left_band {
+            log::info!(
+                "{name}: open-loop torque excitation left the safe band ({moved:+.3} rad after {:.2} s); identified in closed loop",
+                k as f64 * dt
+            );
+        }
+        match fit_second_order(&input, &output, dt, window) {
+            Ok(fit) => {
+                joints.push(IdentifiedJoint {
+                    joint: name,
+                    fit,
+                    excitation: excited.to_string(),
+                    input,
+                    output,
+                    dt,
+                    amplitude_nm: amplitude,
+                });
+                progress(Ok(joints.last().expect("just pushed")));
+            }
+            Err(e) => {
+                let why = e.to_string();
+                progress(Err((&name, &why)));
+                failed.push((name, why));
+            }
+        }
+    }
+    session.finish();
+    if joints.is_empty() {
+        return Err(IdentifyError::NoneIdentified(failed));
+    }
+    let preset = rig.hardware.as_ref().and_then(|h| match &h.source {
+        crate::plugins::PluginSource::Builtin(name) if name == "sim" => {
+            toml::from_str::<servoscore_sim::SimConfig>(&h.config_toml)
+                .ok()
+                .map(|c| c.preset)
+        }
+        _ => None,
+    });
+    let model = ModelFile {
+        rig: rig.name.clone(),
+        date: crate::calibrate::utc_now(),
+        joints: joints
+            .iter()
+            .map(|j| {
+                let i = names
+                    .iter()
+                    .position(|n| *n == j.joint)
+                    .expect("a chosen joint");
+                JointModel {
+                    joint: j.joint.clone(),
+                    a: j.fit.a,
+                    b: j.fit.b,
+                    c: j.fit.c,
+                    motor: Some(servoscore_sim::motor_params(
+                        preset.unwrap_or(servoscore_sim::Preset::Datasheet),
+                        i,
+                    )),
+                    limits: Some(ActuatorLimits {
+                        supply_voltage: servoscore_sim::SUPPLY_V,
+                        pwm_limit: servoscore_sim::PWM_LIMIT,
+                        current_limit: arm.joints[i].effort
+                            / servoscore_sim::motor_params(servoscore_sim::Preset::Datasheet, i).kt,
+                    }),
+                    servo_model: Some(arm.joints[i].servo_model.clone()),
+                    counts_per_rad: info
+                        .joints
+                        .get(i)
+                        .filter(|j| j.resolution_rad > 0.0)
+                        .map(|j| 1.0 / j.resolution_rad),
+                    // The sim, like the Dynamixel X firmware it models, runs its PID every 1 ms.
+                    controller_period_s: preset.map(|_| 0.001),
+                }
+            })
+            .collect(),
+        fit: joints
+            .iter()
+            .map(|j| FitRecord {
+                joint: j.joint.clone(),
+                a_se: j.fit.a_se,
+                b_se: j.fit.b_se,
+                c_se: j.fit.c_se,
+                fit_percent: j.fit.fit_percent,
+                samples: j.output.len(),
+                dt_s: j.dt,
+                amplitude_nm: j.amplitude_nm,
+                excitation: j.excitation.clone(),
+            })
+            .collect(),
+        not_identified: failed
+            .iter()
+            .map(|(j, why)| format!("{j}: {why}"))
+            .collect(),
+    };
+    Ok(IdentifyRun {
+        joints,
+        failed,
+        model,
+    })
+}
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Angle records of a known model with encoder quantisation (4096 counts per turn) and one
+    /// count of Gaussian-ish noise.
+    fn record(a: f64, b: f64, c: f64, amplitude: f64, seconds: f64) -> (Vec<f64>, Vec<f64>, f64) {
+        let dt = 0.01;
+        let n = (seconds / dt) as usize;
+        let input = excitation(amplitude, n, dt, 7);
+        let mut clean = Vec::new();
+        simulate(a, b, c, &input, dt, &mut clean);
+        let count = std::f64::consts::TAU / 4096.0;
+        let mut state = 12345u64;
+        let noisy = clean
+            .iter()
+            .map(|y| {
+                // Sum of uniforms: roughly Gaussian, one count standard deviation.
+                let mut s = 0.0;
+                for _ in 0..12 {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    s += (state >> 11) as f64 / (1u64 << 53) as f64;
+                }
+                ((y / count + (s - 6.0)).round()) * count
+            })
+            .collect();
+        (input, noisy, dt)
+    }
+
+    #[test]
+    fn the_study_s_joint_models_are_recovered_within_a_percent_through_encoder_noise() {
+        for (a, b, c, amplitude) in [
+            (0.112, 1.985, 1.308, 2.0),
+            (0.264, 1.532, 0.897, 1.0),
+            (0.137, 1.352, 0.805, 2.0),
+        ] {
+            let (input, output, dt) = record(a, b, c, amplitude, 20.0);
+            let fit = fit_second_order(&input, &output, dt, None).unwrap();
+            for (name, got, want, se) in [
+                ("A", fit.a, a, fit.a_se),
+                ("B", fit.b, b, fit.b_se),
+                ("C", fit.c, c, fit.c_se),
+            ] {
+                let error = (got - want).abs() / want;
+                assert!(
+                    error < 0.01,
+                    "{name}: {got} for {want} ({:.2} %)",
+                    100.0 * error
+                );
+                // The standard error is honest: the truth lies within a few of them.
+                assert!(
+                    (got - want).abs() < 5.0 * se + 1e-12,
+                    "{name}: {got} ± {se} vs {want}"
+                );
+            }
+            assert!(fit.fit_percent > 95.0, "{}", fit.fit_percent);
+        }
+    }
+
+    #[test]
+    fn a_wrong_model_fits_worse_and_bad_records_are_refused() {
+        let (input, output, dt) = record(0.112, 1.985, 1.308, 2.0, 20.0);
+        let good = fit_second_order(&input, &output, dt, None).unwrap();
+        // The same output against a different input does not fit.
+        let other = excitation(2.0, input.len(), dt, 99);
+        let bad = fit_second_order(&other, &output, dt, None).unwrap();
+        assert!(
+            bad.fit_percent < good.fit_percent - 30.0,
+            "{} vs {}",
+            bad.fit_percent,
+            good.fit_percent
+        );
+        assert!(matches!(
+            fit_second_order(&input[..10], &output[..10], dt, None),
+            Err(FitError::TooShort { .. })
+        ));
+        assert!(matches!(
+            fit_second_order(&input, &vec![0.0; input.len()], dt, None),
+            Err(FitError::NoMotion { .. })
+        ));
+        let mut nan = output.clone();
+        nan[5] = f64::NAN;
+        assert!(matches!(
+            fit_second_order(&input, &nan, dt, None),
+            Err(FitError::NotFinite { index: 5 })
+        ));
+    }
+
+    #[test]
+    fn the_discretisation_is_exact_for_a_step() {
+        // a/(s² + b s + c), step of 1: y(∞) = a/c; with b² < 4c an underdamped closed form.
+        let (a, b, c) = (2.0, 1.0, 4.0);
+        let dt = 0.01;
+        let mut y = Vec::new();
+        simulate(a, b, c, &vec![1.0; 300], dt, &mut y);
+        let wd = (c - b * b / 4.0).sqrt();
+        for (k, y) in y.iter().enumerate() {
+            let t = (k + 1) as f64 * dt;
+            let exact = a / c
+                * (1.0 - (-b / 2.0 * t).exp() * ((wd * t).cos() + b / (2.0 * wd) * (wd * t).sin()));
+            assert!((y - exact).abs() < 1e-12, "t = {t}: {y} vs {exact}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod rig_tests {
+    use super::*;
+    use crate::plugins::rig::BUILTIN_RIG_TOML;
+    use std::path::Path;
+
+    fn rig(preset: &str) -> Rig {
+        let text =
+            BUILTIN_RIG_TOML.replace("preset = \"datasheet\"", &format!("preset = \"{preset}\""));
+        Rig::parse(&SourceFile::new("rig.toml", text), Path::new(".")).unwrap()
+    }
+
+    #[test]
+    fn the_paper_preset_s_joints_are_recovered_within_two_percent() {
+        let options = IdentifyOptions {
+            joints: vec!["l_arm_joint2".into(), "l_arm_joint4".into()],
+            seconds: 12.0,
+            ..IdentifyOptions::default()
+        };
+        let mut heard = Vec::new();
+        let run = identify(&rig("paper"), &options, &mut |r| heard.push(r.is_ok())).unwrap();
+        assert_eq!(heard, [true, true]);
+        for j in &run.joints {
+            let i = if j.joint == "l_arm_joint2" { 1 } else { 3 };
+            let servoscore_sim::Mechanics::Identified { a, b, c } =
+                servoscore_sim::joint_params(servoscore_sim::Preset::Paper, i).mechanics
+            else {
+                unreachable!()
+            };
+            for (name, got, want) in [("A", j.fit.a, a), ("B", j.fit.b, b), ("C", j.fit.c, c)] {
+                let error = (got - want).abs() / want;
+                assert!(error < 0.02, "{} {name}: {got} for {want}", j.joint);
+            }
+            assert!(j.excitation.starts_with("open loop"), "{}", j.excitation);
+        }
+        // The model file: the motor and limits of the rig, and it reads back.
+        let text = run.model.to_toml_string();
+        let back = ModelFile::parse(&SourceFile::new("m.toml", text.clone())).unwrap();
+        assert_eq!(back, run.model);
+        let motor = back.joints[0].motor.unwrap();
+        assert_eq!(motor.kv, 0.678);
+        assert_eq!(back.joints[0].limits.unwrap().pwm_limit, 885.0);
+        assert!(
+            (back.joints[0].counts_per_rad.unwrap() - 4096.0 / std::f64::consts::TAU).abs() < 1e-9
+        );
+    }
+
+    #[test]
+    fn a_joint_with_no_restoring_force_is_identified_in_closed_loop_with_a_good_fit() {
+        // Under the datasheet preset the wrist is a free inertia: open-loop torque steps run
+        // away, so the closed-loop excitation takes over.
+        let options = IdentifyOptions {
+            joints: vec!["l_arm_joint7".into()],
+            seconds: 10.0,
+            ..IdentifyOptions::default()
+        };
+        let run = identify(&rig("datasheet"), &options, &mut |_| {}).unwrap();
+        let j = &run.joints[0];
+        assert!(j.excitation.starts_with("closed loop"), "{}", j.excitation);
+        assert!(j.fit.fit_percent >= 90.0, "{}", j.fit.fit_percent);
+        assert!(j.fit.a > 0.0);
+    }
+
+    #[test]
+    fn an_unknown_joint_is_named() {
+        let options = IdentifyOptions {
+            joints: vec!["l_arm_joint9".into()],
+            ..IdentifyOptions::default()
+        };
+        let err = identify(&Rig::builtin(), &options, &mut |_| {}).unwrap_err();
+        assert!(
+            err.to_string().contains("no joint named 'l_arm_joint9'"),
+            "{err}"
+        );
+        assert!(err.to_string().contains("l_arm_joint1"), "{err}");
+    }
+
+    #[test]
+    fn model_files_with_missing_or_nonsense_values_are_clear_errors() {
+        let good = "rig = \"sim\"\ndate = \"x\"\n\n[[joints]]\njoint = \"l_arm_joint1\"\na = 0.112\nb = 1.985\nc = 1.308\n";
+        assert!(ModelFile::parse(&SourceFile::new("m.toml", good)).is_ok());
+        for (text, expected) in [
+            (good.replace("c = 1.308\n", ""), "missing field `c`"),
+            (
+                good.replace("a = 0.112", "a = -0.112"),
+                "joint 'l_arm_joint1': a = -0.112 is not positive",
+            ),
+            (
+                good.replace("b = 1.985", "b = nan"),
+                "b = NaN is not a number",
+            ),
+            (good.replace("a = 0.112", "a = \"big\""), "invalid type"),
+            (
+                good.replace("[[joints]]", "[[joint]]"),
+                "unknown field `joint`",
+            ),
+            (
+                "rig = \"sim\"\ndate = \"x\"\njoints = []\n".to_string(),
+                "no [[joints]]",
+            ),
+            (
+                format!(
+                    "{good}\n[[joints]]\njoint = \"l_arm_joint1\"\na = 1.0\nb = 1.0\nc = 1.0\n"
+                ),
+                "listed twice",
+            ),
+        ] {
+            let source = SourceFile::new("m.toml", text.clone());
+            let d = ModelFile::parse(&source).unwrap_err();
+            let rendered = source.render(&d);
+            assert!(rendered.contains(expected), "{text}\n→ {rendered}");
+            assert!(rendered.contains("--> m.toml:"), "{rendered}");
+        }
+    }
+}

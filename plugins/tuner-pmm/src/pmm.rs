@@ -1,0 +1,414 @@
+//! The method: plants in controller units, the reference model, the matching equations, the
+//! closed loop and the checks that a design works.
+
+use crate::lti;
+use crate::poly;
+use servoscore_plugin_sdk::JointModel;
+
+/// Where the controller's terms act.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Structure {
+    /// 1-DOF PID on the error: u = (Kp + Ki/s + Kd s)(r − y).
+    Pid,
+    /// PI on the error, D on the measurement: u = (Kp + Ki/s)(r − y) − Kd s y.
+    PiD,
+    /// I on the error, P and D on the measurement: u = (Ki/s)(r − y) − (Kp + Kd s) y.
+    IPd,
+}
+
+impl Structure {
+    /// The configuration name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Structure::Pid => "pid",
+            Structure::PiD => "pi-d",
+            Structure::IPd => "i-pd",
+        }
+    }
+
+    /// The control law, in words.
+    pub fn law(self) -> &'static str {
+        match self {
+            Structure::Pid => "u = (Kp + Ki/s + Kd s)(r − y)",
+            Structure::PiD => "u = (Kp + Ki/s)(r − y) − Kd s y",
+            Structure::IPd => "u = (Ki/s)(r − y) − (Kp + Kd s) y",
+        }
+    }
+}
+
+/// A third-order reference model 1/G_m3(s) = 1 + α1 (s/ωm) + α2 (s/ωm)² + (s/ωm)³.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    /// Its name (`itae`, …, or `alpha` for explicit coefficients).
+    pub name: String,
+    pub alpha1: f64,
+    pub alpha2: f64,
+}
+
+/// The ITAE optimum for 3rd order (the study's α; a numerical minimum of ∫ t |e| dt).
+pub const ITAE_OPTIMUM: (f64, f64) = (2.171, 1.782);
+/// Graham & Lathrop's 1953 table (analog-computer result).
+pub const ITAE_GRAHAM_LATHROP: (f64, f64) = (2.15, 1.75);
+/// (1 + s)³.
+pub const BINOMIAL: (f64, f64) = (3.0, 3.0);
+/// (1 + s)(1 + s + s²).
+pub const BUTTERWORTH: (f64, f64) = (2.0, 2.0);
+
+/// The 3rd-order Bessel (Thomson) polynomial s³ + 6s² + 15s + 15, rescaled s → k s with
+/// k = 15^{1/3} so that its constant and cubic coefficients are 1: α1 = k, α2 = 6k²/15
+/// (2.4662, 2.4329).
+pub fn bessel() -> (f64, f64) {
+    let k = 15f64.cbrt();
+    (k, 6.0 * k * k / 15.0)
+}
+
+/// The coefficient-diagram (Manabe) polynomial 1 + α1 s + α2 s² + s³ with stability indices
+/// γ1 = α1²/α2, γ2 = α2²/α1: α1 = (γ1² γ2)^{1/3}, α2 = α1²/γ1. Manabe's standard γ = (2.5, 2)
+/// gives (2.3208, 2.1544).
+pub fn cdm(gamma1: f64, gamma2: f64) -> (f64, f64) {
+    let a1 = (gamma1 * gamma1 * gamma2).cbrt();
+    (a1, a1 * a1 / gamma1)
+}
+
+impl Reference {
+    /// A named standard form, or `None`.
+    pub fn named(name: &str) -> Option<Reference> {
+        let (alpha1, alpha2) = match name {
+            "itae" => ITAE_OPTIMUM,
+            "itae-gl" => ITAE_GRAHAM_LATHROP,
+            "binomial" => BINOMIAL,
+            "butterworth" => BUTTERWORTH,
+            "bessel" => bessel(),
+            "cdm" => cdm(2.5, 2.0),
+            _ => return None,
+        };
+        Some(Reference {
+            name: name.to_string(),
+            alpha1,
+            alpha2,
+        })
+    }
+
+    /// The names [`Reference::named`] knows.
+    pub const NAMES: [&'static str; 6] = [
+        "itae",
+        "itae-gl",
+        "binomial",
+        "butterworth",
+        "bessel",
+        "cdm",
+    ];
+
+    /// δ = (α1/ωm, α2/ωm², 1/ωm³).
+    pub fn deltas(&self, wm: f64) -> [f64; 3] {
+        [
+            self.alpha1 / wm,
+            self.alpha2 / (wm * wm),
+            1.0 / (wm * wm * wm),
+        ]
+    }
+
+    /// 1/G_m3 as a polynomial (ascending).
+    pub fn inverse_polynomial(&self, wm: f64) -> Vec<f64> {
+        let d = self.deltas(wm);
+        vec![1.0, d[0], d[1], d[2]]
+    }
+
+    /// A human description: "ITAE optimum (α1 = 2.171, α2 = 1.782)".
+    pub fn describe(&self) -> String {
+        let what = match self.name.as_str() {
+            "itae" => "the ITAE optimum",
+            "itae-gl" => "the ITAE form of Graham & Lathrop",
+            "binomial" => "the binomial form",
+            "butterworth" => "the Butterworth form",
+            "bessel" => "the Bessel form",
+            "cdm" => "the coefficient-diagram form (γ = 2.5, 2)",
+            _ => "the form",
+        };
+        format!("{what} (α1 = {:.4}, α2 = {:.4})", self.alpha1, self.alpha2)
+    }
+}
+
+/// Continuous-time gains in controller units (u per y, u per y·s, u·s per y).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pid {
+    pub kp: f64,
+    pub ki: f64,
+    pub kd: f64,
+}
+
+impl Pid {
+    /// The first negative gain, by name.
+    pub fn negative(&self) -> Option<(&'static str, f64)> {
+        [("Kp", self.kp), ("Ki", self.ki), ("Kd", self.kd)]
+            .into_iter()
+            .find(|(_, v)| v.is_nan() || *v < 0.0)
+    }
+}
+
+/// The PMM gains matching 1/G_yr to 1 + δ1 s + δ2 s² + δ3 s³ through s³, given the first three
+/// Maclaurin coefficients h of the inverse plant 1/P(s) (see the crate documentation).
+pub fn gains(structure: Structure, h: [f64; 3], d: [f64; 3]) -> Pid {
+    let [h0, h1, h2] = h;
+    let [d1, d2, d3] = d;
+    match structure {
+        Structure::Pid => {
+            let ki = h0 / d1;
+            let kp = (h1 - ki * d2) / d1;
+            let kd = (h2 - ki * d3 - kp * d2) / d1;
+            Pid { kp, ki, kd }
+        }
+        Structure::PiD => {
+            let ki = h0 / d1;
+            let kp = (h2 - ki * d3) / d2;
+            let kd = ki * d2 + kp * d1 - h1;
+            Pid { kp, ki, kd }
+        }
+        Structure::IPd => {
+            let ki = h2 / d3;
+            let kp = d1 * ki - h0;
+            let kd = d2 * ki - h1;
+            Pid { kp, ki, kd }
+        }
+    }
+}
+
+/// A joint's plant P(s) = num(s)/den(s) from the controller's output u to its measurement y,
+/// in the controller's units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plant {
+    pub num: Vec<f64>,
+    pub den: Vec<f64>,
+    /// What u is measured in (`N·m`, `V`, `PWM`).
+    pub input_unit: &'static str,
+    /// What y is measured in (`rad`, `count`).
+    pub output_unit: &'static str,
+    /// y units per rad.
+    pub counts_per_rad: f64,
+    /// The controller's output limit, in u units, if known.
+    pub u_limit: Option<f64>,
+}
+
+impl Plant {
+    /// The plant of `model` in controller units:
+    /// * M(s) = A / (s² + B s + C), torque (N·m) → angle (rad);
+    /// * with `motor`: voltage in, θ/V = Kt M / ((L s + R) + Kt Kv s M), i.e.
+    ///   num = Kt A, den = (L s + R)(s² + B s + C) + Kt Kv A s;
+    /// * with `limits` (needs `motor`): u in PWM units, V = u · supply_voltage / pwm_limit;
+    /// * with `counts_per_rad`: y in counts, y = counts_per_rad · θ.
+    ///
+    /// So num is multiplied by (supply_voltage / pwm_limit) · counts_per_rad, and 1/P(s) is
+    /// divided by it.
+    pub fn from_model(model: &JointModel) -> Result<Plant, String> {
+        let j = &model.joint;
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("joint {j}: {name} = {v} is not a number"))
+            }
+        };
+        let a = finite("a", model.a)?;
+        let b = finite("b", model.b)?;
+        let c = finite("c", model.c)?;
+        if a <= 0.0 {
+            return Err(format!(
+                "joint {j}: a = {a} must be positive (M(s) = A/(s² + B s + C))"
+            ));
+        }
+        let mechanics = vec![c, b, 1.0];
+        let (mut num, mut den, mut input_unit) = (vec![a], mechanics.clone(), "N·m");
+        if let Some(m) = &model.motor {
+            for (name, v) in [
+                ("kt", m.kt),
+                ("kv", m.kv),
+                ("resistance", m.resistance),
+                ("inductance", m.inductance),
+            ] {
+                if finite(name, v)? < 0.0 {
+                    return Err(format!(
+                        "joint {j}: motor {name} = {v} must not be negative"
+                    ));
+                }
+            }
+            if m.kt <= 0.0 || m.resistance <= 0.0 {
+                return Err(format!(
+                    "joint {j}: motor kt and resistance must be positive (kt = {}, resistance = {})",
+                    m.kt, m.resistance
+                ));
+            }
+            num = vec![m.kt * a];
+            den = poly::add(
+                &poly::mul(&[m.resistance, m.inductance], &mechanics),
+                &[0.0, m.kt * m.kv * a],
+            );
+            input_unit = "V";
+        }
+        let mut u_limit = None;
+        if let Some(l) = &model.limits {
+            if model.motor.is_none() {
+                return Err(format!(
+                    "joint {j}: limits give the controller's output in PWM units, a voltage; \
+                     turning it into torque needs the motor (kt, kv, resistance, inductance)"
+                ));
+            }
+            let good = |v: f64| v > 0.0 && v.is_finite();
+            if !(good(l.supply_voltage) && good(l.pwm_limit)) {
+                return Err(format!(
+                    "joint {j}: limits supply_voltage = {} and pwm_limit = {} must be positive",
+                    l.supply_voltage, l.pwm_limit
+                ));
+            }
+            num = poly::scale(&num, l.supply_voltage / l.pwm_limit);
+            input_unit = "PWM";
+            u_limit = Some(l.pwm_limit);
+        }
+        let mut counts_per_rad = 1.0;
+        let mut output_unit = "rad";
+        if let Some(n) = model.counts_per_rad {
+            if !(n > 0.0 && n.is_finite()) {
+                return Err(format!(
+                    "joint {j}: counts_per_rad = {n} must be a positive number"
+                ));
+            }
+            num = poly::scale(&num, n);
+            counts_per_rad = n;
+            output_unit = "count";
+        }
+        Ok(Plant {
+            num,
+            den: poly::trim(&den),
+            input_unit,
+            output_unit,
+            counts_per_rad,
+            u_limit,
+        })
+    }
+
+    /// The first `n` Maclaurin coefficients of 1/P(s) = den/num.
+    pub fn inverse_series(&self, n: usize) -> Vec<f64> {
+        poly::series_div(&self.den, &self.num, n)
+    }
+
+    /// h0, h1, h2.
+    pub fn h(&self) -> [f64; 3] {
+        let h = self.inverse_series(3);
+        [h[0], h[1], h[2]]
+    }
+
+    /// The closed loop's characteristic polynomial s·den + num·(Kd s² + Kp s + Ki) — the same
+    /// for all three structures — with a factor s divided out when Ki = 0 (the integrator is
+    /// then absent).
+    pub fn characteristic(&self, g: &Pid) -> Vec<f64> {
+        let p = poly::add(
+            &poly::shift(&self.den),
+            &poly::mul(&self.num, &[g.ki, g.kp, g.kd]),
+        );
+        if g.ki == 0.0 && p[0] == 0.0 {
+            poly::trim(&p[1..])
+        } else {
+            poly::trim(&p)
+        }
+    }
+
+    /// y/r of the tuned loop: (numerator, denominator).
+    pub fn closed_loop(&self, structure: Structure, g: &Pid) -> (Vec<f64>, Vec<f64>) {
+        let reference_path = match structure {
+            Structure::Pid => vec![g.ki, g.kp, g.kd],
+            Structure::PiD => vec![g.ki, g.kp],
+            Structure::IPd => vec![g.ki],
+        };
+        let num = poly::mul(&self.num, &reference_path);
+        let den = poly::add(
+            &poly::shift(&self.den),
+            &poly::mul(&self.num, &[g.ki, g.kp, g.kd]),
+        );
+        poly::cancel_s(&num, &den)
+    }
+
+    /// u/r of the tuned loop as a reference step sees it: for PID the derivative of the error's
+    /// jump (a Dirac impulse Kd·Δ·δ(t)) is left out, so that u/r is the PI-D one; see
+    /// [`actuator_peak`].
+    pub fn control_path(&self, structure: Structure, g: &Pid) -> (Vec<f64>, Vec<f64>) {
+        let reference_path = match structure {
+            Structure::Pid | Structure::PiD => vec![g.ki, g.kp],
+            Structure::IPd => vec![g.ki],
+        };
+        let num = poly::mul(&self.den, &reference_path);
+        let den = poly::add(
+            &poly::shift(&self.den),
+            &poly::mul(&self.num, &[g.ki, g.kp, g.kd]),
+        );
+        poly::cancel_s(&num, &den)
+    }
+}
+
+/// The actuator's peak |u| for a reference step of `step` (y units), the larger of
+/// * the tuned loop's own u(t) for the step (exact, sampled; for 1-DOF PID without the Dirac
+///   impulse Kd·Δ·δ(t) of the derivative of the error's jump, which a digital servo delivers as
+///   a single control period clipped at its PWM limit and which the engine's smooth
+///   trajectories never ask for; the proportional jump Kp·Δ at t = 0⁺ is counted), and
+/// * the u the plant needs to follow the reference model's step response,
+///   u_m = (1/P)·G_m3·Δ/s (its jump at 0⁺ is Δ·h3·ωm³ when the plant has the L/R pole).
+///
+/// `None` when the loop is not stable.
+pub fn actuator_peak(
+    plant: &Plant,
+    structure: Structure,
+    g: &Pid,
+    reference: &Reference,
+    wm: f64,
+    step: f64,
+) -> Option<f64> {
+    let (num, den) = plant.control_path(structure, g);
+    let horizon = 20.0 * reference.alpha1 / wm;
+    let own = lti::step_response(&num, &den, step, horizon)?.peak();
+    let demand = lti::step_response(
+        &plant.den,
+        &poly::mul(&plant.num, &reference.inverse_polynomial(wm)),
+        step,
+        horizon,
+    )?
+    .peak();
+    Some(own.max(demand))
+}
+
+/// Why a design does not work.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Failure {
+    Negative {
+        gain: &'static str,
+        value: f64,
+    },
+    Unstable,
+    Actuator {
+        peak: f64,
+        limit: f64,
+        step_rad: f64,
+    },
+    GainLimit {
+        gain: &'static str,
+        value: f64,
+        limit: f64,
+    },
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Failure::Negative { gain, value } => write!(f, "{gain} = {value:.4} < 0"),
+            Failure::Unstable => write!(f, "an unstable closed loop"),
+            Failure::Actuator {
+                peak,
+                limit,
+                step_rad,
+            } => write!(
+                f,
+                "a PWM peak of {peak:.0} beyond the limit ±{limit} for a {step_rad} rad step"
+            ),
+            Failure::GainLimit { gain, value, limit } => {
+                write!(f, "{gain} = {value:.4} beyond its limit {limit}")
+            }
+        }
+    }
+}

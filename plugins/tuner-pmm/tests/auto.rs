@@ -1,0 +1,239 @@
+//! `wm = "auto"`: never a negative gain, an unstable loop or a PWM peak beyond the limit;
+//! explicit ωm that fail are errors naming the joint, the reason and the working range.
+
+mod common;
+
+use common::*;
+use proptest::prelude::*;
+use servoscore_plugin_sdk::guest::{TunerPlugin, parse_config};
+use servoscore_plugin_sdk::{ActuatorLimits, IdentifiedModel, JointModel, MotorParams, Tuner};
+use servoscore_tuner_pmm::{Config, Pmm, Structure};
+
+fn tuner(config: &str) -> Pmm {
+    Pmm::new(parse_config::<Config>(config).unwrap()).unwrap()
+}
+
+fn one(m: &JointModel) -> IdentifiedModel {
+    IdentifiedModel {
+        joints: vec![m.clone()],
+    }
+}
+
+/// The peak |u| of the loop for a step of `step` rad, by an independent RK4 run of plant and
+/// controller (PID: the derivative's impulse left out, as the tuner's bound does).
+fn simulated_peak(
+    m: &JointModel,
+    s: Structure,
+    g: &servoscore_tuner_pmm::Pid,
+    wm: f64,
+    step: f64,
+) -> f64 {
+    let fastest = m
+        .motor
+        .map_or(0.0, |p| p.resistance / p.inductance)
+        .max(10.0 * wm);
+    let dt = 0.1 / fastest;
+    let end = 30.0 / wm;
+    let run = simulate(m, s, g, &|_| step, &|_| 0.0, 0.0, dt, end);
+    run.u.iter().fold(0.0f64, |a, u| a.max(u.abs()))
+}
+
+fn arb_model() -> impl Strategy<Value = JointModel> {
+    (
+        (0.02f64..1.0, 0.2f64..5.0, 0.05f64..3.0),
+        prop::option::weighted(
+            0.8,
+            (0.5f64..3.0, 0.05f64..3.0, 0.5f64..10.0, 0.005f64..0.1),
+        ),
+        prop::bool::weighted(0.6),
+        any::<bool>(),
+        any::<bool>(),
+    )
+        .prop_map(|((a, b, c), motor, limits, counts, period)| JointModel {
+            joint: "l_arm_joint3".into(),
+            a,
+            b,
+            c,
+            motor: motor.map(|(kt, kv, resistance, inductance)| MotorParams {
+                kt,
+                kv,
+                resistance,
+                inductance,
+                gear_ratio: 100.0,
+            }),
+            limits: (limits && motor.is_some()).then_some(ActuatorLimits {
+                supply_voltage: 12.0,
+                pwm_limit: 885.0,
+                current_limit: 5.0,
+            }),
+            servo_model: None,
+            counts_per_rad: counts.then_some(PULSES_PER_RAD),
+            controller_period_s: period.then_some(0.001),
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, .. ProptestConfig::default() })]
+
+    #[test]
+    fn auto_never_returns_a_negative_gain_or_an_unstable_loop(
+        m in arb_model(),
+        structure in 0usize..3,
+        form in 0usize..6,
+    ) {
+        let config = format!(
+            "structure = \"{}\"\nallow_structure_mismatch = true\nform = \"{}\"",
+            STRUCTURES[structure], FORMS[form]
+        );
+        let t = tuner(&config);
+        let s = t.settings().structure;
+        match t.compute_gains(&one(&m)) {
+            Ok(gains) => {
+                let j = &gains.joints[0];
+                prop_assert!(j.kp >= 0.0 && j.ki >= 0.0 && j.kd >= 0.0, "{:?}", j);
+                let g = continuous(&m, j.kp, j.ki, j.kd);
+                let (num, den) = plant_polynomials(&m);
+                let (_, cd) = closed_loop(&num, &den, s, &g);
+                let r = roots(&cd);
+                prop_assert!(r.iter().all(|r| r.re < 0.0), "unstable: {:?} {:?}", r, j);
+                let d = &t.designs(&one(&m)).unwrap()[0];
+                if m.limits.is_some() {
+                    let peak = simulated_peak(&m, s, &g, d.wm, 0.2);
+                    prop_assert!(peak <= 885.0 * 1.005, "PWM peak {} at wm {}", peak, d.wm);
+                }
+            }
+            Err(e) => {
+                // PID on these plants always has a working ωm without limits (gains grow
+                // with ωm, the loop stays stable); anything else must say why.
+                prop_assert!(
+                    !(s == Structure::Pid && m.limits.is_none()),
+                    "PID without limits failed: {}", e
+                );
+                prop_assert!(e.0.contains("l_arm_joint3") && e.0.contains("no wm"), "{}", e);
+            }
+        }
+    }
+}
+
+#[test]
+fn auto_stays_inside_the_pwm_limit_and_is_the_fastest() {
+    for group in 0..3 {
+        let m = paper_model(group, true, true, true);
+        for structure in STRUCTURES {
+            let t = tuner(&format!(
+                "structure = \"{structure}\"\nallow_structure_mismatch = true"
+            ));
+            let d = &t.designs(&one(&m)).unwrap()[0];
+            let peak = d.actuator_peak.unwrap();
+            // The PWM limit is what stops it: the peak is at the limit, and 1 % faster fails.
+            assert!(peak <= 885.0 && peak > 880.0, "{structure}: {peak}");
+            let faster = tuner(&format!(
+                "structure = \"{structure}\"\nallow_structure_mismatch = true\nwm = {}",
+                d.wm * 1.01
+            ));
+            let err = faster.compute_gains(&one(&m)).unwrap_err().0;
+            assert!(
+                err.contains("PWM peak") && err.contains("largest wm"),
+                "{err}"
+            );
+            // A smaller step allows a faster ωm.
+            let small = tuner(&format!(
+                "structure = \"{structure}\"\nallow_structure_mismatch = true\nstep_rad = 0.05"
+            ));
+            assert!(small.designs(&one(&m)).unwrap()[0].wm > d.wm * 1.2);
+        }
+    }
+}
+
+#[test]
+fn gain_limits_bound_auto() {
+    // The Dynamixel X registers hold 16383: kd ≤ 16383/16 in the sim's units.
+    let m = paper_model(0, true, true, true);
+    let free = &tuner("").designs(&one(&m)).unwrap()[0];
+    assert!(free.gains.kd > 1023.9, "{:?}", free.gains);
+    let bounded = &tuner("gain_limits = [127.99, 0.24998, 1023.9]")
+        .designs(&one(&m))
+        .unwrap()[0];
+    assert!(bounded.gains.kd <= 1023.9 && bounded.gains.kd > 1023.0);
+    assert!(bounded.wm < free.wm);
+    let named = &tuner("gain_limits = \"dynamixel-x\"")
+        .designs(&one(&m))
+        .unwrap()[0];
+    let raw = [
+        named.gains.kp * 128.0,
+        named.gains.ki * 65536.0,
+        named.gains.kd * 16.0,
+    ];
+    assert!(raw.iter().all(|&r| r <= 16383.0), "{raw:?}");
+    assert!(raw[2] > 16380.0, "{raw:?}");
+    // An explicit ωm beyond the registers is refused.
+    let err = tuner("gain_limits = \"dynamixel-x\"\nwm = 3.7")
+        .compute_gains(&one(&m))
+        .unwrap_err()
+        .0;
+    assert!(
+        err.contains("kd = ") && err.contains("beyond its limit 1023.9375"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_explicit_wm_that_fails_names_the_joint_gain_and_range() {
+    let m = JointModel {
+        joint: "l_arm_joint4".into(),
+        ..paper_model(1, false, false, false)
+    };
+    let err = tuner("wm = 1").compute_gains(&one(&m)).unwrap_err().0;
+    assert!(err.contains("l_arm_joint4"), "{err}");
+    assert!(err.contains("Kd = -0.11"), "{err}");
+    // The note's ωm_min for joints 3, 5, 6, 7 (PID on M): 1.080.
+    assert!(err.contains("smallest wm that works is 1.080"), "{err}");
+    // I-PD: Kd ≥ 0 from ωm = B/α2 = 1.532/1.782 on.
+    let err = tuner("structure = \"i-pd\"\nallow_structure_mismatch = true\nwm = 0.5")
+        .compute_gains(&one(&m))
+        .unwrap_err()
+        .0;
+    assert!(err.contains("smallest wm that works is 0.8597"), "{err}");
+    // Too fast for the motor's pole without limits: I-PD is unstable beyond ~31.6 rad/s (j1–2).
+    let m = paper_model(0, true, false, false);
+    let err = tuner("structure = \"i-pd\"\nallow_structure_mismatch = true\nwm = 40")
+        .compute_gains(&one(&m))
+        .unwrap_err()
+        .0;
+    assert!(
+        err.contains("unstable") && err.contains("largest wm that works is 31.6"),
+        "{err}"
+    );
+    let ok = tuner("structure = \"i-pd\"\nallow_structure_mismatch = true")
+        .designs(&one(&m))
+        .unwrap();
+    assert!((ok[0].wm - 31.64).abs() < 0.01, "{}", ok[0].wm);
+}
+
+#[test]
+fn a_joint_with_no_working_wm_is_an_error() {
+    // A negative spring term: Ki = h0/δ1 < 0 at every ωm.
+    let m = JointModel {
+        joint: "l_arm_joint2".into(),
+        c: -0.5,
+        ..paper_model(0, false, false, false)
+    };
+    let err = tuner("").compute_gains(&one(&m)).unwrap_err().0;
+    assert!(
+        err.contains("l_arm_joint2") && err.contains("no wm") && err.contains("Ki"),
+        "{err}"
+    );
+}
+
+#[test]
+fn no_spring_no_integrator() {
+    // C = 0 (h0 = 0): PID gives Ki = 0, a PD; the loop is still checked (its pole at s = 0 is
+    // the absent integrator's and cancels).
+    let m = JointModel {
+        c: 0.0,
+        ..paper_model(0, false, false, false)
+    };
+    let g = &tuner("wm = 3").compute_gains(&one(&m)).unwrap().joints[0];
+    assert_eq!(g.ki, 0.0);
+    assert!(g.kp > 0.0 && g.kd > 0.0);
+}
