@@ -1,0 +1,212 @@
+//! `servoscore identify` and `servoscore tune`, run as a user would.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use servoscore_tests::{assert_exit, servoscore_bin, workspace_root};
+
+fn run_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(servoscore_bin())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run servoscore")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// The built-in rig with the study's identified joint models (the `paper` preset).
+fn paper_rig(dir: &Path) -> String {
+    let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml")).unwrap();
+    let paper = rig.replace("preset = \"datasheet\"", "preset = \"paper\"");
+    assert_ne!(paper, rig);
+    let path = dir.join("paper.toml");
+    std::fs::write(&path, paper).unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn identify_then_tune_writes_a_model_a_plot_and_gains() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = paper_rig(dir.path());
+    let o = run_in(
+        dir.path(),
+        &[
+            "identify",
+            "--rig",
+            &rig,
+            "--joints",
+            "l_arm_joint4",
+            "--seconds",
+            "10",
+            "-o",
+            "model.toml",
+            "--plots",
+            "plots",
+        ],
+    );
+    assert_exit(&o, 0);
+    let table = text(&o.stdout);
+    assert!(table.contains("l_arm_joint4"), "{table}");
+    // A, B, C of the paper preset's joint 4: 0.137, 1.352, 0.805.
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("l_arm_joint4"))
+        .unwrap();
+    let numbers: Vec<f64> = row
+        .split_whitespace()
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    for (got, want) in [
+        (numbers[0], 0.137),
+        (numbers[2], 1.352),
+        (numbers[4], 0.805),
+    ] {
+        assert!((got - want).abs() / want < 0.02, "{row}");
+    }
+    let model = std::fs::read_to_string(dir.path().join("model.toml")).unwrap();
+    assert!(
+        model.contains("[[joints]]") && model.contains("[joints.motor]"),
+        "{model}"
+    );
+    assert!(
+        model.contains("[[fit]]") && model.contains("fit_percent"),
+        "{model}"
+    );
+    let svg = std::fs::read_to_string(dir.path().join("plots/identify-l_arm_joint4.svg")).unwrap();
+    assert!(svg.starts_with("<svg"));
+
+    let o = run_in(
+        dir.path(),
+        &["tune", "--model", "model.toml", "-o", "gains.toml"],
+    );
+    assert_exit(&o, 0);
+    let gains = std::fs::read_to_string(dir.path().join("gains.toml")).unwrap();
+    assert!(gains.contains("joint = \"l_arm_joint4\""), "{gains}");
+    for key in ["kp = ", "ki = ", "kd = "] {
+        let value: f64 = gains
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("{key} missing: {gains}"));
+        assert!(value > 0.0, "{key}{value}");
+    }
+    assert!(
+        text(&o.stderr).contains("partial model matching"),
+        "{}",
+        text(&o.stderr)
+    );
+
+    // The gains play.
+    let o = run_in(
+        dir.path(),
+        &[
+            "play",
+            workspace_root().join("scores/mary.score").to_str().unwrap(),
+            "--rig",
+            &rig,
+            "--gains",
+            "gains.toml",
+            "--out",
+            "mary",
+        ],
+    );
+    assert_exit(&o, 0);
+    assert!(dir.path().join("mary/report.json").is_file());
+}
+
+#[test]
+fn tune_refuses_the_study_s_negative_gain_and_names_what_works() {
+    let dir = tempfile::tempdir().unwrap();
+    // The test vector: M alone for joints 1–2, PID, ITAE optimum, ωm = 1 → Kd = −1.442.
+    std::fs::write(
+        dir.path().join("m.toml"),
+        "rig = \"paper\"\ndate = \"x\"\n\n[[joints]]\njoint = \"l_arm_joint1\"\na = 0.112\nb = 1.985\nc = 1.308\n",
+    )
+    .unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "tune",
+            "--model",
+            "m.toml",
+            "--wm",
+            "1",
+            "--gain-limits",
+            "none",
+        ],
+    );
+    assert_exit(&o, 1);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("l_arm_joint1") && err.contains("Kd = -1.44"),
+        "{err}"
+    );
+    assert!(err.contains("1.435"), "{err}");
+    // With the fastest working ωm it tunes.
+    let o = run_in(
+        dir.path(),
+        &[
+            "tune",
+            "--model",
+            "m.toml",
+            "--wm",
+            "2",
+            "--gain-limits",
+            "none",
+        ],
+    );
+    assert_exit(&o, 0);
+    assert!(
+        text(&o.stdout).contains("[[joints]]"),
+        "{}",
+        text(&o.stdout)
+    );
+}
+
+#[test]
+fn bad_model_files_and_joints_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "rig = \"sim\"\ndate = \"x\"\n\n[[joints]]\njoint = \"l_arm_joint1\"\na = -0.5\nb = 1.0\nc = 1.0\n",
+    )
+    .unwrap();
+    let o = run_in(dir.path(), &["tune", "--model", "bad.toml"]);
+    assert_exit(&o, 1);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("a = -0.5 is not positive") && err.contains("bad.toml:5:9"),
+        "{err}"
+    );
+
+    std::fs::write(
+        dir.path().join("typo.toml"),
+        "rig = \"sim\"\ndate = \"x\"\n\n[[joints]]\njoint = \"j\"\na = 1\nb = 1\n",
+    )
+    .unwrap();
+    let o = run_in(dir.path(), &["tune", "--model", "typo.toml"]);
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("missing field `c`"),
+        "{}",
+        text(&o.stderr)
+    );
+
+    let o = run_in(dir.path(), &["identify", "--joints", "l_arm_joint9"]);
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("no joint named 'l_arm_joint9'"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run_in(dir.path(), &["identify", "--seconds", "0.5"]);
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("--seconds 0.5"),
+        "{}",
+        text(&o.stderr)
+    );
+}
