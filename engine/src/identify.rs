@@ -10,11 +10,15 @@
 //! makes encoder noise and quantisation harmless: they enter only the residual, never the
 //! regressors, so the estimate is unbiased.
 //!
-//! * The output is linear in A, so for any (B, C) the best A is a projection (variable
-//!   projection); the search runs over (ln B, ln C) only (both positive: a damped, stable joint).
-//! * Start: the best point of a logarithmic grid over B and C (robust where an equation-error
-//!   estimate from differentiated noisy angles is not), then Levenberg–Marquardt on the residual
-//!   with a finite-difference Jacobian.
+//! * The output is linear in A, in a constant torque offset (the holding torque measured a
+//!   little off) and in the initial angle and velocity, so for any (B, C) those are a
+//!   projection (variable projection); the search runs over (ln B, C): the damping positive,
+//!   the stiffness of either sign (negative where gravity pulls a joint away from its pose).
+//!   A closed-loop record is fitted in short windows, each with its own initial state
+//!   (multiple shooting), so that a joint with no restoring force does not drift the fit away.
+//! * Start: the best point of a grid over ln B and C (robust where an equation-error estimate
+//!   from differentiated noisy angles is not), then Levenberg–Marquardt on the residual with a
+//!   finite-difference Jacobian.
 //! * Reported: the parameters, their standard errors (from the Jacobian of all three at the
 //!   optimum, scaled by the residual variance), and the normalised root-mean-square fit,
 //!   `100 · (1 − ‖y − ŷ‖ / ‖y − mean(y)‖)` %, as `tfest` reports it.

@@ -581,6 +581,10 @@ struct TuneArgs {
     /// Bound the gains to the hardware's registers: dynamixel-x or none.
     #[arg(long, default_value = "dynamixel-x")]
     gain_limits: String,
+    /// Accept pi-d or i-pd gains although the hardware applies kp, ki and kd to the error as a
+    /// PID (the loop then has the reference's poles but not its zeros; see docs/control.md).
+    #[arg(long)]
+    allow_structure_mismatch: bool,
     /// Where to write the gains (TOML, for `play --gains`); default: standard output.
     #[arg(short = 'o', long = "output", value_name = "GAINS")]
     output: Option<PathBuf>,
@@ -606,6 +610,9 @@ fn tune(args: TuneArgs) -> Result<ExitCode> {
                 "structure = {:?}\nform = {:?}\nwm = {wm}\n",
                 args.structure, args.form
             );
+            if args.allow_structure_mismatch {
+                config.push_str("allow_structure_mismatch = true\n");
+            }
             match args.gain_limits.as_str() {
                 "none" => {}
                 "dynamixel-x" => config.push_str("gain_limits = \"dynamixel-x\"\n"),
@@ -616,7 +623,14 @@ fn tune(args: TuneArgs) -> Result<ExitCode> {
         "default" => (PluginSource::Builtin("default".into()), String::new()),
         path => (PluginSource::Path(PathBuf::from(path)), String::new()),
     };
-    let tuner = plugins::tuner(&plugin, &config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let tuner = plugins::tuner(&plugin, &config).map_err(|e| {
+        let text = e.to_string();
+        if text.contains("allow_structure_mismatch") {
+            anyhow::anyhow!("{text} (on the command line: --allow-structure-mismatch)")
+        } else {
+            anyhow::anyhow!("{text}")
+        }
+    })?;
     let gains = tuner.compute_gains(&model.model()).map_err(|e| {
         anyhow::anyhow!(
             "the tuner refused the model {}: {}",
