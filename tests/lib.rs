@@ -49,6 +49,20 @@ pub fn servoscore_bin() -> PathBuf {
     bin
 }
 
+/// Runs the `servoscore` binary with `args` in `dir`.
+pub fn run_in(dir: &Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(servoscore_bin())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run servoscore")
+}
+
+/// Output bytes as text (lossy).
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
 /// Asserts that the command exited with `code` and did not panic, showing its output if not.
 #[track_caller]
 pub fn assert_exit(o: &std::process::Output, code: i32) {

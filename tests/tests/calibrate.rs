@@ -1,23 +1,10 @@
 //! `servoscore calibrate` (the scale search) and `servoscore pitch`, run as a user would.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 use servoscore_plugin_sdk::Calibration;
-use servoscore_tests::{assert_exit, servoscore_bin, workspace_root};
-
-fn run_in(dir: &Path, args: &[&str]) -> Output {
-    Command::new(servoscore_bin())
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run servoscore")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use servoscore_tests::{assert_exit, run_in, text, workspace_root};
 
 fn mary() -> String {
     workspace_root()

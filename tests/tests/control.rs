@@ -1,21 +1,8 @@
 //! `servoscore identify` and `servoscore tune`, run as a user would.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-use servoscore_tests::{assert_exit, servoscore_bin, workspace_root};
-
-fn run_in(dir: &Path, args: &[&str]) -> Output {
-    Command::new(servoscore_bin())
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run servoscore")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use servoscore_tests::{assert_exit, run_in, text, workspace_root};
 
 /// The built-in rig with the study's identified joint models (the `paper` preset).
 fn paper_rig(dir: &Path) -> String {
