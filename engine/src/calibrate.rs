@@ -48,7 +48,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use nalgebra::Vector3;
-use servoscore_plugin_sdk::pitch::{hz_to_midi, midi_to_hz, note_name};
+use servoscore_plugin_sdk::pitch::{cents, hz_to_midi, midi_to_hz, note_name};
 use servoscore_plugin_sdk::{
     Articulation, Calibration, CalibrationPoint, Gains, InstrumentInfo, Measurement, NoteRequest,
     PitchMap, PitchMapError, PointRecord,
@@ -512,10 +512,6 @@ impl Finger<'_, '_, '_> {
     }
 }
 
-fn cents(hz: f64, reference: f64) -> f64 {
-    1200.0 * (hz / reference).log2()
-}
-
 /// Runs the scale search on `rig` (see the [module documentation](self)), reporting as it goes
 /// to `progress`. Returns the fitted calibration; writes nothing.
 pub fn calibrate(
@@ -603,12 +599,6 @@ pub fn calibrate(
     };
 
     // The first guesses: the starting map (clamped onto the stem).
-    let guess = |t: &Target| {
-        instrument
-            .press_target(&request(t.hz))
-            .map(|p| p.position_mm)
-            .ok()
-    };
     let map_slope = |hz: f64| -> f64 {
         // mm per cent from the starting map around hz (one cent either side, through the
         // instrument); outside the map, the slope at its nearest end.
@@ -631,7 +621,7 @@ pub fn calibrate(
         total: targets.len(),
     });
     for (index, target) in targets.iter().enumerate() {
-        let first = guess(target).unwrap_or_else(|| {
+        let first = guess_hz(&*instrument, target.hz, &request).unwrap_or_else(|| {
             // Outside the starting map: begin at its nearest end.
             if target.hz < info.min_hz {
                 guess_hz(&*instrument, info.min_hz, &request).unwrap_or(0.0)

@@ -22,6 +22,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use servoscore_plugin_sdk::pitch::cents;
+
 use crate::Compiled;
 use crate::audio;
 use crate::detector::{self, DetectorSettings, PitchEstimate};
@@ -128,10 +130,6 @@ fn median(values: &mut [f64]) -> Option<f64> {
     } else {
         (values[n / 2 - 1] + values[n / 2]) / 2.0
     })
-}
-
-fn cents(hz: f64, reference: f64) -> f64 {
-    1200.0 * (hz / reference).log2()
 }
 
 /// The pitch track of the run's audio, in score time.

@@ -6,9 +6,7 @@ use std::f64::consts::PI;
 use super::labelled::{self, C4_HZ, Condition, FRAME_HOP, Piece, RATE_HZ, Tally, TruthFrame};
 use super::*;
 
-fn cents(est: f64, truth: f64) -> f64 {
-    1200.0 * (est / truth).log2()
-}
+use servoscore_plugin_sdk::pitch::cents;
 
 /// `Σ amp(k) sin(2π k hz t + k)` for the harmonics below 0.45 × the rate, `len` samples.
 fn harmonics(hz: f64, len: usize, amp: impl Fn(usize) -> f64) -> Vec<f32> {

@@ -13,6 +13,11 @@ pub fn hz_to_midi(hz: f64, a4_hz: f64) -> f64 {
     69.0 + 12.0 * (hz / a4_hz).log2()
 }
 
+/// How far `hz` is from `reference`, in cents (positive: sharp).
+pub fn cents(hz: f64, reference: f64) -> f64 {
+    1200.0 * (hz / reference).log2()
+}
+
 /// A readable name for a fractional MIDI number: the nearest equal-tempered note in scientific
 /// pitch notation with sharps, plus a cents offset when it is off by 0.5 cent or more:
 /// `60.0` → `C4`, `64.15` → `E4+15c`, `69.7` → `A#4-30c`.
