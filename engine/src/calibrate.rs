@@ -380,7 +380,7 @@ impl Finger<'_, '_, '_> {
             &self.arm.init_pose,
             &IkOptions::default(),
         );
-        if !solution.converged && solution.error_m > 1e-4 {
+        if !solution.reached() {
             return Err(Halt::Unreachable {
                 miss_mm: solution.error_m * 1000.0,
             });

@@ -135,7 +135,7 @@ impl Stem {
                     &arm.init_pose,
                     &options,
                 );
-                if !solution.converged && solution.error_m > 1e-4 {
+                if !solution.reached() {
                     return Err(StemError::Unreachable {
                         position_mm,
                         what,

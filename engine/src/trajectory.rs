@@ -515,7 +515,7 @@ fn plan_once(
     // (a straight line in the stem's coordinates could pass anywhere).
     let hover = stem.target(first.position_mm, stem.lift_mm);
     let first_q = arm.ik(&hover, tool, &rest_q, &rest_q, &ik);
-    if !first_q.converged && first_q.error_m > 1e-4 {
+    if !first_q.reached() {
         let (note, line, col) = describe(first.note);
         return Err((
             TrajectoryError::Unreachable {
@@ -546,7 +546,7 @@ fn plan_once(
         } else {
             let target = stem.target(point.position_mm, point.height_mm);
             let solution = arm.ik(&target, tool, &q, &rest_q, &ik);
-            if !solution.converged && solution.error_m > 1e-4 {
+            if !solution.reached() {
                 let (note, line, col) = describe(note);
                 return Err((
                     TrajectoryError::Unreachable {

@@ -537,6 +537,17 @@ pub struct IkSolution {
     pub converged: bool,
 }
 
+/// How far from its target a solution may stop and still count as reaching it, m: a tenth of a
+/// millimetre, well inside what a finger press notices.
+pub const REACH_TOLERANCE_M: f64 = 1e-4;
+
+impl IkSolution {
+    /// Whether the tool got to the target: converged, or within [`REACH_TOLERANCE_M`].
+    pub fn reached(&self) -> bool {
+        self.converged || self.error_m <= REACH_TOLERANCE_M
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
