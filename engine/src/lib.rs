@@ -22,6 +22,7 @@ pub mod front_matter;
 pub mod fsutil;
 pub mod identify;
 pub mod keyframes;
+pub mod midi;
 pub mod output;
 pub mod perform;
 pub mod plots;

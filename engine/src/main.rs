@@ -4,6 +4,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+mod midi_cli;
+
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use servoscore::calibrate;
@@ -89,6 +91,10 @@ enum Command {
         after_help = "Examples:\n  servoscore identify\n  servoscore identify --joints l_arm_joint1,l_arm_joint4 -o arm-model.toml\n  servoscore identify --rig my-rig.toml --seconds 60\n\nOne joint at a time, the others holding the rest pose: torque steps (a fraction of the joint's\neffort limit, held 0.2–0.5 s) plus a multisine about the torque that held it; a joint that\nleaves ±0.1 rad of its start is taken back to position control and reported. Each fit is\noutput-error least squares (as MATLAB's tfest); printed with standard errors and fit %, plotted\n(measured against model) into DIR, and written with the rig's motor parameters to MODEL\n(default <rig name>-model.toml), atomically."
     )]
     Identify(IdentifyArgs),
+    /// Read a MIDI file and write it as a score you can read and edit.
+    Import(midi_cli::ImportArgs),
+    /// Write a score's compiled notes as a type-1 MIDI file.
+    Export(midi_cli::ExportArgs),
     /// PID gains for each joint from an identified model (`servoscore identify`), by partial
     /// model matching to a third-order reference (the `pmm` tuner) or another tuner.
     #[command(
@@ -242,6 +248,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plugins { rig } => list_plugins(rig.as_deref()),
         Command::Calibrate(args) => calibrate(args),
         Command::Identify(args) => identify(args),
+        Command::Import(args) => midi_cli::import(args),
+        Command::Export(args) => midi_cli::export(args),
         Command::Tune(args) => tune(args),
         Command::Pitch { file, csv, plot } => pitch(&file, csv.as_deref(), plot.as_deref()),
         Command::Play {
@@ -303,6 +311,9 @@ fn options(common: &Common) -> CompileOptions {
 }
 
 fn read_source(path: &Path) -> Result<SourceFile> {
+    if midi_cli::is_midi(path) {
+        return midi_cli::read_midi_source(path);
+    }
     let bytes = std::fs::read(path).with_context(|| format!("cannot read '{}'", path.display()))?;
     let text = String::from_utf8(bytes).map_err(|e| {
         anyhow::anyhow!(
