@@ -42,7 +42,7 @@ pub use song::{KeySignature, Note, ReadOptions, Song, TimeSignature, read};
 pub use timing::{Division, TempoMap};
 
 /// Why a file could not be read or reduced at all.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MidiError {
     #[error("not a MIDI file: it starts with {found}, not 'MThd' (or 'RIFF' for .rmi)")]
     NotMidi { found: String },
@@ -72,6 +72,10 @@ pub enum MidiError {
     NoSuchChannel(u8),
     #[error("{0}")]
     NothingToPlay(String),
+    #[error(
+        "the melody lasts {seconds:.0} s, longer than anyone will play it (a damaged time in the file?); choose another part with --track N --channel N"
+    )]
+    TooLong { seconds: f64 },
 }
 
 /// What a [`Warning`] is about, for programs (the message is for people).

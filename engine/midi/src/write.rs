@@ -120,12 +120,11 @@ pub fn write(song: &ExportSong) -> Vec<u8> {
             current = v;
         }
         events.push((n.start, 2, Ev::On(n.key.min(127), n.velocity.clamp(1, 127))));
+        // Every point, also one that repeats a value: where a movement ends is part of it.
         for b in points {
             let v = bend_value(b.semitones, range);
-            if v != current {
-                events.push((b.tick.max(n.start), 1, Ev::Bend(v)));
-                current = v;
-            }
+            events.push((b.tick.max(n.start), 1, Ev::Bend(v)));
+            current = v;
         }
         events.push((n.end.max(n.start + 1), 0, Ev::Off(n.key.min(127))));
     }
