@@ -377,18 +377,22 @@ pub fn execute(
         trajectory.start_s,
     )?;
     session.reserve(trajectory.joints.len());
-    for q in &trajectory.joints {
-        if let Err(reason) = session.step(q) {
-            return Err(session.stop(reason, q));
+    let mut q = Vec::new();
+    for k in 0..trajectory.joints.len() {
+        trajectory.goal_into(k, &mut q);
+        if let Err(reason) = session.step(&q) {
+            return Err(session.stop(reason, &q));
         }
     }
     Ok(session.finish())
 }
 
-/// The study's error norm of the fingertip path, sqrt(∫(commanded − measured)² dt), along the
+/// The study's error norm of the fingertip path, sqrt(∫(planned − measured)² dt), along the
 /// stem (y) and along its normal (z), in mm·s^½, from the joint angles through forward
-/// kinematics.
+/// kinematics. The reference is the plan (`planned`, one row per cycle as the log has them),
+/// not the goals sent: those run early when the goals are advanced.
 pub fn error_norm(
+    planned: &[Vec<f64>],
     log: &RunLog,
     arm: &RobotModel,
     stem: &Stem,
@@ -396,8 +400,8 @@ pub fn error_norm(
 ) -> (f64, f64) {
     let dt = 1.0 / log.rate_hz;
     let (mut y, mut z) = (0.0, 0.0);
-    for (commanded, measured) in log.commanded.iter().zip(&log.measured) {
-        let c = stem.coordinates(&arm.tool_position(commanded, tool));
+    for (planned, measured) in planned.iter().zip(&log.measured) {
+        let c = stem.coordinates(&arm.tool_position(planned, tool));
         let m = stem.coordinates(&arm.tool_position(measured, tool));
         y += (c.position_mm - m.position_mm).powi(2) * dt;
         z += (c.height_mm - m.height_mm).powi(2) * dt;
@@ -471,6 +475,7 @@ mod tests {
             joints: (0..100).map(|k| vec![k as f64 * 0.001]).collect(),
             frames: Vec::new(),
             adjustments: Vec::new(),
+            advance_s: Vec::new(),
         }
     }
 

@@ -14,6 +14,7 @@
 
 pub mod audio;
 pub mod calibrate;
+pub mod compare;
 pub mod detector;
 pub mod diagnostic;
 pub mod eval;

@@ -61,7 +61,7 @@ enum Command {
     },
     /// Play a score on the rig (default: the built-in simulated one) and report how it went.
     #[command(
-        after_help = "Examples:\n  servoscore play scores/mary.score\n  servoscore play scores/mary.score --out results/mary --seed 3\n  servoscore play song.score --rig my-rig.toml --calibration my-otamatone.toml --gains tuned.toml\n\nWrites into DIR (default out/<score name>/): report.json (per note: index, line, target_hz,\nmeasured_hz, cents_error, onset_error_ms, separated; error_norm_mm y and z; duration_s; wall_s),\nperformance.wav (what the rig heard), run-log.csv (every command and measurement),\nfingertip.svg (y and z, command against measured) and pitch.svg (pitch heard over the notes).\nPrints a summary table. Exit status 1 when the score has errors or the run stopped early."
+        after_help = "Examples:\n  servoscore play scores/mary.score\n  servoscore play scores/mary.score --out results/mary --seed 3\n  servoscore play song.score --rig my-rig.toml --calibration my-otamatone.toml --gains tuned.toml\n\nWrites into DIR (default out/<score name>/): report.json (per note: index, line, target_hz,\nmeasured_hz, cents_error, onset_error_ms, separated; error_norm_mm y and z; duration_s; wall_s),\nperformance.wav (what the rig heard), run-log.csv (every command and measurement),\nfingertip.svg (y and z, planned against measured) and pitch.svg (pitch heard over the notes).\nPrints a summary table. Exit status 1 when the score has errors or the run stopped early."
     )]
     Play {
         /// The score file.
@@ -77,6 +77,11 @@ enum Command {
         /// The simulator's noise seed (overrides the rig's); the same seed gives the same report.
         #[arg(long)]
         seed: Option<u64>,
+        /// Play with the gains' feedforward (goals sent each joint's lag early, the servos'
+        /// velocity and acceleration feedforward) or without; default: the rig's
+        /// `[control] feedforward` (on).
+        #[arg(long, value_name = "on|off", value_parser = on_off)]
+        feedforward: Option<bool>,
         #[command(flatten)]
         common: Common,
     },
@@ -91,6 +96,12 @@ enum Command {
         after_help = "Examples:\n  servoscore identify\n  servoscore identify --joints l_arm_joint1,l_arm_joint4 -o arm-model.toml\n  servoscore identify --rig my-rig.toml --seconds 60\n\nOne joint at a time, the others holding the rest pose: torque steps (a fraction of the joint's\neffort limit, held 0.2–0.5 s) plus a multisine about the torque that held it; a joint that\nleaves ±0.1 rad of its start is taken back to position control and reported. Each fit is\noutput-error least squares (as MATLAB's tfest); printed with standard errors and fit %, plotted\n(measured against model) into DIR, and written with the rig's motor parameters to MODEL\n(default <rig name>-model.toml), atomically."
     )]
     Identify(IdentifyArgs),
+    /// Play a score with the factory gains, PMM gains and PMM with feedforward, and print them
+    /// side by side.
+    #[command(
+        after_help = "Examples:\n  servoscore compare scores/mary.score\n  servoscore compare scores/mary.score --model sim-model.toml --calibration sim-calibration.toml\n  servoscore compare song.score --rig my-rig.toml --out results/compare\n\nWithout --model the rig's joints are identified first (as `servoscore identify`) and the model\nis written into DIR. PMM gains come from the pmm tuner inside the servos' registers, checked on\nthe score's largest move of each joint; PMM + feedforward adds the inverse model's velocity and\nacceleration feedforward and sends each joint's goals its loop's lag early. Writes into DIR\n(default out/compare/<score name>/): model.toml (when identified), <run>-gains.toml and each\nrun's outputs in <run>/ (as `play`), and comparison.md (the table and whether each target of\ndocs/control.md holds). Exit status 1 when a run failed."
+    )]
+    Compare(CompareArgs),
     /// Read a MIDI file and write it as a score you can read and edit.
     Import(midi_cli::ImportArgs),
     /// Write a score's compiled notes as a type-1 MIDI file.
@@ -148,6 +159,14 @@ struct Common {
 enum Format {
     Json,
     Table,
+}
+
+fn on_off(text: &str) -> Result<bool, String> {
+    match text {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("'{text}': give on or off")),
+    }
 }
 
 fn parse_transpose(text: &str) -> Result<Transpose, String> {
@@ -248,6 +267,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plugins { rig } => list_plugins(rig.as_deref()),
         Command::Calibrate(args) => calibrate(args),
         Command::Identify(args) => identify(args),
+        Command::Compare(args) => compare(args),
         Command::Import(args) => midi_cli::import(args),
         Command::Export(args) => midi_cli::export(args),
         Command::Tune(args) => tune(args),
@@ -257,8 +277,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             gains,
             out,
             seed,
+            feedforward,
             common,
-        } => play(&file, gains.as_deref(), out, seed, &common),
+        } => play(&file, gains.as_deref(), out, seed, feedforward, &common),
         Command::Compile {
             file,
             format,
@@ -361,6 +382,7 @@ fn play(
     gains: Option<&Path>,
     out: Option<PathBuf>,
     seed: Option<u64>,
+    feedforward: Option<bool>,
     common: &Common,
 ) -> Result<ExitCode> {
     let source = read_source(file)?;
@@ -372,6 +394,7 @@ fn play(
         compile: options(common),
         seed,
         interrupt: Some(interrupt_flag()),
+        feedforward,
     };
     let performed = match perform(&source, &rig, &options) {
         Ok(performed) => performed,
@@ -596,9 +619,191 @@ struct TuneArgs {
     /// PID (the loop then has the reference's poles but not its zeros; see docs/control.md).
     #[arg(long)]
     allow_structure_mismatch: bool,
+    /// Add velocity and acceleration feedforward from the inverse model (pmm; the servo's
+    /// Feedforward 1st/2nd Gain). `play` uses it unless --feedforward off.
+    #[arg(long)]
+    feedforward: bool,
+    /// Check the PWM limit on this score's largest move of each joint (planned on --rig)
+    /// instead of 0.2 rad in 0.2 s.
+    #[arg(long, value_name = "SCORE")]
+    score: Option<PathBuf>,
+    /// The rig --score is planned on (default: the built-in simulated rig).
+    #[arg(long, value_name = "RIG")]
+    rig: Option<PathBuf>,
     /// Where to write the gains (TOML, for `play --gains`); default: standard output.
     #[arg(short = 'o', long = "output", value_name = "GAINS")]
     output: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct CompareArgs {
+    /// The score file.
+    #[arg(value_name = "SCORE")]
+    file: PathBuf,
+    /// The joint model to tune on (`servoscore identify`); default: identify the rig now.
+    #[arg(long, value_name = "MODEL")]
+    model: Option<PathBuf>,
+    /// Where to write the outputs; default out/compare/<score name>/.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's), the same for every run.
+    #[arg(long)]
+    seed: Option<u64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// `servoscore compare`: factory, PMM and PMM + feedforward, side by side.
+fn compare(args: CompareArgs) -> Result<ExitCode> {
+    use servoscore::compare::{self, Control};
+    let source = read_source(&args.file)?;
+    let rig = rig(args.common.rig.as_deref())?;
+    let name = args
+        .file
+        .file_stem()
+        .map_or("score".to_string(), |s| s.to_string_lossy().into_owned());
+    let dir = args
+        .out
+        .unwrap_or_else(|| Path::new("out").join("compare").join(&name));
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("cannot create the output folder '{}'", dir.display()))?;
+    let model = match &args.model {
+        Some(path) => {
+            let text = read_source(path)?;
+            servoscore::identify::ModelFile::parse(&text)
+                .map_err(|d| anyhow::anyhow!("invalid model file\n{}", text.render(&d)))?
+        }
+        None => {
+            eprintln!(
+                "no --model: identifying the joints of rig '{}' first (servoscore identify)",
+                rig.name
+            );
+            let options = servoscore::identify::IdentifyOptions {
+                seed: args.seed,
+                interrupt: Some(interrupt_flag()),
+                ..Default::default()
+            };
+            let run =
+                servoscore::identify::identify(&rig, &options, &mut |outcome| match outcome {
+                    Ok(j) => eprintln!("  {}: fit {:.1} %", j.joint, j.fit.fit_percent),
+                    Err((joint, why)) => eprintln!("  {joint}: not identified: {why}"),
+                })
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let path = dir.join("model.toml");
+            servoscore::fsutil::write_atomic(&path, run.model.to_toml_string().as_bytes())
+                .with_context(|| format!("cannot write '{}'", path.display()))?;
+            eprintln!("wrote {}", path.display());
+            run.model
+        }
+    };
+    let options = PerformOptions {
+        calibration: args.common.calibration.as_deref(),
+        compile: options(&args.common),
+        seed: args.seed,
+        interrupt: Some(interrupt_flag()),
+        ..PerformOptions::default()
+    };
+    let runs = match compare::compare(&source, &rig, &model.model(), &options, &mut |c| {
+        eprintln!("playing with {}", c.describe())
+    }) {
+        Ok(runs) => runs,
+        Err(compare::CompareError::Perform(PerformError::Score(diagnostics))) => {
+            report(&source, &diagnostics);
+            return Ok(ExitCode::from(1));
+        }
+        Err(e) => anyhow::bail!("{e}"),
+    };
+    let arm = servoscore::robot::RobotModel::sciurus17_left_arm();
+    for run in &runs {
+        let gains_path = dir.join(format!("{}-gains.toml", run.control.name()));
+        let text = toml::to_string(&run.gains).context("cannot write the gains as TOML")?;
+        servoscore::fsutil::write_atomic(&gains_path, text.as_bytes())
+            .with_context(|| format!("cannot write '{}'", gains_path.display()))?;
+        let title = format!(
+            "{} ({})",
+            run.performed
+                .compiled
+                .performance
+                .title
+                .clone()
+                .unwrap_or_else(|| name.clone()),
+            run.control.describe()
+        );
+        servoscore::report::write_outputs(
+            &dir.join(run.control.name()),
+            &title,
+            &run.performed,
+            &arm,
+            &nalgebra::Vector3::zeros(),
+        )?;
+    }
+    if let Some(run) = runs.iter().find(|r| r.control == Control::PmmFeedforward) {
+        eprintln!("PMM + feedforward gains:");
+        print_gains(&run.gains);
+    }
+    let table = compare::to_table(&runs);
+    let verdicts = compare::verdicts(&runs);
+    let mut text = format!(
+        "# {name}: factory gains, PMM and PMM + feedforward\n\nrig {}, seed {}, calibration {}\n\n{table}\n",
+        rig.name,
+        args.seed
+            .map_or("of the rig".to_string(), |s| s.to_string()),
+        args.common
+            .calibration
+            .as_deref()
+            .map_or("nominal".to_string(), |p| p.display().to_string())
+    );
+    for (what, holds) in &verdicts {
+        text.push_str(&format!("- [{}] {what}\n", if *holds { "x" } else { " " }));
+    }
+    print!("{table}");
+    for (what, holds) in &verdicts {
+        println!("{} {what}", if *holds { "yes:" } else { "NO: " });
+    }
+    let path = dir.join("comparison.md");
+    servoscore::fsutil::write_atomic(&path, text.as_bytes())
+        .with_context(|| format!("cannot write '{}'", path.display()))?;
+    eprintln!(
+        "wrote {} and each run's outputs in {}",
+        path.display(),
+        dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The gains as a table on standard error.
+fn print_gains(gains: &Gains) {
+    eprintln!(
+        "{:<14} {:>10} {:>11} {:>10} {:>10} {:>10} {:>8}",
+        "joint", "kp", "ki", "kd", "ff vel", "ff acc", "lag ms"
+    );
+    for g in &gains.joints {
+        eprintln!(
+            "{:<14} {:>10.4} {:>11.7} {:>10.3} {:>10.2} {:>10.2} {:>8.2}",
+            g.joint,
+            g.kp,
+            g.ki,
+            g.kd,
+            g.feedforward_velocity,
+            g.feedforward_acceleration,
+            g.lag_s * 1000.0
+        );
+    }
+}
+
+/// The `[moves]` table of the pmm tuner's configuration: each joint's largest move in `score`
+/// as planned on `rig`.
+fn moves_config(score: &Path, rig_path: Option<&Path>) -> Result<String> {
+    let source = read_source(score)?;
+    let rig = rig(rig_path)?;
+    match servoscore::compare::largest_moves(&source, &rig, &PerformOptions::default()) {
+        Ok(moves) => Ok(servoscore::compare::moves_table(&moves)),
+        Err(PerformError::Score(diagnostics)) => {
+            report(&source, &diagnostics);
+            anyhow::bail!("--score {}: the score has errors", score.display());
+        }
+        Err(e) => anyhow::bail!("--score {}: {e}", score.display()),
+    }
 }
 
 /// `servoscore tune`: a model file through a tuner plugin → a gains file.
@@ -629,6 +834,12 @@ fn tune(args: TuneArgs) -> Result<ExitCode> {
                 "dynamixel-x" => config.push_str("gain_limits = \"dynamixel-x\"\n"),
                 other => anyhow::bail!("--gain-limits {other}: give dynamixel-x or none"),
             }
+            if args.feedforward {
+                config.push_str("feedforward = true\n");
+            }
+            if let Some(score) = &args.score {
+                config.push_str(&moves_config(score, args.rig.as_deref())?);
+            }
             (PluginSource::Builtin("pmm".into()), config)
         }
         "default" => (PluginSource::Builtin("default".into()), String::new()),
@@ -651,13 +862,7 @@ fn tune(args: TuneArgs) -> Result<ExitCode> {
     })?;
     let info = tuner.describe();
     eprintln!("{}: {}", info.name, info.description);
-    eprintln!("{:<14} {:>12} {:>12} {:>12}", "joint", "kp", "ki", "kd");
-    for g in &gains.joints {
-        eprintln!(
-            "{:<14} {:>12.5} {:>12.7} {:>12.4}",
-            g.joint, g.kp, g.ki, g.kd
-        );
-    }
+    print_gains(&gains);
     let text = format!(
         "# servoscore gains from {} by `servoscore tune` ({}: {})\n# controller units of the hardware: see docs/plugins.md\n\n{}",
         args.model.display(),

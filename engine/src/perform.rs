@@ -34,6 +34,9 @@ pub struct PerformOptions<'a> {
     pub seed: Option<u64>,
     /// Set (by Ctrl-C) to stop the performance safely.
     pub interrupt: Option<&'a std::sync::atomic::AtomicBool>,
+    /// Overrides the rig's `[control] feedforward`: on, each joint's goals are sent its gains'
+    /// `lag_s` early and the gains' feedforward terms reach the servos; off, neither.
+    pub feedforward: Option<bool>,
 }
 
 /// How far the safe stop lifts the finger off the instrument, mm.
@@ -111,13 +114,24 @@ pub fn published_joint_models(arm: &RobotModel) -> IdentifiedModel {
     }
 }
 
-/// Plays `source` on `rig`.
-pub fn perform(
+/// A performance planned and ready to run: the compiled score, the rig set up (hardware
+/// created, not yet opened), and the joint trajectory with its goals advanced when playing
+/// with feedforward.
+pub struct Planned {
+    pub compiled: Compiled,
+    pub setup: RigSetup,
+    pub trajectory: JointTrajectory,
+    /// Warnings of the compilation.
+    pub diagnostics: Vec<Diagnostic>,
+}
+
+/// Compiles `source` on the rig's instrument, sets the rig up, checks the reach and plans the
+/// trajectory: everything of [`perform`] before the arm moves.
+pub fn plan(
     source: &SourceFile,
     rig: &Rig,
     options: &PerformOptions<'_>,
-) -> Result<Performed, PerformError> {
-    let started = std::time::Instant::now();
+) -> Result<Planned, PerformError> {
     let mut instrument = rig
         .instrument(options.calibration)
         .map_err(PerformError::Rig)?;
@@ -152,6 +166,48 @@ pub fn perform(
         &setup.stem,
         &setup.steps,
     );
+    if options.feedforward.unwrap_or(rig.control.feedforward) {
+        let lags: Vec<f64> = setup
+            .arm
+            .joints
+            .iter()
+            .map(|j| {
+                setup
+                    .gains
+                    .joints
+                    .iter()
+                    .find(|g| g.joint == j.name)
+                    .map_or(0.0, |g| g.lag_s)
+            })
+            .collect();
+        trajectory.advance_by(&lags);
+    } else {
+        for g in &mut setup.gains.joints {
+            g.feedforward_velocity = 0.0;
+            g.feedforward_acceleration = 0.0;
+        }
+    }
+    Ok(Planned {
+        compiled,
+        setup,
+        trajectory,
+        diagnostics: outcome.diagnostics,
+    })
+}
+
+/// Plays `source` on `rig`.
+pub fn perform(
+    source: &SourceFile,
+    rig: &Rig,
+    options: &PerformOptions<'_>,
+) -> Result<Performed, PerformError> {
+    let started = std::time::Instant::now();
+    let Planned {
+        compiled,
+        mut setup,
+        trajectory,
+        diagnostics,
+    } = plan(source, rig, options)?;
     let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
     let lift = |q: &[f64]| safe_lift(arm, stem, tool, q);
     let safety = executor::Safety {
@@ -176,7 +232,7 @@ pub fn perform(
         log,
         heard,
         report,
-        diagnostics: outcome.diagnostics,
+        diagnostics,
     })
 }
 
@@ -432,6 +488,62 @@ mod tests {
     }
 
     #[test]
+    fn feedforward_on_advances_each_joint_by_its_lag_and_off_removes_it() {
+        let gains = Gains {
+            joints: vec![servoscore_plugin_sdk::JointGains {
+                joint: "l_arm_joint2".into(),
+                kp: 6.25,
+                ki: 0.0,
+                kd: 0.0,
+                feedforward_velocity: 300.0,
+                feedforward_acceleration: 1000.0,
+                lag_s: 0.02,
+            }],
+        };
+        let options = |feedforward| PerformOptions {
+            gains: Some(gains.clone()),
+            feedforward,
+            ..PerformOptions::default()
+        };
+        // The rig's default is on.
+        let on = plan(&mary(), &Rig::builtin(), &options(None)).unwrap();
+        assert_eq!(
+            on.trajectory.advance_s,
+            vec![0.0, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0]
+        );
+        assert_eq!(on.setup.gains.joints[0].feedforward_velocity, 300.0);
+        let off = plan(&mary(), &Rig::builtin(), &options(Some(false))).unwrap();
+        assert!(off.trajectory.advance_s.is_empty());
+        let g = &off.setup.gains.joints[0];
+        assert_eq!(
+            (g.feedforward_velocity, g.feedforward_acceleration),
+            (0.0, 0.0)
+        );
+        // The rig can say off, and the command line on again.
+        let text = crate::plugins::rig::BUILTIN_RIG_TOML.replacen(
+            "\nfeedforward = true",
+            "\nfeedforward = false",
+            1,
+        );
+        let rig = Rig::parse(&SourceFile::new("off.toml", text), Path::new(".")).unwrap();
+        assert!(!rig.control.feedforward);
+        assert!(
+            plan(&mary(), &rig, &options(None))
+                .unwrap()
+                .trajectory
+                .advance_s
+                .is_empty()
+        );
+        let again = plan(&mary(), &rig, &options(Some(true))).unwrap();
+        assert_eq!(again.trajectory.advance_s[1], 0.02);
+        // The goals sent are the plan 20 ms (4 samples) later for that joint only.
+        let mut goal = Vec::new();
+        again.trajectory.goal_into(300, &mut goal);
+        assert_eq!(goal[1], again.trajectory.joints[304][1]);
+        assert_eq!(goal[0], again.trajectory.joints[300][0]);
+    }
+
+    #[test]
     fn gains_for_a_joint_the_robot_lacks_are_refused() {
         let options = PerformOptions {
             gains: Some(Gains {
@@ -442,6 +554,7 @@ mod tests {
                     kd: 0.0,
                     feedforward_velocity: 0.0,
                     feedforward_acceleration: 0.0,
+                    lag_s: 0.0,
                 }],
             }),
             ..PerformOptions::default()

@@ -45,6 +45,10 @@ pub const RELEASE_GUARD_S: f64 = 0.025;
 pub const LEGATO_CHANGE_CENTS: f64 = 50.0;
 /// How far from its onset a note's sound may begin to count as that note's, s.
 pub const ONSET_SEARCH_S: (f64, f64) = (0.100, 0.200);
+/// How long the level must have stayed below the threshold for a rise to be a note struck
+/// after a silence, s: a dying note's tail flickers across the threshold for a few ms, which is
+/// not a new note.
+pub const MIN_SILENCE_S: f64 = 0.005;
 /// A note is in tune within this many cents (a trained ear hears about 5–10 cents).
 pub const IN_TUNE_CENTS: f64 = 10.0;
 
@@ -157,7 +161,7 @@ pub fn analyse(
     tool: &Vector3<f64>,
 ) -> Report {
     let notes = judge_notes(compiled, &trajectory.frames, log, heard);
-    let (y, z) = executor::error_norm(log, arm, stem, tool);
+    let (y, z) = executor::error_norm(&trajectory.joints, log, arm, stem, tool);
     let summary = summarise(&notes);
     Report {
         notes,
@@ -238,7 +242,12 @@ fn judge_notes(
         // A rise of the level near the onset: the note was struck after a silence.
         let from = env_index(onset - ONSET_SEARCH_S.0).max(1);
         let to = env_index((onset + ONSET_SEARCH_S.1).min(end)).min(envelope.len());
-        let rise = (from..to).find(|&k| envelope[k] >= threshold && envelope[k - 1] < threshold);
+        let quiet_hops = ((MIN_SILENCE_S / env_dt).round() as usize).max(1);
+        let rise = (from..to).find(|&k| {
+            envelope[k] >= threshold
+                && k >= quiet_hops
+                && envelope[k - quiet_hops..k].iter().all(|&e| e < threshold)
+        });
         let (separated, heard_onset) = match (rise, measured_hz, previous_hz) {
             (Some(k), _, _) => {
                 // Interpolate the crossing within the hop.
@@ -359,7 +368,7 @@ pub fn to_table(report: &Report) -> String {
     }
     let _ = writeln!(
         out,
-        "error norm sqrt(∫(command − measured)² dt): y {:.2} mm·s^½, z {:.2} mm·s^½",
+        "error norm sqrt(∫(planned − measured)² dt): y {:.2} mm·s^½, z {:.2} mm·s^½",
         report.error_norm_mm.y, report.error_norm_mm.z
     );
     let _ = writeln!(
@@ -372,27 +381,30 @@ pub fn to_table(report: &Report) -> String {
     out
 }
 
-/// The fingertip in stem coordinates, (commanded, measured), one pair per control cycle.
+/// The fingertip in stem coordinates, (planned, measured), one pair per control cycle
+/// (`planned`: the trajectory's joints, one row per cycle; the goals sent run early when they
+/// are advanced, the plan is where the finger should be).
 pub fn fingertip_path(
+    planned: &[Vec<f64>],
     log: &RunLog,
     arm: &RobotModel,
     stem: &Stem,
     tool: &Vector3<f64>,
 ) -> Vec<(StemPoint, StemPoint)> {
-    log.commanded
+    planned
         .iter()
         .zip(&log.measured)
-        .map(|(commanded, measured)| {
+        .map(|(planned, measured)| {
             (
-                stem.coordinates(&arm.tool_position(commanded, tool)),
+                stem.coordinates(&arm.tool_position(planned, tool)),
                 stem.coordinates(&arm.tool_position(measured, tool)),
             )
         })
         .collect()
 }
 
-/// The run log as CSV: per control cycle the time, the commanded and measured joint angles,
-/// and the fingertip's commanded and measured position in stem coordinates.
+/// The run log as CSV: per control cycle the time, the commanded (sent) and measured joint
+/// angles, and the fingertip's planned and measured position in stem coordinates.
 pub fn run_log_csv(log: &RunLog, arm: &RobotModel, path: &[(StemPoint, StemPoint)]) -> String {
     use std::fmt::Write;
     let mut out = String::from("cycle,time_s,measured_at_s");
@@ -401,7 +413,7 @@ pub fn run_log_csv(log: &RunLog, arm: &RobotModel, path: &[(StemPoint, StemPoint
             let _ = write!(out, ",{which}_{}_rad", joint.name);
         }
     }
-    out.push_str(",y_command_mm,y_measured_mm,z_command_mm,z_measured_mm\n");
+    out.push_str(",y_planned_mm,y_measured_mm,z_planned_mm,z_measured_mm\n");
     let cycles = log.commanded.iter().zip(&log.measured).zip(path);
     for (cycle, ((commanded, measured), (c, m))) in cycles.enumerate() {
         let t = log.time_of(cycle);
@@ -451,18 +463,24 @@ pub fn write_outputs(
             .map_err(|e| fail(&path, e.to_string()))?;
         written.push(path);
     }
-    let fingertip = fingertip_path(log, arm, &performed.stem, tool);
+    let fingertip = fingertip_path(
+        &performed.trajectory.joints,
+        log,
+        arm,
+        &performed.stem,
+        tool,
+    );
     let path = dir.join("run-log.csv");
     crate::fsutil::write_atomic(&path, run_log_csv(log, arm, &fingertip).as_bytes())
         .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
-    // The fingertip, commanded against measured (the study's Fig. 12/13).
+    // The fingertip, planned against measured (the study's Fig. 12/13).
     let times: Vec<f64> = (0..log.commanded.len()).map(|k| log.time_of(k)).collect();
     let column =
         |f: fn(&(StemPoint, StemPoint)) -> f64| fingertip.iter().map(f).collect::<Vec<_>>();
-    let y_command = column(|(c, _)| c.position_mm);
+    let y_planned = column(|(c, _)| c.position_mm);
     let y_measured = column(|(_, m)| m.position_mm);
-    let z_command = column(|(c, _)| c.height_mm);
+    let z_planned = column(|(c, _)| c.height_mm);
     let z_measured = column(|(_, m)| m.height_mm);
     let path = dir.join("fingertip.svg");
     let series = |label, values| Series {
@@ -472,13 +490,13 @@ pub fn write_outputs(
     };
     plots::fingertip_svg(
         &path,
-        &format!("{title}: fingertip, command against measured"),
+        &format!("{title}: fingertip, planned against measured"),
         [
-            series("command", &y_command),
+            series("planned", &y_planned),
             series("measured", &y_measured),
         ],
         [
-            series("command", &z_command),
+            series("planned", &z_planned),
             series("measured", &z_measured),
         ],
     )

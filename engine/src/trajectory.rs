@@ -66,11 +66,86 @@ pub struct JointTrajectory {
     pub frames: Vec<Keyframe>,
     /// Notes let go early so that the arm reaches the next in time.
     pub adjustments: Vec<Adjustment>,
+    /// Per joint, how much earlier its goals are sent than [`joints`](Self::joints) plans
+    /// them, s (the tuned loop's lag, [`JointGains::lag_s`], when playing with feedforward):
+    /// the goal of sample k is the plan at t_k + advance. Empty: none.
+    ///
+    /// [`JointGains::lag_s`]: servoscore_plugin_sdk::JointGains::lag_s
+    pub advance_s: Vec<f64>,
 }
+
+/// The most a joint's goals are sent early, s: a lag beyond it is a model or tuning problem,
+/// not something to hide by sending goals further ahead.
+pub const MAX_ADVANCE_S: f64 = 0.25;
 
 impl JointTrajectory {
     pub fn time_of(&self, sample: usize) -> f64 {
         self.start_s + sample as f64 / self.rate_hz
+    }
+
+    /// Per joint, the minimum-jerk move (size, rad; duration, s) whose peak velocity and
+    /// acceleration are the trajectory's largest for that joint (from the samples' first and
+    /// second differences): v = 1.875 Δ/T and a = 5.7735 Δ/T², so T = 3.0792 v/a and
+    /// Δ = v T/1.875. What a tuner's actuator check should survive (`servoscore tune --score`).
+    /// A joint that never moves gets (0, 0).
+    pub fn largest_moves(&self) -> Vec<(f64, f64)> {
+        let n = self.joints.first().map_or(0, Vec::len);
+        let dt = 1.0 / self.rate_hz;
+        (0..n)
+            .map(|i| {
+                let (mut v, mut a) = (0.0f64, 0.0f64);
+                for w in self.joints.windows(3) {
+                    let (q0, q1, q2) = (w[0][i], w[1][i], w[2][i]);
+                    v = v.max(((q2 - q1) / dt).abs());
+                    a = a.max(((q2 - 2.0 * q1 + q0) / (dt * dt)).abs());
+                }
+                if v <= 0.0 || a <= 0.0 {
+                    return (0.0, 0.0);
+                }
+                let seconds = (5.7735 / 1.875) * v / a;
+                (v * seconds / 1.875, seconds)
+            })
+            .collect()
+    }
+
+    /// Sends each joint's goals `lags_s` early (clamped to 0…[`MAX_ADVANCE_S`]; a negative
+    /// lag is not delayed). Joints beyond `lags_s` are not advanced.
+    pub fn advance_by(&mut self, lags_s: &[f64]) {
+        self.advance_s = lags_s
+            .iter()
+            .map(|l| {
+                if l.is_finite() {
+                    l.clamp(0.0, MAX_ADVANCE_S)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+    }
+
+    /// The goals of sample `k`: the plan itself, or, with an [`advance_s`](Self::advance_s),
+    /// each joint's plan that much later, interpolated linearly between samples and held at
+    /// the last one. Interpolating between planned angles keeps every goal inside the joint
+    /// limits the plan keeps, and a joint held still stays exactly where the plan holds it
+    /// (on the servo's step grid).
+    pub fn goal_into(&self, k: usize, out: &mut Vec<f64>) {
+        out.clear();
+        let Some(row) = self.joints.get(k) else {
+            return;
+        };
+        out.extend_from_slice(row);
+        let last = self.joints.len() - 1;
+        for (i, &advance) in self.advance_s.iter().enumerate().take(out.len()) {
+            if advance <= 0.0 {
+                continue;
+            }
+            let at = k as f64 + advance * self.rate_hz;
+            let lo = (at.floor() as usize).min(last);
+            let hi = (lo + 1).min(last);
+            let f = (at - lo as f64).clamp(0.0, 1.0);
+            let (a, b) = (self.joints[lo][i], self.joints[hi][i]);
+            out[i] = if a == b { a } else { a + (b - a) * f };
+        }
     }
 }
 
@@ -105,6 +180,74 @@ pub(crate) fn min_jerk(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
 }
+
+/// The cubic from 0 to 1 over `s` in 0..1 with slopes `m0` at 0 and `m1` at 1 (Hermite);
+/// monotone for slopes in 0..3.
+fn hermite(s: f64, m0: f64, m1: f64) -> f64 {
+    let s = s.clamp(0.0, 1.0);
+    let (s2, s3) = (s * s, s * s * s);
+    (s3 - 2.0 * s2 + s) * m0 + (3.0 * s2 - 2.0 * s3) + (s3 - s2) * m1
+}
+
+/// How fast the fingertip goes through the surface at `frames[i]` (a press or a release),
+/// mm/s: the slower of the two moves that meet there (pressing in over the press-in time, and
+/// the flight to or from the hover height), so that neither overshoots. Passing the surface
+/// with speed, instead of coming to rest on it, makes the contact start and end at the
+/// keyframe's time even when the arm follows a little off the plan: a finger that stops on the
+/// ribbon grazes it and sounds it again.
+fn surface_speed(frames: &[Keyframe], i: usize, stem: &Stem, lift_acceleration: f64) -> f64 {
+    let Some(k) = frames.get(i) else {
+        return 0.0;
+    };
+    let (pressed_span, depth, air_s, lift) = match k.action {
+        Action::Press => {
+            let Some(after) = frames.get(i + 1) else {
+                return 0.0;
+            };
+            let Some(before) = i.checked_sub(1).map(|j| &frames[j]) else {
+                return 0.0;
+            };
+            if before.action != Action::Move {
+                return 0.0;
+            }
+            let lift = match i.checked_sub(2).map(|j| (j, &frames[j])) {
+                Some((j, r)) if r.action == Action::Release => {
+                    gap_lift_mm(frames, j, stem, lift_acceleration)
+                }
+                _ => stem.lift_mm,
+            };
+            (
+                after.time_s - k.time_s,
+                k.depth_mm,
+                k.time_s - before.time_s,
+                lift,
+            )
+        }
+        Action::Release => {
+            let Some(before) = i.checked_sub(1).map(|j| &frames[j]) else {
+                return 0.0;
+            };
+            let (air_s, lift) = match frames.get(i + 1) {
+                Some(m) if m.action == Action::Move => (
+                    m.time_s - k.time_s,
+                    gap_lift_mm(frames, i, stem, lift_acceleration),
+                ),
+                Some(other) => (other.time_s - k.time_s, stem.lift_mm),
+                None => (LAST_LIFT_S, stem.lift_mm),
+            };
+            (k.time_s - before.time_s, before.depth_mm, air_s, lift)
+        }
+        _ => return 0.0,
+    };
+    let press_in = PRESS_IN_S.min(pressed_span / 3.0);
+    if !(depth > 0.0 && press_in > 0.0 && air_s > 0.0 && lift > 0.0) {
+        return 0.0;
+    }
+    (depth / press_in).min(lift / air_s)
+}
+
+/// How long the finger takes to rise to the hover height after the last release, s.
+const LAST_LIFT_S: f64 = 0.05;
 
 /// How long the finger takes to press into the ribbon after contact, and to come back to the
 /// surface before it lets go, s (at most a third of the press).
@@ -177,14 +320,30 @@ fn fingertip(
     let blend = |a: f64, b: f64, x: f64| a + (b - a) * x;
     let Some(to) = frames.get(next) else {
         // After the last keyframe (a release): rise to the hover height.
+        let v = surface_speed(frames, next - 1, stem, lift_acceleration);
         let point = StemPoint {
             position_mm: prev.position_mm,
-            height_mm: stem.lift_mm * min_jerk((t - prev.time_s) / 0.05),
+            height_mm: stem.lift_mm
+                * hermite(
+                    (t - prev.time_s) / LAST_LIFT_S,
+                    v * LAST_LIFT_S / stem.lift_mm.max(1e-9),
+                    0.0,
+                ),
         };
         return (point, prev.note);
     };
     let span = (to.time_s - prev.time_s).max(1e-9);
-    let x = min_jerk((t - prev.time_s) / span);
+    let linear = (t - prev.time_s) / span;
+    let x = min_jerk(linear);
+    // The fingertip's height through the surface: from the surface (speed `v`, mm/s) to rest at
+    // `height` over the span, at `s` of it.
+    let off_surface = |height: f64, v: f64, s: f64| {
+        if height > 0.0 {
+            height * hermite(s, v * span / height, 0.0)
+        } else {
+            0.0
+        }
+    };
     // Between a release and the next press the finger travels along the stem over the whole gap
     // (rising to the hover height by the `move` keyframe, touching down at the press), which
     // halves the time-squared its acceleration scales with.
@@ -200,9 +359,11 @@ fn fingertip(
                 ),
                 _ => (blend(prev.position_mm, to.position_mm, x), stem.lift_mm),
             };
+            // Down from the hover height, through the surface at the onset.
+            let v = surface_speed(frames, next, stem, lift_acceleration);
             StemPoint {
                 position_mm: position,
-                height_mm: blend(lift, 0.0, x),
+                height_mm: off_surface(lift, v, 1.0 - linear),
             }
         }
         (Action::Press | Action::Slide, _) => {
@@ -212,11 +373,21 @@ fn fingertip(
             let since = t - prev.time_s;
             let until = to.time_s - t;
             let mut height = -depth;
+            // In from the surface at the speed it came down with, out at the speed it rises.
+            let slope = |v: f64| {
+                if depth > 0.0 {
+                    v * press_in / depth
+                } else {
+                    0.0
+                }
+            };
             if prev.action == Action::Press && since < press_in {
-                height = blend(0.0, -depth, min_jerk(since / press_in));
+                let v = surface_speed(frames, next - 1, stem, lift_acceleration);
+                height = blend(0.0, -depth, hermite(since / press_in, slope(v), 0.0));
             }
             if to.action == Action::Release && until < press_in {
-                height = blend(0.0, -depth, min_jerk(until / press_in));
+                let v = surface_speed(frames, next, stem, lift_acceleration);
+                height = blend(0.0, -depth, hermite(until / press_in, slope(v), 0.0));
             }
             let mut position = prev.position_mm;
             if let (Action::Slide, Some(slide)) = (to.action, &to.slide) {
@@ -249,18 +420,23 @@ fn fingertip(
                 }
                 _ => blend(prev.position_mm, to.position_mm, x),
             };
+            let v = surface_speed(frames, next - 1, stem, lift_acceleration);
             StemPoint {
                 position_mm: position,
-                height_mm: blend(
-                    0.0,
+                height_mm: off_surface(
                     gap_lift_mm(frames, next - 1, stem, lift_acceleration),
-                    x,
+                    v,
+                    linear,
                 ),
             }
         }
         (Action::Release, _) => StemPoint {
             position_mm: blend(prev.position_mm, to.position_mm, x),
-            height_mm: blend(0.0, stem.lift_mm, x),
+            height_mm: off_surface(
+                stem.lift_mm,
+                surface_speed(frames, next - 1, stem, lift_acceleration),
+                linear,
+            ),
         },
         _ => StemPoint {
             position_mm: blend(prev.position_mm, to.position_mm, x),
@@ -498,6 +674,7 @@ fn plan_once(
             joints: Vec::new(),
             frames: Vec::new(),
             adjustments: Vec::new(),
+            advance_s: Vec::new(),
         });
     };
     let start_s = first.time_s - options.lead_in_s;
@@ -600,6 +777,7 @@ fn plan_once(
         joints,
         frames: Vec::new(),
         adjustments: Vec::new(),
+        advance_s: Vec::new(),
     })
 }
 
@@ -740,11 +918,103 @@ mod tests {
             .rfind(|k| k.action == Action::Press)
             .unwrap();
         let sample = ((press.time_s - plan.start_s) * plan.rate_hz).round() as usize;
+        // It passes through the surface (with speed) within a sample of the onset.
         assert!(
-            plan.path[sample].height_mm.abs() < 1e-2,
+            (sample - 1..=sample)
+                .any(|k| plan.path[k].height_mm >= 0.0 && plan.path[k + 1].height_mm <= 0.0),
             "{:?}",
-            plan.path[sample]
+            &plan.path[sample - 1..=sample + 1]
         );
+    }
+
+    #[test]
+    fn the_finger_goes_through_the_surface_at_each_press_and_release_without_resting_on_it() {
+        let (_, plan) = planned("\\tempo 4=100 o4 c4 e g8 e | c2 r4 g |");
+        let plan = plan.unwrap();
+        let dt = 1.0 / plan.rate_hz;
+        for k in plan
+            .frames
+            .iter()
+            .filter(|k| matches!(k.action, Action::Press | Action::Release))
+        {
+            let height = |t: f64| {
+                let (p, _) = fingertip(t, &plan.frames, &stem_of_builtin(), 40.0);
+                p.height_mm
+            };
+            assert!(height(k.time_s).abs() < 1e-9, "{k:?}");
+            // Through the surface with speed (mm/s), not coming to rest on it.
+            let speed = (height(k.time_s + 0.001) - height(k.time_s - 0.001)).abs() / 0.002;
+            assert!(speed > 20.0, "{:?} at {}: {speed} mm/s", k.action, k.time_s);
+            // In or out, as the keyframe says, and never back through it within a sample.
+            let (before, after) = (height(k.time_s - dt), height(k.time_s + dt));
+            match k.action {
+                Action::Press => assert!(before > 0.0 && after < 0.0, "{before} {after}"),
+                _ => assert!(before < 0.0 && after > 0.0, "{before} {after}"),
+            }
+        }
+    }
+
+    fn stem_of_builtin() -> Stem {
+        let rig = Rig::builtin();
+        Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn advanced_goals_are_the_plan_earlier_inside_the_same_range() {
+        let (_, plan) = planned("\\tempo 4=100 o4 c4 g e c |");
+        let mut plan = plan.unwrap();
+        let n = plan.joints[0].len();
+        let mut goal = Vec::new();
+        plan.goal_into(10, &mut goal);
+        assert_eq!(goal, plan.joints[10], "no advance: the plan itself");
+        // Joint 0 a sample and a half early, joint 1 not at all, a negative lag not delayed,
+        // and a lag beyond MAX_ADVANCE_S clamped.
+        let mut lags = vec![0.0; n];
+        lags[0] = 1.5 / plan.rate_hz;
+        lags[2] = -0.01;
+        lags[3] = 10.0;
+        plan.advance_by(&lags);
+        assert_eq!(plan.advance_s[3], MAX_ADVANCE_S);
+        for k in [0, 100, plan.joints.len() / 2, plan.joints.len() - 1] {
+            plan.goal_into(k, &mut goal);
+            let at = |j: usize| plan.joints[j.min(plan.joints.len() - 1)][0];
+            let expected = at(k + 1) + 0.5 * (at(k + 2) - at(k + 1));
+            assert!((goal[0] - expected).abs() < 1e-12, "sample {k}");
+            assert_eq!(goal[1], plan.joints[k][1]);
+            assert_eq!(goal[2], plan.joints[k][2]);
+            let shift = (MAX_ADVANCE_S * plan.rate_hz).round() as usize;
+            assert_eq!(
+                goal[3],
+                plan.joints[(k + shift).min(plan.joints.len() - 1)][3]
+            );
+        }
+        // The last goal is the plan's last sample: it ends where the plan ends.
+        plan.goal_into(plan.joints.len() - 1, &mut goal);
+        assert_eq!(&goal, plan.joints.last().unwrap());
+        plan.goal_into(plan.joints.len(), &mut goal);
+        assert!(goal.is_empty());
+    }
+
+    #[test]
+    fn largest_moves_match_the_peaks_of_a_minimum_jerk_move() {
+        // One joint moving 0.3 rad by minimum jerk in 0.4 s, sampled at 1 kHz.
+        let rate = 1000.0;
+        let joints: Vec<Vec<f64>> = (0..=600)
+            .map(|k| vec![0.3 * min_jerk(k as f64 / rate / 0.4), 1.0])
+            .collect();
+        let plan = JointTrajectory {
+            rate_hz: rate,
+            start_s: 0.0,
+            path: Vec::new(),
+            joints,
+            frames: Vec::new(),
+            adjustments: Vec::new(),
+            advance_s: Vec::new(),
+        };
+        let moves = plan.largest_moves();
+        assert!((moves[0].0 - 0.3).abs() < 0.003, "{moves:?}");
+        assert!((moves[0].1 - 0.4).abs() < 0.004, "{moves:?}");
+        assert_eq!(moves[1], (0.0, 0.0));
     }
 
     /// A random melody in the otamatone's range: (note, octave mark, duration) triples.

@@ -197,3 +197,138 @@ fn bad_model_files_and_joints_are_clear_errors() {
         text(&o.stderr)
     );
 }
+
+/// The numbers of a `compare` table row: y, z, onset mean, onset worst, run together.
+fn row(table: &str, name: &str) -> Vec<f64> {
+    let line = table
+        .lines()
+        .find(|l| l.starts_with(&format!("| {name} |")))
+        .unwrap_or_else(|| panic!("no row {name}: {table}"));
+    line.split('|')
+        .skip(2)
+        .filter_map(|cell| cell.split_whitespace().next()?.parse().ok())
+        .collect()
+}
+
+#[test]
+fn identify_then_compare_meets_the_targets_on_mary() {
+    // The whole workflow on the built-in rig (the `datasheet` preset): identify every joint
+    // (6 s each, closed loop), then play Mary with factory gains, PMM and PMM + feedforward.
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(
+        dir.path(),
+        &["identify", "--seconds", "6", "-o", "model.toml"],
+    );
+    assert_exit(&o, 0);
+    let o = run_in(
+        dir.path(),
+        &[
+            "compare",
+            workspace_root().join("scores/mary.score").to_str().unwrap(),
+            "--model",
+            "model.toml",
+            "--out",
+            "cmp",
+        ],
+    );
+    assert_exit(&o, 0);
+    let out = text(&o.stdout);
+    let factory = row(&out, "factory gains");
+    let pmm = row(&out, "PMM");
+    let ff = row(&out, "PMM + feedforward");
+    // PMM better than factory on both axes; no notes run together.
+    assert!(pmm[0] < factory[0] && pmm[1] < factory[1], "{out}");
+    assert_eq!(pmm[4], 0.0, "{out}");
+    // PMM + feedforward: at most a quarter of the factory y, onsets within 20 ms (mean) and
+    // 50 ms (worst), nothing run together.
+    assert!(ff[0] <= factory[0] / 4.0, "{out}");
+    assert!(ff[2] <= 20.0 && ff[3] <= 50.0, "{out}");
+    assert_eq!(ff[4], 0.0, "{out}");
+    assert!(!out.contains("NO:"), "{out}");
+    // What it wrote: the table with its verdicts, each run's gains and outputs.
+    let md = std::fs::read_to_string(dir.path().join("cmp/comparison.md")).unwrap();
+    assert!(
+        md.contains("| PMM + feedforward |") && md.contains("- [x]"),
+        "{md}"
+    );
+    let gains = std::fs::read_to_string(dir.path().join("cmp/pmm-ff-gains.toml")).unwrap();
+    let value = |key: &str| -> f64 {
+        gains
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("{key} missing: {gains}"))
+    };
+    assert!(
+        value("feedforward_velocity = ") > 0.0 && value("lag_s = ") > 0.0,
+        "{gains}"
+    );
+    let plain = std::fs::read_to_string(dir.path().join("cmp/pmm-gains.toml")).unwrap();
+    assert!(plain.contains("feedforward_velocity = 0.0"), "{plain}");
+    for run in ["factory", "pmm", "pmm-ff"] {
+        assert!(dir.path().join(format!("cmp/{run}/report.json")).is_file());
+    }
+}
+
+#[test]
+fn tune_with_feedforward_and_a_score_then_play_with_and_without_it() {
+    let dir = tempfile::tempdir().unwrap();
+    // Joint 1 of the built-in rig as `identify` finds it (closed loop, rigid link).
+    std::fs::write(
+        dir.path().join("m.toml"),
+        "rig = \"sim\"\ndate = \"x\"\n\n[[joints]]\njoint = \"l_arm_joint1\"\na = 33.1\nb = 0.0\nc = 50.0\n\
+         servo_model = \"XM540-W270\"\ncounts_per_rad = 651.8986469044033\ncontroller_period_s = 0.001\n\
+         [joints.motor]\nkt = 2.409\nkv = 3.8197\nresistance = 2.727\ninductance = 0.001\ngear_ratio = 272.5\n\
+         [joints.limits]\nsupply_voltage = 12.0\npwm_limit = 885.0\ncurrent_limit = 1.66\n",
+    )
+    .unwrap();
+    let mary = workspace_root().join("scores/mary.score");
+    let o = run_in(
+        dir.path(),
+        &[
+            "tune",
+            "--model",
+            "m.toml",
+            "--feedforward",
+            "--score",
+            mary.to_str().unwrap(),
+            "-o",
+            "g.toml",
+        ],
+    );
+    assert_exit(&o, 0);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("joint's own move") && err.contains("feedforward"),
+        "{err}"
+    );
+    assert!(err.contains("ff vel") && err.contains("lag ms"), "{err}");
+    let gains = std::fs::read_to_string(dir.path().join("g.toml")).unwrap();
+    assert!(gains.contains("feedforward_acceleration = "), "{gains}");
+    for ff in ["on", "off"] {
+        let o = run_in(
+            dir.path(),
+            &[
+                "play",
+                mary.to_str().unwrap(),
+                "--gains",
+                "g.toml",
+                "--feedforward",
+                ff,
+                "--out",
+                ff,
+            ],
+        );
+        assert_exit(&o, 0);
+    }
+    let o = run_in(
+        dir.path(),
+        &["play", mary.to_str().unwrap(), "--feedforward", "maybe"],
+    );
+    assert_exit(&o, 2);
+    assert!(
+        text(&o.stderr).contains("give on or off"),
+        "{}",
+        text(&o.stderr)
+    );
+}

@@ -392,6 +392,7 @@ fn hardware_round_trip_through_the_abi() {
             kd: 0.01,
             feedforward_velocity: 0.0,
             feedforward_acceleration: 0.0,
+            lag_s: 0.0,
         }],
     };
     hardware.set_gains(&gains("joint3")).unwrap();

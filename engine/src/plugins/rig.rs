@@ -18,6 +18,8 @@
 //! plugin = "sim"
 //! [robot]
 //! model = "sciurus17_left_arm"
+//! [control]                         # optional
+//! feedforward = true                # the default: see `Control`
 //! ```
 //!
 //! Paths in a rig file are relative to the rig file. The built-in simulated rig
@@ -60,6 +62,29 @@ pub struct Rig {
     pub hardware: Option<PluginRef>,
     /// The `[robot]` table as written (used by the robot stage).
     pub robot: Option<toml::Table>,
+    pub control: Control,
+}
+
+/// `[control]`: how the performance uses the gains.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Control {
+    /// Play with feedforward (default true): send each joint's goals its gains' `lag_s` early,
+    /// and let the gains' feedforward terms (`feedforward_velocity`, `feedforward_acceleration`)
+    /// reach the servos. Gains without them (the factory ones) play the same either way.
+    /// `servoscore play --feedforward on|off` overrides it.
+    #[serde(default = "yes")]
+    pub feedforward: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for Control {
+    fn default() -> Control {
+        Control { feedforward: true }
+    }
 }
 
 #[derive(Deserialize)]
@@ -71,6 +96,7 @@ struct RawRig {
     tuning: Option<RawPlugin>,
     hardware: Option<RawPlugin>,
     robot: Option<toml::Table>,
+    control: Option<Control>,
 }
 
 #[derive(Deserialize)]
@@ -113,7 +139,7 @@ impl Rig {
             let span = e.span().unwrap_or(0..0);
             vec![
                 Diagnostic::error(span, format!("rig file: {}", e.message().trim())).with_help(
-                    "a rig has name, description, [instrument], [tuning], [hardware] and [robot]; each plugin table has plugin or path, and optional calibration and [….config]",
+                    "a rig has name, description, [instrument], [tuning], [hardware], [robot] and [control]; each plugin table has plugin or path, and optional calibration and [….config]",
                 ),
             ]
         })?;
@@ -136,6 +162,7 @@ impl Rig {
             tuning: tuning.map(|t| t.expect("no diagnostics")),
             hardware: hardware.map(|h| h.expect("no diagnostics")),
             robot: raw.robot,
+            control: raw.control.unwrap_or_default(),
         })
     }
 

@@ -69,8 +69,10 @@ pub struct IdentifiedModel {
     pub joints: Vec<JointModel>,
 }
 
-/// PID (and feedforward) gains of one joint, in SI controller units; the hardware plugin
-/// converts them to its own (Dynamixel: raw = value × 128, × 65536, × 16).
+/// PID (and feedforward) gains of one joint, in the hardware controller's units (error in
+/// counts, time in its period T, see [`JointModel::controller_period_s`]); the hardware plugin
+/// converts them to its registers (Dynamixel X: raw = value × 128, × 65536, × 16 for P, I, D
+/// and × 4 for both feedforward gains).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JointGains {
@@ -78,10 +80,19 @@ pub struct JointGains {
     pub kp: f64,
     pub ki: f64,
     pub kd: f64,
+    /// Output per unit of the goal's velocity, counts per T (the X series' Feedforward 1st
+    /// Gain / 4).
     #[serde(default)]
     pub feedforward_velocity: f64,
+    /// Output per unit of the goal's acceleration, counts per T² (Feedforward 2nd Gain / 4).
     #[serde(default)]
     pub feedforward_acceleration: f64,
+    /// How far the tuned loop lags behind a moving goal, s (its ramp lag: the s¹ coefficient of
+    /// the error's transfer function e/r, from the model the gains were tuned on). With
+    /// feedforward on, the engine sends this joint's goals that much early so that it arrives
+    /// on time. 0: unknown (factory gains), nothing is advanced.
+    #[serde(default)]
+    pub lag_s: f64,
 }
 
 /// Gains for every joint.

@@ -207,6 +207,13 @@ struct JointSim {
     previous_error: f64,
     /// Raw P, I, D register values.
     gains: [f64; 3],
+    /// Raw Feedforward 1st (velocity) and 2nd (acceleration) Gain register values.
+    feedforward: [f64; 2],
+    /// The goal's rate of change over the last host period, pulses per ms (what the X series'
+    /// profile stage hands its feedforward when goals are streamed without a profile).
+    goal_velocity: f64,
+    /// Its change over the last host period, pulses per ms².
+    goal_acceleration: f64,
 }
 
 /// The simulated arm.
@@ -274,6 +281,9 @@ impl Sim {
                 integral: 0.0,
                 previous_error: 0.0,
                 gains: [FACTORY_P, 0.0, 0.0],
+                feedforward: [0.0, 0.0],
+                goal_velocity: 0.0,
+                goal_acceleration: 0.0,
             })
             .collect();
         Ok(Sim {
@@ -438,11 +448,15 @@ impl Sim {
                         let derivative = (error - joint.previous_error) / h;
                         joint.previous_error = error;
                         let [kp, ki, kd] = joint.gains;
+                        let [ff1, ff2] = joint.feedforward;
                         // Register values are per control period of the firmware (1 ms); the
-                        // integral and derivative are scaled to it.
+                        // integral and derivative are scaled to it, and so are the goal's
+                        // velocity and acceleration the feedforward terms take (K_FF = value/4).
                         let pwm = kp / 128.0 * error
                             + ki / 65536.0 * joint.integral * 1000.0
-                            + kd / 16.0 * derivative * 0.001;
+                            + kd / 16.0 * derivative * 0.001
+                            + ff1 / 4.0 * joint.goal_velocity
+                            + ff2 / 4.0 * joint.goal_acceleration;
                         Some(pwm.clamp(-PWM_LIMIT, PWM_LIMIT) / PWM_LIMIT * SUPPLY_V)
                     }
                 };
@@ -520,6 +534,10 @@ impl Hardware for Sim {
             };
             let raw = |value: f64, scale: f64| (value * scale).round().clamp(0.0, 16383.0);
             self.joints[i].gains = [raw(g.kp, 128.0), raw(g.ki, 65536.0), raw(g.kd, 16.0)];
+            self.joints[i].feedforward = [
+                raw(g.feedforward_velocity, 4.0),
+                raw(g.feedforward_acceleration, 4.0),
+            ];
         }
         Ok(())
     }
@@ -532,13 +550,25 @@ impl Hardware for Sim {
                 self.joints.len()
             )));
         }
+        let period_ms = 1000.0 / self.rate_hz;
         for ((joint, goal), limits) in self.joints.iter_mut().zip(goals).zip(&self.model.joints) {
             if goal.mode == GOAL_EFFORT {
                 joint.effort_goal = Some(goal.effort.clamp(-limits.effort, limits.effort));
+                joint.goal_velocity = 0.0;
+                joint.goal_acceleration = 0.0;
             } else {
-                joint.effort_goal = None;
                 // The servo's own position limits: it never moves outside them.
-                joint.goal_pulses = to_pulses(limits.clamp(goal.position)).round();
+                let pulses = to_pulses(limits.clamp(goal.position)).round();
+                if joint.effort_goal.take().is_some() {
+                    // Back from current mode: the goal starts where the joint is.
+                    joint.goal_velocity = 0.0;
+                    joint.goal_acceleration = 0.0;
+                } else {
+                    let velocity = (pulses - joint.goal_pulses) / period_ms;
+                    joint.goal_acceleration = (velocity - joint.goal_velocity) / period_ms;
+                    joint.goal_velocity = velocity;
+                }
+                joint.goal_pulses = pulses;
             }
         }
         Ok(())
@@ -601,6 +631,7 @@ impl HardwarePlugin for Sim {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use servoscore_plugin_sdk::JointGains;
 
     fn quiet(preset: Preset) -> Sim {
         Sim::new(&SimConfig {
@@ -670,6 +701,73 @@ mod tests {
             error < 1f64.to_radians(),
             "joint 1 settles {error} rad from its goal"
         );
+    }
+
+    /// The worst lag of joint 3 behind a goal ramping at `speed` rad/s for 0.5 s, rad, with
+    /// these gains.
+    fn ramp_error(gains: &JointGains, speed: f64) -> f64 {
+        let mut sim = quiet(Preset::Datasheet);
+        sim.set_gains(&Gains {
+            joints: vec![gains.clone()],
+        })
+        .unwrap();
+        let start = sim.angles();
+        let mut goals: Vec<JointGoal> = start
+            .iter()
+            .map(|&q| JointGoal {
+                position: q,
+                ..JointGoal::default()
+            })
+            .collect();
+        let mut states = vec![JointState::default(); 7];
+        let mut worst = 0.0f64;
+        for k in 1..=100 {
+            let goal = start[2] + speed * k as f64 / 200.0;
+            goals[2].position = goal;
+            sim.write_goals(&goals).unwrap();
+            sim.read_states(&mut states).unwrap();
+            if k > 40 {
+                worst = worst.max((goal - sim.angles()[2]).abs());
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn feedforward_gains_take_the_goal_s_velocity_and_cut_the_lag() {
+        // Joint 3 (an XM430-W350 on a light link): P only, then with velocity feedforward of
+        // about what its back-EMF needs (Kv = 12 V / 46 rpm ≈ 2.49 V·s/rad: 2.49 · 885/12 PWM
+        // per rad/s, 0.6519 rad/s per pulse/ms → ≈ 285 PWM per pulse/ms).
+        let plain = JointGains {
+            joint: "l_arm_joint3".into(),
+            kp: 20.0,
+            ki: 0.0,
+            kd: 0.0,
+            feedforward_velocity: 0.0,
+            feedforward_acceleration: 0.0,
+            lag_s: 0.0,
+        };
+        let with = JointGains {
+            feedforward_velocity: 285.0,
+            ..plain.clone()
+        };
+        let (e0, e1) = (ramp_error(&plain, 0.5), ramp_error(&with, 0.5));
+        assert!(e0 > 0.002, "{e0}");
+        assert!(
+            e1 < 0.25 * e0,
+            "with feedforward {e1} rad, without {e0} rad"
+        );
+        // The registers: value × 4, clamped to 16383.
+        let mut sim = quiet(Preset::Datasheet);
+        sim.set_gains(&Gains {
+            joints: vec![JointGains {
+                feedforward_velocity: 285.0,
+                feedforward_acceleration: 5000.0,
+                ..plain
+            }],
+        })
+        .unwrap();
+        assert_eq!(sim.joints[2].feedforward, [1140.0, 16383.0]);
     }
 
     #[test]

@@ -54,6 +54,7 @@ impl Tuner for FactoryGains {
                     kd: 0.0,
                     feedforward_velocity: 0.0,
                     feedforward_acceleration: 0.0,
+                    lag_s: 0.0,
                 })
                 .collect(),
         })

@@ -12,18 +12,53 @@ pub enum Wm {
     Auto,
 }
 
+/// What the actuator check drives the tuned loop with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TestMove {
+    /// A reference step of this size, rad (the PID's derivative impulse excepted): the
+    /// hardest case, which no planned trajectory asks for.
+    Step { rad: f64 },
+    /// A minimum-jerk move of `rad` in `seconds`: the shape of the engine's trajectories (a
+    /// score's largest move per joint is what `servoscore tune --score` gives).
+    MinJerk { rad: f64, seconds: f64 },
+}
+
+impl std::fmt::Display for TestMove {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TestMove::Step { rad } => write!(f, "a {rad} rad step"),
+            TestMove::MinJerk { rad, seconds } => {
+                write!(f, "a {rad:.4} rad move in {seconds:.3} s")
+            }
+        }
+    }
+}
+
 /// Everything a design needs besides the joint.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {
     pub structure: Structure,
     pub reference: Reference,
     pub wm: Wm,
-    /// The reference step the actuator check uses, rad.
-    pub step_rad: f64,
+    /// The move the actuator check uses, unless [`moves`](Self::moves) names the joint.
+    pub test_move: TestMove,
+    /// Per joint, by name: the move its actuator check uses.
+    pub moves: std::collections::BTreeMap<String, TestMove>,
     /// The range `auto` searches, rad/s.
     pub wm_range: (f64, f64),
     /// Upper limits of the returned (hardware-unit) gains, if any.
     pub gain_limits: Option<[f64; 3]>,
+    /// Velocity and acceleration feedforward from the inverse model (u_ff = h1 ṙ + h2 r̈).
+    pub feedforward: bool,
+    /// Upper limit of both feedforward gains as returned (hardware units), if any.
+    pub feedforward_limit: Option<f64>,
+}
+
+impl Settings {
+    /// The move joint `joint`'s actuator check uses.
+    pub fn test_move(&self, joint: &str) -> TestMove {
+        self.moves.get(joint).copied().unwrap_or(self.test_move)
+    }
 }
 
 /// One joint's result.
@@ -36,9 +71,15 @@ pub struct Design {
     /// The gains as the hardware takes them (time unit T = `controller_period_s`:
     /// ki = Ki·T, kd = Kd/T).
     pub gains: JointGains,
-    /// Peak |u| for the step, in u units (when the hardware has limits).
+    /// Peak |u| for the test move, in u units (when the hardware has limits).
     pub actuator_peak: Option<f64>,
     pub plant: Plant,
+    /// The continuous feedforward gains (u per y/s, u per y/s²), zero without feedforward.
+    pub feedforward: [f64; 2],
+    /// The plant has a negative spring (C < 0: unstable on its own, e.g. gravity tipping the
+    /// joint over): PID and PI-D cannot match s¹ (it would need Ki = h0/δ1 < 0), so they
+    /// match s² and s³ with Ki = |h0|/δ1, and the loop is checked on the true plant.
+    pub unstable_plant: bool,
 }
 
 /// The continuous gains and the hardware's for one ωm, with the first reason it does not
@@ -60,10 +101,39 @@ pub fn to_hardware(g: &Pid, period_s: f64) -> [f64; 3] {
     [g.kp, g.ki * period_s, g.kd / period_s]
 }
 
-/// The design at `wm`, checked: every gain ≥ 0, the closed loop stable, the actuator within
-/// its limit for the step (when the plant has one), the gains within `gain_limits`.
-pub fn evaluate(plant: &Plant, period_s: f64, settings: &Settings, wm: f64) -> Evaluation {
-    let continuous = pmm::gains(settings.structure, plant.h(), settings.reference.deltas(wm));
+/// The first three Maclaurin coefficients of 1/P the matching uses: the plant's, with h0
+/// made positive for an unstable plant under PID or PI-D (see [`Design::unstable_plant`]).
+pub fn matched_h(plant: &Plant, structure: Structure) -> ([f64; 3], bool) {
+    let h = plant.h();
+    let unstable = h[0] < 0.0;
+    match structure {
+        Structure::Pid | Structure::PiD if unstable => ([-h[0], h[1], h[2]], true),
+        _ => (h, unstable),
+    }
+}
+
+/// The feedforward of `settings` on `plant`: u_ff = h1 ṙ + h2 r̈, the inverse model without its
+/// spring (the integral holds the static load), continuous units (u per y/s, u per y/s²).
+pub fn feedforward(plant: &Plant, settings: &Settings) -> [f64; 2] {
+    if settings.feedforward {
+        let h = plant.h();
+        [h[1], h[2]]
+    } else {
+        [0.0, 0.0]
+    }
+}
+
+/// The design at `wm`, checked: every gain ≥ 0, the closed loop stable, the gains within
+/// `gain_limits`, the actuator within its limit for `test_move` (when the plant has one).
+pub fn evaluate(
+    plant: &Plant,
+    period_s: f64,
+    settings: &Settings,
+    test_move: TestMove,
+    wm: f64,
+) -> Evaluation {
+    let (h, _) = matched_h(plant, settings.structure);
+    let continuous = pmm::gains(settings.structure, h, settings.reference.deltas(wm));
     let hardware = to_hardware(&continuous, period_s);
     let mut out = Evaluation {
         continuous,
@@ -71,6 +141,12 @@ pub fn evaluate(plant: &Plant, period_s: f64, settings: &Settings, wm: f64) -> E
         actuator_peak: None,
         failure: None,
     };
+    if let Some(period_s) = plant.sample_period_s
+        && wm * period_s > pmm::MAX_WM_TIMES_PERIOD
+    {
+        out.failure = Some(Failure::Sampling { period_s });
+        return out;
+    }
     if let Some((gain, value)) = continuous.negative() {
         out.failure = Some(Failure::Negative { gain, value });
         return out;
@@ -88,23 +164,36 @@ pub fn evaluate(plant: &Plant, period_s: f64, settings: &Settings, wm: f64) -> E
         }
     }
     if let Some(limit) = plant.u_limit {
-        let step = settings.step_rad * plant.counts_per_rad;
-        // Cheap first: the jump at 0⁺ alone may already be too much.
-        let jump = match settings.structure {
-            Structure::Pid | Structure::PiD => continuous.kp * step,
-            Structure::IPd => 0.0,
-        };
-        let peak = if jump > limit {
-            Some(jump)
-        } else {
-            pmm::actuator_peak(
+        let peak = match test_move {
+            TestMove::Step { rad } => {
+                let step = rad * plant.counts_per_rad;
+                // Cheap first: the jump at 0⁺ alone may already be too much.
+                let jump = match settings.structure {
+                    Structure::Pid | Structure::PiD => continuous.kp * step,
+                    Structure::IPd => 0.0,
+                };
+                if jump > limit {
+                    Some(jump)
+                } else {
+                    pmm::actuator_peak(
+                        plant,
+                        settings.structure,
+                        &continuous,
+                        &settings.reference,
+                        wm,
+                        step,
+                    )
+                }
+            }
+            TestMove::MinJerk { rad, seconds } => pmm::actuator_peak_for_move(
                 plant,
                 settings.structure,
                 &continuous,
-                &settings.reference,
-                wm,
-                step,
-            )
+                feedforward(plant, settings),
+                rad * plant.counts_per_rad,
+                seconds,
+                20.0 * settings.reference.alpha1 / wm,
+            ),
         };
         match peak {
             None => out.failure = Some(Failure::Unstable),
@@ -114,7 +203,7 @@ pub fn evaluate(plant: &Plant, period_s: f64, settings: &Settings, wm: f64) -> E
                     out.failure = Some(Failure::Actuator {
                         peak,
                         limit,
-                        step_rad: settings.step_rad,
+                        test_move,
                     });
                 }
             }
@@ -147,8 +236,17 @@ fn boundary(works: &dyn Fn(f64) -> bool, mut good: f64, mut bad: f64) -> f64 {
 }
 
 /// The working ωm range found on the grid (refined at both ends), or `None`.
-pub fn working_range(plant: &Plant, period_s: f64, settings: &Settings) -> Option<(f64, f64)> {
-    let works = |wm: f64| evaluate(plant, period_s, settings, wm).failure.is_none();
+pub fn working_range(
+    plant: &Plant,
+    period_s: f64,
+    settings: &Settings,
+    test_move: TestMove,
+) -> Option<(f64, f64)> {
+    let works = |wm: f64| {
+        evaluate(plant, period_s, settings, test_move, wm)
+            .failure
+            .is_none()
+    };
     let points = grid(settings.wm_range);
     let first = points.iter().position(|&w| works(w))?;
     let last = points.iter().rposition(|&w| works(w))?;
@@ -166,8 +264,17 @@ pub fn working_range(plant: &Plant, period_s: f64, settings: &Settings) -> Optio
 }
 
 /// The fastest working ωm on the grid, refined, or `None`.
-pub fn fastest(plant: &Plant, period_s: f64, settings: &Settings) -> Option<f64> {
-    let works = |wm: f64| evaluate(plant, period_s, settings, wm).failure.is_none();
+pub fn fastest(
+    plant: &Plant,
+    period_s: f64,
+    settings: &Settings,
+    test_move: TestMove,
+) -> Option<f64> {
+    let works = |wm: f64| {
+        evaluate(plant, period_s, settings, test_move, wm)
+            .failure
+            .is_none()
+    };
     let points = grid(settings.wm_range);
     let last = points.iter().rposition(|&w| works(w))?;
     Some(if last + 1 == points.len() {
@@ -196,11 +303,12 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
         ));
     }
     let (lo, hi) = settings.wm_range;
+    let test_move = settings.test_move(j);
     let wm = match settings.wm {
         Wm::Fixed(wm) => {
-            let e = evaluate(&plant, period_s, settings, wm);
+            let e = evaluate(&plant, period_s, settings, test_move, wm);
             if let Some(failure) = e.failure {
-                let advice = match working_range(&plant, period_s, settings) {
+                let advice = match working_range(&plant, period_s, settings, test_move) {
                     Some((a, b)) if b < wm => {
                         format!("the largest wm that works is {b:.4} rad/s (works from {a:.4})")
                     }
@@ -216,7 +324,7 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
             }
             wm
         }
-        Wm::Auto => match fastest(&plant, period_s, settings) {
+        Wm::Auto => match fastest(&plant, period_s, settings, test_move) {
             Some(wm) => wm,
             None => {
                 // Why, at each decade of the range and its ends.
@@ -230,7 +338,7 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
                 let reasons: Vec<String> = points
                     .iter()
                     .map(|&w| {
-                        let f = evaluate(&plant, period_s, settings, w).failure;
+                        let f = evaluate(&plant, period_s, settings, test_move, w).failure;
                         format!(
                             "{w} rad/s: {}",
                             f.map_or("works".to_string(), |f| f.to_string())
@@ -245,9 +353,30 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
             }
         },
     };
-    let e = evaluate(&plant, period_s, settings, wm);
+    let e = evaluate(&plant, period_s, settings, test_move, wm);
     debug_assert!(e.failure.is_none());
     let [kp, ki, kd] = e.hardware;
+    let mut ff = feedforward(&plant, settings);
+    // Hardware units: per (count/T) and per (count/T²).
+    let ff_hardware = [ff[0] / period_s, ff[1] / (period_s * period_s)];
+    // A feedforward gain beyond its register is held at the limit: part of the inverse model
+    // is still better than none, and `tune` says which joint lost how much.
+    let ff_hardware = match settings.feedforward_limit {
+        Some(limit) => ff_hardware.map(|v| v.min(limit)),
+        None => ff_hardware,
+    };
+    if ff_hardware.iter().any(|v| *v < 0.0) {
+        return Err(format!(
+            "joint {j}: the inverse model gives a negative feedforward ({:.4}, {:.4}); \
+             check the model's b and motor constants, or tune without feedforward",
+            ff_hardware[0], ff_hardware[1]
+        ));
+    }
+    ff = [
+        ff_hardware[0] * period_s,
+        ff_hardware[1] * period_s * period_s,
+    ];
+    let lag_s = pmm::ramp_lag(&plant, settings.structure, &e.continuous, ff);
     Ok(Design {
         joint: j.clone(),
         wm,
@@ -257,10 +386,13 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
             kp,
             ki,
             kd,
-            feedforward_velocity: 0.0,
-            feedforward_acceleration: 0.0,
+            feedforward_velocity: ff_hardware[0],
+            feedforward_acceleration: ff_hardware[1],
+            lag_s,
         },
         actuator_peak: e.actuator_peak,
+        feedforward: ff,
+        unstable_plant: matched_h(&plant, settings.structure).1,
         plant,
     })
 }

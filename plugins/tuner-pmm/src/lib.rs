@@ -44,13 +44,28 @@
 //! `wm = "auto"` takes the fastest ωm in [`wm_min`, `wm_max`] (24 grid points per decade, then
 //! bisection to 1e-7) for which every gain is ≥ 0, the closed loop is stable (Routh–Hurwitz on
 //! the exact characteristic polynomial, the L/R pole included), the gains are inside
-//! `gain_limits` (if given), and — with `limits` — the actuator's peak for a reference step of
-//! `step_rad` stays inside ±pwm_limit ([`pmm::actuator_peak`]: the larger of the loop's own
-//! u(t) for the step, the PID's derivative impulse excepted, and the u that the reference
-//! model's step response needs). An explicit ωm that fails any of these is an error naming the
-//! joint, the reason and the working range. Without a motor and limits the second-order
-//! plant's PID loop works up to any ωm, so `auto` lands on `wm_max`: give limits (or an
-//! explicit ωm) for physical gains.
+//! `gain_limits` (if given), and — with `limits` — the actuator's peak stays inside
+//! ±pwm_limit for the test move: by default a minimum-jerk move of `move_rad` in `move_s`
+//! (0.2 rad in 0.2 s; per joint from `moves`, which `servoscore tune --score` fills with the
+//! score's largest move), the loop's whole u(t) with the feedforward
+//! ([`pmm::actuator_peak_for_move`]); or, with `step_rad`, a reference step
+//! ([`pmm::actuator_peak`]: the larger of the loop's own u(t) for the step, the PID's
+//! derivative impulse excepted, and the u that the reference model's step response needs).
+//! An explicit ωm that fails any of these is an error naming the joint, the reason and the
+//! working range. Without a motor and limits the second-order plant's PID loop works up to
+//! any ωm, so `auto` lands on `wm_max`: give limits (or an explicit ωm) for physical gains.
+//!
+//! A plant with C < 0 (unstable alone: gravity tipping the joint) would need Ki = h0/δ1 < 0
+//! under PID and PI-D, which no stable loop has: those structures then match s² and s³ with
+//! Ki = |h0|/δ1 ([`Design::unstable_plant`]), and the loop is checked on the true plant.
+//!
+//! ## Feedforward and lag
+//! With `feedforward = true` the gains carry u_ff = h1 ṙ + h2 r̈ (the inverse model without
+//! its spring h0, which the integral holds), in hardware units per count/T and count/T² (the
+//! X series' Feedforward 1st and 2nd Gain / 4; at most 4095.75 with `gain_limits =
+//! "dynamixel-x"`). Every design reports the loop's ramp lag `lag_s` ([`pmm::ramp_lag`]: the
+//! s¹ coefficient of e/r, h0/Ki = δ1 under PID), by which the engine advances that joint's
+//! goals when it plays with feedforward.
 //!
 //! ## Structures on PID hardware
 //! [`JointGains`](servoscore_plugin_sdk::JointGains) has only kp, ki, kd, which PID hardware
@@ -65,17 +80,17 @@
 //! `structure` = "pid" | "pi-d" | "i-pd" (default "pid"); `form` = "itae" (default; the
 //! study's ITAE optimum 2.171, 1.782) | "itae-gl" (2.15, 1.75) | "binomial" (3, 3) |
 //! "butterworth" (2, 2) | "bessel" (2.4662, 2.4329) | "cdm" (γ = 2.5, 2: 2.3208, 2.1544), or
-//! `alpha = [α1, α2]` instead; `wm` = rad/s or "auto" (default); `step_rad` (default 0.2);
-//! `wm_min`, `wm_max` (default 0.1, 1000); `gain_limits = [kp, ki, kd]` (hardware units) or
-//! "dynamixel-x";
-//! `allow_structure_mismatch` (default false).
+//! `alpha = [α1, α2]` instead; `wm` = rad/s or "auto" (default); `move_rad`, `move_s`
+//! (default 0.2, 0.2), `moves = { joint = [rad, s] }`, or `step_rad`; `wm_min`, `wm_max`
+//! (default 0.1, 1000); `gain_limits = [kp, ki, kd]` (hardware units) or "dynamixel-x";
+//! `feedforward` (default false); `allow_structure_mismatch` (default false).
 
 pub mod design;
 pub mod lti;
 pub mod pmm;
 pub mod poly;
 
-pub use design::{Design, Settings, Wm, design};
+pub use design::{Design, Settings, TestMove, Wm, design};
 pub use pmm::{Pid, Plant, Reference, Structure};
 
 use serde::Deserialize;
@@ -192,8 +207,20 @@ pub struct Config {
     pub alpha: Option<[f64; 2]>,
     #[serde(default)]
     pub wm: WmConfig,
+    /// The actuator check's reference: a step of this size, rad, instead of a move.
     #[serde(default)]
     pub step_rad: Option<f64>,
+    /// The actuator check's minimum-jerk move: its size, rad, and duration, s.
+    #[serde(default)]
+    pub move_rad: Option<f64>,
+    #[serde(default)]
+    pub move_s: Option<f64>,
+    /// Per joint: `joint = [rad, s]`, the move its actuator check uses (a score's largest).
+    #[serde(default)]
+    pub moves: std::collections::BTreeMap<String, [f64; 2]>,
+    /// Velocity and acceleration feedforward from the inverse model.
+    #[serde(default)]
+    pub feedforward: bool,
     #[serde(default)]
     pub wm_min: Option<f64>,
     #[serde(default)]
@@ -205,8 +232,13 @@ pub struct Config {
     pub allow_structure_mismatch: bool,
 }
 
-/// The default reference step of the actuator check, rad.
-pub const DEFAULT_STEP_RAD: f64 = 0.2;
+/// The default move of the actuator check: 0.2 rad in 0.2 s (minimum jerk; 1.9 rad/s peak).
+pub const DEFAULT_MOVE: TestMove = TestMove::MinJerk {
+    rad: 0.2,
+    seconds: 0.2,
+};
+/// The X series' feedforward registers hold 16383 = value × 4.
+pub const DYNAMIXEL_X_FEEDFORWARD_LIMIT: f64 = 16383.0 / 4.0;
 /// The default range `auto` searches, rad/s.
 pub const DEFAULT_WM_RANGE: (f64, f64) = (0.1, 1000.0);
 
@@ -253,17 +285,29 @@ impl Tuner for Pmm {
         let wm = match s.wm {
             Wm::Fixed(w) => format!("ωm = {w} rad/s"),
             Wm::Auto => format!(
-                "ωm auto (the fastest in [{}, {}] rad/s with gains ≥ 0, a stable loop and, with actuator limits, the PWM inside its limit for a {} rad step)",
-                s.wm_range.0, s.wm_range.1, s.step_rad
+                "ωm auto (the fastest in [{}, {}] rad/s with gains ≥ 0, a stable loop and, with actuator limits, the PWM inside its limit for {}{})",
+                s.wm_range.0,
+                s.wm_range.1,
+                s.test_move,
+                if s.moves.is_empty() {
+                    ""
+                } else {
+                    " or the joint's own move"
+                }
             ),
         };
         let limits = s.gain_limits.map_or(String::new(), |[kp, ki, kd]| {
             format!("; gains at most kp {kp}, ki {ki}, kd {kd}")
         });
+        let ff = if s.feedforward {
+            "; velocity and acceleration feedforward from the inverse model"
+        } else {
+            ""
+        };
         TunerInfo {
             name: "pmm".into(),
             description: format!(
-                "partial model matching (Kitamori): {} ({}) matched to the 3rd-order reference {}; {wm}{limits}",
+                "partial model matching (Kitamori): {} ({}) matched to the 3rd-order reference {}; {wm}{limits}{ff}",
                 s.structure.name(),
                 s.structure.law(),
                 s.reference.describe()
@@ -339,7 +383,39 @@ impl TunerPlugin for Pmm {
             WmConfig::Auto => Wm::Auto,
             WmConfig::Fixed(w) => Wm::Fixed(positive("wm", w)?),
         };
-        let step_rad = positive("step_rad", config.step_rad.unwrap_or(DEFAULT_STEP_RAD))?;
+        let test_move = match (config.step_rad, config.move_rad, config.move_s) {
+            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                return Err(PluginError(
+                    "give either step_rad or move_rad and move_s, not both".into(),
+                ));
+            }
+            (Some(rad), None, None) => TestMove::Step {
+                rad: positive("step_rad", rad)?,
+            },
+            (None, rad, seconds) => {
+                let TestMove::MinJerk {
+                    rad: default_rad,
+                    seconds: default_s,
+                } = DEFAULT_MOVE
+                else {
+                    unreachable!("the default is a move")
+                };
+                TestMove::MinJerk {
+                    rad: positive("move_rad", rad.unwrap_or(default_rad))?,
+                    seconds: positive("move_s", seconds.unwrap_or(default_s))?,
+                }
+            }
+        };
+        let mut moves = std::collections::BTreeMap::new();
+        for (joint, [rad, seconds]) in &config.moves {
+            moves.insert(
+                joint.clone(),
+                TestMove::MinJerk {
+                    rad: positive(&format!("moves.{joint}[0] (rad)"), *rad)?,
+                    seconds: positive(&format!("moves.{joint}[1] (s)"), *seconds)?,
+                },
+            );
+        }
         let wm_min = positive("wm_min", config.wm_min.unwrap_or(DEFAULT_WM_RANGE.0))?;
         let wm_max = positive("wm_max", config.wm_max.unwrap_or(DEFAULT_WM_RANGE.1))?;
         if wm_min >= wm_max {
@@ -358,9 +434,14 @@ impl TunerPlugin for Pmm {
                 structure,
                 reference,
                 wm,
-                step_rad,
+                test_move,
+                moves,
                 wm_range: (wm_min, wm_max),
                 gain_limits,
+                feedforward: config.feedforward,
+                // The X series' register bound goes with its P, I, D bounds.
+                feedforward_limit: (gain_limits == Some(DYNAMIXEL_X_GAIN_LIMITS))
+                    .then_some(DYNAMIXEL_X_FEEDFORWARD_LIMIT),
             },
         })
     }

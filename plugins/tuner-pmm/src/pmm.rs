@@ -187,7 +187,14 @@ pub struct Plant {
     pub counts_per_rad: f64,
     /// The controller's output limit, in u units, if known.
     pub u_limit: Option<f64>,
+    /// The controller's sample period, s, if the model gives one (`controller_period_s`).
+    pub sample_period_s: Option<f64>,
 }
+
+/// The fastest reference model a sampled controller gets: ωm·T ≤ 0.3, i.e. at least ~21
+/// controller periods per 2π/ωm (the usual 10–30 samples per closed-loop period). The matching is continuous-time; beyond this the sampling
+/// and its delay (phase lag ωT at crossover) are no longer negligible.
+pub const MAX_WM_TIMES_PERIOD: f64 = 0.3;
 
 impl Plant {
     /// The plant of `model` in controller units:
@@ -282,6 +289,9 @@ impl Plant {
             output_unit,
             counts_per_rad,
             u_limit,
+            sample_period_s: model
+                .controller_period_s
+                .filter(|t| *t > 0.0 && t.is_finite()),
         })
     }
 
@@ -373,6 +383,73 @@ pub fn actuator_peak(
     Some(own.max(demand))
 }
 
+/// The references each structure feeds its controller: u = (Rr(s) r − Ry(s) y)/s with
+/// Ry = Kd s² + Kp s + Ki always, Rr the part that also acts on r.
+fn reference_path(structure: Structure, g: &Pid) -> Vec<f64> {
+    match structure {
+        Structure::Pid => vec![g.ki, g.kp, g.kd],
+        Structure::PiD => vec![g.ki, g.kp],
+        Structure::IPd => vec![g.ki],
+    }
+}
+
+/// The tuned loop's u/r with feedforward u_ff = f1 ṙ + f2 r̈ added:
+/// u = (Rr + s F)·den / (s·den + Ry·num) · r.
+fn control_with_feedforward(
+    plant: &Plant,
+    structure: Structure,
+    g: &Pid,
+    ff: [f64; 2],
+) -> (Vec<f64>, Vec<f64>) {
+    let forward = poly::add(&reference_path(structure, g), &[0.0, 0.0, ff[0], ff[1]]);
+    let num = poly::mul(&plant.den, &forward);
+    let den = poly::add(
+        &poly::shift(&plant.den),
+        &poly::mul(&plant.num, &[g.ki, g.kp, g.kd]),
+    );
+    poly::cancel_s(&num, &den)
+}
+
+/// The peak |u| of the tuned loop (with feedforward `ff`, continuous units) for a
+/// minimum-jerk reference move of `size` (y units) in `seconds`, everything counted: the
+/// derivative acts on a smooth error here. `None` when the loop is not stable.
+pub fn actuator_peak_for_move(
+    plant: &Plant,
+    structure: Structure,
+    g: &Pid,
+    ff: [f64; 2],
+    size: f64,
+    seconds: f64,
+    horizon: f64,
+) -> Option<f64> {
+    let (num, den) = control_with_feedforward(plant, structure, g, ff);
+    let input = |t: f64| lti::min_jerk(size, seconds, t);
+    lti::smooth_input_peak(&num, &den, &input, seconds, seconds + horizon)
+}
+
+/// How far the tuned loop (with feedforward `ff`) lags behind a ramp, s: the s¹ coefficient
+/// of e/r = 1 − y/r = [s·den + Ry·num − (Rr + s F)·num] / [s·den + Ry·num]. With an
+/// integral and the matching, it is h0/Ki = δ1 for PID and PI-D whether or not there is
+/// feedforward: u_ff leaves out the spring h0. 0 when the loop has no integral (a ramp's error
+/// then grows without bound: there is no single lag).
+pub fn ramp_lag(plant: &Plant, structure: Structure, g: &Pid, ff: [f64; 2]) -> f64 {
+    if g.ki == 0.0 {
+        return 0.0;
+    }
+    let forward = poly::add(&reference_path(structure, g), &[0.0, 0.0, ff[0], ff[1]]);
+    let den = poly::add(
+        &poly::shift(&plant.den),
+        &poly::mul(&plant.num, &[g.ki, g.kp, g.kd]),
+    );
+    let num = poly::add(&den, &poly::scale(&poly::mul(&plant.num, &forward), -1.0));
+    let (num, den) = poly::cancel_s(&num, &den);
+    if den.is_empty() || den[0] == 0.0 {
+        return 0.0;
+    }
+    let lag = poly::series_div(&num, &den, 2)[1];
+    if lag.is_finite() { lag } else { 0.0 }
+}
+
 /// Why a design does not work.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Failure {
@@ -384,12 +461,16 @@ pub enum Failure {
     Actuator {
         peak: f64,
         limit: f64,
-        step_rad: f64,
+        test_move: crate::design::TestMove,
     },
     GainLimit {
         gain: &'static str,
         value: f64,
         limit: f64,
+    },
+    /// ωm too fast for the controller's sample period ([`MAX_WM_TIMES_PERIOD`]).
+    Sampling {
+        period_s: f64,
     },
 }
 
@@ -401,14 +482,20 @@ impl std::fmt::Display for Failure {
             Failure::Actuator {
                 peak,
                 limit,
-                step_rad,
+                test_move,
             } => write!(
                 f,
-                "a PWM peak of {peak:.0} beyond the limit ±{limit} for a {step_rad} rad step"
+                "a PWM peak of {peak:.0} beyond the limit ±{limit} for {test_move}"
             ),
             Failure::GainLimit { gain, value, limit } => {
                 write!(f, "{gain} = {value:.4} beyond its limit {limit}")
             }
+            Failure::Sampling { period_s } => write!(
+                f,
+                "a reference too fast for a controller sampled every {} ms (wm·T must stay ≤ {MAX_WM_TIMES_PERIOD}: wm ≤ {:.1} rad/s)",
+                period_s * 1000.0,
+                MAX_WM_TIMES_PERIOD / period_s
+            ),
         }
     }
 }

@@ -65,6 +65,27 @@ pub fn cancel_s(num: &[f64], den: &[f64]) -> (Vec<f64>, Vec<f64>) {
     )
 }
 
+/// `num = q · den + rem` with deg rem < deg den: (q, rem). `den` must not be zero.
+pub fn div_rem(num: &[f64], den: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let den = trim(den);
+    let mut rem = trim(num);
+    let n = degree(&den);
+    if den.is_empty() || rem.len() <= n {
+        return (Vec::new(), rem);
+    }
+    let lead = den[n];
+    let mut q = vec![0.0; rem.len() - n];
+    for k in (0..q.len()).rev() {
+        let c = rem[k + n] / lead;
+        q[k] = c;
+        for (j, d) in den.iter().enumerate() {
+            rem[k + j] -= c * d;
+        }
+    }
+    rem.truncate(n);
+    (q, trim(&rem))
+}
+
 /// The first `n` Maclaurin coefficients of `num(s) / den(s)`; needs `den[0] ≠ 0`.
 pub fn series_div(num: &[f64], den: &[f64], n: usize) -> Vec<f64> {
     assert!(den[0] != 0.0, "series of a fraction with a pole at s = 0");
@@ -163,6 +184,17 @@ pub fn eval(p: &[f64], s: Complex<f64>) -> Complex<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn division_with_remainder() {
+        // (s³ + 2s² + 3s + 4) = (s + 1)(s² + s + 2) + 2.
+        let (q, r) = div_rem(&[4.0, 3.0, 2.0, 1.0], &[2.0, 1.0, 1.0]);
+        assert_eq!(q, vec![1.0, 1.0]);
+        assert_eq!(r, vec![2.0]);
+        let (q, r) = div_rem(&[1.0, 1.0], &[1.0, 0.0, 1.0]);
+        assert!(q.is_empty());
+        assert_eq!(r, vec![1.0, 1.0]);
+    }
 
     #[test]
     fn routh_agrees_with_roots() {

@@ -82,7 +82,7 @@ proptest! {
         form in 0usize..6,
     ) {
         let config = format!(
-            "structure = \"{}\"\nallow_structure_mismatch = true\nform = \"{}\"",
+            "structure = \"{}\"\nallow_structure_mismatch = true\nform = \"{}\"\nstep_rad = 0.2",
             STRUCTURES[structure], FORMS[form]
         );
         let t = tuner(&config);
@@ -121,14 +121,14 @@ fn auto_stays_inside_the_pwm_limit_and_is_the_fastest() {
         let m = paper_model(group, true, true, true);
         for structure in STRUCTURES {
             let t = tuner(&format!(
-                "structure = \"{structure}\"\nallow_structure_mismatch = true"
+                "structure = \"{structure}\"\nallow_structure_mismatch = true\nstep_rad = 0.2"
             ));
             let d = &t.designs(&one(&m)).unwrap()[0];
             let peak = d.actuator_peak.unwrap();
             // The PWM limit is what stops it: the peak is at the limit, and 1 % faster fails.
             assert!(peak <= 885.0 && peak > 880.0, "{structure}: {peak}");
             let faster = tuner(&format!(
-                "structure = \"{structure}\"\nallow_structure_mismatch = true\nwm = {}",
+                "structure = \"{structure}\"\nallow_structure_mismatch = true\nstep_rad = 0.2\nwm = {}",
                 d.wm * 1.01
             ));
             let err = faster.compute_gains(&one(&m)).unwrap_err().0;
@@ -149,14 +149,14 @@ fn auto_stays_inside_the_pwm_limit_and_is_the_fastest() {
 fn gain_limits_bound_auto() {
     // The Dynamixel X registers hold 16383: kd ≤ 16383/16 in the sim's units.
     let m = paper_model(0, true, true, true);
-    let free = &tuner("").designs(&one(&m)).unwrap()[0];
+    let free = &tuner("step_rad = 0.2").designs(&one(&m)).unwrap()[0];
     assert!(free.gains.kd > 1023.9, "{:?}", free.gains);
-    let bounded = &tuner("gain_limits = [127.99, 0.24998, 1023.9]")
+    let bounded = &tuner("step_rad = 0.2\ngain_limits = [127.99, 0.24998, 1023.9]")
         .designs(&one(&m))
         .unwrap()[0];
     assert!(bounded.gains.kd <= 1023.9 && bounded.gains.kd > 1023.0);
     assert!(bounded.wm < free.wm);
-    let named = &tuner("gain_limits = \"dynamixel-x\"")
+    let named = &tuner("step_rad = 0.2\ngain_limits = \"dynamixel-x\"")
         .designs(&one(&m))
         .unwrap()[0];
     let raw = [
@@ -212,17 +212,62 @@ fn an_explicit_wm_that_fails_names_the_joint_gain_and_range() {
 
 #[test]
 fn a_joint_with_no_working_wm_is_an_error() {
-    // A negative spring term: Ki = h0/δ1 < 0 at every ωm.
+    // Registers far too small for any ωm in the range.
+    let m = JointModel {
+        joint: "l_arm_joint2".into(),
+        ..paper_model(0, false, false, false)
+    };
+    let err = tuner("gain_limits = [1e-9, 1e-12, 1e-9]")
+        .compute_gains(&one(&m))
+        .unwrap_err()
+        .0;
+    assert!(
+        err.contains("l_arm_joint2") && err.contains("no wm") && err.contains("beyond its limit"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_unstable_joint_matches_s2_and_s3_and_is_stable_on_the_true_plant() {
+    // A negative spring (gravity tipping the joint): Ki = h0/δ1 would be < 0 at every ωm.
     let m = JointModel {
         joint: "l_arm_joint2".into(),
         c: -0.5,
         ..paper_model(0, false, false, false)
     };
-    let err = tuner("").compute_gains(&one(&m)).unwrap_err().0;
-    assert!(
-        err.contains("l_arm_joint2") && err.contains("no wm") && err.contains("Ki"),
-        "{err}"
-    );
+    for structure in ["pid", "pi-d"] {
+        let t = tuner(&format!(
+            "structure = \"{structure}\"\nallow_structure_mismatch = true\nwm = 5"
+        ));
+        let d = &t.designs(&one(&m)).unwrap()[0];
+        assert!(d.unstable_plant);
+        let h = d.plant.h();
+        assert!(h[0] < 0.0);
+        let [d1, d2, d3] = t.settings().reference.deltas(5.0);
+        let g = d.continuous;
+        assert!(
+            (g.ki - (-h[0]) / d1).abs() < 1e-9 * g.ki.abs().max(1.0),
+            "{g:?}"
+        );
+        if structure == "pid" {
+            // s h = δ(s)·(Ki + Kp s + Kd s²) in s² and s³.
+            assert!((h[1] - (d1 * g.kp + d2 * g.ki)).abs() < 1e-9 * h[1].abs().max(1.0));
+            assert!(
+                (h[2] - (d1 * g.kd + d2 * g.kp + d3 * g.ki)).abs() < 1e-9 * h[2].abs().max(1.0)
+            );
+        }
+        let (num, den) = plant_polynomials(&m);
+        let s = t.settings().structure;
+        let (_, cd) = closed_loop(&num, &den, s, &g);
+        assert!(
+            roots(&cd).iter().all(|r| r.re < 0.0),
+            "{structure}: unstable"
+        );
+    }
+    // I-PD needs no change: Ki = h2/δ3 does not depend on the spring.
+    let t = tuner("structure = \"i-pd\"\nallow_structure_mismatch = true\nwm = 5");
+    let d = &t.designs(&one(&m)).unwrap()[0];
+    assert!(d.unstable_plant && d.continuous.kp > 0.0);
 }
 
 #[test]

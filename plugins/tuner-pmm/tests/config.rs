@@ -2,7 +2,7 @@
 
 use servoscore_plugin_sdk::guest::{TunerPlugin, parse_config};
 use servoscore_plugin_sdk::{JointModel, Tuner};
-use servoscore_tuner_pmm::{Config, Pmm, Structure, Wm};
+use servoscore_tuner_pmm::{Config, Pmm, Structure, TestMove, Wm};
 
 fn build(text: &str) -> Result<Pmm, String> {
     let config = parse_config::<Config>(text).map_err(|e| e.0)?;
@@ -24,9 +24,54 @@ fn defaults() {
     assert_eq!(s.reference.name, "itae");
     assert_eq!((s.reference.alpha1, s.reference.alpha2), (2.171, 1.782));
     assert_eq!(s.wm, Wm::Auto);
-    assert_eq!(s.step_rad, 0.2);
+    assert_eq!(
+        s.test_move,
+        TestMove::MinJerk {
+            rad: 0.2,
+            seconds: 0.2
+        }
+    );
+    assert!(s.moves.is_empty());
     assert_eq!(s.wm_range, (0.1, 1000.0));
     assert_eq!(s.gain_limits, None);
+    assert!(!s.feedforward);
+    assert_eq!(s.feedforward_limit, None);
+}
+
+#[test]
+fn test_moves_and_feedforward() {
+    let s = build("step_rad = 0.1").unwrap().settings().clone();
+    assert_eq!(s.test_move, TestMove::Step { rad: 0.1 });
+    let s = build(
+        "move_rad = 0.05\nmove_s = 0.1\nfeedforward = true\ngain_limits = \"dynamixel-x\"\n\
+         [moves]\nl_arm_joint1 = [0.02, 0.08]",
+    )
+    .unwrap()
+    .settings()
+    .clone();
+    assert_eq!(
+        s.test_move,
+        TestMove::MinJerk {
+            rad: 0.05,
+            seconds: 0.1
+        }
+    );
+    assert_eq!(
+        s.test_move("l_arm_joint1"),
+        TestMove::MinJerk {
+            rad: 0.02,
+            seconds: 0.08
+        }
+    );
+    assert_eq!(s.test_move("l_arm_joint2"), s.test_move);
+    assert!(s.feedforward);
+    assert_eq!(s.feedforward_limit, Some(16383.0 / 4.0));
+    let e = error("step_rad = 0.1\nmove_rad = 0.1");
+    assert!(e.contains("either step_rad or move_rad"), "{e}");
+    let e = error("move_s = 0");
+    assert!(e.contains("move_s = 0 must be a positive number"), "{e}");
+    let e = error("[moves]\nl_arm_joint1 = [0.1, -1]");
+    assert!(e.contains("moves.l_arm_joint1[1] (s) = -1"), "{e}");
 }
 
 #[test]

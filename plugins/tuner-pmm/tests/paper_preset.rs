@@ -77,6 +77,8 @@ const TABLE: [Row; 5] = [
 #[test]
 fn paper_preset_gains() {
     for (config, motor, limits, sim, expected) in TABLE {
+        // The table's PWM-limited rows are for a 0.2 rad reference step.
+        let config = &format!("step_rad = 0.2\n{config}");
         let tuner = Pmm::new(parse_config::<Config>(config).unwrap()).unwrap();
         println!("config {config:?}, motor {motor}, limits {limits}, sim units {sim}");
         for (group, (wm, kp, ki, kd)) in expected.into_iter().enumerate() {

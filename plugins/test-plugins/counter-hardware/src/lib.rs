@@ -255,6 +255,7 @@ mod tests {
                 kd: 0.0,
                 feedforward_velocity: 0.0,
                 feedforward_acceleration: 0.0,
+                lag_s: 0.0,
             }],
         };
         hw.set_gains(&gains("joint1")).unwrap();

@@ -1,0 +1,253 @@
+//! Factory gains, PMM gains and PMM with feedforward, played side by side on one rig
+//! (`servoscore compare`).
+//!
+//! The three runs share the score, the rig, the calibration and the seed; only the gains and
+//! the feedforward differ:
+//!
+//! 1. **factory**: the servos' own gains (the `default` tuner), no feedforward;
+//! 2. **PMM**: partial model matching on the identified model (the `pmm` tuner, the servos'
+//!    register bounds, the PWM check on the score's largest move of each joint), feedback only;
+//! 3. **PMM + feedforward**: the same feedback gains with the inverse model's velocity and
+//!    acceleration feedforward, and every joint's goals sent its loop's lag early.
+//!
+//! Each is judged by the report's measures: the study's error norm along and across the stem,
+//! the onset errors (mean and worst), the notes that ran together, the notes in tune.
+
+use servoscore_plugin_sdk::{Gains, IdentifiedModel};
+
+use crate::diagnostic::SourceFile;
+use crate::perform::{self, PerformError, PerformOptions, Performed};
+use crate::plugins::rig::Rig;
+use crate::plugins::{self, PluginSource};
+
+/// The three ways of playing, in the order they are compared.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    Factory,
+    Pmm,
+    PmmFeedforward,
+}
+
+impl Control {
+    pub const ALL: [Control; 3] = [Control::Factory, Control::Pmm, Control::PmmFeedforward];
+
+    /// The name in tables and folder names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Control::Factory => "factory",
+            Control::Pmm => "pmm",
+            Control::PmmFeedforward => "pmm-ff",
+        }
+    }
+
+    /// What it is, in words.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Control::Factory => "factory gains",
+            Control::Pmm => "PMM",
+            Control::PmmFeedforward => "PMM + feedforward",
+        }
+    }
+
+    fn feedforward(self) -> bool {
+        self == Control::PmmFeedforward
+    }
+}
+
+/// One run of the comparison.
+pub struct Run {
+    pub control: Control,
+    pub gains: Gains,
+    pub performed: Performed,
+}
+
+/// Why the comparison could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    #[error("{0}")]
+    Perform(#[from] PerformError),
+    #[error("the {tuner} tuner refused the model: {reason}")]
+    Tuning { tuner: &'static str, reason: String },
+    #[error("{0}")]
+    Plugin(#[from] crate::plugins::PluginError),
+}
+
+/// Each joint's test move for the `pmm` tuner: (joint name, (size in rad, duration in s)).
+pub type JointMoves = Vec<(String, (f64, f64))>;
+
+/// The `pmm` tuner's configuration for servos like the X series': gains inside its registers
+/// and, for each joint in `moves` (name, (rad, s)), the actuator check on that move.
+pub fn pmm_config(moves: &[(String, (f64, f64))], feedforward: bool) -> String {
+    let mut config = String::from("gain_limits = \"dynamixel-x\"\n");
+    if feedforward {
+        config.push_str("feedforward = true\n");
+    }
+    config.push_str(&moves_table(moves));
+    config
+}
+
+/// The `pmm` tuner's `[moves]` table (empty without moves; it goes last in a configuration).
+pub fn moves_table(moves: &[(String, (f64, f64))]) -> String {
+    if moves.is_empty() {
+        return String::new();
+    }
+    let mut table = String::from("[moves]\n");
+    for (joint, (rad, seconds)) in moves {
+        table.push_str(&format!("{joint} = [{rad:?}, {seconds:?}]\n"));
+    }
+    table
+}
+
+/// Each joint's largest move in `source` as planned on `rig` (see
+/// [`JointTrajectory::largest_moves`](crate::trajectory::JointTrajectory::largest_moves)); joints
+/// that do not move are left out.
+pub fn largest_moves(
+    source: &SourceFile,
+    rig: &Rig,
+    options: &PerformOptions<'_>,
+) -> Result<JointMoves, PerformError> {
+    let planned = perform::plan(source, rig, options)?;
+    Ok(planned
+        .setup
+        .arm
+        .joints
+        .iter()
+        .zip(planned.trajectory.largest_moves())
+        .filter(|(_, (rad, _))| *rad > 0.0)
+        .map(|(joint, m)| (joint.name.clone(), m))
+        .collect())
+}
+
+/// The gains of `control` for `model` (the factory's need no model).
+pub fn gains_for(
+    control: Control,
+    model: &IdentifiedModel,
+    moves: &[(String, (f64, f64))],
+) -> Result<Gains, CompareError> {
+    let (name, config) = match control {
+        Control::Factory => ("default", String::new()),
+        Control::Pmm | Control::PmmFeedforward => ("pmm", pmm_config(moves, control.feedforward())),
+    };
+    let tuner = plugins::tuner(&PluginSource::Builtin(name.into()), &config)?;
+    tuner
+        .compute_gains(model)
+        .map_err(|e| CompareError::Tuning {
+            tuner: name,
+            reason: e.0,
+        })
+}
+
+/// Plays `source` on `rig` once per [`Control`], with the gains tuned on `model`. `options`'
+/// `gains` and `feedforward` are ignored: they are what is compared. `progress` hears each
+/// run as it starts.
+pub fn compare(
+    source: &SourceFile,
+    rig: &Rig,
+    model: &IdentifiedModel,
+    options: &PerformOptions<'_>,
+    progress: &mut dyn FnMut(Control),
+) -> Result<Vec<Run>, CompareError> {
+    let plan_options = PerformOptions {
+        gains: None,
+        feedforward: Some(false),
+        ..options.clone()
+    };
+    let moves = largest_moves(source, rig, &plan_options)?;
+    let mut runs = Vec::with_capacity(Control::ALL.len());
+    for control in Control::ALL {
+        let gains = gains_for(control, model, &moves)?;
+        progress(control);
+        let performed = perform::perform(
+            source,
+            rig,
+            &PerformOptions {
+                gains: Some(gains.clone()),
+                feedforward: Some(control.feedforward()),
+                ..options.clone()
+            },
+        )?;
+        runs.push(Run {
+            control,
+            gains,
+            performed,
+        });
+    }
+    Ok(runs)
+}
+
+/// What the comparison must show (issue 6's targets), each with whether it holds.
+pub fn verdicts(runs: &[Run]) -> Vec<(String, bool)> {
+    let find = |c: Control| {
+        runs.iter()
+            .find(|r| r.control == c)
+            .map(|r| &r.performed.report)
+    };
+    let (Some(factory), Some(pmm), Some(ff)) = (
+        find(Control::Factory),
+        find(Control::Pmm),
+        find(Control::PmmFeedforward),
+    ) else {
+        return Vec::new();
+    };
+    let together = |r: &crate::report::Report| r.summary.notes - r.summary.separated;
+    let mean = ff.summary.mean_abs_onset_ms.unwrap_or(f64::INFINITY);
+    let worst = ff.summary.max_abs_onset_ms.unwrap_or(f64::INFINITY);
+    vec![
+        (
+            format!(
+                "PMM below the factory gains on both axes (y {:.2} < {:.2}, z {:.2} < {:.2})",
+                pmm.error_norm_mm.y,
+                factory.error_norm_mm.y,
+                pmm.error_norm_mm.z,
+                factory.error_norm_mm.z
+            ),
+            pmm.error_norm_mm.y < factory.error_norm_mm.y
+                && pmm.error_norm_mm.z < factory.error_norm_mm.z,
+        ),
+        (
+            format!("no notes run together with PMM ({})", together(pmm)),
+            together(pmm) == 0,
+        ),
+        (
+            format!(
+                "PMM + feedforward at most a quarter of the factory error norm in y ({:.2} ≤ {:.2})",
+                ff.error_norm_mm.y,
+                factory.error_norm_mm.y / 4.0
+            ),
+            ff.error_norm_mm.y <= factory.error_norm_mm.y / 4.0,
+        ),
+        (
+            format!("PMM + feedforward mean onset error ≤ 20 ms ({mean:.1})"),
+            mean <= 20.0,
+        ),
+        (
+            format!("PMM + feedforward worst onset error ≤ 50 ms ({worst:.1})"),
+            worst <= 50.0,
+        ),
+    ]
+}
+
+/// The comparison as a Markdown table (also readable as plain text).
+pub fn to_table(runs: &[Run]) -> String {
+    let mut out = String::from(
+        "| gains | error norm y | error norm z | onset mean | onset worst | run together | in tune |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    let ms = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1} ms"));
+    for run in runs {
+        let r = &run.performed.report;
+        out.push_str(&format!(
+            "| {} | {:.2} mm·s^½ | {:.2} mm·s^½ | {} | {} | {} of {} | {} of {} |\n",
+            run.control.describe(),
+            r.error_norm_mm.y,
+            r.error_norm_mm.z,
+            ms(r.summary.mean_abs_onset_ms),
+            ms(r.summary.max_abs_onset_ms),
+            r.summary.notes - r.summary.separated,
+            r.summary.notes,
+            r.summary.in_tune,
+            r.summary.notes
+        ));
+    }
+    out
+}
