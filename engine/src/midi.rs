@@ -351,6 +351,21 @@ struct Marks {
     tempo: Option<u32>,
 }
 
+/// One step of writing the music.
+#[derive(Debug, Clone)]
+enum Op {
+    Marks(Marks),
+    /// A slide of this many µs into the next note.
+    Slide(u64),
+    Piece {
+        event: Event,
+        ticks: (u64, u64),
+        length: Length,
+        first: bool,
+        last: bool,
+    },
+}
+
 /// How a piece of an event is written.
 #[derive(Debug, Clone, PartialEq)]
 enum Length {
@@ -443,6 +458,8 @@ impl<'a> ScoreWriter<'a> {
         self.out.push_str(comment);
         let comment_end = self.out.len();
 
+        // First what to write, then a look at the tuplets, then the text.
+        let mut ops: Vec<Op> = Vec::with_capacity(events.len() * 2);
         let mut next_mark = 0usize;
         // Marks at tick 0 are in the front matter.
         while next_mark < self.marks.len() && self.marks[next_mark].0 == 0 {
@@ -456,18 +473,15 @@ impl<'a> ScoreWriter<'a> {
                 ..
             } = e.kind
             {
-                self.close_tuplet();
                 let us = self.tempo.micros(e.start) - self.tempo.micros(from);
-                self.word(&format!("~>[{}]", format_ms(us.max(1))));
+                ops.push(Op::Slide(us.max(1)));
             }
             // Marks up to the event's start.
             while next_mark < self.marks.len() && self.marks[next_mark].0 <= e.start {
                 pending.push(self.marks[next_mark].1);
                 next_mark += 1;
             }
-            for m in pending.drain(..) {
-                self.emit_marks(m);
-            }
+            ops.extend(pending.drain(..).map(Op::Marks));
             // Marks inside the event split it, unless a piece would be too short to write.
             let inside: Vec<(u64, Marks)> = self.marks[next_mark..]
                 .iter()
@@ -486,17 +500,24 @@ impl<'a> ScoreWriter<'a> {
             if splittable {
                 for (i, w) in cuts.windows(2).enumerate() {
                     if i > 0 {
-                        self.emit_marks(inside[i - 1].1);
+                        ops.push(Op::Marks(inside[i - 1].1));
                     }
-                    let last_piece = i + 2 == cuts.len();
-                    let length = self.length_of(w[0], w[1]);
-                    self.piece(e, length, i == 0, last_piece);
+                    ops.push(Op::Piece {
+                        event: e.clone(),
+                        ticks: (w[0], w[1]),
+                        length: self.length_of(w[0], w[1]),
+                        first: i == 0,
+                        last: i + 2 == cuts.len(),
+                    });
                 }
             } else {
-                let length = Length::Micros(split_micros(
-                    self.tempo.micros(e.end) - self.tempo.micros(e.start),
-                ));
-                self.piece(e, length, true, true);
+                ops.push(Op::Piece {
+                    event: e.clone(),
+                    ticks: (e.start, e.end),
+                    length: self.micros_of(e.start, e.end),
+                    first: true,
+                    last: true,
+                });
                 // What the event passed over, once: a bar line, the last meter, key, tempo.
                 pending.push(inside.iter().fold(Marks::default(), |acc, (_, m)| Marks {
                     bar: acc.bar || m.bar,
@@ -506,29 +527,49 @@ impl<'a> ScoreWriter<'a> {
                 }));
             }
         }
-        for m in pending.drain(..) {
-            self.emit_marks(m);
-        }
-        self.close_tuplet();
+        ops.extend(pending.drain(..).map(Op::Marks));
         // Pad the last bar with a rest and end with a final bar line.
+        let mut final_bar = false;
         if let Some(&bar_end) = self.bars.iter().find(|&&b| b >= end)
             && end > 0
         {
-            let padded = bar_end == end
-                || (self.tempo.span_seconds(end, bar_end) >= MIN_PIECE_S && {
-                    let length = self.length_of(end, bar_end);
-                    let rest = Event {
+            if bar_end == end {
+                final_bar = true;
+            } else if self.tempo.span_seconds(end, bar_end) >= MIN_PIECE_S {
+                ops.push(Op::Piece {
+                    event: Event {
                         start: end,
                         end: bar_end,
                         kind: EventKind::Rest,
-                    };
-                    self.piece(&rest, length, true, true);
-                    true
+                    },
+                    ticks: (end, bar_end),
+                    length: self.length_of(end, bar_end),
+                    first: true,
+                    last: true,
                 });
-            self.close_tuplet();
-            if padded {
-                self.word("|]");
+                final_bar = true;
             }
+        }
+        self.complete_tuplets(&mut ops);
+        for op in ops {
+            match op {
+                Op::Marks(m) => self.emit_marks(m),
+                Op::Slide(us) => {
+                    self.close_tuplet();
+                    self.word(&format!("~>[{}]", format_ms(us)));
+                }
+                Op::Piece {
+                    event,
+                    length,
+                    first,
+                    last,
+                    ..
+                } => self.piece(&event, length, first, last),
+            }
+        }
+        self.close_tuplet();
+        if final_bar {
+            self.word("|]");
         }
         self.flush_line();
         if self.used_ms {
@@ -632,9 +673,58 @@ impl<'a> ScoreWriter<'a> {
         }
     }
 
+    fn micros_of(&self, a: u64, b: u64) -> Length {
+        Length::Micros(split_micros(self.tempo.micros(b) - self.tempo.micros(a)))
+    }
+
+    /// A tuplet is written only where it is complete: where a run of pieces in one ratio
+    /// together last a plain note value (`\tuplet 3/2 { c8 d e }`, not a lone
+    /// `\tuplet 5/4 { r32 }` for a tenth of a beat). Other tuplet pieces become ms.
+    fn complete_tuplets(&self, ops: &mut [Op]) {
+        let ratio = |op: &Op| match op {
+            Op::Piece {
+                length: Length::Tuplet(n, m, _),
+                ..
+            } => Some((*n, *m)),
+            _ => None,
+        };
+        let mut i = 0;
+        while i < ops.len() {
+            let Some((n, m)) = ratio(&ops[i]) else {
+                i += 1;
+                continue;
+            };
+            let mut j = i;
+            let mut ticks = 0u64;
+            while j < ops.len() && ratio(&ops[j]) == Some((n, m)) {
+                if let Op::Piece { ticks: (a, b), .. } = ops[j] {
+                    ticks += b - a;
+                }
+                j += 1;
+            }
+            // Complete when what the run lasts is itself a plain value (three triplet
+            // eighths: a quarter).
+            let g = gcd(ticks, 4 * self.tpq);
+            let complete = note_values(ticks / g, 4 * self.tpq / g).is_some();
+            if !complete {
+                for op in &mut ops[i..j] {
+                    if let Op::Piece {
+                        ticks: (a, b),
+                        length,
+                        ..
+                    } = op
+                    {
+                        *length = self.micros_of(*a, *b);
+                    }
+                }
+            }
+            i = j;
+        }
+    }
+
     /// How the ticks `a..b` are written.
     fn length_of(&self, a: u64, b: u64) -> Length {
-        let micros = || Length::Micros(split_micros(self.tempo.micros(b) - self.tempo.micros(a)));
+        let micros = || self.micros_of(a, b);
         if !self.metric {
             return micros();
         }
