@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+mod emulate_cli;
 mod midi_cli;
 
 use anyhow::{Context, Result};
@@ -102,6 +103,9 @@ enum Command {
         after_help = "Examples:\n  servoscore compare scores/mary.score\n  servoscore compare scores/mary.score --model sim-model.toml --calibration sim-calibration.toml\n  servoscore compare song.score --rig my-rig.toml --out results/compare\n\nWithout --model the rig's joints are identified first (as `servoscore identify`) and the model\nis written into DIR. PMM gains come from the pmm tuner inside the servos' registers, checked on\nthe score's largest move of each joint; PMM + feedforward adds the inverse model's velocity and\nacceleration feedforward and sends each joint's goals its loop's lag early. Writes into DIR\n(default out/compare/<score name>/): model.toml (when identified), <run>-gains.toml and each\nrun's outputs in <run>/ (as `play`), and comparison.md (the table and whether each target of\ndocs/control.md holds). Exit status 1 when a run failed."
     )]
     Compare(CompareArgs),
+    /// Serve an emulated Dynamixel servo bus on a pseudo-terminal (the rig's servos, moved by
+    /// the simulator's joint dynamics).
+    Emulate(emulate_cli::EmulateArgs),
     /// Read a MIDI file and write it as a score you can read and edit.
     Import(midi_cli::ImportArgs),
     /// Write a score's compiled notes as a type-1 MIDI file.
@@ -268,6 +272,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Calibrate(args) => calibrate(args),
         Command::Identify(args) => identify(args),
         Command::Compare(args) => compare(args),
+        Command::Emulate(args) => emulate_cli::emulate(args),
         Command::Import(args) => midi_cli::import(args),
         Command::Export(args) => midi_cli::export(args),
         Command::Tune(args) => tune(args),
