@@ -572,6 +572,7 @@ pub fn calibrate(
     let safety = executor::Safety {
         interrupt: options.interrupt,
         lift: Some(&lift),
+        watchdog: setup.watchdog,
     };
     let session = Session::open(
         &mut *setup.hardware,

@@ -13,7 +13,9 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use servoscore_plugin_sdk::abi::STATE_FAULT;
+use servoscore_plugin_sdk::abi::{
+    GOAL_POSITION, STATE_FAULT, STATE_OVERHEAT, STATE_OVERLOAD, STATE_VOLTAGE,
+};
 use servoscore_plugin_sdk::{Gains, Hardware, HardwareError, JointGoal, JointState};
 
 use crate::robot::RobotModel;
@@ -42,6 +44,8 @@ pub struct RunLog {
     pub max_jitter_s: f64,
     /// Wall time of the run, s.
     pub wall_s: f64,
+    /// Cycles whose write or read failed alone (their measurement repeats the one before).
+    pub failed_cycles: Vec<usize>,
     /// The hardware's audio input over the run (sample 0 at the first cycle's start), if any.
     pub audio: Vec<f32>,
     pub audio_rate_hz: Option<f64>,
@@ -76,12 +80,69 @@ pub enum ExecError {
 /// Why a run stopped safely.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StopReason {
-    #[error("{0}")]
-    Hardware(HardwareError),
-    #[error("joint {joint} reports a fault")]
-    JointFault { joint: usize },
+    /// The hardware failed `cycles` cycles in a row (the last error given).
+    #[error("{error} ({cycles} cycle(s) in a row failed)")]
+    Hardware { error: HardwareError, cycles: u32 },
+    /// A joint reports a fault bit (`STATE_FAULT`, `STATE_OVERLOAD`, …).
+    #[error("joint {name} (#{joint}) reports {what}")]
+    JointFault {
+        joint: usize,
+        name: String,
+        what: String,
+    },
+    /// A joint is further from its goal than the watchdog allows.
+    #[error(
+        "joint {name} (#{joint}) is {error_rad:.3} rad from its goal, beyond the following-error limit {limit_rad} rad"
+    )]
+    FollowingError {
+        joint: usize,
+        name: String,
+        error_rad: f64,
+        limit_rad: f64,
+    },
     #[error("interrupted")]
     Interrupted,
+}
+
+/// When the executor stops a run by itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Watchdog {
+    /// Failed cycles in a row (a write or a read the hardware could not do, after its own
+    /// retries within the cycle) that stop the run; a cycle that fails alone is logged with the
+    /// last measurement and the run goes on.
+    pub max_failed_cycles: u32,
+    /// The largest |goal − measured| of a joint under a position goal, rad; beyond it the run
+    /// stops (a stalled, blocked or runaway joint). `None`: not checked.
+    pub max_following_error_rad: Option<f64>,
+}
+
+impl Default for Watchdog {
+    fn default() -> Watchdog {
+        Watchdog {
+            max_failed_cycles: 3,
+            max_following_error_rad: Some(DEFAULT_MAX_FOLLOWING_ERROR_RAD),
+        }
+    }
+}
+
+/// The default following-error limit, rad (about 17°): twice the worst a planned trajectory
+/// asked of the servos' factory gains in the example scores (0.146 rad, joint 3 in
+/// folk-variations' fast runs; PMM gains stay under 0.03), short of a blocked arm's damage.
+pub const DEFAULT_MAX_FOLLOWING_ERROR_RAD: f64 = 0.3;
+
+/// The fault bits of a joint state, in words; `None` when there are none.
+pub fn fault_bits(flags: u32) -> Option<String> {
+    let names: Vec<&str> = [
+        (STATE_FAULT, "a fault"),
+        (STATE_OVERLOAD, "an overload"),
+        (STATE_OVERHEAT, "overheating"),
+        (STATE_VOLTAGE, "an input-voltage error"),
+    ]
+    .into_iter()
+    .filter(|(bit, _)| flags & bit != 0)
+    .map(|(_, name)| name)
+    .collect();
+    (!names.is_empty()).then(|| names.join(" and "))
 }
 
 /// How long the safe stop takes to lift the finger, s.
@@ -98,6 +159,7 @@ pub struct Safety<'a> {
     /// Joint angles with the finger lifted clear of the instrument, from joint angles `q`;
     /// without it the arm holds where it was measured last.
     pub lift: Option<LiftFn<'a>>,
+    pub watchdog: Watchdog,
 }
 
 impl std::fmt::Debug for Safety<'_> {
@@ -105,6 +167,7 @@ impl std::fmt::Debug for Safety<'_> {
         f.debug_struct("Safety")
             .field("interrupt", &self.interrupt)
             .field("lift", &self.lift.is_some())
+            .field("watchdog", &self.watchdog)
             .finish()
     }
 }
@@ -177,6 +240,8 @@ pub struct Session<'h, 's> {
     period: Duration,
     started: Instant,
     log: RunLog,
+    joint_names: Vec<String>,
+    failed_in_a_row: u32,
 }
 
 impl std::fmt::Debug for Session<'_, '_> {
@@ -208,6 +273,7 @@ impl<'h, 's> Session<'h, 's> {
         }
         let info = hardware.describe();
         let (has_audio, joints) = (info.has_audio, info.joints.len());
+        let joint_names = info.joints.iter().map(|j| j.name.clone()).collect();
         Ok(Session {
             hardware,
             clock,
@@ -223,6 +289,8 @@ impl<'h, 's> Session<'h, 's> {
                 start_s,
                 ..RunLog::default()
             },
+            joint_names,
+            failed_in_a_row: 0,
         })
     }
 
@@ -284,19 +352,67 @@ impl<'h, 's> Session<'h, 's> {
         {
             return Err(StopReason::Interrupted);
         }
-        self.hardware
+        let name = |names: &[String], joint: usize| {
+            names
+                .get(joint)
+                .cloned()
+                .unwrap_or_else(|| format!("#{joint}"))
+        };
+        match self
+            .hardware
             .write_goals(&self.goals)
             .and_then(|()| self.hardware.read_states(&mut self.states))
-            .map_err(StopReason::Hardware)?;
-        if let Some(joint) = self.states.iter().position(|s| s.flags & STATE_FAULT != 0) {
-            return Err(StopReason::JointFault { joint });
+        {
+            Ok(_) => self.failed_in_a_row = 0,
+            Err(error) => {
+                self.failed_in_a_row += 1;
+                if self.failed_in_a_row >= self.safety.watchdog.max_failed_cycles.max(1) {
+                    return Err(StopReason::Hardware {
+                        error,
+                        cycles: self.failed_in_a_row,
+                    });
+                }
+                // One bad cycle: the states keep the last measurement, the log says so.
+                log::warn!("cycle {cycle}: {error}; going on with the last measurement");
+                self.log.failed_cycles.push(cycle);
+            }
+        }
+        if let Some((joint, what)) = self
+            .states
+            .iter()
+            .enumerate()
+            .find_map(|(j, s)| fault_bits(s.flags).map(|what| (j, what)))
+        {
+            return Err(StopReason::JointFault {
+                joint,
+                name: name(&self.joint_names, joint),
+                what,
+            });
+        }
+        if let Some(limit) = self.safety.watchdog.max_following_error_rad
+            && cycle > 0
+            && let Some((joint, error_rad)) = self
+                .goals
+                .iter()
+                .zip(&self.states)
+                .enumerate()
+                .filter(|(_, (g, _))| g.mode == GOAL_POSITION)
+                .map(|(j, (g, s))| (j, (g.position - s.position).abs()))
+                .find(|(_, e)| *e > limit)
+        {
+            return Err(StopReason::FollowingError {
+                joint,
+                name: name(&self.joint_names, joint),
+                error_rad,
+                limit_rad: limit,
+            });
         }
         // Drain the sound of this cycle.
         while self.has_audio {
             let (n, rate) = self
                 .hardware
                 .read_audio(&mut self.chunk)
-                .map_err(StopReason::Hardware)?;
+                .map_err(|error| StopReason::Hardware { error, cycles: 1 })?;
             if self.log.audio_rate_hz.is_none() {
                 self.log.audio_rate_hz = Some(rate);
                 let cycles = self.log.commanded.capacity() as f64;
@@ -414,14 +530,33 @@ mod tests {
     use super::*;
     use servoscore_plugin_sdk::{HardwareInfo, JointInfo};
 
-    /// A one-joint device that follows its goals exactly, fails on cycle `fail_at`, and
-    /// remembers every goal it was sent.
+    /// A one-joint device that follows its goals exactly (unless `stuck`), fails its reads
+    /// on cycles `fail_from..fail_from + fail_for`, reports an overload from cycle `overload_at`,
+    /// and remembers every goal it was sent.
     struct Flaky {
-        fail_at: usize,
+        fail_from: usize,
+        fail_for: usize,
+        overload_at: usize,
+        stuck: bool,
         cycle: usize,
         position: f64,
         goals: Vec<f64>,
         closed: bool,
+    }
+
+    impl Flaky {
+        fn new() -> Flaky {
+            Flaky {
+                fail_from: usize::MAX,
+                fail_for: 0,
+                overload_at: usize::MAX,
+                stuck: false,
+                cycle: 0,
+                position: 0.0,
+                goals: Vec::new(),
+                closed: false,
+            }
+        }
     }
 
     impl Hardware for Flaky {
@@ -454,15 +589,23 @@ mod tests {
         }
         fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError> {
             self.goals.push(goals[0].position);
-            self.position = goals[0].position;
+            if !self.stuck {
+                self.position = goals[0].position;
+            }
             Ok(())
         }
         fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError> {
             self.cycle += 1;
-            if self.cycle == self.fail_at {
+            if (self.fail_from..self.fail_from.saturating_add(self.fail_for)).contains(&self.cycle)
+            {
                 return Err(HardwareError::Fault("overload".into()));
             }
             states[0].position = self.position;
+            states[0].flags = if self.cycle >= self.overload_at {
+                servoscore_plugin_sdk::abi::STATE_OVERLOAD
+            } else {
+                0
+            };
             Ok(1)
         }
     }
@@ -479,35 +622,48 @@ mod tests {
         }
     }
 
+    fn safe_stop(err: ExecError) -> (usize, StopReason, Box<RunLog>) {
+        match err {
+            ExecError::SafeStop {
+                cycle, reason, log, ..
+            } => (cycle, reason, log),
+            other => panic!("{other}"),
+        }
+    }
+
     #[test]
-    fn a_fault_lifts_the_finger_from_the_last_measured_position_and_holds() {
+    fn failed_cycles_in_a_row_lift_the_finger_from_the_last_measured_position_and_hold() {
         let mut device = Flaky {
-            fail_at: 30,
-            cycle: 0,
-            position: 0.0,
-            goals: Vec::new(),
-            closed: false,
+            fail_from: 30,
+            fail_for: 3,
+            ..Flaky::new()
         };
         let lift = |q: &[f64]| vec![q[0] + 0.5];
         let safety = Safety {
             interrupt: None,
             lift: Some(&lift),
+            watchdog: Watchdog::default(),
         };
         let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
-        let ExecError::SafeStop {
-            cycle, reason, log, ..
-        } = err
-        else {
-            panic!("{err}")
-        };
-        assert_eq!(cycle, 29);
+        let (cycle, reason, log) = safe_stop(err);
+        // Reads 30 and 31 fail and are logged with the last measurement; read 32 is the third.
+        assert_eq!(cycle, 31);
         assert_eq!(
             reason,
-            StopReason::Hardware(HardwareError::Fault("overload".into()))
+            StopReason::Hardware {
+                error: HardwareError::Fault("overload".into()),
+                cycles: 3
+            }
         );
-        assert_eq!(log.measured.len(), 29);
-        // After the fault: hold the last measurement (0.028), then rise smoothly to 0.528.
-        let after = &device.goals[30..];
+        assert!(
+            reason.to_string().contains("3 cycle(s) in a row"),
+            "{reason}"
+        );
+        assert_eq!(log.measured.len(), 31);
+        assert_eq!(log.failed_cycles, vec![29, 30]);
+        assert_eq!(log.measured[29], log.measured[28]);
+        // After the stop: hold the last measurement (0.028), then rise smoothly to 0.528.
+        let after = &device.goals[32..];
         assert!((after[0] - 0.028).abs() < 1e-12, "{after:?}");
         assert!((after.last().unwrap() - 0.528).abs() < 1e-12, "{after:?}");
         assert!(after.windows(2).all(|w| w[1] >= w[0]), "{after:?}");
@@ -516,18 +672,88 @@ mod tests {
     }
 
     #[test]
-    fn an_interrupt_stops_at_the_next_cycle() {
+    fn a_cycle_that_fails_alone_is_logged_and_the_run_goes_on() {
         let mut device = Flaky {
-            fail_at: usize::MAX,
-            cycle: 0,
-            position: 0.0,
-            goals: Vec::new(),
-            closed: false,
+            fail_from: 50,
+            fail_for: 2,
+            ..Flaky::new()
         };
+        let log = execute(
+            &ramp(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &Safety::default(),
+        )
+        .unwrap();
+        assert_eq!(log.measured.len(), 100);
+        assert_eq!(log.failed_cycles, vec![49, 50]);
+        // With one allowed, the first failure stops it.
+        let mut device = Flaky {
+            fail_from: 50,
+            fail_for: 1,
+            ..Flaky::new()
+        };
+        let safety = Safety {
+            watchdog: Watchdog {
+                max_failed_cycles: 1,
+                ..Watchdog::default()
+            },
+            ..Safety::default()
+        };
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        assert_eq!(safe_stop(err).0, 49);
+    }
+
+    #[test]
+    fn a_fault_bit_or_a_joint_left_behind_stops_the_run_naming_the_joint() {
+        let mut device = Flaky {
+            overload_at: 20,
+            ..Flaky::new()
+        };
+        let err = execute(
+            &ramp(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &Safety::default(),
+        )
+        .unwrap_err();
+        let (cycle, reason, _) = safe_stop(err);
+        assert_eq!(cycle, 19);
+        assert!(
+            matches!(&reason, StopReason::JointFault { joint: 0, name, what } if name == "j" && what == "an overload"),
+            "{reason}"
+        );
+        // A joint that does not move: stopped once its goal is 0.05 rad away.
+        let mut device = Flaky {
+            stuck: true,
+            ..Flaky::new()
+        };
+        let safety = Safety {
+            watchdog: Watchdog {
+                max_following_error_rad: Some(0.05),
+                ..Watchdog::default()
+            },
+            ..Safety::default()
+        };
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        let (cycle, reason, _) = safe_stop(err);
+        assert_eq!(cycle, 51, "{reason}");
+        assert!(
+            reason.to_string().contains("following-error limit 0.05"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn an_interrupt_stops_at_the_next_cycle() {
+        let mut device = Flaky::new();
         let interrupt = AtomicBool::new(true);
         let safety = Safety {
             interrupt: Some(&interrupt),
             lift: None,
+            watchdog: Watchdog::default(),
         };
         let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
         assert!(

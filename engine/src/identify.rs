@@ -641,6 +641,7 @@ pub fn identify(
     let safety = executor::Safety {
         interrupt: options.interrupt,
         lift: Some(&lift),
+        watchdog: setup.watchdog,
     };
     let rate = setup.rate_hz;
     let dt = 1.0 / rate;

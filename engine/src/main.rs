@@ -10,7 +10,6 @@ mod midi_cli;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use servoscore::calibrate;
-use servoscore::executor::ExecError;
 use servoscore::perform::{PerformError, PerformOptions, perform};
 use servoscore::plugins::rig::{Rig, RigError};
 use servoscore::plugins::{self, PluginSource};
@@ -401,21 +400,22 @@ fn play(
         interrupt: Some(interrupt_flag()),
         feedforward,
     };
-    let performed = match perform(&source, &rig, &options) {
-        Ok(performed) => performed,
+    let (performed, stopped) = match perform(&source, &rig, &options) {
+        Ok(performed) => (performed, None),
         Err(PerformError::Score(diagnostics)) => {
             report(&source, &diagnostics);
             return Ok(ExitCode::from(1));
         }
-        Err(PerformError::Exec(ExecError::SafeStop {
+        Err(PerformError::Stopped {
+            performed,
             cycle,
             time_s,
             reason,
-            ..
-        })) => {
-            anyhow::bail!(
-                "the performance stopped safely at cycle {cycle} ({time_s:.3} s): {reason}; the finger was lifted and the arm holds its position"
+        }) => {
+            let message = format!(
+                "the performance stopped safely at {time_s:.3} s in the score (cycle {cycle}): {reason}; the finger was lifted and the arm holds its position"
             );
+            (*performed, Some(message))
         }
         Err(e) => return Err(anyhow::anyhow!("{e}")),
     };
@@ -438,13 +438,22 @@ fn play(
     )?;
     print!("{}", servoscore::report::to_table(&performed.report));
     eprintln!(
-        "wrote {}",
+        "wrote {}{}",
         written
             .iter()
             .map(|p| p.display().to_string())
             .collect::<Vec<_>>()
-            .join(", ")
+            .join(", "),
+        if stopped.is_some() {
+            " (up to the stop)"
+        } else {
+            ""
+        }
     );
+    if let Some(message) = stopped {
+        eprintln!("error: {message}");
+        return Ok(ExitCode::from(1));
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -83,6 +83,17 @@ pub enum PerformError {
     UnknownJoint { joint: String, joints: String },
     #[error("{0}")]
     Exec(#[from] ExecError),
+    /// The run stopped safely part way (a fault, the watchdog, Ctrl-C): what was played up to
+    /// there, analysed like a whole run, and why it stopped.
+    #[error(
+        "the performance stopped safely at {time_s:.3} s (cycle {cycle}): {reason}; the finger was lifted and the arm holds its position"
+    )]
+    Stopped {
+        performed: Box<Performed>,
+        cycle: usize,
+        time_s: f64,
+        reason: executor::StopReason,
+    },
 }
 
 /// The joint models the tuner gets until the joints are identified on the robot: the study's
@@ -213,18 +224,28 @@ pub fn perform(
     let safety = executor::Safety {
         interrupt: options.interrupt,
         lift: Some(&lift),
+        watchdog: setup.watchdog,
     };
-    let log = executor::execute(
+    let (log, stopped) = match executor::execute(
         &trajectory,
         &mut *setup.hardware,
         Some(&setup.gains),
         setup.clock,
         &safety,
-    )?;
+    ) {
+        Ok(log) => (log, None),
+        Err(ExecError::SafeStop {
+            cycle,
+            time_s,
+            reason,
+            log,
+        }) => (*log, Some((cycle, time_s, reason))),
+        Err(e) => return Err(e.into()),
+    };
     let heard = report::hear(&log);
     let mut report = report::analyse(&compiled, &trajectory, &log, &heard, arm, stem, tool);
     report.wall_s = started.elapsed().as_secs_f64();
-    Ok(Performed {
+    let performed = Performed {
         compiled,
         stem: setup.stem.clone(),
         trajectory,
@@ -233,7 +254,16 @@ pub fn perform(
         heard,
         report,
         diagnostics,
-    })
+    };
+    match stopped {
+        None => Ok(performed),
+        Some((cycle, time_s, reason)) => Err(PerformError::Stopped {
+            performed: Box::new(performed),
+            cycle,
+            time_s,
+            reason,
+        }),
+    }
 }
 
 /// A rig made ready to move: where its instrument lies, the arm, the hardware (created, not yet
@@ -255,6 +285,8 @@ pub struct RigSetup {
     /// `--gains`, else the rig's controller-tuning plugin's, fed [`published_joint_models`].
     pub gains: Gains,
     pub clock: Clock,
+    /// When the executor stops by itself (the rig's `[control]`).
+    pub watchdog: executor::Watchdog,
 }
 
 impl std::fmt::Debug for RigSetup {
@@ -325,6 +357,7 @@ impl RigSetup {
             } else {
                 Clock::RealTime
             },
+            watchdog: rig.control.watchdog(),
         })
     }
 }

@@ -7,8 +7,16 @@ use servoscore_tests::{assert_exit, run_in, text, workspace_root};
 /// The built-in rig with the study's identified joint models (the `paper` preset).
 fn paper_rig(dir: &Path) -> String {
     let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml")).unwrap();
-    let paper = rig.replace("preset = \"datasheet\"", "preset = \"paper\"");
+    // That world's arm (the study's Table III taken as printed: J ≈ 9 kg·m²) falls 0.3 rad
+    // behind its lead-in with tuned gains: the watchdog's following-error check would stop it.
+    let paper = rig
+        .replace("preset = \"datasheet\"", "preset = \"paper\"")
+        .replace(
+            "max_following_error_rad = 0.3",
+            "max_following_error_rad = 0",
+        );
     assert_ne!(paper, rig);
+    assert!(paper.contains("max_following_error_rad = 0\n"));
     let path = dir.join("paper.toml");
     std::fs::write(&path, paper).unwrap();
     path.display().to_string()

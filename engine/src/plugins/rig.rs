@@ -75,6 +75,33 @@ pub struct Control {
     /// `servoscore play --feedforward on|off` overrides it.
     #[serde(default = "yes")]
     pub feedforward: bool,
+    /// Failed hardware cycles in a row that stop the run safely (default 3).
+    #[serde(default = "default_failed_cycles")]
+    pub max_failed_cycles: u32,
+    /// The largest distance of a joint from its goal, rad, before the run stops safely
+    /// (default 0.3); 0 turns the check off.
+    #[serde(default = "default_following_error")]
+    pub max_following_error_rad: f64,
+}
+
+fn default_failed_cycles() -> u32 {
+    crate::executor::Watchdog::default().max_failed_cycles
+}
+
+fn default_following_error() -> f64 {
+    crate::executor::DEFAULT_MAX_FOLLOWING_ERROR_RAD
+}
+
+impl Control {
+    /// The executor's watchdog this table asks for.
+    pub fn watchdog(&self) -> crate::executor::Watchdog {
+        crate::executor::Watchdog {
+            max_failed_cycles: self.max_failed_cycles.max(1),
+            max_following_error_rad: (self.max_following_error_rad > 0.0
+                && self.max_following_error_rad.is_finite())
+            .then_some(self.max_following_error_rad),
+        }
+    }
 }
 
 fn yes() -> bool {
@@ -83,7 +110,11 @@ fn yes() -> bool {
 
 impl Default for Control {
     fn default() -> Control {
-        Control { feedforward: true }
+        Control {
+            feedforward: true,
+            max_failed_cycles: default_failed_cycles(),
+            max_following_error_rad: default_following_error(),
+        }
     }
 }
 

@@ -1,0 +1,60 @@
+//! The executor's watchdog seen from the command line: a safe stop keeps what was played.
+
+use servoscore_tests::{assert_exit, run_in, text, workspace_root};
+
+#[test]
+fn a_following_error_stops_safely_names_the_joint_and_keeps_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml")).unwrap();
+    // A limit the factory gains miss once the arm moves: 10 mrad.
+    let strict = rig.replace(
+        "\nfeedforward = true",
+        "\nfeedforward = true\nmax_following_error_rad = 0.01",
+    );
+    assert_ne!(strict, rig);
+    std::fs::write(dir.path().join("strict.toml"), strict).unwrap();
+    let mary = workspace_root().join("scores/mary.score");
+    let o = run_in(
+        dir.path(),
+        &[
+            "play",
+            mary.to_str().unwrap(),
+            "--rig",
+            "strict.toml",
+            "--out",
+            "stopped",
+        ],
+    );
+    assert_exit(&o, 1);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("stopped safely at") && err.contains("following-error limit 0.01"),
+        "{err}"
+    );
+    assert!(err.contains("l_arm_joint"), "{err}");
+    assert!(err.contains("(up to the stop)"), "{err}");
+    // What was played up to the stop is written.
+    let report = std::fs::read_to_string(dir.path().join("stopped/report.json")).unwrap();
+    assert!(report.contains("\"notes\""), "{report}");
+    let log = std::fs::read_to_string(dir.path().join("stopped/run-log.csv")).unwrap();
+    assert!(log.lines().count() > 2, "{log}");
+    // A bad value in [control] is a clear error naming the field.
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        rig.replace(
+            "\nfeedforward = true",
+            "\nfeedforward = true\nmax_failed_cycles = -1",
+        ),
+    )
+    .unwrap();
+    let o = run_in(
+        dir.path(),
+        &["play", mary.to_str().unwrap(), "--rig", "bad.toml"],
+    );
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("max_failed_cycles"),
+        "{}",
+        text(&o.stderr)
+    );
+}
