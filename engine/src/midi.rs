@@ -900,13 +900,26 @@ fn format_cents(cents: f64) -> String {
 }
 
 /// `4=120`, or with a longer beat for tempos over 1000 quarter notes a minute; `None` where
-/// no beat fits the language's 1–1000.
+/// no beat fits the language's 1–1000. The number is the shortest decimal that the file's
+/// whole microseconds per quarter round back to (a file says 714286 µs for 84 a minute: `4=84`,
+/// not `4=83.999966`; the difference, under a microsecond a beat, is far inside the 1 ms the
+/// round trip keeps).
 fn tempo_mark(micros_per_quarter: u32) -> Option<String> {
-    let bpm = 60_000_000.0 / f64::from(micros_per_quarter.max(1));
+    let micros = f64::from(micros_per_quarter.max(1));
+    let bpm = 60_000_000.0 / micros;
     [(4u32, 1.0), (2, 0.5), (1, 0.25)]
         .iter()
         .find(|(_, f)| (1.0..=1000.0).contains(&(bpm * f)))
-        .map(|(beat, f)| format!("{beat}={}", trim_number(bpm * f, 6)))
+        .map(|(beat, f)| {
+            let text = (0..=6)
+                .map(|decimals| trim_number(bpm * f, decimals))
+                .find(|text| {
+                    text.parse::<f64>()
+                        .is_ok_and(|v| (60_000_000.0 * f / v).round() == micros)
+                })
+                .unwrap_or_else(|| trim_number(bpm * f, 6));
+            format!("{beat}={text}")
+        })
 }
 
 fn trim_number(x: f64, decimals: usize) -> String {

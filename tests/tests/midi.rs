@@ -137,7 +137,7 @@ fn a_notated_file_imports_as_readable_music_that_plays_the_same_notes() {
     let score = &imported.score;
     for expected in [
         "title = \"Notated\"",
-        "tempo = \"4=89.999955\"",
+        "tempo = \"4=90\"",
         "meter = \"3/4\"",
         "key = \"d major\"",
         "gate = \"100%\"",
