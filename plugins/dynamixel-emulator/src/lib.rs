@@ -1,3 +1,112 @@
 //! # The Dynamixel bus emulator
 //!
-//! Serves a Protocol 2.0 bus on a pseudo-terminal. (Being written: issue 8.)
+//! A Protocol 2.0 bus on a pseudo-terminal with one X-series servo per joint of a `dynamixel`
+//! rig, so that the `dynamixel` plugin (and any other Protocol 2.0 program) can be run and
+//! tested with no servo attached: it opens the pty as it would open `/dev/ttyUSB0`, and cannot
+//! tell the difference.
+//!
+//! * [`protocol`] — packets: CRC-16, byte stuffing, the decoder and encoder.
+//! * [`table`] — one servo's control table (XM540-W270 1120, XM540-W150 1130, XM430-W350 1020)
+//!   and its write rules (EEPROM write-protected while the torque is on).
+//! * [`bus`] — what the servos do with each instruction, their status packets, the faults.
+//! * [`world`] — their motors: the simulator's joints (`servoscore_sim::Sim`) in real time, and
+//!   the simulated otamatone whose sound a rig hears through the audio socket.
+//! * [`server`] — the running emulator: the pty, the threads, the sockets, the bus file.
+//!
+//! `servoscore emulate --rig RIG` runs it from the command line; `port = "emulator"` in the
+//! rig's `[hardware.config]` finds it through the bus file (docs/hardware.md).
+//!
+//! A rig's `[hardware.config.emulator]` table (ignored by the plugin) says what to emulate:
+//!
+//! ```toml
+//! [hardware.config.emulator]
+//! world = "sim.toml"            # a `sim` rig whose [hardware.config] is the simulated world
+//! [[hardware.config.emulator.faults]]
+//! servo = 12
+//! kind = "overload"             # silent, crc, slow, overload, overheat, voltage, …
+//! after_s = 2.0                 # after the servo's torque is first turned on
+//! ```
+
+pub mod bus;
+pub mod protocol;
+pub mod server;
+pub mod table;
+pub mod world;
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use servoscore_dynamixel::DynamixelConfig;
+use servoscore_sim::SimConfig;
+
+pub use bus::{FaultKind, FaultSpec};
+pub use server::{Emulator, EmulatorError, EmulatorOptions, ServoStatus, Status, send_command};
+
+/// `[hardware.config.emulator]` of a `dynamixel` rig.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmulatorSection {
+    /// A rig file (relative to the rig) whose `[hardware.config]` is the `sim` plugin's
+    /// configuration: the simulated world. Default: the built-in simulated rig's.
+    #[serde(default)]
+    pub world: Option<PathBuf>,
+    /// Faults to inject.
+    #[serde(default)]
+    pub faults: Vec<FaultSpec>,
+}
+
+/// The `sim` configuration in a rig file's text (its `[hardware.config]`).
+pub fn world_of_rig(rig_toml: &str, origin: &str) -> Result<SimConfig, String> {
+    let table: toml::Table =
+        toml::from_str(rig_toml).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
+    let config = table
+        .get("hardware")
+        .and_then(|h| h.get("config"))
+        .cloned()
+        .unwrap_or(toml::Value::Table(toml::Table::new()));
+    config.try_into().map_err(|e: toml::de::Error| {
+        format!(
+            "{origin}: [hardware.config] is not a simulated world: {}",
+            e.message().trim()
+        )
+    })
+}
+
+/// The emulator's options for a `dynamixel` rig: its `[hardware.config]` as TOML text, the rig's
+/// folder (for `world`), the world to use when the rig names none (a `sim` rig's text), and
+/// where to write the bus file.
+pub fn options_for_rig(
+    hardware_config_toml: &str,
+    rig_dir: &Path,
+    default_world: &str,
+    bus_file: PathBuf,
+) -> Result<EmulatorOptions, String> {
+    let config: DynamixelConfig = toml::from_str(hardware_config_toml)
+        .map_err(|e| format!("the rig's [hardware.config]: {}", e.message().trim()))?;
+    config.check()?;
+    let table: toml::Table =
+        toml::from_str(hardware_config_toml).map_err(|e| e.message().to_string())?;
+    let section: EmulatorSection = match table.get("emulator") {
+        Some(value) => value.clone().try_into().map_err(|e: toml::de::Error| {
+            format!("[hardware.config.emulator]: {}", e.message().trim())
+        })?,
+        None => EmulatorSection::default(),
+    };
+    let world = match &section.world {
+        Some(path) => {
+            let path = rig_dir.join(path);
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                format!("[hardware.config.emulator] world = {}: {e}", path.display())
+            })?;
+            world_of_rig(&text, &path.display().to_string())?
+        }
+        None => world_of_rig(default_world, "the built-in simulated rig")?,
+    };
+    Ok(EmulatorOptions {
+        joints: config.joints,
+        host_rate_hz: config.rate_hz,
+        world,
+        faults: section.faults,
+        bus_file,
+    })
+}

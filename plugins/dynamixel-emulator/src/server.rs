@@ -1,0 +1,590 @@
+//! The running emulator: the pseudo-terminal with the bus on it, the physics clock, the audio
+//! and control sockets, and the bus file that tells a rig where they are.
+//!
+//! Threads (all stopped and joined by [`Emulator::stop`] or drop):
+//! * **bus** — reads the pty's master side, decodes packets, answers them under the state lock
+//!   and writes the answers after each servo's delay (outside the lock);
+//! * **physics** — every millisecond of wall time, one millisecond of simulation (it catches
+//!   up when late, and gives up on time lost beyond 50 ms rather than racing);
+//! * **audio** — accepts listeners on the audio socket; the physics thread streams the
+//!   simulated otamatone's sound to each (8 bytes of sample rate, f64 LE, then f32 LE samples;
+//!   a listener that does not keep up loses whole samples beyond 2 s of backlog);
+//! * **control** — accepts one-line commands on the control socket (see [`Emulator::command`]).
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::fd::AsRawFd;
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use servoscore_dynamixel::{BusFile, JointConfig};
+use servoscore_sim::SimConfig;
+use servoscore_sim::otamatone::AUDIO_RATE_HZ;
+
+use crate::bus::{FaultSpec, Servo, Servos};
+use crate::protocol::Decoder;
+use crate::world::{Finger, STEP_S, World};
+
+/// Why the emulator could not start.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum EmulatorError {
+    #[error("cannot make a pseudo-terminal: {0}")]
+    Pty(String),
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Config(String),
+}
+
+/// What to emulate.
+#[derive(Debug, Clone)]
+pub struct EmulatorOptions {
+    /// The rig's servos (its `[[hardware.config.joints]]`).
+    pub joints: Vec<JointConfig>,
+    /// The rig's control rate, Hz (the feedforward registers are per host period).
+    pub host_rate_hz: f64,
+    /// The simulated world (a `sim` rig's `[hardware.config]`).
+    pub world: SimConfig,
+    /// Faults armed when each servo's torque is first turned on.
+    pub faults: Vec<FaultSpec>,
+    /// Where to write the bus file; the sockets go beside it (`<file>.audio`, `<file>.control`).
+    pub bus_file: PathBuf,
+}
+
+/// A snapshot of the emulator for people and tests.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Status {
+    /// Simulated time since the start, s.
+    pub time_s: f64,
+    pub finger: Option<Finger>,
+    pub servos: Vec<ServoStatus>,
+}
+
+/// One servo in a [`Status`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServoStatus {
+    pub id: u8,
+    pub joint: String,
+    pub torque: bool,
+    pub hardware_error: u8,
+    pub present_tick: i64,
+    pub faults: Vec<String>,
+}
+
+impl std::fmt::Display for Status {
+    /// One line: `t=12.345 finger=lifted height_mm=… force_n=… position_mm=… servos=10:on …`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "t={:.3}", self.time_s)?;
+        match &self.finger {
+            Some(finger) => write!(
+                f,
+                " finger={} height_mm={:.2} force_n={:.3} position_mm={:.2}",
+                if finger.pressing() {
+                    "pressing"
+                } else {
+                    "lifted"
+                },
+                finger.height_mm,
+                finger.force_n,
+                finger.position_mm
+            )?,
+            None => write!(f, " finger=none")?,
+        }
+        write!(f, " servos=")?;
+        for (k, s) in self.servos.iter().enumerate() {
+            let sep = if k == 0 { "" } else { "," };
+            write!(
+                f,
+                "{sep}{}:{}:{}",
+                s.id,
+                if s.torque { "on" } else { "off" },
+                s.present_tick
+            )?;
+            if s.hardware_error != 0 {
+                write!(f, ":error={:#04x}", s.hardware_error)?;
+            }
+            for fault in &s.faults {
+                write!(f, ":{fault}")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+struct State {
+    servos: Servos,
+    world: World,
+}
+
+/// A listener of the audio socket, with what it has not taken yet.
+struct Listener {
+    stream: UnixStream,
+    pending: Vec<u8>,
+}
+
+struct Shared {
+    state: Mutex<State>,
+    stop: AtomicBool,
+    listeners: Mutex<Vec<Listener>>,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        // A thread that panicked with the lock held left a consistent table (each item is
+        // written whole): keep serving.
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// The audio a slow listener may fall behind by, bytes (2 s).
+const MAX_BACKLOG: usize = 2 * 44_100 * 4;
+
+/// A running emulator.
+pub struct Emulator {
+    shared: Arc<Shared>,
+    threads: Vec<JoinHandle<()>>,
+    port: PathBuf,
+    bus_file: PathBuf,
+    audio_socket: PathBuf,
+    control_socket: PathBuf,
+    /// The pty's slave side, held open so that the bus survives a client closing it.
+    _slave: serial2::SerialPort,
+}
+
+impl std::fmt::Debug for Emulator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Emulator")
+            .field("port", &self.port)
+            .field("bus_file", &self.bus_file)
+            .finish_non_exhaustive()
+    }
+}
+
+fn file_error(path: &Path, e: impl std::fmt::Display) -> EmulatorError {
+    EmulatorError::File {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
+    let mut s = path.as_os_str().to_os_string();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
+fn bind(path: &Path) -> Result<UnixListener, EmulatorError> {
+    // A socket file left by an emulator that was killed.
+    let _ = std::fs::remove_file(path);
+    let listener = UnixListener::bind(path).map_err(|e| file_error(path, e))?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|e| file_error(path, e))?;
+    Ok(listener)
+}
+
+impl Emulator {
+    /// Starts the emulator: the servos at the simulated arm's rest pose with the torque off,
+    /// the threads, then the bus file (written last, so that a rig that finds it finds a
+    /// working bus). `[setup]`
+    pub fn start(options: EmulatorOptions) -> Result<Emulator, EmulatorError> {
+        for fault in &options.faults {
+            fault.check().map_err(EmulatorError::Config)?;
+            if !options.joints.iter().any(|j| j.id == fault.servo) {
+                return Err(EmulatorError::Config(format!(
+                    "a fault on servo {}, which the rig does not have",
+                    fault.servo
+                )));
+            }
+        }
+        let mut servos = Servos {
+            servos: options
+                .joints
+                .iter()
+                .map(|j| Servo::new(j.clone(), j.center_tick))
+                .collect(),
+        };
+        let mut world = World::new(&options.world, &servos, options.host_rate_hz)
+            .map_err(EmulatorError::Config)?;
+        let rest = world.rest_ticks(&servos);
+        for (servo, &tick) in servos.servos.iter_mut().zip(&rest) {
+            *servo = Servo::new(servo.joint.clone(), tick);
+        }
+        for fault in &options.faults {
+            if let Some(i) = servos.index_of(fault.servo) {
+                servos.servos[i].add_fault(fault.clone(), None);
+            }
+        }
+        world.apply_goals(&servos);
+
+        let (master, slave) =
+            serial2::SerialPort::pair().map_err(|e| EmulatorError::Pty(e.to_string()))?;
+        let port = std::fs::read_link(format!("/proc/self/fd/{}", slave.as_raw_fd()))
+            .map_err(|e| EmulatorError::Pty(format!("cannot name the pseudo-terminal: {e}")))?;
+        let audio_socket = with_suffix(&options.bus_file, ".audio");
+        let control_socket = with_suffix(&options.bus_file, ".control");
+        let audio_listener = bind(&audio_socket)?;
+        let control_listener = bind(&control_socket)?;
+
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State { servos, world }),
+            stop: AtomicBool::new(false),
+            listeners: Mutex::new(Vec::new()),
+        });
+        let mut threads = Vec::new();
+        let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+            std::thread::Builder::new()
+                .name(name.to_string())
+                .spawn(f)
+                .map_err(|e| EmulatorError::Pty(format!("cannot start the {name} thread: {e}")))
+        };
+        {
+            let shared = shared.clone();
+            threads.push(spawn(
+                "emulator-bus",
+                Box::new(move || serve_bus(&shared, master)),
+            )?);
+        }
+        {
+            let shared = shared.clone();
+            threads.push(spawn(
+                "emulator-physics",
+                Box::new(move || run_physics(&shared)),
+            )?);
+        }
+        {
+            let shared = shared.clone();
+            threads.push(spawn(
+                "emulator-audio",
+                Box::new(move || accept_audio(&shared, audio_listener)),
+            )?);
+        }
+        {
+            let shared = shared.clone();
+            threads.push(spawn(
+                "emulator-control",
+                Box::new(move || serve_control(&shared, control_listener)),
+            )?);
+        }
+        let emulator = Emulator {
+            shared,
+            threads,
+            port,
+            bus_file: options.bus_file.clone(),
+            audio_socket,
+            control_socket,
+            _slave: slave,
+        };
+        emulator.write_bus_file()?;
+        Ok(emulator)
+    }
+
+    fn write_bus_file(&self) -> Result<(), EmulatorError> {
+        let file = BusFile {
+            port: self.port.display().to_string(),
+            audio_socket: self.audio_socket.display().to_string(),
+            control_socket: self.control_socket.display().to_string(),
+            pid: std::process::id(),
+        };
+        let text = toml::to_string(&file).map_err(|e| file_error(&self.bus_file, e))?;
+        let partial = with_suffix(&self.bus_file, ".partial");
+        std::fs::write(&partial, text).map_err(|e| file_error(&partial, e))?;
+        std::fs::rename(&partial, &self.bus_file).map_err(|e| file_error(&self.bus_file, e))
+    }
+
+    /// The pseudo-terminal a rig opens (`/dev/pts/N`).
+    pub fn port(&self) -> &Path {
+        &self.port
+    }
+
+    pub fn bus_file(&self) -> &Path {
+        &self.bus_file
+    }
+
+    pub fn audio_socket(&self) -> &Path {
+        &self.audio_socket
+    }
+
+    pub fn control_socket(&self) -> &Path {
+        &self.control_socket
+    }
+
+    /// Whether a `quit` command (or [`Emulator::stop`]) asked it to stop.
+    pub fn stopping(&self) -> bool {
+        self.shared.stop.load(Ordering::Relaxed)
+    }
+
+    /// A snapshot of the servos and the finger.
+    pub fn status(&self) -> Status {
+        status_of(&self.shared.lock())
+    }
+
+    /// Runs one command, as the control socket does:
+    /// * `status` — the [`Status`] line;
+    /// * `fault ID KIND [after_s=S] [count=N] [every=N] [delay_ms=MS]` — injects a fault now;
+    /// * `clear ID` — removes servo ID's faults (hardware error bits stay until a Reboot);
+    /// * `quit` — stops the emulator.
+    pub fn command(&self, line: &str) -> Result<String, String> {
+        command(&self.shared, line)
+    }
+
+    /// Stops the threads and removes the bus file and the sockets.
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        // Only our own bus file: another emulator may have replaced it.
+        if BusFile::read(&self.bus_file)
+            .is_ok_and(|f| f.pid == std::process::id() && Path::new(&f.port) == self.port)
+        {
+            let _ = std::fs::remove_file(&self.bus_file);
+        }
+        let _ = std::fs::remove_file(&self.audio_socket);
+        let _ = std::fs::remove_file(&self.control_socket);
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        if !self.threads.is_empty() {
+            self.shutdown();
+        }
+    }
+}
+
+fn status_of(state: &State) -> Status {
+    Status {
+        time_s: state.world.time_s(),
+        finger: state.world.finger(),
+        servos: state
+            .servos
+            .servos
+            .iter()
+            .map(|s| ServoStatus {
+                id: s.id(),
+                joint: s.joint.name.clone(),
+                torque: s.torque_on(),
+                hardware_error: s.hardware_error(),
+                present_tick: s.table.get(crate::table::address::PRESENT_POSITION),
+                faults: s.fault_words(),
+            })
+            .collect(),
+    }
+}
+
+fn command(shared: &Shared, line: &str) -> Result<String, String> {
+    let line = line.trim();
+    let (word, rest) = line.split_once(char::is_whitespace).unwrap_or((line, ""));
+    match word {
+        "status" => Ok(status_of(&shared.lock()).to_string()),
+        "fault" => {
+            let spec = FaultSpec::parse(rest)?;
+            let mut state = shared.lock();
+            let i = state
+                .servos
+                .index_of(spec.servo)
+                .ok_or_else(|| format!("no servo {} on this bus", spec.servo))?;
+            state.servos.servos[i].add_fault(spec, Some(Instant::now()));
+            Ok("ok".into())
+        }
+        "clear" => {
+            let id: u8 = rest.trim().parse().map_err(|_| format!("`clear ID`, not {line:?}"))?;
+            let mut state = shared.lock();
+            let i = state
+                .servos
+                .index_of(id)
+                .ok_or_else(|| format!("no servo {id} on this bus"))?;
+            state.servos.servos[i].clear_faults();
+            Ok("ok".into())
+        }
+        "quit" => {
+            shared.stop.store(true, Ordering::Relaxed);
+            Ok("bye".into())
+        }
+        "help" | "" => Ok("commands: status | fault ID KIND [after_s=S] [count=N] [every=N] [delay_ms=MS] | clear ID | quit".into()),
+        other => Err(format!("unknown command {other:?} (try help)")),
+    }
+}
+
+fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
+    let _ = master.set_read_timeout(Duration::from_millis(20));
+    let mut decoder = Decoder::new();
+    let mut buffer = [0u8; 1024];
+    let mut last_byte = Instant::now();
+    while !shared.stop.load(Ordering::Relaxed) {
+        match master.read(&mut buffer) {
+            Ok(0) => std::thread::sleep(Duration::from_millis(1)),
+            Ok(n) => {
+                last_byte = Instant::now();
+                decoder.push(&buffer[..n]);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                // A packet cut off and then silence: a servo drops it (its own timeout).
+                if !decoder.is_empty() && last_byte.elapsed() > Duration::from_millis(20) {
+                    decoder.clear();
+                }
+                continue;
+            }
+            // EIO while no client holds the slave side open (we hold it, but be safe).
+            Err(_) => {
+                std::thread::sleep(Duration::from_millis(5));
+                continue;
+            }
+        }
+        while let Some(decoded) = decoder.next_packet() {
+            let replies = {
+                let mut state = shared.lock();
+                let (replies, changes) = state.servos.handle(&decoded, Instant::now());
+                let State { servos, world } = &mut *state;
+                if changes.gains {
+                    world.set_gains(servos);
+                }
+                if changes.goals || changes.modes {
+                    world.apply_goals(servos);
+                }
+                replies
+            };
+            for reply in replies {
+                if !reply.delay.is_zero() {
+                    std::thread::sleep(reply.delay);
+                }
+                let _ = master.write_all(&reply.bytes);
+            }
+        }
+    }
+}
+
+fn run_physics(shared: &Shared) {
+    let step = Duration::from_secs_f64(STEP_S);
+    let start = Instant::now();
+    let mut next = start;
+    let mut ticks: u64 = 0;
+    let mut bytes = Vec::with_capacity(8192);
+    while !shared.stop.load(Ordering::Relaxed) {
+        next += step;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > Duration::from_millis(50) {
+            // Too far behind (the machine was busy): lose the time instead of racing.
+            next = now;
+        }
+        bytes.clear();
+        {
+            let mut state = shared.lock();
+            let State { servos, world } = &mut *state;
+            let mut shutdown = false;
+            let now = Instant::now();
+            for s in servos.servos.iter_mut() {
+                shutdown |= s.update_faults(now);
+            }
+            shutdown |= world.step(servos, ticks, |samples| {
+                for s in samples {
+                    bytes.extend_from_slice(&s.to_le_bytes());
+                }
+            });
+            if shutdown {
+                world.apply_goals(servos);
+            }
+        }
+        ticks += 1;
+        if !bytes.is_empty() {
+            let mut listeners = shared
+                .listeners
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            listeners.retain_mut(|l| {
+                if l.pending.len() + bytes.len() <= MAX_BACKLOG {
+                    l.pending.extend_from_slice(&bytes);
+                }
+                loop {
+                    match std::io::Write::write(&mut l.stream, &l.pending) {
+                        Ok(0) => return false,
+                        Ok(n) => {
+                            l.pending.drain(..n);
+                            if l.pending.is_empty() {
+                                return true;
+                            }
+                        }
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return true,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                        Err(_) => return false,
+                    }
+                }
+            });
+        }
+    }
+}
+
+fn accept_audio(shared: &Shared, listener: UnixListener) {
+    while !shared.stop.load(Ordering::Relaxed) {
+        match listener.accept() {
+            Ok((mut stream, _)) => {
+                let has_audio = shared.lock().world.has_audio();
+                if !has_audio || stream.write_all(&AUDIO_RATE_HZ.to_le_bytes()).is_err() {
+                    continue;
+                }
+                if stream.set_nonblocking(true).is_ok() {
+                    shared
+                        .listeners
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                        .push(Listener {
+                            stream,
+                            pending: Vec::new(),
+                        });
+                }
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+}
+
+fn serve_control(shared: &Shared, listener: UnixListener) {
+    while !shared.stop.load(Ordering::Relaxed) {
+        match listener.accept() {
+            Ok((stream, _)) => {
+                let _ = stream.set_nonblocking(false);
+                let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
+                let Ok(mut writer) = stream.try_clone() else {
+                    continue;
+                };
+                for line in BufReader::new(stream).lines() {
+                    let Ok(line) = line else {
+                        break;
+                    };
+                    let answer = match command(shared, &line) {
+                        Ok(text) => text,
+                        Err(text) => format!("error: {text}"),
+                    };
+                    if writeln!(writer, "{answer}").is_err() || shared.stop.load(Ordering::Relaxed)
+                    {
+                        break;
+                    }
+                }
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+}
+
+/// Sends one command to a running emulator's control socket and returns its answer (for
+/// tests and tools). `[setup]`
+pub fn send_command(control_socket: &Path, line: &str) -> std::io::Result<String> {
+    let mut stream = UnixStream::connect(control_socket)?;
+    stream.set_read_timeout(Some(Duration::from_secs(5)))?;
+    writeln!(stream, "{line}")?;
+    let mut answer = String::new();
+    BufReader::new(stream).read_line(&mut answer)?;
+    Ok(answer.trim_end().to_string())
+}
