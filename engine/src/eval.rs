@@ -102,6 +102,17 @@ pub struct Performance {
     pub commands: Vec<TimedCommand>,
     /// From the start to the end of the last note or rest.
     pub duration_s: f64,
+    /// The tempo as it was played, in time order: from each point's `time_s` on, until the
+    /// next, `whole_per_s` whole notes a second (a ramp gives one point per note or rest in
+    /// it, its average over that note). MIDI export writes it as the file's tempo map.
+    pub tempo: Vec<TempoPoint>,
+}
+
+/// One point of [`Performance::tempo`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TempoPoint {
+    pub time_s: f64,
+    pub whole_per_s: f64,
 }
 
 impl Performance {
@@ -200,6 +211,8 @@ struct Evaluator<'a> {
     key: [i32; 7],
     meter: ast::Meter,
     tempo: TempoState,
+    /// [`Performance::tempo`] so far.
+    tempo_points: Vec<TempoPoint>,
     /// The beat unit of the last tempo mark, for messages.
     tempo_beat: ast::NoteValue,
     velocity: u8,
@@ -308,6 +321,7 @@ impl<'a> Evaluator<'a> {
             length: Length::Value(header.length),
             key: theory::key_signature(&header.key),
             meter: header.meter,
+            tempo_points: Vec::new(),
             tempo: TempoState {
                 whole_per_s: whole_per_second(&header.tempo),
                 ramp: None,
@@ -772,6 +786,18 @@ impl<'a> Evaluator<'a> {
                 // Too complex to count exactly (the bar check is skipped): time it in floats.
                 let w = whole.map_or_else(|| plain.to_f64() * self.tuplet_f64, Frac::to_f64);
                 let seconds = self.tempo.advance(w);
+                if seconds > 0.0 {
+                    let whole_per_s = w / seconds;
+                    let same = self.tempo_points.last().is_some_and(|p| {
+                        (p.whole_per_s - whole_per_s).abs() <= 1e-12 * whole_per_s
+                    });
+                    if !same {
+                        self.tempo_points.push(TempoPoint {
+                            time_s: self.time_s,
+                            whole_per_s,
+                        });
+                    }
+                }
                 (whole, seconds)
             }
             // A time is a time: tuplets scale note values only.
@@ -1246,6 +1272,7 @@ impl<'a> Evaluator<'a> {
             notes: self.notes,
             commands: self.commands,
             duration_s: self.time_s,
+            tempo: self.tempo_points,
         }
     }
 }

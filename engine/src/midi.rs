@@ -33,7 +33,7 @@ use servoscore_midi::write::{ExportNote, ExportSong};
 use servoscore_midi::{Melody, MidiError, ReadOptions, ReduceOptions, Song, Warning, WarningKind};
 
 use crate::diagnostic::{Diagnostic, SourceFile};
-use crate::eval::{Approach, Performance};
+use crate::eval::{Approach, Performance, TempoPoint};
 use crate::front_matter;
 use crate::syntax::ast::Mode;
 use crate::theory::{self, NATURAL_SEMITONES};
@@ -1111,10 +1111,81 @@ pub fn export(source: &SourceFile) -> Result<(Exported, Vec<Diagnostic>), Vec<Di
     ))
 }
 
-/// The notes of `performance` at a constant `micros_per_quarter`.
+/// Seconds → ticks through the score's tempo map, and the tempo changes to write for it.
+///
+/// Each [`TempoPoint`] becomes a tempo change in whole microseconds per quarter note, and the
+/// ticks are counted against those rounded tempos, as a player will: the tick of each change
+/// is placed from where the player's clock has got to, so the rounding never adds up
+/// (every tick stays within half a tick of the score's time).
+struct TickMap {
+    /// (score time, the player's time, tick, ticks per second) at each change.
+    segments: Vec<(f64, f64, u64, f64)>,
+    changes: Vec<TempoChange>,
+}
+
+impl TickMap {
+    fn new(points: &[TempoPoint], fallback_micros: u32) -> TickMap {
+        let tpq = f64::from(EXPORT_TICKS_PER_QUARTER);
+        let micros = |p: &TempoPoint| {
+            (1e6 / (4.0 * p.whole_per_s))
+                .round()
+                .clamp(1.0, 16_777_215.0) as u32
+        };
+        let mut points: Vec<(f64, u32)> = points.iter().map(|p| (p.time_s, micros(p))).collect();
+        if points.first().is_none_or(|p| p.0 > 0.0) {
+            // Before the first timed note (or with none): the score's starting tempo.
+            let first = points.first().map_or(fallback_micros, |p| p.1);
+            points.insert(0, (0.0, first));
+        }
+        let mut map = TickMap {
+            segments: Vec::with_capacity(points.len()),
+            changes: Vec::with_capacity(points.len()),
+        };
+        for (time_s, micros) in points {
+            let per_s = tpq * 1e6 / f64::from(micros);
+            let (tick, played) = match map.segments.last() {
+                None => (0, 0.0),
+                Some(&(_, played, tick, rate)) => {
+                    let t = tick + ((time_s - played) * rate).round().max(0.0) as u64;
+                    (t, played + (t - tick) as f64 / rate)
+                }
+            };
+            if map
+                .changes
+                .last()
+                .is_some_and(|c| c.micros_per_quarter == micros)
+            {
+                continue;
+            }
+            if let Some(last) = map.changes.last_mut().filter(|c| c.tick == tick) {
+                last.micros_per_quarter = micros;
+                map.segments.last_mut().expect("a change has a segment").3 = per_s;
+                continue;
+            }
+            map.segments.push((time_s, played, tick, per_s));
+            map.changes.push(TempoChange {
+                tick,
+                micros_per_quarter: micros,
+            });
+        }
+        map
+    }
+
+    fn tick(&self, s: f64) -> u64 {
+        let s = s.max(0.0);
+        let i = self
+            .segments
+            .partition_point(|seg| seg.0 <= s)
+            .saturating_sub(1);
+        let (_, played, tick, rate) = self.segments[i];
+        tick + ((s - played) * rate).round().max(0.0) as u64
+    }
+}
+
+/// The notes of `performance` through its tempo map (`micros_per_quarter` before it starts).
 fn export_song(performance: &Performance, micros_per_quarter: u32) -> (ExportSong, usize) {
-    let tpq = f64::from(EXPORT_TICKS_PER_QUARTER);
-    let tick = |s: f64| (s.max(0.0) * 1e6 * tpq / f64::from(micros_per_quarter)).round() as u64;
+    let map = TickMap::new(&performance.tempo, micros_per_quarter);
+    let tick = |s: f64| map.tick(s);
     let notes = &performance.notes;
     let mut out: Vec<ExportNote> = Vec::with_capacity(notes.len());
     let mut restruck = 0usize;
@@ -1207,10 +1278,7 @@ fn export_song(performance: &Performance, micros_per_quarter: u32) -> (ExportSon
     }
     let song = ExportSong {
         ticks_per_quarter: EXPORT_TICKS_PER_QUARTER,
-        tempo: vec![TempoChange {
-            tick: 0,
-            micros_per_quarter,
-        }],
+        tempo: map.changes.clone(),
         title: performance.title.clone(),
         melody_name: Some("Melody".to_string()),
         notes: out,

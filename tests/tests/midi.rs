@@ -481,7 +481,20 @@ fn every_example_score_survives_export_and_import() {
             assert!((g.2 - w.2).abs() < TIME_TOLERANCE_S, "length: {}", ctx());
             assert_eq!(g.3, w.3, "velocity: {}", ctx());
         }
-        assert_eq!(imported.song.tempo.changes().count(), 1);
+        // The file's tempo map is the score's: one change per tempo it plays at (a ramp's
+        // notes each at their own), in whole microseconds a quarter note.
+        let mut micros: Vec<u32> = original
+            .tempo
+            .iter()
+            .map(|p| (1e6 / (4.0 * p.whole_per_s)).round() as u32)
+            .collect();
+        micros.dedup();
+        assert_eq!(
+            imported.song.tempo.changes().count(),
+            micros.len().max(1),
+            "{}",
+            path.display()
+        );
         assert_eq!(back.title, original.title, "{}", path.display());
     }
 }
