@@ -310,10 +310,7 @@ impl Plant {
     /// for all three structures — with a factor s divided out when Ki = 0 (the integrator is
     /// then absent).
     pub fn characteristic(&self, g: &Pid) -> Vec<f64> {
-        let p = poly::add(
-            &poly::shift(&self.den),
-            &poly::mul(&self.num, &[g.ki, g.kp, g.kd]),
-        );
+        let p = self.loop_denominator(g);
         if g.ki == 0.0 && p[0] == 0.0 {
             poly::trim(&p[1..])
         } else {
@@ -321,19 +318,19 @@ impl Plant {
         }
     }
 
-    /// y/r of the tuned loop: (numerator, denominator).
-    pub fn closed_loop(&self, structure: Structure, g: &Pid) -> (Vec<f64>, Vec<f64>) {
-        let reference_path = match structure {
-            Structure::Pid => vec![g.ki, g.kp, g.kd],
-            Structure::PiD => vec![g.ki, g.kp],
-            Structure::IPd => vec![g.ki],
-        };
-        let num = poly::mul(&self.num, &reference_path);
-        let den = poly::add(
+    /// s·den + num·(Kd s² + Kp s + Ki): the denominator of every transfer function of the
+    /// tuned loop (u = (Rr r − Ry y)/s, Ry = Kd s² + Kp s + Ki, whatever the structure).
+    pub fn loop_denominator(&self, g: &Pid) -> Vec<f64> {
+        poly::add(
             &poly::shift(&self.den),
             &poly::mul(&self.num, &[g.ki, g.kp, g.kd]),
-        );
-        poly::cancel_s(&num, &den)
+        )
+    }
+
+    /// y/r of the tuned loop: (numerator, denominator).
+    pub fn closed_loop(&self, structure: Structure, g: &Pid) -> (Vec<f64>, Vec<f64>) {
+        let num = poly::mul(&self.num, &reference_path(structure, g));
+        poly::cancel_s(&num, &self.loop_denominator(g))
     }
 
     /// u/r of the tuned loop as a reference step sees it: for PID the derivative of the error's
@@ -345,11 +342,7 @@ impl Plant {
             Structure::IPd => vec![g.ki],
         };
         let num = poly::mul(&self.den, &reference_path);
-        let den = poly::add(
-            &poly::shift(&self.den),
-            &poly::mul(&self.num, &[g.ki, g.kp, g.kd]),
-        );
-        poly::cancel_s(&num, &den)
+        poly::cancel_s(&num, &self.loop_denominator(g))
     }
 }
 
@@ -403,11 +396,7 @@ fn control_with_feedforward(
 ) -> (Vec<f64>, Vec<f64>) {
     let forward = poly::add(&reference_path(structure, g), &[0.0, 0.0, ff[0], ff[1]]);
     let num = poly::mul(&plant.den, &forward);
-    let den = poly::add(
-        &poly::shift(&plant.den),
-        &poly::mul(&plant.num, &[g.ki, g.kp, g.kd]),
-    );
-    poly::cancel_s(&num, &den)
+    poly::cancel_s(&num, &plant.loop_denominator(g))
 }
 
 /// The peak |u| of the tuned loop (with feedforward `ff`, continuous units) for a
@@ -437,10 +426,7 @@ pub fn ramp_lag(plant: &Plant, structure: Structure, g: &Pid, ff: [f64; 2]) -> f
         return 0.0;
     }
     let forward = poly::add(&reference_path(structure, g), &[0.0, 0.0, ff[0], ff[1]]);
-    let den = poly::add(
-        &poly::shift(&plant.den),
-        &poly::mul(&plant.num, &[g.ki, g.kp, g.kd]),
-    );
+    let den = plant.loop_denominator(g);
     let num = poly::add(&den, &poly::scale(&poly::mul(&plant.num, &forward), -1.0));
     let (num, den) = poly::cancel_s(&num, &den);
     if den.is_empty() || den[0] == 0.0 {
