@@ -733,3 +733,20 @@ fn the_seed_of_the_fuzz_test_is_itself_readable() {
     let imported = import_ok(&seed_file());
     assert!(imported.melody.notes.len() >= 10);
 }
+
+#[test]
+fn play_takes_a_midi_file_and_plays_every_note_of_it() {
+    let dir = scratch();
+    let mary = servoscore_tests::workspace_root().join("scores/mary.score");
+    let o = run_in(
+        dir.path(),
+        &["export", mary.to_str().unwrap(), "-o", "mary.mid"],
+    );
+    assert_exit(&o, 0);
+    let o = run_in(dir.path(), &["play", "mary.mid", "--out", "played"]);
+    assert_exit(&o, 0);
+    let out = text(&o.stdout);
+    assert!(out.contains("26 notes: 26 heard, 26 separated"), "{out}");
+    let report = std::fs::read_to_string(dir.path().join("played/report.json")).unwrap();
+    assert!(report.contains("\"onset_error_ms\""), "{report}");
+}
