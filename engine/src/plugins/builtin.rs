@@ -1,6 +1,7 @@
 //! The plugins linked into the engine. They are created through the same construction traits
 //! and configuration parser as dynamic plugins, so a configuration means the same either way.
 
+use servoscore_dynamixel::Dynamixel;
 use servoscore_otamatone::Otamatone;
 use servoscore_plugin_sdk::abi::ABI_VERSION;
 use servoscore_plugin_sdk::guest::{
@@ -31,6 +32,7 @@ pub fn builtin_plugins() -> Vec<PluginMeta> {
         meta(PluginKind::Tuner, FactoryGains::NAME, FactoryGains::VERSION),
         meta(PluginKind::Tuner, Pmm::NAME, Pmm::VERSION),
         meta(PluginKind::Hardware, Sim::NAME, Sim::VERSION),
+        meta(PluginKind::Hardware, Dynamixel::NAME, Dynamixel::VERSION),
     ]
 }
 
@@ -101,6 +103,12 @@ pub(super) fn hardware(name: &str, config: &str) -> Result<Box<dyn Hardware>, Pl
                 <Sim as HardwarePlugin>::new(config).map_err(|e| create_error(name, e.0))?,
             ))
         }
+        Dynamixel::NAME => {
+            let config = guest::parse_config(config).map_err(|e| create_error(name, e.0))?;
+            Ok(Box::new(
+                <Dynamixel as HardwarePlugin>::new(config).map_err(|e| create_error(name, e.0))?,
+            ))
+        }
         _ => Err(PluginError::UnknownBuiltin {
             kind: PluginKind::Hardware,
             name: name.to_string(),
@@ -131,5 +139,30 @@ mod tests {
             panic!("an unknown form is refused")
         };
         assert!(err.to_string().contains("chebyshev"), "{err}");
+    }
+
+    /// The `dynamixel` plugin is built in, describes the rig's joints without opening
+    /// anything (a real robot: `simulated` is false), and refuses a bad table by its key.
+    #[test]
+    fn the_dynamixel_plugin_is_built_in() {
+        let rig = crate::plugins::rig::Rig::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../rigs/sciurus17-dynamixel.toml"
+        )))
+        .unwrap();
+        let config = &rig.hardware.as_ref().unwrap().config_toml;
+        let hardware = hardware("dynamixel", config).unwrap();
+        let info = hardware.describe();
+        assert_eq!(info.name, "dynamixel");
+        assert!(!info.simulated);
+        assert!(info.supports_effort && info.has_audio);
+        assert_eq!(info.joints.len(), 7);
+        assert_eq!(info.joints[3].name, "l_arm_joint4");
+        assert_eq!(info.joints[3].min_position, -2.726204);
+        assert!((info.joints[0].resolution_rad - std::f64::consts::TAU / 4096.0).abs() < 1e-15);
+        let Err(err) = hardware("dynamixel", "port = \"/dev/null\"\nbaud = 12\njoints = []") else {
+            panic!("a bad baud rate is refused")
+        };
+        assert!(err.to_string().contains("baud = 12"), "{err}");
     }
 }

@@ -181,6 +181,9 @@ pub struct Servo {
     pub table: ControlTable,
     registered: Option<(u16, Vec<u8>)>,
     faults: Vec<ActiveFault>,
+    /// Until its torque is first turned on, the joint rests where the emulator started it
+    /// (the arm on its stand at power-on); after that, torque off lets it fall.
+    pub supported: bool,
 }
 
 impl Servo {
@@ -195,6 +198,7 @@ impl Servo {
             table,
             registered: None,
             faults: Vec::new(),
+            supported: true,
         }
     }
 
@@ -297,6 +301,7 @@ impl Servo {
                 if !writes.iter().any(|(w, _)| *w == address::GOAL_POSITION) {
                     self.table.set(address::GOAL_POSITION, present);
                 }
+                self.supported = false;
                 let now = Instant::now();
                 for f in self.faults.iter_mut().filter(|f| f.armed_at.is_none()) {
                     f.armed_at = Some(now);

@@ -4,11 +4,12 @@
 //! Threads (all stopped and joined by [`Emulator::stop`] or drop):
 //! * **bus** — reads the pty's master side, decodes packets, answers them under the state lock
 //!   and writes the answers after each servo's delay (outside the lock);
-//! * **physics** — every millisecond of wall time, one millisecond of simulation (it catches
-//!   up when late, and gives up on time lost beyond 50 ms rather than racing);
+//! * **physics** — every millisecond of wall time, one millisecond of simulation (when late it
+//!   catches up, so that the sound keeps the wall clock's time line);
 //! * **audio** — accepts listeners on the audio socket; the physics thread streams the
-//!   simulated otamatone's sound to each (8 bytes of sample rate, f64 LE, then f32 LE samples;
-//!   a listener that does not keep up loses whole samples beyond 2 s of backlog);
+//!   simulated otamatone's sound to each, one frame a millisecond, framed as
+//!   `servoscore_dynamixel::AUDIO_RESTART` says (a listener that does not keep up loses whole
+//!   frames beyond 2 s of backlog; its restart byte drops what it has not been sent);
 //! * **control** — accepts one-line commands on the control socket (see [`Emulator::command`]).
 
 use std::io::{BufRead, BufReader, Write};
@@ -20,7 +21,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use servoscore_dynamixel::{BusFile, JointConfig};
+use servoscore_dynamixel::{AUDIO_RESTART, BusFile, JointConfig};
 use servoscore_sim::SimConfig;
 use servoscore_sim::otamatone::AUDIO_RATE_HZ;
 
@@ -122,7 +123,85 @@ struct State {
 /// A listener of the audio socket, with what it has not taken yet.
 struct Listener {
     stream: UnixStream,
+    /// Whole frames not sent yet (the first maybe in part).
     pending: Vec<u8>,
+    /// The length of each frame in `pending`.
+    frames: std::collections::VecDeque<usize>,
+    /// Bytes of the first frame already sent.
+    sent: usize,
+    epoch: u32,
+}
+
+impl Listener {
+    fn new(stream: UnixStream) -> Listener {
+        Listener {
+            stream,
+            pending: Vec::new(),
+            frames: std::collections::VecDeque::new(),
+            sent: 0,
+            epoch: 0,
+        }
+    }
+
+    /// Takes the listener's restart requests: what is not sent is dropped (except the rest of
+    /// a frame already begun: the stream must stay whole) and the epoch goes up. Returns
+    /// false when the listener has gone.
+    fn take_requests(&mut self) -> bool {
+        let mut request = [0u8; 16];
+        loop {
+            match std::io::Read::read(&mut self.stream, &mut request) {
+                Ok(0) => return false,
+                Ok(n) => {
+                    for _ in request[..n].iter().filter(|&&b| b == AUDIO_RESTART) {
+                        let begun = self.frames.front().map_or(0, |&f| f - self.sent);
+                        if self.sent > 0 {
+                            self.pending.truncate(begun);
+                            self.frames = std::iter::once(begun).collect();
+                            self.sent = 0;
+                        } else {
+                            self.pending.clear();
+                            self.frames.clear();
+                        }
+                        self.epoch = self.epoch.wrapping_add(1);
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return true,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(_) => return false,
+            }
+        }
+    }
+
+    /// Queues one frame of `samples` (dropped whole when the backlog is full) and sends what
+    /// it can. Returns false when the listener has gone.
+    fn send(&mut self, samples: &[u8]) -> bool {
+        if self.pending.len() + samples.len() + 8 <= MAX_BACKLOG {
+            self.pending.extend_from_slice(&self.epoch.to_le_bytes());
+            self.pending
+                .extend_from_slice(&((samples.len() / 4) as u32).to_le_bytes());
+            self.pending.extend_from_slice(samples);
+            self.frames.push_back(samples.len() + 8);
+        }
+        while !self.pending.is_empty() {
+            match std::io::Write::write(&mut self.stream, &self.pending) {
+                Ok(0) => return false,
+                Ok(n) => {
+                    self.pending.drain(..n);
+                    self.sent += n;
+                    while let Some(&f) = self.frames.front()
+                        && self.sent >= f
+                    {
+                        self.sent -= f;
+                        self.frames.pop_front();
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return true,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(_) => return false,
+            }
+        }
+        true
+    }
 }
 
 struct Shared {
@@ -475,10 +554,13 @@ fn run_physics(shared: &Shared) {
         let now = Instant::now();
         if next > now {
             std::thread::sleep(next - now);
-        } else if now - next > Duration::from_millis(50) {
-            // Too far behind (the machine was busy): lose the time instead of racing.
+        } else if now - next > Duration::from_secs(2) {
+            // Stopped for seconds (a debugger, a suspended process): start the clock again.
             next = now;
         }
+        // Otherwise a late step runs at once, and the next ones until the simulated time has
+        // caught up with the wall clock: the sound keeps the wall clock's time line, which is
+        // the one the host's control loop keeps (a step takes tens of microseconds).
         bytes.clear();
         {
             let mut state = shared.lock();
@@ -503,25 +585,7 @@ fn run_physics(shared: &Shared) {
                 .listeners
                 .lock()
                 .unwrap_or_else(std::sync::PoisonError::into_inner);
-            listeners.retain_mut(|l| {
-                if l.pending.len() + bytes.len() <= MAX_BACKLOG {
-                    l.pending.extend_from_slice(&bytes);
-                }
-                loop {
-                    match std::io::Write::write(&mut l.stream, &l.pending) {
-                        Ok(0) => return false,
-                        Ok(n) => {
-                            l.pending.drain(..n);
-                            if l.pending.is_empty() {
-                                return true;
-                            }
-                        }
-                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return true,
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                        Err(_) => return false,
-                    }
-                }
-            });
+            listeners.retain_mut(|l| l.take_requests() && l.send(&bytes));
         }
     }
 }
@@ -539,10 +603,7 @@ fn accept_audio(shared: &Shared, listener: UnixListener) {
                         .listeners
                         .lock()
                         .unwrap_or_else(std::sync::PoisonError::into_inner)
-                        .push(Listener {
-                            stream,
-                            pending: Vec::new(),
-                        });
+                        .push(Listener::new(stream));
                 }
             }
             Err(_) => std::thread::sleep(Duration::from_millis(10)),

@@ -1,6 +1,9 @@
 //! The emulated servos' motors: the simulator's joints (`servoscore_sim::Sim`), driven in real
 //! time from the control tables.
 //!
+//! Until a servo's torque is first turned on its joint stays where the emulator started it, the
+//! rest pose (as an arm resting on its stand at power-on); after that, torque off frees it.
+//!
 //! The simulator runs at 1 kHz here (every millisecond of wall time, one
 //! `read_states`), so Present Position, Velocity and Current are at most a millisecond old, as
 //! a real servo's are. Each joint's goal follows its table: torque off (or a shutdown) is a
@@ -142,7 +145,14 @@ impl World {
             let j = self.joint_of[k];
             let t = &s.table;
             let mode = t.get(address::OPERATING_MODE);
-            self.goals[j] = if !s.torque_on() || !matches!(mode, 0 | 3 | 4 | 5) {
+            self.goals[j] = if s.supported && !s.torque_on() {
+                // On its stand: where it started.
+                JointGoal {
+                    position: self.model.init_pose[j],
+                    mode: GOAL_POSITION,
+                    ..JointGoal::default()
+                }
+            } else if !s.torque_on() || !matches!(mode, 0 | 3 | 4 | 5) {
                 // Torque off, or a mode the emulator does not drive (velocity, PWM): free.
                 JointGoal {
                     mode: GOAL_EFFORT,

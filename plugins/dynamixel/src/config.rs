@@ -113,6 +113,8 @@ pub enum CloseMode {
     /// Move slowly to the rest ticks, then turn the torque off (the default).
     #[default]
     Rest,
+    /// Move slowly to the rest ticks and hold them (the torque stays on).
+    RestHold,
     /// Turn the torque off where the arm is: it falls unless something holds it.
     TorqueOff,
     /// Leave the torque on, holding the last goal.

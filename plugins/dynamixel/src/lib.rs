@@ -25,8 +25,7 @@
 //! current 2.69 mA per unit, times the torque constant for an effort.
 //!
 //! Audio: a real rig has none unless `audio_socket` names a Unix socket streaming sound (the
-//! emulator streams the simulated otamatone's: 8 bytes of sample rate, f64 little-endian, then
-//! mono f32 little-endian samples).
+//! emulator streams the simulated otamatone's; the framing is [`AUDIO_RESTART`]'s doc).
 //!
 //! Thread rules: as the [`Hardware`] trait says. The plugin starts no thread; the control-loop
 //! functions reuse buffers made at `open` and allocate only to describe an error.
@@ -155,16 +154,34 @@ struct Link {
     first_cycle: bool,
 }
 
-/// The audio stream of `audio_socket`.
+/// The audio stream of `audio_socket`: 8 bytes of sample rate (f64 LE), then frames of
+/// `epoch: u32 LE, count: u32 LE, count × f32 LE` samples. A byte 0x01 sent back is "start
+/// again": the server drops what it has not sent and numbers the frames after it with the
+/// next epoch, so that the client can tell the sound of the run from what came before.
 struct AudioInput {
     stream: UnixStream,
     path: String,
     rate_hz: f64,
+    /// The epoch whose samples are kept (older frames are dropped).
+    epoch: u32,
     bytes: Vec<u8>,
-    /// Bytes of a sample cut at the end of the last read.
-    partial: [u8; 4],
-    partial_len: usize,
+    pos: usize,
+    len: usize,
+    header: [u8; 8],
+    header_len: usize,
+    /// Samples left in the frame being read, and whether they are kept.
+    frame_left: u32,
+    frame_keep: bool,
+    sample: [u8; 4],
+    sample_len: usize,
 }
+
+/// The byte a client of an audio socket sends to start the recording again. The stream is 8
+/// bytes of sample rate (f64 LE), then frames of `epoch: u32 LE, count: u32 LE, count × f32 LE`
+/// mono samples (−1..1); after a restart the server drops the sound it has not sent and numbers
+/// the frames after it with the next epoch (from 0), so that the client keeps exactly the sound
+/// from its restart on.
+pub const AUDIO_RESTART: u8 = 1;
 
 /// The `dynamixel` hardware plugin.
 pub struct Dynamixel {
@@ -192,6 +209,12 @@ pub fn max_rate_hz(baud: u32, servos: usize) -> f64 {
     let cycle = model::wire_time_s(model::cycle_bytes(servos), baud) + 0.001;
     (1.0 / cycle).min(1000.0)
 }
+
+/// How close to its rest tick a joint must come before a move to rest counts as done, ticks
+/// (the factory gains leave a few under gravity).
+const SETTLED_TICKS: i32 = 12;
+/// The longest wait for the arm to settle at rest, s.
+const SETTLE_S: f64 = 2.0;
 
 /// The minimum-jerk blend 10x³ − 15x⁴ + 6x⁵ (0 at 0, 1 at 1, at rest at both ends).
 fn min_jerk(x: f64) -> f64 {
@@ -578,6 +601,28 @@ impl Dynamixel {
                 std::thread::sleep(wait);
             }
         }
+        // Hold there until every joint has arrived (a loaded arm lags its goal), so that
+        // what comes next starts from the rest pose; at most SETTLE_S.
+        let settle = Instant::now();
+        loop {
+            let now = self.present_ticks()?;
+            let off = now
+                .iter()
+                .zip(&target)
+                .map(|(a, b)| (a - b).abs())
+                .max()
+                .unwrap_or(0);
+            if off <= SETTLED_TICKS {
+                break;
+            }
+            if settle.elapsed().as_secs_f64() > SETTLE_S {
+                log::warn!(
+                    "dynamixel: the arm is still {off} tick(s) from its rest pose after {SETTLE_S} s"
+                );
+                break;
+            }
+            std::thread::sleep(period);
+        }
         Ok(())
     }
 
@@ -820,23 +865,34 @@ impl AudioInput {
             stream,
             path: path.to_string(),
             rate_hz,
-            bytes: vec![0; 4 * 4096],
-            partial: [0; 4],
-            partial_len: 0,
+            epoch: 0,
+            bytes: vec![0; 1 << 16],
+            pos: 0,
+            len: 0,
+            header: [0; 8],
+            header_len: 0,
+            frame_left: 0,
+            frame_keep: false,
+            sample: [0; 4],
+            sample_len: 0,
         })
     }
 
-    /// Drops the sound that arrived so far.
-    fn discard(&mut self) -> Result<(), DynamixelError> {
+    /// Asks the server to start again: from here on only the sound after this call is kept.
+    fn restart(&mut self) -> Result<(), DynamixelError> {
+        use std::io::Write;
         loop {
-            match self.stream.read(&mut self.bytes) {
-                Ok(0) => return Err(self.closed()),
-                Ok(_) => continue,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+            match self.stream.write(&[AUDIO_RESTART]) {
+                Ok(1) => break,
+                Ok(_) => return Err(self.closed()),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    std::thread::sleep(Duration::from_micros(100));
+                }
                 Err(e) => return Err(self.failed(e)),
             }
         }
-        self.partial_len = 0;
+        self.epoch = self.epoch.wrapping_add(1);
         Ok(())
     }
 
@@ -854,25 +910,46 @@ impl AudioInput {
         }
     }
 
-    /// As many samples as have arrived, at most `out.len()`; never waits. `[control]`
+    /// As many samples of the current epoch as have arrived, at most `out.len()`; never
+    /// waits. `[control]`
     fn read(&mut self, out: &mut [f32]) -> Result<usize, DynamixelError> {
         let mut n = 0;
         while n < out.len() {
-            let want = ((out.len() - n) * 4 - self.partial_len).min(self.bytes.len());
-            let got = match self.stream.read(&mut self.bytes[..want]) {
-                Ok(0) => return Err(self.closed()),
-                Ok(got) => got,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(self.failed(e)),
-            };
-            for &b in &self.bytes[..got] {
-                self.partial[self.partial_len] = b;
-                self.partial_len += 1;
-                if self.partial_len == 4 {
-                    out[n] = f32::from_le_bytes(self.partial);
-                    n += 1;
-                    self.partial_len = 0;
+            if self.pos == self.len {
+                match self.stream.read(&mut self.bytes) {
+                    Ok(0) => return Err(self.closed()),
+                    Ok(got) => (self.pos, self.len) = (0, got),
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                    Err(e) => return Err(self.failed(e)),
+                }
+            }
+            if self.frame_left == 0 {
+                while self.header_len < 8 && self.pos < self.len {
+                    self.header[self.header_len] = self.bytes[self.pos];
+                    self.header_len += 1;
+                    self.pos += 1;
+                }
+                if self.header_len == 8 {
+                    let h = self.header;
+                    let epoch = u32::from_le_bytes([h[0], h[1], h[2], h[3]]);
+                    self.frame_left = u32::from_le_bytes([h[4], h[5], h[6], h[7]]);
+                    self.frame_keep = epoch == self.epoch;
+                    self.header_len = 0;
+                }
+                continue;
+            }
+            while self.frame_left > 0 && self.pos < self.len && n < out.len() {
+                self.sample[self.sample_len] = self.bytes[self.pos];
+                self.sample_len += 1;
+                self.pos += 1;
+                if self.sample_len == 4 {
+                    self.sample_len = 0;
+                    self.frame_left -= 1;
+                    if self.frame_keep {
+                        out[n] = f32::from_le_bytes(self.sample);
+                        n += 1;
+                    }
                 }
             }
         }
@@ -1001,6 +1078,7 @@ impl Hardware for Dynamixel {
         if result.is_ok() {
             result = match self.config.close {
                 CloseMode::Rest => self.move_to_rest().and_then(|()| self.torque_off_all()),
+                CloseMode::RestHold => self.move_to_rest(),
                 CloseMode::TorqueOff => self.torque_off_all(),
                 CloseMode::Hold => Ok(()),
             };
@@ -1076,7 +1154,7 @@ impl Hardware for Dynamixel {
             && link.first_cycle
         {
             // The recording starts with the first cycle.
-            audio.discard()?;
+            audio.restart()?;
         }
         let joints = &self.joints;
         let link = self.link.as_mut().ok_or_else(|| {
