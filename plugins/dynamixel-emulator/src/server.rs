@@ -403,6 +403,14 @@ impl Emulator {
         status_of(&self.shared.lock())
     }
 
+    /// The value of servo `id`'s control-table item at `address` (for tests and tools).
+    pub fn item(&self, id: u8, address: u16) -> Option<i64> {
+        let state = self.shared.lock();
+        let i = state.servos.index_of(id)?;
+        crate::table::item_at(address)?;
+        Some(state.servos.servos[i].table.get(address))
+    }
+
     /// Runs one command, as the control socket does:
     /// * `status` — the [`Status`] line;
     /// * `fault ID KIND [after_s=S] [count=N] [every=N] [delay_ms=MS]` — injects a fault now;

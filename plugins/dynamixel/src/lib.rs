@@ -438,6 +438,7 @@ impl Dynamixel {
         };
         link.raw.fill(None);
         let mut last = String::from("timed out");
+        let mut bad_crcs = 0;
         for _ in 0..tries {
             link.pending.clear();
             for (id, raw) in link.ids.iter().zip(&link.raw) {
@@ -497,12 +498,23 @@ impl Dynamixel {
                         last = "timed out".into();
                         break;
                     }
+                    Err(ReadError::InvalidMessage(
+                        dynamixel2::InvalidMessage::InvalidChecksum(_),
+                    )) => {
+                        bad_crcs += 1;
+                    }
                     Err(e) => last = io_reason(&e),
                 }
             }
         }
         if let Some(j) = link.raw.iter().position(Option::is_none) {
-            return Err(self.no_answer(j, "the Sync Read of its present state", tries, last));
+            // A corrupted status is the likelier story than the timeout that followed it.
+            let reason = if bad_crcs > 0 {
+                format!("{bad_crcs} status packet(s) with a bad CRC, then {last}")
+            } else {
+                last
+            };
+            return Err(self.no_answer(j, "the Sync Read of its present state", tries, reason));
         }
         Ok(())
     }
