@@ -1,0 +1,400 @@
+//! The real-hardware path end to end: `servoscore emulate` serves the Sciurus17 rig's servo bus
+//! on a pseudo-terminal, and `servoscore play --rig rigs/sciurus17-dynamixel.toml` plays on it
+//! through the `dynamixel` plugin, in real time, as it would on the robot. Faults injected into
+//! the emulator must end in the documented safe stop; Ctrl-C must leave the finger lifted.
+//!
+//! Needs the binary: `cargo build -p servoscore` before `cargo test -p servoscore-tests --test
+//! hardware` (`cargo test --workspace` builds it).
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use servoscore_tests::{assert_exit, servoscore_bin, text, workspace_root};
+
+/// Four quarter notes at 120 bpm: a 2 s performance.
+const SHORT: &str =
+    "+++\ntitle = \"short\"\ntempo = \"4=120\"\nmeter = \"4/4\"\n+++\no4 e4 d c d |]\n";
+
+fn rig() -> String {
+    workspace_root()
+        .join("rigs/sciurus17-dynamixel.toml")
+        .display()
+        .to_string()
+}
+
+/// A running `servoscore emulate`, killed when dropped.
+struct Emulator {
+    child: Child,
+    bus_file: PathBuf,
+}
+
+impl Emulator {
+    /// Starts the emulator for `rig` with its bus file in `dir`, and waits until it is ready.
+    fn start(dir: &Path, rig: &str, extra: &[&str]) -> Emulator {
+        let bus_file = dir.join("bus.toml");
+        let child = Command::new(servoscore_bin())
+            .args(["emulate", "--rig", rig, "--bus-file"])
+            .arg(&bus_file)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start servoscore emulate");
+        let emulator = Emulator { child, bus_file };
+        let started = Instant::now();
+        while !emulator.bus_file.exists() {
+            assert!(
+                started.elapsed() < Duration::from_secs(20),
+                "the emulator wrote no bus file"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        emulator
+    }
+
+    /// One command on the control socket, and its answer.
+    fn command(&self, line: &str) -> String {
+        let socket = PathBuf::from(format!("{}.control", self.bus_file.display()));
+        let mut stream = UnixStream::connect(&socket).expect("the control socket");
+        stream
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        writeln!(stream, "{line}").unwrap();
+        let mut answer = String::new();
+        BufReader::new(stream).read_line(&mut answer).unwrap();
+        answer.trim_end().to_string()
+    }
+
+    /// The value of `key=` in the status line.
+    fn status_value(&self, key: &str) -> String {
+        let status = self.command("status");
+        status
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix(&format!("{key}=")))
+            .unwrap_or_else(|| panic!("no {key} in {status:?}"))
+            .to_string()
+    }
+
+    /// `servoscore ARGS` with this emulator's bus file in the environment, in `dir`.
+    fn servoscore(&self, dir: &Path) -> Command {
+        let mut command = Command::new(servoscore_bin());
+        command
+            .current_dir(dir)
+            .env("SERVOSCORE_EMULATOR", &self.bus_file);
+        command
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn report(out: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+/// (cents_error, onset_error_ms) of each note; `None` for a note not heard.
+fn notes(report: &Value) -> Vec<Option<(f64, f64)>> {
+    report["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| Some((n["cents_error"].as_f64()?, n["onset_error_ms"].as_f64()?)))
+        .collect()
+}
+
+fn play(command: &mut Command, score: &str, out: &Path, rig: Option<&str>) -> Output {
+    command.args(["play", score, "--out"]).arg(out);
+    if let Some(rig) = rig {
+        command.args(["--rig", rig]);
+    }
+    command.output().expect("run servoscore play")
+}
+
+/// Compares a play through the emulator with the same score on the simulator: every note
+/// heard, pitch within `cents` and onset within `ms` of the simulator's for all but `spare`
+/// notes. Returns the table.
+fn compare(emulated: &Value, simulated: &Value, cents: f64, ms: f64, spare: usize) -> String {
+    let (e, s) = (notes(emulated), notes(simulated));
+    assert_eq!(e.len(), s.len());
+    let mut table = String::from("note  sim cents  emu cents  sim onset ms  emu onset ms\n");
+    let mut off = Vec::new();
+    for (i, (e, s)) in e.iter().zip(&s).enumerate() {
+        let (Some(e), Some(s)) = (e, s) else {
+            panic!("note {} not heard: emulated {e:?}, simulated {s:?}", i + 1)
+        };
+        table += &format!(
+            "{:>4} {:>10.1} {:>10.1} {:>13.1} {:>13.1}\n",
+            i + 1,
+            s.0,
+            e.0,
+            s.1,
+            e.1
+        );
+        if (e.0 - s.0).abs() > cents || (e.1 - s.1).abs() > ms {
+            off.push(i + 1);
+        }
+    }
+    assert!(
+        off.len() <= spare,
+        "notes {off:?} differ by more than {cents} cents or {ms} ms\n{table}"
+    );
+    table
+}
+
+#[test]
+fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
+    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let o = play(
+        &mut emulator.servoscore(dir.path()),
+        "short.score",
+        &dir.path().join("emulated"),
+        Some(&rig()),
+    );
+    assert_exit(&o, 0);
+    let o = play(
+        &mut Command::new(servoscore_bin()).current_dir(dir.path()),
+        "short.score",
+        &dir.path().join("simulated"),
+        None,
+    );
+    assert_exit(&o, 0);
+    let emulated = report(&dir.path().join("emulated"));
+    compare(
+        &emulated,
+        &report(&dir.path().join("simulated")),
+        3.0,
+        20.0,
+        1,
+    );
+    assert!(
+        emulated["max_jitter_ms"].as_f64().unwrap() >= 0.0,
+        "a real-time run reports its lateness"
+    );
+    // close = "rest-hold": back at the rest ticks with the torque on.
+    let servos = emulator.status_value("servos");
+    let rest = [2048, 3072, 2048, 271, 2048, 3413, 2048];
+    for (servo, rest) in servos.split(',').zip(rest) {
+        let fields: Vec<&str> = servo.split(':').collect();
+        let tick: i64 = fields[2].parse().unwrap();
+        assert!(
+            fields[1] == "on" && (tick - rest).abs() <= 15,
+            "{servo}: expected torque on near tick {rest} ({servos})"
+        );
+    }
+    let height: f64 = emulator.status_value("height_mm").parse().unwrap();
+    assert!(height > 50.0, "the finger rests {height} mm above the stem");
+}
+
+/// The "done when": Mary's 26 notes through the emulated Sciurus17 bus, the report
+/// within a few cents and milliseconds of the simulator's.
+#[test]
+fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    let mary = workspace_root()
+        .join("scores/mary.score")
+        .display()
+        .to_string();
+    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let o = play(
+        &mut emulator.servoscore(dir.path()),
+        &mary,
+        &dir.path().join("emulated"),
+        Some(&rig()),
+    );
+    assert_exit(&o, 0);
+    assert!(
+        text(&o.stdout).contains("26 notes: 26 heard, 26 separated"),
+        "{}",
+        text(&o.stdout)
+    );
+    let o = play(
+        &mut Command::new(servoscore_bin()).current_dir(dir.path()),
+        &mary,
+        &dir.path().join("simulated"),
+        None,
+    );
+    assert_exit(&o, 0);
+    let table = compare(
+        &report(&dir.path().join("emulated")),
+        &report(&dir.path().join("simulated")),
+        3.0,
+        20.0,
+        // A cycle late on a busy machine (the tests run side by side) can move an onset
+        // by one control period or two: a quiet machine gives all 26 within 1 ms.
+        2,
+    );
+    println!("{table}");
+}
+
+#[test]
+fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mary = workspace_root()
+        .join("scores/mary.score")
+        .display()
+        .to_string();
+    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let child = emulator
+        .servoscore(dir.path())
+        .args(["play", &mary, "--rig", &rig(), "--out"])
+        .arg(dir.path().join("out"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the finger to press a note, then interrupt, as a person at the keyboard would.
+    let started = Instant::now();
+    while emulator.status_value("finger") != "pressing" {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "the finger never pressed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let o = child.wait_with_output().unwrap();
+    assert_exit(&o, 1);
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("stopped safely") && stderr.contains("interrupted"),
+        "{stderr}"
+    );
+    assert!(
+        dir.path().join("out/report.json").exists(),
+        "the report up to the stop"
+    );
+    assert_eq!(emulator.status_value("finger"), "lifted");
+    let height: f64 = emulator.status_value("height_mm").parse().unwrap();
+    assert!(height > 20.0, "the finger is {height} mm above the stem");
+}
+
+#[test]
+fn an_overload_stops_the_performance_safely_naming_the_joint() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
+    let emulator = Emulator::start(dir.path(), &rig(), &["--fault", "12 overload after_s=1.5"]);
+    let o = play(
+        &mut emulator.servoscore(dir.path()),
+        "short.score",
+        &dir.path().join("out"),
+        Some(&rig()),
+    );
+    assert_exit(&o, 1);
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("stopped safely")
+            && stderr.contains("l_arm_joint3 (#2) reports an overload"),
+        "{stderr}"
+    );
+    assert!(dir.path().join("out/report.json").exists());
+    // The servo shut down (torque off, Overload Error) and stays so until a reboot.
+    let servos = emulator.status_value("servos");
+    assert!(
+        servos.contains("12:off:") && servos.contains(":error=0x20"),
+        "{servos}"
+    );
+    let o = play(
+        &mut emulator.servoscore(dir.path()),
+        "short.score",
+        &dir.path().join("again"),
+        Some(&rig()),
+    );
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("servo 12 (l_arm_joint3)")
+            && text(&o.stderr).contains("reports a hardware error: overload"),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
+#[test]
+fn a_servo_that_stops_answering_stops_the_performance_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
+    let emulator = Emulator::start(dir.path(), &rig(), &["--fault", "14 silent after_s=1.5"]);
+    let o = play(
+        &mut emulator.servoscore(dir.path()),
+        "short.score",
+        &dir.path().join("out"),
+        Some(&rig()),
+    );
+    assert_exit(&o, 1);
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("stopped safely")
+            && stderr.contains("servo 14 (l_arm_joint5) did not answer")
+            && stderr.contains("cycle(s) in a row failed"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_rig_naming_the_wrong_servo_model_is_refused_before_anything_moves() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
+    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let text_of_rig = std::fs::read_to_string(rig()).unwrap();
+    let wrong = text_of_rig.replacen(
+        "id = 12\nmodel = \"XM430-W350\"",
+        "id = 12\nmodel = \"XM540-W150\"",
+        1,
+    );
+    assert_ne!(wrong, text_of_rig);
+    let wrong_rig = dir.path().join("wrong.toml");
+    std::fs::write(&wrong_rig, wrong).unwrap();
+    let o = play(
+        &mut emulator.servoscore(dir.path()),
+        "short.score",
+        &dir.path().join("out"),
+        Some(&wrong_rig.display().to_string()),
+    );
+    assert_exit(&o, 1);
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("servo 12 (l_arm_joint3)")
+            && stderr.contains("model number 1020 (XM430-W350)")
+            && stderr.contains("the rig says XM540-W150 (1130)"),
+        "{stderr}"
+    );
+    assert!(
+        emulator
+            .status_value("servos")
+            .split(',')
+            .all(|s| s.contains(":off:")),
+        "no torque was turned on"
+    );
+}
+
+#[test]
+fn without_a_running_emulator_play_says_how_to_start_one() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
+    let o = Command::new(servoscore_bin())
+        .current_dir(dir.path())
+        .env("SERVOSCORE_EMULATOR", dir.path().join("none.toml"))
+        .args(["play", "short.score", "--rig", &rig()])
+        .output()
+        .unwrap();
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("start `servoscore emulate --rig RIG` first"),
+        "{}",
+        text(&o.stderr)
+    );
+}
