@@ -163,7 +163,7 @@ fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
     );
     assert_exit(&o, 0);
     let o = play(
-        &mut Command::new(servoscore_bin()).current_dir(dir.path()),
+        Command::new(servoscore_bin()).current_dir(dir.path()),
         "short.score",
         &dir.path().join("simulated"),
         None,
@@ -219,7 +219,7 @@ fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
         text(&o.stdout)
     );
     let o = play(
-        &mut Command::new(servoscore_bin()).current_dir(dir.path()),
+        Command::new(servoscore_bin()).current_dir(dir.path()),
         &mary,
         &dir.path().join("simulated"),
         None,

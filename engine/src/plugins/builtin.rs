@@ -151,8 +151,7 @@ mod tests {
         )))
         .unwrap();
         let config = &rig.hardware.as_ref().unwrap().config_toml;
-        let hardware = hardware("dynamixel", config).unwrap();
-        let info = hardware.describe();
+        let info = hardware("dynamixel", config).unwrap().describe();
         assert_eq!(info.name, "dynamixel");
         assert!(!info.simulated);
         assert!(info.supports_effort && info.has_audio);

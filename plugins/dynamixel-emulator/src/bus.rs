@@ -138,7 +138,7 @@ impl FaultSpec {
             return Err(format!("fault on servo {}: every = 0", self.servo));
         }
         if let Some(d) = self.delay_ms
-            && !(d >= 0.0 && d <= 10_000.0)
+            && !(0.0..=10_000.0).contains(&d)
         {
             return Err(format!(
                 "fault on servo {}: delay_ms = {d} must be 0–10000",

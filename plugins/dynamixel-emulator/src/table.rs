@@ -84,6 +84,8 @@ pub mod address {
     pub const PRESENT_TEMPERATURE: u16 = 146;
 }
 
+// One argument per column of the manual's table, so that each row below reads like it.
+#[allow(clippy::too_many_arguments)]
 const fn item(
     address: u16,
     size: u8,

@@ -79,7 +79,8 @@ fn dynamixel2_sends_the_manual_s_golden_packets() {
     let mut bus = dynamixel2::Bus::new(host).unwrap();
     let mut wire = wire;
     wire.set_read_timeout(Duration::from_millis(200)).unwrap();
-    let mut sent = |bus_call: &mut dyn FnMut(&mut dynamixel2::Bus<Vec<u8>, Vec<u8>>)| {
+    type Bus = dynamixel2::Bus<Vec<u8>, Vec<u8>>;
+    let mut sent = |bus_call: &mut dyn FnMut(&mut Bus)| {
         bus_call(&mut bus);
         let mut buffer = [0u8; 64];
         let n = wire.read(&mut buffer).unwrap();
@@ -160,7 +161,9 @@ fn open_configures_every_servo_and_gains_are_written_to_the_control_table() {
     assert_eq!(emulator.item(11, 48), Some(3072));
     // At rest: the states read the rest pose within a few ticks of sag.
     let states = run(&mut plugin, 2).unwrap();
-    let rest = [0.0, 1.5707963, 0.0, -2.7258839, 0.0, 2.0938838, 0.0];
+    // The rest ticks 2048, 3072, 2048, 271, 2048, 3413, 2048 in radians.
+    let rest = [2048, 3072, 2048, 271, 2048, 3413, 2048]
+        .map(|t: i32| f64::from(t - 2048) * std::f64::consts::TAU / 4096.0);
     for (s, r) in states.iter().zip(rest) {
         assert!((s.position - r).abs() < 0.03, "{} vs {r}", s.position);
         assert_eq!(s.flags, 0);

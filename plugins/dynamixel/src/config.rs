@@ -330,6 +330,8 @@ mod tests {
     }
 
     #[test]
+    // 1.5707963268 is the ROS 1 driver's limit as the rig writes it (a hair above π/2).
+    #[allow(clippy::approx_constant)]
     fn ticks_and_angles_follow_the_sciurus17_convention() {
         let j = joint("j2", 2048, 1, 0.0, 1.5707963268);
         assert_eq!(j.tick(std::f64::consts::FRAC_PI_2), 3072);

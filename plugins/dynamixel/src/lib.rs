@@ -524,7 +524,7 @@ impl Dynamixel {
     fn fill_states(&mut self, states: &mut [JointState]) -> Result<usize, DynamixelError> {
         let stamp_ns = self.epoch.elapsed().as_nanos() as u64;
         let n = states.len().min(self.joints.len());
-        for j in 0..n {
+        for (j, state) in states.iter_mut().enumerate().take(n) {
             let Some(raw) = self.link.as_ref().and_then(|l| l.raw[j]) else {
                 continue;
             };
@@ -536,7 +536,7 @@ impl Dynamixel {
                 flags = error_flags(bits);
             }
             let facts = &self.joints[j];
-            states[j] = JointState {
+            *state = JointState {
                 position: facts.config.angle(raw.position),
                 velocity: f64::from(raw.velocity) * RAD_S_PER_VELOCITY_UNIT * direction,
                 effort: f64::from(raw.current) * AMPS_PER_CURRENT_UNIT * facts.kt * direction,
