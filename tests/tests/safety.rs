@@ -8,8 +8,8 @@ fn a_following_error_stops_safely_names_the_joint_and_keeps_the_report() {
     let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml")).unwrap();
     // A limit the factory gains miss once the arm moves: 10 mrad.
     let strict = rig.replace(
-        "\nfeedforward = true",
-        "\nfeedforward = true\nmax_following_error_rad = 0.01",
+        "max_following_error_rad = 0.3",
+        "max_following_error_rad = 0.01",
     );
     assert_ne!(strict, rig);
     std::fs::write(dir.path().join("strict.toml"), strict).unwrap();
@@ -39,14 +39,9 @@ fn a_following_error_stops_safely_names_the_joint_and_keeps_the_report() {
     let log = std::fs::read_to_string(dir.path().join("stopped/run-log.csv")).unwrap();
     assert!(log.lines().count() > 2, "{log}");
     // A bad value in [control] is a clear error naming the field.
-    std::fs::write(
-        dir.path().join("bad.toml"),
-        rig.replace(
-            "\nfeedforward = true",
-            "\nfeedforward = true\nmax_failed_cycles = -1",
-        ),
-    )
-    .unwrap();
+    let bad = rig.replace("max_failed_cycles = 3", "max_failed_cycles = -1");
+    assert_ne!(bad, rig);
+    std::fs::write(dir.path().join("bad.toml"), bad).unwrap();
     let o = run_in(
         dir.path(),
         &["play", mary.to_str().unwrap(), "--rig", "bad.toml"],
