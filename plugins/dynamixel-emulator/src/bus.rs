@@ -420,6 +420,22 @@ impl Servos {
         }
     }
 
+    /// Servo `i`'s answer to a read of `len` bytes at `at` (Sync Read, Bulk Read).
+    fn answer_read(
+        &mut self,
+        i: usize,
+        inst: u8,
+        at: u16,
+        len: u16,
+        now: Instant,
+        replies: &mut Vec<Reply>,
+    ) {
+        match self.servos[i].table.read(at, len).map(<[u8]>::to_vec) {
+            Some(data) => self.answer(i, inst, error::NONE, &data, now, replies),
+            None => self.answer(i, inst, error::ACCESS, &[], now, replies),
+        }
+    }
+
     /// Queues servo `i`'s status packet whatever the level (with its faults applied).
     fn status(
         &mut self,
@@ -481,12 +497,7 @@ impl Servos {
                     let Some(i) = self.index_of(id).filter(|&i| !self.servos[i].silent(now)) else {
                         continue;
                     };
-                    match self.servos[i].table.read(at, len).map(<[u8]>::to_vec) {
-                        Some(data) => {
-                            self.answer(i, p.instruction, error::NONE, &data, now, replies)
-                        }
-                        None => self.answer(i, p.instruction, error::ACCESS, &[], now, replies),
-                    }
+                    self.answer_read(i, p.instruction, at, len, now, replies);
                 }
             }
             instruction::SYNC_WRITE => {
@@ -514,12 +525,7 @@ impl Servos {
                     let Some(i) = self.index_of(id).filter(|&i| !self.servos[i].silent(now)) else {
                         continue;
                     };
-                    match self.servos[i].table.read(at, len).map(<[u8]>::to_vec) {
-                        Some(data) => {
-                            self.answer(i, p.instruction, error::NONE, &data, now, replies)
-                        }
-                        None => self.answer(i, p.instruction, error::ACCESS, &[], now, replies),
-                    }
+                    self.answer_read(i, p.instruction, at, len, now, replies);
                 }
             }
             instruction::BULK_WRITE => {
@@ -721,7 +727,7 @@ mod tests {
         assert_eq!(r.len(), 1);
         assert_eq!((r[0].id, r[0].error()), (1, Some(0)));
         assert_eq!(r[0].status_params(), &[0xFC, 0x03, 48]);
-        // Write 512 to Goal Position of id 1: refused with the torque off? No: RAM, accepted.
+        // Write 512 to Goal Position of id 1 (a RAM item: accepted with the torque off).
         let golden = [
             0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x09, 0x00, 0x03, 0x74, 0x00, 0x00, 0x02, 0x00, 0x00,
             0xCA, 0x89,

@@ -656,6 +656,20 @@ impl Dynamixel {
         Ok(())
     }
 
+    /// Goal Position = Present Position (inside the limits), so that turning the torque on
+    /// or changing mode does not move the joint. `[setup]`
+    fn goal_where_it_is(&mut self, j: usize) -> Result<(), DynamixelError> {
+        let present = i32::from_le_bytes(self.read_item::<4>(j, address::PRESENT_POSITION)?);
+        let facts = &self.joints[j];
+        let tick = present.clamp(facts.min_tick, facts.max_tick);
+        self.write_item(
+            j,
+            address::GOAL_POSITION,
+            &tick.to_le_bytes(),
+            "a Goal Position",
+        )
+    }
+
     /// Sets joint `j`'s Operating Mode (torque off, the mode, torque on again); back in
     /// position mode the goal starts where the joint is. `[control]`, but blocks for a few
     /// round trips.
@@ -668,15 +682,7 @@ impl Dynamixel {
         )?;
         self.write_item(j, address::OPERATING_MODE, &[mode], "an Operating Mode")?;
         if mode == MODE_POSITION {
-            let present = i32::from_le_bytes(self.read_item::<4>(j, address::PRESENT_POSITION)?);
-            let facts = &self.joints[j];
-            let tick = present.clamp(facts.min_tick, facts.max_tick);
-            self.write_item(
-                j,
-                address::GOAL_POSITION,
-                &tick.to_le_bytes(),
-                "a Goal Position",
-            )?;
+            self.goal_where_it_is(j)?;
         } else {
             self.write_item(
                 j,
@@ -790,15 +796,7 @@ impl Dynamixel {
                 "feedforward gains 0",
             )?;
             self.write_item(j, address::PROFILE_ACCELERATION, &[0; 8], "no profile")?;
-            let present = i32::from_le_bytes(self.read_item::<4>(j, address::PRESENT_POSITION)?);
-            let facts = &self.joints[j];
-            let tick = present.clamp(facts.min_tick, facts.max_tick);
-            self.write_item(
-                j,
-                address::GOAL_POSITION,
-                &tick.to_le_bytes(),
-                "a Goal Position",
-            )?;
+            self.goal_where_it_is(j)?;
             self.write_item(j, address::TORQUE_ENABLE, &[1], "torque on")?;
         }
         self.move_to_rest()
