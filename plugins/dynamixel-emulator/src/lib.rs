@@ -110,3 +110,62 @@ pub fn options_for_rig(
         bus_file,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const WORLD: &str = "[hardware]\nplugin = \"sim\"\n[hardware.config]\nseed = 4\n";
+
+    fn config(emulator: &str) -> String {
+        format!(
+            "port = \"emulator\"\nbaud = 3000000\nrate_hz = 100\n\
+             [[joints]]\nname = \"l_arm_joint1\"\nid = 10\nmodel = \"XM540-W270\"\n\
+             min_position = -1.0\nmax_position = 1.0\nmax_velocity = 5.0\nmax_effort = 4.0\n{emulator}"
+        )
+    }
+
+    #[test]
+    fn the_rig_s_emulator_table_gives_the_world_and_the_faults() {
+        let text = config(
+            "[emulator]\n[[emulator.faults]]\nservo = 10\nkind = \"crc\"\ncount = 2\n\
+             [[emulator.faults]]\nservo = 10\nkind = \"overheat\"\nafter_s = 1.5\n",
+        );
+        let o = options_for_rig(&text, Path::new("."), WORLD, "bus.toml".into()).unwrap();
+        assert_eq!(o.world.seed, 4, "the default world when the rig names none");
+        assert_eq!(o.host_rate_hz, 100.0);
+        assert_eq!(o.joints[0].id, 10);
+        assert_eq!(
+            (o.faults[0].kind, o.faults[0].count),
+            (FaultKind::Crc, Some(2))
+        );
+        assert_eq!(
+            (o.faults[1].kind, o.faults[1].after_s),
+            (FaultKind::Overheat, 1.5)
+        );
+        let err = options_for_rig(
+            &config("[emulator]\nwrold = \"x.toml\"\n"),
+            Path::new("."),
+            WORLD,
+            "bus.toml".into(),
+        )
+        .unwrap_err();
+        assert!(err.contains("unknown field `wrold`"), "{err}");
+        let err = options_for_rig(
+            &config("[emulator]\nworld = \"no-such-rig.toml\"\n"),
+            Path::new("/nonexistent"),
+            WORLD,
+            "bus.toml".into(),
+        )
+        .unwrap_err();
+        assert!(
+            err.contains("world = /nonexistent/no-such-rig.toml"),
+            "{err}"
+        );
+        let err = world_of_rig("[hardware.config]\npreset = \"cartoon\"\n", "w.toml").unwrap_err();
+        assert!(
+            err.contains("w.toml: [hardware.config] is not a simulated world"),
+            "{err}"
+        );
+    }
+}
