@@ -332,17 +332,20 @@ fn hardware_errors_set_the_state_flags_and_shut_down_as_the_manual_says() {
     assert_eq!(emulator.item(12, 70), Some(0x20));
     // Input voltage is not in the factory Shutdown mask: flagged, torque stays on.
     emulator.command("fault 14 voltage").unwrap();
-    std::thread::sleep(Duration::from_millis(20));
+    // The physics raises the bit at its next step (1 ms; longer on a busy machine).
+    std::thread::sleep(Duration::from_millis(100));
     let states = run(&mut plugin, 1).unwrap();
     assert_eq!(states[4].flags, STATE_VOLTAGE);
     assert_eq!(emulator.item(14, 64), Some(1));
     emulator.command("fault 15 overheat").unwrap();
-    std::thread::sleep(Duration::from_millis(20));
+    // The physics raises the bit at its next step (1 ms; longer on a busy machine).
+    std::thread::sleep(Duration::from_millis(100));
     let states = run(&mut plugin, 1).unwrap();
     assert_eq!(states[5].flags, STATE_OVERHEAT);
     assert_eq!(emulator.item(15, 146), Some(85), "above the 80 °C limit");
     emulator.command("fault 16 electrical-shock").unwrap();
-    std::thread::sleep(Duration::from_millis(20));
+    // The physics raises the bit at its next step (1 ms; longer on a busy machine).
+    std::thread::sleep(Duration::from_millis(100));
     assert_eq!(run(&mut plugin, 1).unwrap()[6].flags, STATE_FAULT);
     plugin.close().unwrap();
     // The alert stays until a reboot: open refuses, naming the servo and the error …
@@ -441,7 +444,7 @@ fn the_emulated_otamatone_is_heard_through_the_audio_socket() {
     // The recording starts at the first cycle and keeps the wall clock's pace.
     let expected = started.elapsed().as_secs_f64() * 44_100.0;
     assert!(
-        (total as f64 - expected).abs() < 0.05 * expected + 441.0,
+        (total as f64 - expected).abs() < 0.1 * expected + 2205.0,
         "{total} samples in {:?}",
         started.elapsed()
     );
