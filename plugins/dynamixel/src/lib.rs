@@ -50,8 +50,8 @@ use servoscore_plugin_sdk::{
 pub use config::{BusFile, CloseMode, DynamixelConfig, EMULATOR_ENV, EMULATOR_PORT, JointConfig};
 pub use model::Model;
 use model::{
-    AMPS_PER_CURRENT_UNIT, D_SCALE, FACTORY_P_GAIN, FF_SCALE, GAIN_MAX, I_SCALE, MODE_CURRENT,
-    MODE_POSITION, P_SCALE, RAD_PER_PULSE, RAD_S_PER_VELOCITY_UNIT, address, hardware_error,
+    AMPS_PER_CURRENT_UNIT, FACTORY_P_GAIN, MODE_CURRENT, MODE_POSITION, RAD_PER_PULSE,
+    RAD_S_PER_VELOCITY_UNIT, address, hardware_error,
 };
 
 /// Why the bus or a servo failed. Every message names the port and, where one is concerned,
@@ -1110,14 +1110,14 @@ impl Hardware for Dynamixel {
                     g.joint
                 )));
             };
-            let raw = |value: f64, scale: f64| (value * scale).round().clamp(0.0, GAIN_MAX) as u16;
+            let r = g.x_series();
             let mut pid = [0u8; 6];
-            pid[0..2].copy_from_slice(&raw(g.kd, D_SCALE).to_le_bytes());
-            pid[2..4].copy_from_slice(&raw(g.ki, I_SCALE).to_le_bytes());
-            pid[4..6].copy_from_slice(&raw(g.kp, P_SCALE).to_le_bytes());
+            pid[0..2].copy_from_slice(&r.d.to_le_bytes());
+            pid[2..4].copy_from_slice(&r.i.to_le_bytes());
+            pid[4..6].copy_from_slice(&r.p.to_le_bytes());
             let mut ff = [0u8; 4];
-            ff[0..2].copy_from_slice(&raw(g.feedforward_acceleration, FF_SCALE).to_le_bytes());
-            ff[2..4].copy_from_slice(&raw(g.feedforward_velocity, FF_SCALE).to_le_bytes());
+            ff[0..2].copy_from_slice(&r.ff2.to_le_bytes());
+            ff[2..4].copy_from_slice(&r.ff1.to_le_bytes());
             self.write_item(j, address::POSITION_D_GAIN, &pid, "its position gains")?;
             self.write_item(
                 j,

@@ -84,13 +84,11 @@ pub const RAD_PER_PULSE: f64 = std::f64::consts::TAU / PULSES_PER_REV;
 pub const RAD_S_PER_VELOCITY_UNIT: f64 = 0.229 * std::f64::consts::TAU / 60.0;
 /// One unit of Present/Goal Current, A (2.69 mA).
 pub const AMPS_PER_CURRENT_UNIT: f64 = 0.00269;
-/// The register gains' scales: raw = controller gain × scale (P, I, D, feedforward 1st/2nd).
-pub const P_SCALE: f64 = 128.0;
-pub const I_SCALE: f64 = 65536.0;
-pub const D_SCALE: f64 = 16.0;
-pub const FF_SCALE: f64 = 4.0;
-/// The largest value of a gain register.
-pub const GAIN_MAX: f64 = 16383.0;
+/// The register gains' scales: raw = controller gain × scale (P, I, D, feedforward 1st/2nd),
+/// and the largest value of a gain register (the SDK's, shared with the `sim` plugin).
+pub use servoscore_plugin_sdk::x_series::{
+    D_SCALE, FF_SCALE, I_SCALE, P_SCALE, REGISTER_MAX as GAIN_MAX,
+};
 /// The factory Position P Gain.
 pub const FACTORY_P_GAIN: u16 = 800;
 

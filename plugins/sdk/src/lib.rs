@@ -36,4 +36,5 @@ pub use instrument::{
 pub use pitch_map::{CalibrationPoint, PitchMap, PitchMapError};
 pub use tuner::{
     ActuatorLimits, Gains, IdentifiedModel, JointGains, JointModel, MotorParams, Tuner, TunerInfo,
+    XSeriesGains, x_series,
 };

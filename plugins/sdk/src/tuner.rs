@@ -95,6 +95,47 @@ pub struct JointGains {
     pub lag_s: f64,
 }
 
+/// The X series' register scales: register = controller gain × scale (Position P, I, D Gain;
+/// Feedforward 1st and 2nd Gain). The firmware's gains are KPP = P/128, KPI = I/65536,
+/// KPD = D/16 and K_FF = value/4.
+pub mod x_series {
+    pub const P_SCALE: f64 = 128.0;
+    pub const I_SCALE: f64 = 65536.0;
+    pub const D_SCALE: f64 = 16.0;
+    pub const FF_SCALE: f64 = 4.0;
+    /// The largest value of a gain register.
+    pub const REGISTER_MAX: f64 = 16383.0;
+}
+
+/// One joint's gains as the X series' registers hold them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct XSeriesGains {
+    pub p: u16,
+    pub i: u16,
+    pub d: u16,
+    /// Feedforward 1st Gain (velocity).
+    pub ff1: u16,
+    /// Feedforward 2nd Gain (acceleration).
+    pub ff2: u16,
+}
+
+impl JointGains {
+    /// The registers of an X-series servo for these gains: each gain × its scale, rounded and
+    /// held within 0–16383, as the servo itself would hold a larger value. One conversion for
+    /// every plugin that speaks to (or simulates) these servos.
+    pub fn x_series(&self) -> XSeriesGains {
+        use x_series::*;
+        let raw = |value: f64, scale: f64| (value * scale).round().clamp(0.0, REGISTER_MAX) as u16;
+        XSeriesGains {
+            p: raw(self.kp, P_SCALE),
+            i: raw(self.ki, I_SCALE),
+            d: raw(self.kd, D_SCALE),
+            ff1: raw(self.feedforward_velocity, FF_SCALE),
+            ff2: raw(self.feedforward_acceleration, FF_SCALE),
+        }
+    }
+}
+
 /// Gains for every joint.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -115,4 +156,34 @@ pub trait Tuner: Send {
     fn describe(&self) -> TunerInfo;
     /// Gains for every joint of `model`, or why not. `[setup]`
     fn compute_gains(&self, model: &IdentifiedModel) -> Result<Gains, crate::PluginError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn x_series_registers_are_the_gains_times_their_scales_held_inside_16383() {
+        let g = JointGains {
+            joint: "j".into(),
+            kp: 6.25,
+            ki: 0.0267145,
+            kd: 371.348,
+            feedforward_velocity: 432.2,
+            feedforward_acceleration: 5000.0,
+            lag_s: 0.0,
+        };
+        assert_eq!(
+            g.x_series(),
+            XSeriesGains {
+                p: 800,
+                i: 1751,
+                d: 5942,
+                ff1: 1729,
+                ff2: 16383
+            }
+        );
+        let negative = JointGains { kp: -1.0, ..g };
+        assert_eq!(negative.x_series().p, 0);
+    }
 }

@@ -532,12 +532,9 @@ impl Hardware for Sim {
             let Some(i) = self.model.joints.iter().position(|j| j.name == g.joint) else {
                 return Err(HardwareError::Other(format!("no joint named {}", g.joint)));
             };
-            let raw = |value: f64, scale: f64| (value * scale).round().clamp(0.0, 16383.0);
-            self.joints[i].gains = [raw(g.kp, 128.0), raw(g.ki, 65536.0), raw(g.kd, 16.0)];
-            self.joints[i].feedforward = [
-                raw(g.feedforward_velocity, 4.0),
-                raw(g.feedforward_acceleration, 4.0),
-            ];
+            let r = g.x_series();
+            self.joints[i].gains = [r.p, r.i, r.d].map(f64::from);
+            self.joints[i].feedforward = [r.ff1, r.ff2].map(f64::from);
         }
         Ok(())
     }

@@ -95,7 +95,7 @@ pub use pmm::{Pid, Plant, Reference, Structure};
 
 use serde::Deserialize;
 use servoscore_plugin_sdk::guest::TunerPlugin;
-use servoscore_plugin_sdk::{Gains, IdentifiedModel, PluginError, Tuner, TunerInfo};
+use servoscore_plugin_sdk::{Gains, IdentifiedModel, PluginError, Tuner, TunerInfo, x_series};
 
 /// `wm` in the configuration: a number (rad/s) or "auto".
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -138,7 +138,11 @@ impl<'de> Deserialize<'de> for WmConfig {
 
 /// The Dynamixel X registers' largest gains (16383 raw) in the returned units: Position P, I,
 /// D Gain / 128, / 65536, / 16.
-pub const DYNAMIXEL_X_GAIN_LIMITS: [f64; 3] = [16383.0 / 128.0, 16383.0 / 65536.0, 16383.0 / 16.0];
+pub const DYNAMIXEL_X_GAIN_LIMITS: [f64; 3] = [
+    x_series::REGISTER_MAX / x_series::P_SCALE,
+    x_series::REGISTER_MAX / x_series::I_SCALE,
+    x_series::REGISTER_MAX / x_series::D_SCALE,
+];
 
 /// `gain_limits` in the configuration: `[kp, ki, kd]` or "dynamixel-x".
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -238,7 +242,7 @@ pub const DEFAULT_MOVE: TestMove = TestMove::MinJerk {
     seconds: 0.2,
 };
 /// The X series' feedforward registers hold 16383 = value × 4.
-pub const DYNAMIXEL_X_FEEDFORWARD_LIMIT: f64 = 16383.0 / 4.0;
+pub const DYNAMIXEL_X_FEEDFORWARD_LIMIT: f64 = x_series::REGISTER_MAX / x_series::FF_SCALE;
 /// The default range `auto` searches, rad/s.
 pub const DEFAULT_WM_RANGE: (f64, f64) = (0.1, 1000.0);
 
