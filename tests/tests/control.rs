@@ -276,6 +276,22 @@ fn identify_then_compare_meets_the_targets_on_mary() {
     for run in ["factory", "pmm", "pmm-ff"] {
         assert!(dir.path().join(format!("cmp/{run}/report.json")).is_file());
     }
+    // The tuned gains hold a press where a short one lands: a scale search with them checks
+    // within ±3 cents over the whole stem (with the matched, minutes-slow integrals of the
+    // joints without a spring it checked 18 of 36 points beyond, down to −9.2 cents).
+    let o = run_in(
+        dir.path(),
+        &[
+            "calibrate",
+            "--gains",
+            "cmp/pmm-ff-gains.toml",
+            "-o",
+            "cal.toml",
+        ],
+    );
+    assert_exit(&o, 0);
+    let err = text(&o.stderr) + &text(&o.stdout);
+    assert!(err.contains("check within ±3 cents"), "{err}");
 }
 
 #[test]

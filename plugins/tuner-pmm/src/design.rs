@@ -52,6 +52,10 @@ pub struct Settings {
     pub feedforward: bool,
     /// Upper limit of both feedforward gains as returned (hardware units), if any.
     pub feedforward_limit: Option<f64>,
+    /// The longest integral time Kp/Ki a design may have, s: where the matching gives a slower
+    /// integral (Ki = h0/δ1 is proportional to the joint's spring, ~0 on a joint with none),
+    /// Ki is raised to Kp/this, and the loop is checked as it then is. `None`: the matched Ki.
+    pub max_integral_time_s: Option<f64>,
 }
 
 impl Settings {
@@ -80,6 +84,8 @@ pub struct Design {
     /// joint over): PID and PI-D cannot match s¹ (it would need Ki = h0/δ1 < 0), so they
     /// match s² and s³ with Ki = |h0|/δ1, and the loop is checked on the true plant.
     pub unstable_plant: bool,
+    /// Ki was raised to Kp / [`Settings::max_integral_time_s`] (the matched one was slower).
+    pub integral_raised: bool,
 }
 
 /// The continuous gains and the hardware's for one ωm, with the first reason it does not
@@ -133,7 +139,16 @@ pub fn evaluate(
     wm: f64,
 ) -> Evaluation {
     let (h, _) = matched_h(plant, settings.structure);
-    let continuous = pmm::gains(settings.structure, h, settings.reference.deltas(wm));
+    let mut continuous = pmm::gains(settings.structure, h, settings.reference.deltas(wm));
+    if let Some(ti) = settings.max_integral_time_s
+        && continuous.kp > 0.0
+        && continuous.ki < continuous.kp / ti
+    {
+        // A matched Ki this small takes many seconds to take up a static load (the arm's
+        // weight, the ribbon pushing back): a press held for a second ends elsewhere than a
+        // short one. The s¹ moment is given up for it; stability is checked below.
+        continuous.ki = continuous.kp / ti;
+    }
     let hardware = to_hardware(&continuous, period_s);
     let mut out = Evaluation {
         continuous,
@@ -393,6 +408,10 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
         actuator_peak: e.actuator_peak,
         feedforward: ff,
         unstable_plant: matched_h(&plant, settings.structure).1,
+        integral_raised: {
+            let (h, _) = matched_h(&plant, settings.structure);
+            pmm::gains(settings.structure, h, settings.reference.deltas(wm)).ki < e.continuous.ki
+        },
         plant,
     })
 }

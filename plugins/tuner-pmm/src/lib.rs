@@ -59,6 +59,13 @@
 //! under PID and PI-D, which no stable loop has: those structures then match s² and s³ with
 //! Ki = |h0|/δ1 ([`Design::unstable_plant`]), and the loop is checked on the true plant.
 //!
+//! ## The integral time
+//! Under PID and PI-D the matching gives Ki = h0/δ1, proportional to the joint's spring: on a
+//! joint with almost none (a wrist, a light link) the integral takes minutes to take up a
+//! static load, and a press held long (a scale search) ends elsewhere than a short one (a
+//! note). `max_integral_time_s` (default 3 s) raises such a Ki to Kp/3 s, giving up the s¹
+//! moment there ([`Design::integral_raised`]); the loop is checked as it then is.
+//!
 //! ## Feedforward and lag
 //! With `feedforward = true` the gains carry u_ff = h1 ṙ + h2 r̈ (the inverse model without
 //! its spring h0, which the integral holds), in hardware units per count/T and count/T² (the
@@ -83,7 +90,8 @@
 //! `alpha = [α1, α2]` instead; `wm` = rad/s or "auto" (default); `move_rad`, `move_s`
 //! (default 0.2, 0.2), `moves = { joint = [rad, s] }`, or `step_rad`; `wm_min`, `wm_max`
 //! (default 0.1, 1000); `gain_limits = [kp, ki, kd]` (hardware units) or "dynamixel-x";
-//! `feedforward` (default false); `allow_structure_mismatch` (default false).
+//! `feedforward` (default false); `max_integral_time_s` (default 3; 0 keeps the matched Ki);
+//! `allow_structure_mismatch` (default false).
 
 pub mod design;
 pub mod lti;
@@ -225,6 +233,9 @@ pub struct Config {
     /// Velocity and acceleration feedforward from the inverse model.
     #[serde(default)]
     pub feedforward: bool,
+    /// The longest integral time Kp/Ki, s (default 3; 0: the matched Ki, however slow).
+    #[serde(default)]
+    pub max_integral_time_s: Option<f64>,
     #[serde(default)]
     pub wm_min: Option<f64>,
     #[serde(default)]
@@ -241,6 +252,8 @@ pub const DEFAULT_MOVE: TestMove = TestMove::MinJerk {
     rad: 0.2,
     seconds: 0.2,
 };
+/// The default longest integral time Kp/Ki, s.
+pub const DEFAULT_MAX_INTEGRAL_TIME_S: f64 = 3.0;
 /// The X series' feedforward registers hold 16383 = value × 4.
 pub const DYNAMIXEL_X_FEEDFORWARD_LIMIT: f64 = x_series::REGISTER_MAX / x_series::FF_SCALE;
 /// The default range `auto` searches, rad/s.
@@ -308,10 +321,13 @@ impl Tuner for Pmm {
         } else {
             ""
         };
+        let integral = s
+            .max_integral_time_s
+            .map_or(String::new(), |t| format!("; Ki at least Kp/{t} s"));
         TunerInfo {
             name: "pmm".into(),
             description: format!(
-                "partial model matching (Kitamori): {} ({}) matched to the 3rd-order reference {}; {wm}{limits}{ff}",
+                "partial model matching (Kitamori): {} ({}) matched to the 3rd-order reference {}; {wm}{limits}{integral}{ff}",
                 s.structure.name(),
                 s.structure.law(),
                 s.reference.describe()
@@ -443,6 +459,11 @@ impl TunerPlugin for Pmm {
                 wm_range: (wm_min, wm_max),
                 gain_limits,
                 feedforward: config.feedforward,
+                max_integral_time_s: match config.max_integral_time_s {
+                    None => Some(DEFAULT_MAX_INTEGRAL_TIME_S),
+                    Some(0.0) => None,
+                    Some(t) => Some(positive("max_integral_time_s", t)?),
+                },
                 // The X series' register bound goes with its P, I, D bounds.
                 feedforward_limit: (gain_limits == Some(DYNAMIXEL_X_GAIN_LIMITS))
                     .then_some(DYNAMIXEL_X_FEEDFORWARD_LIMIT),

@@ -237,7 +237,7 @@ fn an_unstable_joint_matches_s2_and_s3_and_is_stable_on_the_true_plant() {
     };
     for structure in ["pid", "pi-d"] {
         let t = tuner(&format!(
-            "structure = \"{structure}\"\nallow_structure_mismatch = true\nwm = 5"
+            "structure = \"{structure}\"\nallow_structure_mismatch = true\nwm = 5\nmax_integral_time_s = 0"
         ));
         let d = &t.designs(&one(&m)).unwrap()[0];
         assert!(d.unstable_plant);
@@ -278,7 +278,45 @@ fn no_spring_no_integrator() {
         c: 0.0,
         ..paper_model(0, false, false, false)
     };
-    let g = &tuner("wm = 3").compute_gains(&one(&m)).unwrap().joints[0];
+    let g = &tuner("wm = 3\nmax_integral_time_s = 0")
+        .compute_gains(&one(&m))
+        .unwrap()
+        .joints[0];
     assert_eq!(g.ki, 0.0);
     assert!(g.kp > 0.0 && g.kd > 0.0);
+}
+
+#[test]
+fn a_slow_matched_integral_is_raised_to_kp_over_the_longest_integral_time() {
+    // No spring: the matched Ki is 0. By default it becomes Kp/3 s, the rest of the design is
+    // the matched one, and the loop is checked (stable) as it then is.
+    let m = JointModel {
+        c: 0.0,
+        ..paper_model(0, false, false, false)
+    };
+    let matched = &tuner("wm = 3\nmax_integral_time_s = 0")
+        .designs(&one(&m))
+        .unwrap()[0];
+    let raised = &tuner("wm = 3").designs(&one(&m)).unwrap()[0];
+    assert!(!matched.integral_raised && raised.integral_raised);
+    assert_eq!(raised.continuous.kp, matched.continuous.kp);
+    assert_eq!(raised.continuous.kd, matched.continuous.kd);
+    assert!((raised.continuous.ki - raised.continuous.kp / 3.0).abs() < 1e-12);
+    let (num, den) = plant_polynomials(&m);
+    let (_, cd) = closed_loop(&num, &den, Structure::Pid, &raised.continuous);
+    assert!(roots(&cd).iter().all(|r| r.re < 0.0));
+    // A longer limit raises it less; a joint whose matched Ki is fast enough keeps it.
+    let longer = &tuner("wm = 3\nmax_integral_time_s = 50")
+        .designs(&one(&m))
+        .unwrap()[0];
+    assert!((longer.continuous.ki - longer.continuous.kp / 50.0).abs() < 1e-12);
+    let sprung = paper_model(0, false, false, false);
+    let kept = &tuner("wm = 3\nmax_integral_time_s = 5")
+        .designs(&one(&sprung))
+        .unwrap()[0];
+    assert!(!kept.integral_raised, "{:?}", kept.continuous);
+    let err = Pmm::new(parse_config::<Config>("max_integral_time_s = -1").unwrap())
+        .unwrap_err()
+        .0;
+    assert!(err.contains("max_integral_time_s = -1"), "{err}");
 }

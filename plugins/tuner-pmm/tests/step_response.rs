@@ -8,8 +8,10 @@ use servoscore_plugin_sdk::guest::{TunerPlugin, parse_config};
 use servoscore_plugin_sdk::{IdentifiedModel, JointModel};
 use servoscore_tuner_pmm::{Config, Pmm, Reference, Structure};
 
+/// The matched design (the integral-time floor off: these tests compare the matching itself).
 fn design(config: &str, m: &JointModel) -> servoscore_tuner_pmm::Design {
-    let tuner = Pmm::new(parse_config::<Config>(config).unwrap()).unwrap();
+    let config = format!("max_integral_time_s = 0\n{config}");
+    let tuner = Pmm::new(parse_config::<Config>(&config).unwrap()).unwrap();
     tuner
         .designs(&IdentifiedModel {
             joints: vec![m.clone()],
