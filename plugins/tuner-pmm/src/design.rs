@@ -95,6 +95,10 @@ pub struct Evaluation {
     pub hardware: [f64; 3],
     pub actuator_peak: Option<f64>,
     pub failure: Option<Failure>,
+    /// See [`Design::unstable_plant`].
+    pub unstable_plant: bool,
+    /// See [`Design::integral_raised`].
+    pub integral_raised: bool,
 }
 
 /// The time unit of the hardware controller's I and D gains, s.
@@ -138,11 +142,13 @@ pub fn evaluate(
     test_move: TestMove,
     wm: f64,
 ) -> Evaluation {
-    let (h, _) = matched_h(plant, settings.structure);
+    let (h, unstable_plant) = matched_h(plant, settings.structure);
     let mut continuous = pmm::gains(settings.structure, h, settings.reference.deltas(wm));
+    let integral_raised = settings
+        .max_integral_time_s
+        .is_some_and(|ti| continuous.kp > 0.0 && continuous.ki < continuous.kp / ti);
     if let Some(ti) = settings.max_integral_time_s
-        && continuous.kp > 0.0
-        && continuous.ki < continuous.kp / ti
+        && integral_raised
     {
         // A matched Ki this small takes many seconds to take up a static load (the arm's
         // weight, the ribbon pushing back): a press held for a second ends elsewhere than a
@@ -155,6 +161,8 @@ pub fn evaluate(
         hardware,
         actuator_peak: None,
         failure: None,
+        unstable_plant,
+        integral_raised,
     };
     if let Some(period_s) = plant.sample_period_s
         && wm * period_s > pmm::MAX_WM_TIMES_PERIOD
@@ -407,11 +415,8 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
         },
         actuator_peak: e.actuator_peak,
         feedforward: ff,
-        unstable_plant: matched_h(&plant, settings.structure).1,
-        integral_raised: {
-            let (h, _) = matched_h(&plant, settings.structure);
-            pmm::gains(settings.structure, h, settings.reference.deltas(wm)).ki < e.continuous.ki
-        },
+        unstable_plant: e.unstable_plant,
+        integral_raised: e.integral_raised,
         plant,
     })
 }
