@@ -8,7 +8,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoscore::SourceFile;
 use servoscore::perform::{PerformOptions, perform};
-use servoscore::plugins::rig::Rig;
+use servoscore::rig::Rig;
 
 fn play_mary(source: &SourceFile, rig: &Rig) -> f64 {
     let performed = perform(source, rig, &PerformOptions::default()).expect("Mary plays");

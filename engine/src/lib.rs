@@ -1,149 +1,36 @@
-//! # servoscore
+//! # servoscore: scores played by robots
 //!
-//! Compiles a score (our text language) to what a robot does on an instrument, in stages that
-//! each live in their own module and read top to bottom:
+//! The engine library: it takes the timed notes and keyframes of a score (crate
+//! `servoscore-score`) to a robot through the rig's plugins, listens (crate `servoscore-listen`)
+//! and judges what was played. Its folders are the pipeline's stages, read top to bottom:
 //!
-//! 1. [`syntax`]: text → syntax tree, with every syntax problem as a [`Diagnostic`];
-//! 2. [`front_matter`]: the TOML header → the starting state ([`front_matter::Header`]);
-//! 3. [`eval`]: syntax tree → timed notes ([`eval::Performance`]): tempo map, repeats, variables;
-//! 4. [`keyframes`]: notes → press/release keyframes through an [`Instrument`]'s pitch map;
-//! 5. [`output`]: JSON and tables for people and tools.
+//! 1. [`rig`]: a rig file (instrument, tuning and hardware plugins, the robot, the control
+//!    settings) and [`rig::setup::RigSetup`], what every run starts from: the arm built once,
+//!    the stem placed, the hardware opened, the gains;
+//! 2. [`plan`]: keyframes → the fingertip's path on the stem ([`plan::stem`]) → a joint
+//!    trajectory inside the joints' limits ([`plan::trajectory`]);
+//! 3. [`run`]: the trajectory through a hardware plugin, cycle by cycle, with the watchdog and
+//!    the safe stop ([`run::executor`]);
+//! 4. [`judge`]: the run's audio and joint log → the report, plots and WAV ([`judge::report`]);
+//! 5. [`perform`]: stages 1–4 as one pipeline, what `servoscore play` runs.
 //!
-//! [`compile`] runs them all. Every stage returns its result *and* diagnostics, so one run
-//! reports every problem it can find; nothing panics on bad input.
+//! Beside the pipeline: [`studies`] (the scale search, system identification, the gains
+//! comparison), [`plugins`] (loading plugins, the built-in ones) and [`files`] (atomic writes,
+//! the readers of gains and model files, TOML errors as diagnostics).
+//!
+//! Library errors are typed enums; only the `servoscore` binary (crate `servoscore-cli`) uses
+//! `anyhow`.
 
-pub mod audio;
-pub mod calibrate;
-pub mod compare;
-pub mod detector;
-pub mod diagnostic;
-pub mod eval;
-pub mod executor;
-pub mod front_matter;
-pub mod fsutil;
-pub mod identify;
-pub mod keyframes;
-pub mod midi;
-pub mod output;
+pub mod files;
+pub mod judge;
 pub mod perform;
-pub mod plots;
+pub mod plan;
 pub mod plugins;
-pub mod report;
+pub mod rig;
+pub mod run;
+pub mod studies;
+
+pub use servoscore_listen as listen;
 pub use servoscore_robot as robot;
-pub mod stem;
-pub mod syntax;
-pub mod theory;
-pub mod trajectory;
-
-pub use diagnostic::{Diagnostic, Severity, SourceFile};
-use servoscore_plugin_sdk::{Instrument, InstrumentInfo};
-
-/// How `compile` may shift the melody.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Transpose {
-    #[default]
-    None,
-    /// By whole octaves, as little as possible, into the instrument's range.
-    Auto,
-    Semitones(i32),
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-pub struct CompileOptions {
-    pub transpose: Transpose,
-    /// Treat warnings as errors.
-    pub strict: bool,
-}
-
-/// A compiled score.
-#[derive(Debug, Clone)]
-pub struct Compiled {
-    pub performance: eval::Performance,
-    pub keyframes: Vec<keyframes::Keyframe>,
-    /// Semitones the melody was moved by `--transpose`.
-    pub transposed_by: i32,
-    pub instrument: InstrumentInfo,
-}
-
-/// The outcome of [`compile`]: the result when there were no errors, and every diagnostic.
-#[derive(Debug, Clone)]
-pub struct Outcome {
-    pub compiled: Option<Compiled>,
-    pub diagnostics: Vec<Diagnostic>,
-}
-
-impl Outcome {
-    pub fn has_errors(&self) -> bool {
-        diagnostic::has_errors(&self.diagnostics)
-    }
-}
-
-/// Parses and evaluates a score to timed notes only (no instrument needed).
-pub fn notes(source: &SourceFile) -> (eval::Performance, Vec<Diagnostic>) {
-    let mut diags = Vec::new();
-    let (score, syntax_diags) = syntax::parse(source.text());
-    diags.extend(syntax_diags);
-    let header = front_matter::read(score.front_matter.as_ref(), &mut diags);
-    let performance = eval::evaluate(&score, &header, source, &mut diags);
-    diagnostic::sort_and_dedup(&mut diags);
-    (performance, diags)
-}
-
-/// Compiles `source` all the way to keyframes on `instrument`.
-pub fn compile(
-    source: &SourceFile,
-    instrument: &mut dyn Instrument,
-    options: CompileOptions,
-) -> Outcome {
-    let (mut performance, mut diags) = notes(source);
-    let info = instrument.describe();
-    let transposed_by = match options.transpose {
-        Transpose::None => 0,
-        Transpose::Semitones(n) => n,
-        Transpose::Auto => {
-            match keyframes::octave_shift_into_range(&performance.notes, info.min_hz, info.max_hz) {
-                Ok(n) => n,
-                Err(miss) => {
-                    let span = performance.notes[miss.highest_note].span.clone();
-                    diags.push(
-                    Diagnostic::error(
-                        span,
-                        format!(
-                            "--transpose auto cannot fit this melody on the {}: it spans {} to {} ({:.1} semitones), the instrument {:.1}",
-                            info.name,
-                            servoscore_plugin_sdk::pitch::note_name(miss.lowest_midi),
-                            servoscore_plugin_sdk::pitch::note_name(miss.highest_midi),
-                            miss.highest_midi - miss.lowest_midi,
-                            12.0 * (info.max_hz / info.min_hz).log2()
-                        ),
-                    )
-                    .with_help("simplify the melody's range, or split it between takes"),
-                );
-                    0
-                }
-            }
-        }
-    };
-    if transposed_by != 0 {
-        performance.transpose(transposed_by as f64);
-    }
-    let mut key_diags = Vec::new();
-    let frames = keyframes::build(&performance, instrument, &mut key_diags);
-    diags.extend(key_diags);
-    diagnostic::sort_and_dedup(&mut diags);
-    if options.strict {
-        for d in &mut diags {
-            d.severity = Severity::Error;
-        }
-    }
-    let compiled = (!diagnostic::has_errors(&diags)).then(|| Compiled {
-        performance,
-        keyframes: frames,
-        transposed_by,
-        instrument: instrument.describe(),
-    });
-    Outcome {
-        compiled,
-        diagnostics: diags,
-    }
-}
+pub use servoscore_score as score;
+pub use servoscore_score::{Diagnostic, Severity, SourceFile};

@@ -5,22 +5,22 @@
 //! compiles the score on the rig's instrument, places the stem, checks that the arm reaches it
 //! before anything moves, plans the joint trajectory, sets the gains (from `--gains`, or the
 //! rig's controller-tuning plugin), streams the trajectory to the rig's hardware and analyses
-//! what came back ([`crate::report`]).
+//! what came back ([`crate::judge::report`]).
 
 use std::path::Path;
 
 use nalgebra::Vector3;
 use servoscore_plugin_sdk::{Gains, Hardware, IdentifiedModel, JointModel};
 
-use crate::diagnostic::{Diagnostic, SourceFile};
-use crate::executor::{self, Clock, ExecError, RunLog};
-use crate::plugins::rig::{Rig, RigError};
+use servoscore_score::diagnostic::{Diagnostic, SourceFile};
+use crate::run::executor::{self, Clock, ExecError, RunLog};
+use crate::rig::{Rig, RigError};
 use crate::plugins::{self, PluginError};
-use crate::report::{self, Report};
+use crate::judge::report::{self, Report};
 use crate::robot::RobotModel;
-use crate::stem::{Stem, StemError};
-use crate::trajectory::{self, JointTrajectory, TrajectoryError, TrajectoryOptions};
-use crate::{CompileOptions, Compiled};
+use crate::plan::stem::{Stem, StemError};
+use crate::plan::trajectory::{self, JointTrajectory, TrajectoryError, TrajectoryOptions};
+use servoscore_score::{CompileOptions, Compiled};
 
 /// Settings of [`perform`].
 #[derive(Debug, Clone, Default)]
@@ -146,7 +146,7 @@ pub fn plan(
     let mut instrument = rig
         .instrument(options.calibration)
         .map_err(PerformError::Rig)?;
-    let outcome = crate::compile(source, &mut *instrument, options.compile);
+    let outcome = servoscore_score::compile(source, &mut *instrument, options.compile);
     let Some(compiled) = outcome.compiled else {
         return Err(PerformError::Score(outcome.diagnostics));
     };
@@ -161,7 +161,7 @@ pub fn plan(
         .check_reach(&setup.arm, &setup.tool, deepest, 5.0)?;
     let mut trajectory = trajectory::plan(
         &compiled.keyframes,
-        &compiled.performance.notes,
+        &compiled.timeline.notes,
         &setup.stem,
         &setup.arm,
         &setup.tool,
@@ -268,7 +268,7 @@ pub fn perform(
 
 /// A rig made ready to move: where its instrument lies, the arm, the hardware (created, not yet
 /// opened), the control rate, the gains and the clock. [`perform`] and the scale search
-/// ([`crate::calibrate`]) both start from it.
+/// ([`crate::studies::calibrate`]) both start from it.
 pub struct RigSetup {
     pub stem: Stem,
     pub arm: RobotModel,
@@ -390,7 +390,7 @@ fn rate_of(config: &toml::Table, max_rate_hz: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detector::{DetectorSettings, PitchDetector};
+    use servoscore_listen::{DetectorSettings, PitchDetector};
     use crate::robot::IkOptions;
     use servoscore_plugin_sdk::{Hardware, JointGoal, JointState};
     use servoscore_sim::{Sim, SimConfig};
@@ -508,7 +508,7 @@ mod tests {
 
     #[test]
     fn an_unreachable_stem_is_refused_before_anything_moves() {
-        let text = crate::plugins::rig::BUILTIN_RIG_TOML
+        let text = crate::rig::BUILTIN_RIG_TOML
             .replacen("top = [0.25, 0.10, 0.15]", "top = [0.95, 0.10, 0.15]", 1)
             .replacen(
                 "toward = [0.25, 0.30, 0.15]",
@@ -553,7 +553,7 @@ mod tests {
             (0.0, 0.0)
         );
         // The rig can say off, and the command line on again.
-        let text = crate::plugins::rig::BUILTIN_RIG_TOML.replacen(
+        let text = crate::rig::BUILTIN_RIG_TOML.replacen(
             "\nfeedforward = true",
             "\nfeedforward = false",
             1,

@@ -19,7 +19,7 @@
 
 use std::path::Path;
 
-use servoscore::{CompileOptions, Diagnostic, Severity, SourceFile, Transpose};
+use servoscore_score::{CompileOptions, Diagnostic, Severity, SourceFile, Transpose};
 use servoscore_otamatone::Otamatone;
 use servoscore_tests::{Annotations, Expected, Level, parse_annotations, score_files_in};
 
@@ -91,7 +91,7 @@ fn check_file(path: &Path) -> Result<usize, String> {
         .to_string();
     let source = SourceFile::new(name.clone(), text);
     let mut instrument = Otamatone::nominal();
-    let outcome = servoscore::compile(&source, &mut instrument, options(&annotations));
+    let outcome = servoscore_score::compile(&source, &mut instrument, options(&annotations));
     // Every diagnostic must render.
     for d in &outcome.diagnostics {
         let _ = source.render(d);
@@ -314,7 +314,7 @@ fn one_run_reports_every_error() {
     let text = std::fs::read_to_string(&path).unwrap();
     let source = SourceFile::new("several_errors.score", text);
     let mut instrument = Otamatone::nominal();
-    let outcome = servoscore::compile(&source, &mut instrument, CompileOptions::default());
+    let outcome = servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
     assert!(outcome.compiled.is_none());
     let messages: Vec<&str> = outcome
         .diagnostics
@@ -362,7 +362,7 @@ fn nesting_hidden_from_the_depth_check_is_still_reported_as_nesting() {
     for (text, first_too_deep) in cases {
         let source = SourceFile::new("deep.score", text.clone());
         let mut instrument = Otamatone::nominal();
-        let outcome = servoscore::compile(&source, &mut instrument, CompileOptions::default());
+        let outcome = servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
         assert!(outcome.has_errors());
         let nesting = outcome
             .diagnostics

@@ -3,8 +3,8 @@
 mod common;
 
 use common::{check_keyframe_invariants, render_all};
-use servoscore::keyframes::Action;
-use servoscore::{CompileOptions, Compiled, SourceFile};
+use servoscore_score::keyframes::Action;
+use servoscore_score::{CompileOptions, Compiled, SourceFile};
 use servoscore_otamatone::Otamatone;
 use servoscore_plugin_sdk::{Calibration, PitchMap};
 use servoscore_tests::{example_scores, workspace_root};
@@ -19,7 +19,7 @@ fn mary_source() -> SourceFile {
 fn mary() -> Compiled {
     let source = mary_source();
     let mut instrument = Otamatone::nominal();
-    let outcome = servoscore::compile(
+    let outcome = servoscore_score::compile(
         &source,
         &mut instrument,
         CompileOptions {
@@ -38,7 +38,7 @@ fn mary() -> Compiled {
 #[test]
 fn mary_has_26_notes_pressed_and_released_once_each() {
     let c = mary();
-    assert_eq!(c.performance.notes.len(), 26);
+    assert_eq!(c.timeline.notes.len(), 26);
     let count = |a: Action| c.keyframes.iter().filter(|k| k.action == a).count();
     assert_eq!(count(Action::Press), 26);
     assert_eq!(count(Action::Release), 26);
@@ -62,11 +62,11 @@ fn mary_has_26_notes_pressed_and_released_once_each() {
 #[test]
 fn mary_lasts_24_seconds_at_4_80_and_starts_on_e4() {
     let c = mary();
-    let notes = &c.performance.notes;
+    let notes = &c.timeline.notes;
     // 8 bars of 4/4 at 4=80: 32 quarters of 0.75 s.
-    assert!((c.performance.duration_s - 24.0).abs() < 1e-9);
+    assert!((c.timeline.duration_s - 24.0).abs() < 1e-9);
     assert_eq!(
-        c.performance.title.as_deref(),
+        c.timeline.title.as_deref(),
         Some("Mary Had a Little Lamb")
     );
     assert_eq!(notes[0].midi, 64.0);
@@ -99,7 +99,7 @@ fn every_press_is_where_the_pitch_map_puts_its_note() {
     let shipped = Calibration::from_toml_str(servoscore_otamatone::NOMINAL_CALIBRATION_TOML)
         .expect("the nominal calibration parses");
     for k in c.keyframes.iter().filter(|k| k.action == Action::Press) {
-        let note = &c.performance.notes[k.note];
+        let note = &c.timeline.notes[k.note];
         assert_eq!(k.time_s, note.start_s, "a press is the note's onset");
         let expected = map.position_mm(note.hz).expect("in range");
         assert_eq!(k.position_mm, expected, "note {}", k.note);
@@ -138,7 +138,7 @@ fn every_press_is_where_the_pitch_map_puts_its_note() {
 #[test]
 fn mary_json_snapshot() {
     let c = mary();
-    insta::assert_snapshot!("mary_json", servoscore::output::to_json(&c));
+    insta::assert_snapshot!("mary_json", servoscore_score::output::to_json(&c));
 }
 
 #[test]
@@ -158,7 +158,7 @@ fn every_example_score_compiles_strictly() {
             .to_string();
         let source = SourceFile::new(name.clone(), text);
         let mut instrument = Otamatone::nominal();
-        let outcome = servoscore::compile(
+        let outcome = servoscore_score::compile(
             &source,
             &mut instrument,
             CompileOptions {
@@ -171,7 +171,7 @@ fn every_example_score_compiles_strictly() {
             continue;
         }
         let compiled = outcome.compiled.expect("no diagnostics, so compiled");
-        if compiled.performance.notes.is_empty() {
+        if compiled.timeline.notes.is_empty() {
             failures.push(format!("{name}: no notes"));
         }
         if let Err(e) = check_keyframe_invariants(&compiled) {

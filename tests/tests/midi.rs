@@ -1,4 +1,4 @@
-//! MIDI import and export end to end: MIDI files built here → `servoscore::midi::import` →
+//! MIDI import and export end to end: MIDI files built here → `servoscore_score::midi::import` →
 //! the score compiled → the same notes; every example score → export → import → the same
 //! notes; the CLI (`import`, `export`, and `compile`/`check` on a `.mid`); and mutated files
 //! that must never panic.
@@ -7,10 +7,10 @@
 
 use proptest::prelude::*;
 use servoscore::SourceFile;
-use servoscore::eval::{Approach, Note, Performance};
-use servoscore::midi::smf::build::{FileBuilder, TrackBuilder};
-use servoscore::midi::smf::{self, WarningKind};
-use servoscore::midi::{ImportOptions, Imported, import};
+use servoscore_score::eval::{Approach, Note, Timeline};
+use servoscore_score::midi::smf::build::{FileBuilder, TrackBuilder};
+use servoscore_score::midi::smf::{self, WarningKind};
+use servoscore_score::midi::{ImportOptions, Imported, import};
 use servoscore_tests::{assert_exit, example_scores, run_in, text};
 
 mod common;
@@ -29,9 +29,9 @@ fn import_with(bytes: &[u8], options: ImportOptions) -> Imported {
 }
 
 /// The imported score compiled to notes; it must have no diagnostic at all.
-fn compiled(imported: &Imported) -> Performance {
+fn compiled(imported: &Imported) -> Timeline {
     let source = SourceFile::new("imported.score", imported.score.clone());
-    let (performance, diags) = servoscore::notes(&source);
+    let (performance, diags) = servoscore_score::notes(&source);
     assert!(
         diags.is_empty(),
         "the imported score has diagnostics:\n{}\n--- score\n{}",
@@ -416,8 +416,8 @@ fn a_band_file_plays_its_lead_and_says_what_it_dropped() {
 ///
 /// A note reached by a slide is part of the MIDI note it slides from, whose velocity it has
 /// (one MIDI note has one velocity): its velocity is given as `0` here, not compared.
-fn heard(performance: &Performance) -> Vec<(f64, f64, f64, u8)> {
-    let notes = &performance.notes;
+fn heard(timeline: &Timeline) -> Vec<(f64, f64, f64, u8)> {
+    let notes = &timeline.notes;
     let mut out: Vec<(f64, f64, f64, u8)> = Vec::new();
     for (i, n) in notes.iter().enumerate() {
         let joined = notes.get(i + 1).is_some_and(|m| {
@@ -456,8 +456,8 @@ fn every_example_score_survives_export_and_import() {
     for path in scores {
         let text = std::fs::read_to_string(&path).unwrap();
         let source = SourceFile::new(path.display().to_string(), text);
-        let (original, _) = servoscore::notes(&source);
-        let (exported, _) = servoscore::midi::export(&source)
+        let (original, _) = servoscore_score::notes(&source);
+        let (exported, _) = servoscore_score::midi::export(&source)
             .unwrap_or_else(|d| panic!("{} does not export: {d:?}", path.display()));
         let imported = import_ok(&exported.bytes);
         let back = compiled(&imported);
@@ -721,7 +721,7 @@ proptest! {
         }
         if let Ok(imported) = import(&bytes, &ImportOptions::default()) {
             let source = SourceFile::new("fuzz.score", imported.score.clone());
-            let (_, diags) = servoscore::notes(&source);
+            let (_, diags) = servoscore_score::notes(&source);
             let errors: Vec<_> = diags.iter().filter(|d| d.is_error()).collect();
             prop_assert!(errors.is_empty(), "{}\n{}", common::render_all(&source, &diags), imported.score);
         }

@@ -1,4 +1,4 @@
-//! Bad input never panics, hangs or crashes `servoscore::compile`, and whatever comes back is
+//! Bad input never panics, hangs or crashes `servoscore_score::compile`, and whatever comes back is
 //! consistent: diagnostics point into the text on character boundaries and render, and an
 //! error-free result keeps the keyframe invariants (times strictly increase; every note has
 //! exactly one press or slide).
@@ -12,14 +12,14 @@ use std::time::{Duration, Instant};
 use common::check_keyframe_invariants;
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use servoscore::{CompileOptions, Outcome, SourceFile, Transpose};
+use servoscore_score::{CompileOptions, Outcome, SourceFile, Transpose};
 use servoscore_otamatone::Otamatone;
 
 /// Compiles `text` and checks everything that must hold whatever the text is.
 fn check_with(text: &str, options: CompileOptions) -> Result<Outcome, String> {
     let source = SourceFile::new("fuzz.score", text);
     let mut instrument = Otamatone::nominal();
-    let outcome = servoscore::compile(&source, &mut instrument, options);
+    let outcome = servoscore_score::compile(&source, &mut instrument, options);
     // Render them all, or for a flood of them the first and last few (rendering every
     // one of a flood is timed by its own test).
     let n = outcome.diagnostics.len();
@@ -49,7 +49,7 @@ fn check_with(text: &str, options: CompileOptions) -> Result<Outcome, String> {
     match (&outcome.compiled, outcome.has_errors()) {
         (Some(c), false) => {
             check_keyframe_invariants(c)?;
-            for n in &c.performance.notes {
+            for n in &c.timeline.notes {
                 if n.duration_s.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
                     || !n.start_s.is_finite()
                     || !n.hz.is_finite()
@@ -354,7 +354,7 @@ fn child() {
     let started = Instant::now();
     if std::env::var(CHILD_MODE).as_deref() == Ok("render") {
         let source = SourceFile::new("big.score", text.as_str());
-        let (_, diags) = servoscore::notes(&source);
+        let (_, diags) = servoscore_score::notes(&source);
         let compiled_in = started.elapsed();
         let bytes: usize = diags.iter().map(|d| source.render(d).len()).sum();
         println!(
@@ -367,7 +367,7 @@ fn child() {
     match check(&text) {
         Ok(o) => {
             let errors = o.diagnostics.iter().filter(|d| d.is_error()).count();
-            let notes = o.compiled.as_ref().map_or(0, |c| c.performance.notes.len());
+            let notes = o.compiled.as_ref().map_or(0, |c| c.timeline.notes.len());
             println!(
                 "\nRESULT ok errors={errors} diagnostics={} notes={notes} time={:?}",
                 o.diagnostics.len(),
@@ -599,9 +599,9 @@ fn a_megabyte_of_music_compiles() {
     let o = check(&text).unwrap();
     assert!(o.diagnostics.is_empty(), "{:?}", o.diagnostics.first());
     let c = o.compiled.unwrap();
-    assert_eq!(c.performance.notes.len(), 26 * reps);
+    assert_eq!(c.timeline.notes.len(), 26 * reps);
     assert_eq!(c.keyframes.len(), 3 * 26 * reps);
-    assert!((c.performance.duration_s - 16.0 * reps as f64).abs() < 1e-6 * reps as f64);
+    assert!((c.timeline.duration_s - 16.0 * reps as f64).abs() < 1e-6 * reps as f64);
 }
 
 #[test]
@@ -669,7 +669,7 @@ fn deeply_nested_tuplets_never_give_zero_length_notes() {
             " }".repeat(depth)
         );
         let source = SourceFile::new("t.score", text.as_str());
-        let (performance, diags) = servoscore::notes(&source);
+        let (performance, diags) = servoscore_score::notes(&source);
         if diags.iter().any(|d| d.is_error()) {
             continue;
         }

@@ -15,9 +15,9 @@
 mod common;
 
 use common::{actions_of, compiled, frames_of, performance};
-use servoscore::eval::{Approach, Note};
-use servoscore::keyframes::Action;
-use servoscore::syntax::ast::SlideCurve;
+use servoscore_score::eval::{Approach, Note};
+use servoscore_score::keyframes::Action;
+use servoscore_score::syntax::ast::SlideCurve;
 use servoscore_plugin_sdk::{Instrument, NoteRequest};
 
 const EPS: f64 = 1e-9;
@@ -304,7 +304,7 @@ fn ties_merge_notes() {
     );
     // A tied note is pressed once and released once.
     let c = compiled("c2~ | c2 d4");
-    assert_eq!(c.performance.notes.len(), 2);
+    assert_eq!(c.timeline.notes.len(), 2);
     assert_eq!(
         actions_of(&c.keyframes, 0),
         vec![Action::Move, Action::Press, Action::Release]
@@ -728,7 +728,7 @@ fn gate_command() {
 #[test]
 fn slurs_glide_without_lifting() {
     let c = compiled("( c d e ) f");
-    let notes = &c.performance.notes;
+    let notes = &c.timeline.notes;
     assert_eq!(notes[0].approach, Approach::Detached);
     assert_eq!(notes[1].approach, Approach::Legato);
     assert_eq!(notes[2].approach, Approach::Legato);
@@ -758,7 +758,7 @@ fn slurs_glide_without_lifting() {
     }
     // A repeated pitch inside a slur is struck again; the next note is slurred from it.
     let r = compiled("( c4 c d )");
-    let approaches: Vec<Approach> = r.performance.notes.iter().map(|n| n.approach).collect();
+    let approaches: Vec<Approach> = r.timeline.notes.iter().map(|n| n.approach).collect();
     assert_eq!(
         approaches,
         vec![Approach::Detached, Approach::Detached, Approach::Legato]
@@ -789,7 +789,7 @@ fn slides() {
         "c4 ~> e4 c4 ~>[1/8] e4 c4~>[1/16] e4 c4 ~>[80ms, start=50%, curve=exp] e4 \
          \\slide 80ms exp c4~> e4 \\slide 1/8 c4 ~> e4",
     );
-    let notes = &c.performance.notes;
+    let notes = &c.timeline.notes;
     // (note index, slide start, slide length, curve)
     let expected = [
         // The default: a 1/16 note at 4=120 = 0.125 s, ending at the onset.
@@ -1015,7 +1015,7 @@ fn instrument_commands() {
     // Commands take no time.
     assert_notes_are(
         "instrument commands",
-        &c.performance.notes,
+        &c.timeline.notes,
         &quarters(&[60.0, 62.0, 64.0, 65.0, 67.0, 69.0, 71.0]),
     );
 }

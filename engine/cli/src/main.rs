@@ -4,16 +4,16 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-mod emulate_cli;
-mod midi_cli;
+mod commands;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use servoscore::calibrate;
+use servoscore::studies::calibrate;
 use servoscore::perform::{PerformError, PerformOptions, perform};
-use servoscore::plugins::rig::{Rig, RigError};
+use servoscore::rig::{Rig, RigError};
 use servoscore::plugins::{self, PluginSource};
-use servoscore::{CompileOptions, Diagnostic, SourceFile, Transpose, output};
+use servoscore::{Diagnostic, SourceFile};
+use servoscore_score::{CompileOptions, Transpose, output};
 use servoscore_plugin_sdk::Gains;
 use servoscore_plugin_sdk::Instrument;
 
@@ -104,11 +104,11 @@ enum Command {
     Compare(CompareArgs),
     /// Serve an emulated Dynamixel servo bus on a pseudo-terminal (the rig's servos, moved by
     /// the simulator's joint dynamics).
-    Emulate(emulate_cli::EmulateArgs),
+    Emulate(commands::emulate::EmulateArgs),
     /// Read a MIDI file and write it as a score you can read and edit.
-    Import(midi_cli::ImportArgs),
+    Import(commands::midi::ImportArgs),
     /// Write a score's compiled notes as a type-1 MIDI file.
-    Export(midi_cli::ExportArgs),
+    Export(commands::midi::ExportArgs),
     /// PID gains for each joint from an identified model (`servoscore identify`), by partial
     /// model matching to a third-order reference (the `pmm` tuner) or another tuner.
     #[command(
@@ -242,7 +242,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let mut warnings = 0;
             for file in &files {
                 let source = read_source(file)?;
-                let outcome = servoscore::compile(&source, &mut *instrument, options(&common));
+                let outcome = servoscore_score::compile(&source, &mut *instrument, options(&common));
                 report(&source, &outcome.diagnostics);
                 warnings += outcome.diagnostics.iter().filter(|d| !d.is_error()).count();
                 failed |= outcome.has_errors();
@@ -271,9 +271,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Calibrate(args) => calibrate(args),
         Command::Identify(args) => identify(args),
         Command::Compare(args) => compare(args),
-        Command::Emulate(args) => emulate_cli::emulate(args),
-        Command::Import(args) => midi_cli::import(args),
-        Command::Export(args) => midi_cli::export(args),
+        Command::Emulate(args) => commands::emulate::emulate(args),
+        Command::Import(args) => commands::midi::import(args),
+        Command::Export(args) => commands::midi::export(args),
         Command::Tune(args) => tune(args),
         Command::Pitch { file, csv, plot } => pitch(&file, csv.as_deref(), plot.as_deref()),
         Command::Play {
@@ -292,7 +292,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let mut instrument = instrument(&common)?;
             let source = read_source(&file)?;
-            let outcome = servoscore::compile(&source, &mut *instrument, options(&common));
+            let outcome = servoscore_score::compile(&source, &mut *instrument, options(&common));
             report(&source, &outcome.diagnostics);
             let Some(compiled) = outcome.compiled else {
                 return Ok(ExitCode::from(1));
@@ -303,11 +303,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             };
             match out {
                 Some(path) => {
-                    servoscore::fsutil::write_atomic(&path, text.as_bytes())
+                    servoscore::files::write_atomic(&path, text.as_bytes())
                         .with_context(|| format!("cannot write '{}'", path.display()))?;
                     eprintln!(
                         "wrote {} notes and {} keyframes to {}",
-                        compiled.performance.notes.len(),
+                        compiled.timeline.notes.len(),
                         compiled.keyframes.len(),
                         path.display()
                     );
@@ -336,8 +336,8 @@ fn options(common: &Common) -> CompileOptions {
 }
 
 fn read_source(path: &Path) -> Result<SourceFile> {
-    if midi_cli::is_midi(path) {
-        return midi_cli::read_midi_source(path);
+    if commands::midi::is_midi(path) {
+        return commands::midi::read_midi_source(path);
     }
     let bytes = std::fs::read(path).with_context(|| format!("cannot read '{}'", path.display()))?;
     let text = String::from_utf8(bytes).map_err(|e| {
@@ -427,16 +427,16 @@ fn play(
         .file_stem()
         .map_or("score".to_string(), |s| s.to_string_lossy().into_owned());
     let dir = out.unwrap_or_else(|| Path::new("out").join(&name));
-    let title = performed.compiled.performance.title.clone().unwrap_or(name);
+    let title = performed.compiled.timeline.title.clone().unwrap_or(name);
     let arm = servoscore::robot::RobotModel::sciurus17_left_arm();
-    let written = servoscore::report::write_outputs(
+    let written = servoscore::judge::report::write_outputs(
         &dir,
         &title,
         &performed,
         &arm,
         &nalgebra::Vector3::zeros(),
     )?;
-    print!("{}", servoscore::report::to_table(&performed.report));
+    print!("{}", servoscore::judge::report::to_table(&performed.report));
     eprintln!(
         "wrote {}{}",
         written
@@ -522,7 +522,7 @@ struct IdentifyArgs {
 
 /// `servoscore identify`: excite, fit, report, plot, write the model file.
 fn identify(args: IdentifyArgs) -> Result<ExitCode> {
-    use servoscore::identify::{IdentifyOptions, identify};
+    use servoscore::studies::identify::{IdentifyOptions, identify};
     anyhow::ensure!(
         args.seconds.is_finite() && args.seconds >= 2.0,
         "--seconds {}: excite each joint for at least 2 s (30 s is the default)",
@@ -555,7 +555,7 @@ fn identify(args: IdentifyArgs) -> Result<ExitCode> {
         "joint", "A", "B", "C", "fit %"
     );
     let mut on_joint =
-        |result: Result<&servoscore::identify::IdentifiedJoint, (&str, &str)>| match result {
+        |result: Result<&servoscore::studies::identify::IdentifiedJoint, (&str, &str)>| match result {
             Ok(j) => println!(
                 "{:<14} {:>20} {:>20} {:>20} {:>7.2}",
                 j.joint,
@@ -576,17 +576,17 @@ fn identify(args: IdentifyArgs) -> Result<ExitCode> {
             "{}: measured angle and the identified model (fit {:.1} %)",
             j.joint, j.fit.fit_percent
         );
-        servoscore::plots::two_series_svg(
+        servoscore::judge::plots::two_series_svg(
             &path,
             &title,
             "angle from the start (rad)",
             [
-                servoscore::plots::Series {
+                servoscore::judge::plots::Series {
                     label: "measured",
                     times_s: &times,
                     values: &j.output,
                 },
-                servoscore::plots::Series {
+                servoscore::judge::plots::Series {
                     label: "model",
                     times_s: &times,
                     values: &j.fit.simulated,
@@ -594,7 +594,7 @@ fn identify(args: IdentifyArgs) -> Result<ExitCode> {
             ],
         )?;
     }
-    servoscore::fsutil::write_atomic(&output, run.model.to_toml_string().as_bytes())
+    servoscore::files::write_atomic(&output, run.model.to_toml_string().as_bytes())
         .with_context(|| format!("cannot write the model '{}'", output.display()))?;
     eprintln!(
         "wrote {} ({} joint(s), {} not identified) and {} plot(s) in {}",
@@ -669,7 +669,7 @@ struct CompareArgs {
 
 /// `servoscore compare`: factory, PMM and PMM + feedforward, side by side.
 fn compare(args: CompareArgs) -> Result<ExitCode> {
-    use servoscore::compare::{self, Control};
+    use servoscore::studies::compare::{self, Control};
     let source = read_source(&args.file)?;
     let rig = rig(args.common.rig.as_deref())?;
     let name = args
@@ -684,7 +684,7 @@ fn compare(args: CompareArgs) -> Result<ExitCode> {
     let model = match &args.model {
         Some(path) => {
             let text = read_source(path)?;
-            servoscore::identify::ModelFile::parse(&text)
+            servoscore::studies::identify::ModelFile::parse(&text)
                 .map_err(|d| anyhow::anyhow!("invalid model file\n{}", text.render(&d)))?
         }
         None => {
@@ -692,19 +692,19 @@ fn compare(args: CompareArgs) -> Result<ExitCode> {
                 "no --model: identifying the joints of rig '{}' first (servoscore identify)",
                 rig.name
             );
-            let options = servoscore::identify::IdentifyOptions {
+            let options = servoscore::studies::identify::IdentifyOptions {
                 seed: args.seed,
                 interrupt: Some(interrupt_flag()),
                 ..Default::default()
             };
             let run =
-                servoscore::identify::identify(&rig, &options, &mut |outcome| match outcome {
+                servoscore::studies::identify::identify(&rig, &options, &mut |outcome| match outcome {
                     Ok(j) => eprintln!("  {}: fit {:.1} %", j.joint, j.fit.fit_percent),
                     Err((joint, why)) => eprintln!("  {joint}: not identified: {why}"),
                 })
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             let path = dir.join("model.toml");
-            servoscore::fsutil::write_atomic(&path, run.model.to_toml_string().as_bytes())
+            servoscore::files::write_atomic(&path, run.model.to_toml_string().as_bytes())
                 .with_context(|| format!("cannot write '{}'", path.display()))?;
             eprintln!("wrote {}", path.display());
             run.model
@@ -731,19 +731,19 @@ fn compare(args: CompareArgs) -> Result<ExitCode> {
     for run in &runs {
         let gains_path = dir.join(format!("{}-gains.toml", run.control.name()));
         let text = toml::to_string(&run.gains).context("cannot write the gains as TOML")?;
-        servoscore::fsutil::write_atomic(&gains_path, text.as_bytes())
+        servoscore::files::write_atomic(&gains_path, text.as_bytes())
             .with_context(|| format!("cannot write '{}'", gains_path.display()))?;
         let title = format!(
             "{} ({})",
             run.performed
                 .compiled
-                .performance
+                .timeline
                 .title
                 .clone()
                 .unwrap_or_else(|| name.clone()),
             run.control.describe()
         );
-        servoscore::report::write_outputs(
+        servoscore::judge::report::write_outputs(
             &dir.join(run.control.name()),
             &title,
             &run.performed,
@@ -775,7 +775,7 @@ fn compare(args: CompareArgs) -> Result<ExitCode> {
         println!("{} {what}", if *holds { "yes:" } else { "NO: " });
     }
     let path = dir.join("comparison.md");
-    servoscore::fsutil::write_atomic(&path, text.as_bytes())
+    servoscore::files::write_atomic(&path, text.as_bytes())
         .with_context(|| format!("cannot write '{}'", path.display()))?;
     eprintln!(
         "wrote {} and each run's outputs in {}",
@@ -810,8 +810,8 @@ fn print_gains(gains: &Gains) {
 fn moves_config(score: &Path, rig_path: Option<&Path>) -> Result<String> {
     let source = read_source(score)?;
     let rig = rig(rig_path)?;
-    match servoscore::compare::largest_moves(&source, &rig, &PerformOptions::default()) {
-        Ok(moves) => Ok(servoscore::compare::moves_table(&moves)),
+    match servoscore::studies::compare::largest_moves(&source, &rig, &PerformOptions::default()) {
+        Ok(moves) => Ok(servoscore::studies::compare::moves_table(&moves)),
         Err(PerformError::Score(diagnostics)) => {
             report(&source, &diagnostics);
             anyhow::bail!("--score {}: the score has errors", score.display());
@@ -823,7 +823,7 @@ fn moves_config(score: &Path, rig_path: Option<&Path>) -> Result<String> {
 /// `servoscore tune`: a model file through a tuner plugin → a gains file.
 fn tune(args: TuneArgs) -> Result<ExitCode> {
     let source = read_source(&args.model)?;
-    let model = servoscore::identify::ModelFile::parse(&source)
+    let model = servoscore::studies::identify::ModelFile::parse(&source)
         .map_err(|d| anyhow::anyhow!("invalid model file\n{}", source.render(&d)))?;
     let (plugin, config) = match args.method.as_str() {
         "pmm" => {
@@ -886,7 +886,7 @@ fn tune(args: TuneArgs) -> Result<ExitCode> {
     );
     match &args.output {
         Some(path) => {
-            servoscore::fsutil::write_atomic(path, text.as_bytes())
+            servoscore::files::write_atomic(path, text.as_bytes())
                 .with_context(|| format!("cannot write '{}'", path.display()))?;
             eprintln!("wrote {}", path.display());
         }
@@ -1032,7 +1032,7 @@ fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
             return Err(anyhow::anyhow!("{e}"));
         }
     };
-    servoscore::fsutil::write_atomic(&output, run.calibration.to_toml_string().as_bytes())
+    servoscore::files::write_atomic(&output, run.calibration.to_toml_string().as_bytes())
         .with_context(|| format!("cannot write the calibration '{}'", output.display()))?;
     let tolerance = options.search.tolerance_cents;
     let outside = run
@@ -1068,15 +1068,15 @@ fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
 fn pitch(file: &Path, csv: Option<&Path>, plot: Option<&Path>) -> Result<ExitCode> {
     use servoscore_plugin_sdk::pitch::{hz_to_midi, note_name};
     use std::fmt::Write as _;
-    let (samples, rate) = servoscore::audio::read_wav(file)?;
+    let (samples, rate) = servoscore::judge::audio::read_wav(file)?;
     anyhow::ensure!(
         !samples.is_empty(),
         "'{}' holds no audio samples; record something and try again",
         file.display()
     );
     let rate = f64::from(rate);
-    let settings = servoscore::detector::DetectorSettings::otamatone(rate);
-    let track = servoscore::detector::pitch_track(&samples, rate, 0.010, &settings)
+    let settings = servoscore_listen::DetectorSettings::otamatone(rate);
+    let track = servoscore_listen::pitch_track(&samples, rate, 0.010, &settings)
         .map_err(|e| anyhow::anyhow!("cannot analyse '{}': {e}", file.display()))?;
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
     let mut table = String::from("time_s,hz,note,cents,confidence\n");
@@ -1097,14 +1097,14 @@ fn pitch(file: &Path, csv: Option<&Path>, plot: Option<&Path>) -> Result<ExitCod
         }
     }
     if let Some(path) = csv {
-        servoscore::fsutil::write_atomic(path, table.as_bytes())
+        servoscore::files::write_atomic(path, table.as_bytes())
             .with_context(|| format!("cannot write '{}'", path.display()))?;
     }
     if let Some(path) = plot {
         let times: Vec<f64> = track.iter().map(|e| e.time_s).collect();
         let hz: Vec<f64> = track.iter().map(|e| e.hz).collect();
         let title = format!("pitch of {}", file.display());
-        servoscore::plots::pitch_svg(path, &title, &times, &hz, &[])?;
+        servoscore::judge::plots::pitch_svg(path, &title, &times, &hz, &[])?;
     }
     {
         use std::io::Write;

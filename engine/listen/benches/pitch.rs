@@ -1,6 +1,6 @@
-//! The pitch detector (`servoscore::detector`) on its labelled set, then timed.
+//! The pitch detector (`servoscore_listen`) on its labelled set, then timed.
 //!
-//! First prints the accuracy table: the labelled set (`servoscore::detector::labelled`: six
+//! First prints the accuracy table: the labelled set (`servoscore_listen::labelled`: six
 //! otamatone-like pieces, ground truth every 10 ms) clean and with white noise at 20, 10 and
 //! 0 dB SNR, scored with the otamatone settings; the same per piece; the narrowed search around
 //! C4; the window lengths; and each target met or missed. Then criterion times one estimate
@@ -13,8 +13,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use servoscore::detector::labelled::{self, C4_HZ, Condition, Piece, Scores, Tally};
-use servoscore::detector::{DetectorSettings, PitchDetector};
+use servoscore_listen::labelled::{self, C4_HZ, Condition, Piece, Scores, Tally};
+use servoscore_listen::{DetectorSettings, PitchDetector};
 
 fn pct(x: f64) -> String {
     format!("{:.2}", 100.0 * x)

@@ -96,6 +96,7 @@
 //! scores a detector on them; `engine/benches/pitch.rs` prints the table (see
 //! `docs/pitch-detection.md`).
 
+#[cfg(any(test, feature = "labelled"))]
 pub mod labelled;
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! `cargo bench -p servoscore --bench compile`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use servoscore::{CompileOptions, SourceFile};
+use servoscore_score::{CompileOptions, SourceFile};
 use servoscore_otamatone::Otamatone;
 use std::hint::black_box;
 
@@ -51,21 +51,21 @@ fn bench_compile(c: &mut Criterion) {
     for (name, bars) in [("melody", &MELODY[..]), ("dense", &DENSE[..])] {
         let source = SourceFile::new("bench.score", generated_score(10_000, bars));
         let mut instrument = Otamatone::nominal();
-        let outcome = servoscore::compile(&source, &mut instrument, CompileOptions::default());
+        let outcome = servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
         assert!(!outcome.has_errors(), "{:?}", outcome.diagnostics.first());
         let notes = outcome
             .compiled
             .as_ref()
-            .map_or(0, |c| c.performance.notes.len());
+            .map_or(0, |c| c.timeline.notes.len());
         assert!(notes >= 10_000, "generated {notes} notes");
 
         c.bench_function(&format!("parse 10k notes ({name})"), |b| {
-            b.iter(|| servoscore::syntax::parse(black_box(source.text())))
+            b.iter(|| servoscore_score::syntax::parse(black_box(source.text())))
         });
         c.bench_function(&format!("compile 10k notes to keyframes ({name})"), |b| {
             b.iter(|| {
                 let mut instrument = Otamatone::nominal();
-                servoscore::compile(
+                servoscore_score::compile(
                     black_box(&source),
                     &mut instrument,
                     CompileOptions::default(),

@@ -1,4 +1,4 @@
-//! Stage 2: syntax tree → timed [`Note`]s (a [`Performance`]).
+//! Stage 2: syntax tree → timed [`Note`]s (a [`Timeline`]).
 //!
 //! Walks the music in playing order with the sticky state a musician expects (octave, duration,
 //! key, tempo, velocity, gate, vibrato), expanding repeats, endings, `\repeat`, variables,
@@ -94,7 +94,7 @@ pub struct TimedCommand {
 
 /// A score with its meaning: every note placed in time.
 #[derive(Debug, Clone, Default)]
-pub struct Performance {
+pub struct Timeline {
     pub title: Option<String>,
     pub composer: Option<String>,
     pub a4_hz: f64,
@@ -108,14 +108,14 @@ pub struct Performance {
     pub tempo: Vec<TempoPoint>,
 }
 
-/// One point of [`Performance::tempo`].
+/// One point of [`Timeline::tempo`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TempoPoint {
     pub time_s: f64,
     pub whole_per_s: f64,
 }
 
-impl Performance {
+impl Timeline {
     /// Shifts every note by `semitones` (used by `--transpose`).
     pub fn transpose(&mut self, semitones: f64) {
         for note in &mut self.notes {
@@ -131,7 +131,7 @@ pub fn evaluate(
     header: &Header,
     source: &SourceFile,
     diags: &mut Vec<Diagnostic>,
-) -> Performance {
+) -> Timeline {
     let mut ev = Evaluator::new(header, source, diags);
     ev.sequence(&score.items);
     ev.finish()
@@ -211,7 +211,7 @@ struct Evaluator<'a> {
     key: [i32; 7],
     meter: ast::Meter,
     tempo: TempoState,
-    /// [`Performance::tempo`] so far.
+    /// [`Timeline::tempo`] so far.
     tempo_points: Vec<TempoPoint>,
     /// The beat unit of the last tempo mark, for messages.
     tempo_beat: ast::NoteValue,
@@ -1247,7 +1247,7 @@ impl<'a> Evaluator<'a> {
         }
     }
 
-    fn finish(mut self) -> Performance {
+    fn finish(mut self) -> Timeline {
         if let Some(span) = self.slur.take() {
             self.error(span, "this slur ( is never closed")
                 .help
@@ -1265,7 +1265,7 @@ impl<'a> Evaluator<'a> {
                 .push("end it with a dynamic on a later note, like e4\\f, or with \\!".into());
         }
         self.apply_hairpins();
-        Performance {
+        Timeline {
             title: self.title,
             composer: self.composer,
             a4_hz: self.a4_hz,

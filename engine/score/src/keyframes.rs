@@ -22,7 +22,7 @@ use servoscore_plugin_sdk::{
 };
 
 use crate::diagnostic::Diagnostic;
-use crate::eval::{Approach, Note, Performance, TimedCommand};
+use crate::eval::{Approach, Note, Timeline, TimedCommand};
 use crate::syntax::ast::{self, SlideCurve};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -87,18 +87,18 @@ pub struct Keyframe {
     pub vibrato: Option<KeyframeVibrato>,
 }
 
-/// Builds the keyframes of `performance` on `instrument`. Problems (a pitch outside the
+/// Builds the keyframes of `timeline` on `instrument`. Problems (a pitch outside the
 /// instrument's range, an unknown instrument command) become diagnostics; the keyframes of the
 /// notes that could be placed are still returned.
 pub fn build(
-    performance: &Performance,
+    timeline: &Timeline,
     instrument: &mut dyn Instrument,
     diags: &mut Vec<Diagnostic>,
 ) -> Vec<Keyframe> {
-    let adjusted = strike_what_cannot_be_joined(&performance.notes, &instrument.describe(), diags);
-    let notes = adjusted.as_deref().unwrap_or(&performance.notes);
+    let adjusted = strike_what_cannot_be_joined(&timeline.notes, &instrument.describe(), diags);
+    let notes = adjusted.as_deref().unwrap_or(&timeline.notes);
     let mut frames: Vec<Keyframe> = Vec::with_capacity(notes.len() * 3);
-    let mut commands = performance.commands.iter().peekable();
+    let mut commands = timeline.commands.iter().peekable();
     let mut targets: Vec<Option<PressTarget>> = Vec::with_capacity(notes.len());
     let mut timings = Vec::with_capacity(notes.len());
 

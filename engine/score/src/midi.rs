@@ -33,7 +33,7 @@ use servoscore_midi::write::{ExportNote, ExportSong};
 use servoscore_midi::{Melody, MidiError, ReadOptions, ReduceOptions, Song, Warning, WarningKind};
 
 use crate::diagnostic::{Diagnostic, SourceFile};
-use crate::eval::{Approach, Performance, TempoPoint};
+use crate::eval::{Approach, Timeline, TempoPoint};
 use crate::front_matter;
 use crate::syntax::ast::Mode;
 use crate::theory::{self, NATURAL_SEMITONES};
@@ -1072,7 +1072,7 @@ pub struct Exported {
 /// The score in `source` as a type-1 MIDI file; the diagnostics when it does not compile to
 /// notes.
 pub fn export(source: &SourceFile) -> Result<(Exported, Vec<Diagnostic>), Vec<Diagnostic>> {
-    let (performance, diags) = crate::notes(source);
+    let (timeline, diags) = crate::notes(source);
     if crate::diagnostic::has_errors(&diags) {
         return Err(diags);
     }
@@ -1085,7 +1085,7 @@ pub fn export(source: &SourceFile) -> Result<(Exported, Vec<Diagnostic>), Vec<Di
         .clamp(1.0, 16_777_215.0) as u32;
     let signature = theory::key_signature(&header.key);
     let sharps = signature.iter().sum::<i32>().clamp(-7, 7) as i8;
-    let (song, restruck) = export_song(&performance, micros);
+    let (song, restruck) = export_song(&timeline, micros);
     let song = ExportSong {
         time_signatures: vec![smf::TimeSignature {
             tick: 0,
@@ -1182,11 +1182,11 @@ impl TickMap {
     }
 }
 
-/// The notes of `performance` through its tempo map (`micros_per_quarter` before it starts).
-fn export_song(performance: &Performance, micros_per_quarter: u32) -> (ExportSong, usize) {
-    let map = TickMap::new(&performance.tempo, micros_per_quarter);
+/// The notes of `timeline` through its tempo map (`micros_per_quarter` before it starts).
+fn export_song(timeline: &Timeline, micros_per_quarter: u32) -> (ExportSong, usize) {
+    let map = TickMap::new(&timeline.tempo, micros_per_quarter);
     let tick = |s: f64| map.tick(s);
-    let notes = &performance.notes;
+    let notes = &timeline.notes;
     let mut out: Vec<ExportNote> = Vec::with_capacity(notes.len());
     let mut restruck = 0usize;
     for (i, n) in notes.iter().enumerate() {
@@ -1279,7 +1279,7 @@ fn export_song(performance: &Performance, micros_per_quarter: u32) -> (ExportSon
     let song = ExportSong {
         ticks_per_quarter: EXPORT_TICKS_PER_QUARTER,
         tempo: map.changes.clone(),
-        title: performance.title.clone(),
+        title: timeline.title.clone(),
         melody_name: Some("Melody".to_string()),
         notes: out,
         ..ExportSong::default()

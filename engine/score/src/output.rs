@@ -53,7 +53,7 @@ struct JsonNote {
 
 /// The compiled score as pretty-printed JSON: `notes` and `keyframes` plus a header.
 pub fn to_json(compiled: &Compiled) -> String {
-    let p = &compiled.performance;
+    let p = &compiled.timeline;
     let info = &compiled.instrument;
     let json = JsonScore {
         title: p.title.as_deref(),
@@ -104,7 +104,7 @@ pub fn to_json(compiled: &Compiled) -> String {
 
 /// A readable listing: a header, the notes, then the keyframes.
 pub fn to_table(compiled: &Compiled) -> String {
-    let p = &compiled.performance;
+    let p = &compiled.timeline;
     let info = &compiled.instrument;
     let mut out = String::new();
     let title = p.title.as_deref().unwrap_or("(untitled)");

@@ -2,7 +2,7 @@
 //!
 //! `servoscore play` records (or simulates) what the robot played and reports, note by note,
 //! how loud and how in tune it was. This module holds the pieces that report needs besides the
-//! pitch detector ([`crate::detector`]):
+//! pitch detector ([`servoscore_listen`]):
 //!
 //! * [`write_wav`] / [`read_wav`]: mono 16-bit PCM out (written atomically, so a crash never
 //!   leaves half a file), and any common PCM or float WAV in, mixed down to mono;
@@ -92,7 +92,7 @@ pub fn write_wav(path: &Path, samples: &[f32], rate_hz: u32) -> Result<(), Audio
         }
         writer.finalize().map_err(encode_err)?;
     }
-    crate::fsutil::write_atomic(path, &bytes).map_err(|reason| AudioError::Write {
+    crate::files::write_atomic(path, &bytes).map_err(|reason| AudioError::Write {
         path: path.to_path_buf(),
         reason,
     })

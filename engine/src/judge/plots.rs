@@ -2,7 +2,7 @@
 //! Fig. 12/13), and the detected pitch track over the target notes.
 //!
 //! Both plots are rendered with plotters' SVG backend into a string and written atomically
-//! ([`crate::fsutil::write_atomic`]). Text is emitted as SVG `<text>` elements in the viewer's
+//! ([`crate::files::write_atomic`]). Text is emitted as SVG `<text>` elements in the viewer's
 //! sans-serif font, so no font files are needed. The input is taken as it comes: non-finite
 //! samples are skipped, times and values of unequal length are paired up to the shorter of the
 //! two, and empty input gives a valid, empty plot over a default range.
@@ -435,7 +435,7 @@ fn drawing<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> Pl
 
 /// Writes the finished SVG to `path` atomically.
 fn write(path: &Path, svg: &str) -> Result<(), PlotError> {
-    crate::fsutil::write_atomic(path, svg.as_bytes()).map_err(|source| PlotError::Write {
+    crate::files::write_atomic(path, svg.as_bytes()).map_err(|source| PlotError::Write {
         path: path.to_path_buf(),
         source,
     })

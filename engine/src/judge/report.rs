@@ -10,7 +10,7 @@
 //! * a note that starts without silence (slurred, or the finger never lifted) is still its own
 //!   note when its pitch differs from the previous one's by at least [`LEGATO_CHANGE_CENTS`]; its
 //!   onset is when the pitch track crosses over to it;
-//! * the pitch heard is the median of the pitch track ([`crate::detector`], 15 ms windows every
+//! * the pitch heard is the median of the pitch track ([`servoscore_listen`], 15 ms windows every
 //!   10 ms) over the held part of the note, from [`SETTLE_S`] after its onset to
 //!   [`RELEASE_GUARD_S`] before its release.
 //!
@@ -24,15 +24,15 @@ use serde::Serialize;
 
 use servoscore_plugin_sdk::pitch::cents;
 
-use crate::Compiled;
-use crate::audio;
-use crate::detector::{self, DetectorSettings, PitchEstimate};
-use crate::executor::{self, RunLog};
-use crate::keyframes::Action;
-use crate::plots::{self, Series, TargetNote};
+use servoscore_score::Compiled;
+use crate::judge::audio;
+use servoscore_listen::{DetectorSettings, PitchEstimate};
+use crate::run::executor::{self, RunLog};
+use servoscore_score::keyframes::Action;
+use crate::judge::plots::{self, Series, TargetNote};
 use crate::robot::RobotModel;
-use crate::stem::Stem;
-use crate::trajectory::{JointTrajectory, StemPoint};
+use crate::plan::stem::Stem;
+use crate::plan::trajectory::{JointTrajectory, StemPoint};
 
 /// Time between pitch estimates, s. The detector is [`DetectorSettings::otamatone`] at the
 /// audio's rate (140–1300 Hz, a 15 ms window at 44.1 kHz).
@@ -107,7 +107,7 @@ pub struct Report {
     pub adjustments: Vec<AdjustedNote>,
 }
 
-/// A note let go early (see [`crate::trajectory::Adjustment`]).
+/// A note let go early (see [`crate::plan::trajectory::Adjustment`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AdjustedNote {
     pub index: usize,
@@ -143,7 +143,7 @@ pub fn hear(log: &RunLog) -> Heard {
     };
     let settings = DetectorSettings::otamatone(rate);
     let mut track =
-        detector::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings).unwrap_or_default();
+        servoscore_listen::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings).unwrap_or_default();
     for estimate in &mut track {
         estimate.time_s += log.start_s;
     }
@@ -186,11 +186,11 @@ pub fn analyse(
 /// Each note of `compiled`, played as `frames`, as heard in the run's audio.
 fn judge_notes(
     compiled: &Compiled,
-    frames: &[crate::keyframes::Keyframe],
+    frames: &[servoscore_score::keyframes::Keyframe],
     log: &RunLog,
     heard: &Heard,
 ) -> Vec<NoteReport> {
-    let notes = &compiled.performance.notes;
+    let notes = &compiled.timeline.notes;
     // The pitch each note was played at (after transposition) and its release time.
     let mut target = vec![None; notes.len()];
     let mut release = vec![None; notes.len()];
@@ -454,7 +454,7 @@ pub fn write_outputs(
     let mut written = Vec::new();
     let log = &performed.log;
     let path = dir.join("report.json");
-    crate::fsutil::write_atomic(&path, to_json(&performed.report).as_bytes())
+    crate::files::write_atomic(&path, to_json(&performed.report).as_bytes())
         .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     if let Some(rate) = log.audio_rate_hz {
@@ -471,7 +471,7 @@ pub fn write_outputs(
         tool,
     );
     let path = dir.join("run-log.csv");
-    crate::fsutil::write_atomic(&path, run_log_csv(log, arm, &fingertip).as_bytes())
+    crate::files::write_atomic(&path, run_log_csv(log, arm, &fingertip).as_bytes())
         .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     // The fingertip, planned against measured (the study's Fig. 12/13).
@@ -510,7 +510,7 @@ pub fn write_outputs(
         .report
         .notes
         .iter()
-        .zip(&performed.compiled.performance.notes)
+        .zip(&performed.compiled.timeline.notes)
         .map(|(r, n)| TargetNote {
             start_s: n.start_s,
             end_s: n.start_s + n.duration_s * n.gate,

@@ -97,9 +97,9 @@ impl Stem {
 
     /// Where `p` (m, arm base frame) is in stem coordinates: the inverse of [`Self::target`]
     /// (the part across the stem is dropped).
-    pub fn coordinates(&self, p: &Vector3<f64>) -> crate::trajectory::StemPoint {
+    pub fn coordinates(&self, p: &Vector3<f64>) -> crate::plan::trajectory::StemPoint {
         let r = p - self.top;
-        crate::trajectory::StemPoint {
+        crate::plan::trajectory::StemPoint {
             position_mm: r.dot(&self.along) * 1000.0,
             height_mm: r.dot(&self.normal) * 1000.0,
         }

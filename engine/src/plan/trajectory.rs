@@ -10,11 +10,11 @@
 
 use nalgebra::Vector3;
 
-use crate::eval::Note;
-use crate::keyframes::{Action, Keyframe};
+use servoscore_score::eval::Note;
+use servoscore_score::keyframes::{Action, Keyframe};
 use crate::robot::{IkOptions, RobotModel};
-use crate::stem::Stem;
-use crate::syntax::ast::SlideCurve;
+use crate::plan::stem::Stem;
+use servoscore_score::syntax::ast::SlideCurve;
 
 /// Settings of [`plan`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -784,26 +784,26 @@ fn plan_once(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plugins::rig::Rig;
-    use crate::{CompileOptions, SourceFile};
+    use crate::rig::Rig;
+    use servoscore_score::{CompileOptions, SourceFile};
 
     /// Compiles `score` on the built-in rig; with the rig's stem and the arm.
-    fn compiled(score: &str) -> (crate::Compiled, Stem, RobotModel) {
+    fn compiled(score: &str) -> (servoscore_score::Compiled, Stem, RobotModel) {
         let rig = Rig::builtin();
         let mut instrument = rig.instrument(None).unwrap();
         let source = SourceFile::new("t.score", score);
-        let outcome = crate::compile(&source, &mut *instrument, CompileOptions::default());
+        let outcome = servoscore_score::compile(&source, &mut *instrument, CompileOptions::default());
         let compiled = outcome.compiled.expect("compiles");
         let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
         (compiled, stem, RobotModel::sciurus17_left_arm())
     }
 
     /// Compiles `score` on the built-in rig and plans it.
-    fn planned(score: &str) -> (crate::Compiled, Result<JointTrajectory, TrajectoryError>) {
+    fn planned(score: &str) -> (servoscore_score::Compiled, Result<JointTrajectory, TrajectoryError>) {
         let (compiled, stem, arm) = compiled(score);
         let plan = plan(
             &compiled.keyframes,
-            &compiled.performance.notes,
+            &compiled.timeline.notes,
             &stem,
             &arm,
             &Vector3::zeros(),
@@ -881,7 +881,7 @@ mod tests {
         let options = TrajectoryOptions::default();
         let as_written = plan_once(
             &compiled.keyframes,
-            &compiled.performance.notes,
+            &compiled.timeline.notes,
             &stem,
             &arm,
             &Vector3::zeros(),

@@ -145,7 +145,7 @@ mod tests {
     /// anything (a real robot: `simulated` is false), and refuses a bad table by its key.
     #[test]
     fn the_dynamixel_plugin_is_built_in() {
-        let rig = crate::plugins::rig::Rig::load(std::path::Path::new(concat!(
+        let rig = crate::rig::Rig::load(std::path::Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../rigs/sciurus17-dynamixel.toml"
         )))

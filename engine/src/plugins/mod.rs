@@ -8,7 +8,7 @@
 mod adapters;
 mod builtin;
 mod loader;
-pub mod rig;
+
 
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -32,8 +32,8 @@ use toml::Spanned;
 
 use servoscore_plugin_sdk::{Calibration, Instrument};
 
-use super::{PluginError, PluginSource};
-use crate::diagnostic::{Diagnostic, SourceFile};
+use crate::plugins::{PluginError, PluginSource};
+use servoscore_score::diagnostic::{Diagnostic, SourceFile};
 
 /// The built-in simulated rig.
 pub const BUILTIN_RIG_TOML: &str = include_str!("../../../rigs/sim.toml");
@@ -47,7 +47,7 @@ pub struct PluginRef {
     /// The instrument's calibration file, resolved against the rig's folder.
     pub calibration: Option<PathBuf>,
     /// Where the instrument lies in the robot's frame (`[instrument.placement]`).
-    pub placement: Option<crate::stem::StemPlacement>,
+    pub placement: Option<crate::plan::stem::StemPlacement>,
 }
 
 /// A rig: what plays.
@@ -85,17 +85,17 @@ pub struct Control {
 }
 
 fn default_failed_cycles() -> u32 {
-    crate::executor::Watchdog::default().max_failed_cycles
+    crate::run::executor::Watchdog::default().max_failed_cycles
 }
 
 fn default_following_error() -> f64 {
-    crate::executor::DEFAULT_MAX_FOLLOWING_ERROR_RAD
+    crate::run::executor::DEFAULT_MAX_FOLLOWING_ERROR_RAD
 }
 
 impl Control {
     /// The executor's watchdog this table asks for.
-    pub fn watchdog(&self) -> crate::executor::Watchdog {
-        crate::executor::Watchdog {
+    pub fn watchdog(&self) -> crate::run::executor::Watchdog {
+        crate::run::executor::Watchdog {
             max_failed_cycles: self.max_failed_cycles.max(1),
             max_following_error_rad: (self.max_following_error_rad > 0.0
                 && self.max_following_error_rad.is_finite())
@@ -136,7 +136,7 @@ struct RawPlugin {
     plugin: Option<Spanned<String>>,
     path: Option<Spanned<String>>,
     calibration: Option<Spanned<String>>,
-    placement: Option<crate::stem::StemPlacement>,
+    placement: Option<crate::plan::stem::StemPlacement>,
     config: Option<toml::Table>,
 }
 
@@ -213,7 +213,7 @@ impl Rig {
             let instrument_name = match &self.instrument.source {
                 PluginSource::Builtin(name) => name.clone(),
                 PluginSource::Path(path) => {
-                    super::load_library(path).map_err(RigError::Plugin)?.name
+                    crate::plugins::load_library(path).map_err(RigError::Plugin)?.name
                 }
             };
             if let Err(err) = Calibration::from_toml_str_for(source.text(), &instrument_name) {
@@ -235,7 +235,7 @@ impl Rig {
             );
         }
         let config_toml = toml::to_string(&config).unwrap_or_default();
-        super::instrument(&self.instrument.source, &config_toml).map_err(|e| match e {
+        crate::plugins::instrument(&self.instrument.source, &config_toml).map_err(|e| match e {
             PluginError::Create { plugin, message } if message.contains("calibration_toml") => {
                 RigError::Plugin(PluginError::Create {
                     plugin,
@@ -343,7 +343,7 @@ mod tests {
             .instrument
             .placement
             .expect("the built-in rig places the otamatone");
-        let stem = crate::stem::Stem::from_placement(&placement).unwrap();
+        let stem = crate::plan::stem::Stem::from_placement(&placement).unwrap();
         assert_eq!(stem.length_mm, 150.0);
         let arm = crate::robot::RobotModel::sciurus17_left_arm();
         stem.check_reach(&arm, &nalgebra::Vector3::zeros(), 4.0, 10.0)

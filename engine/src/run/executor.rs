@@ -19,8 +19,8 @@ use servoscore_plugin_sdk::abi::{
 use servoscore_plugin_sdk::{Gains, Hardware, HardwareError, JointGoal, JointState};
 
 use crate::robot::RobotModel;
-use crate::stem::Stem;
-use crate::trajectory::JointTrajectory;
+use crate::plan::stem::Stem;
+use crate::plan::trajectory::JointTrajectory;
 
 /// Which clock paces the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -205,7 +205,7 @@ fn lift_and_hold(
     let lifted = lift(hold);
     let steps = (LIFT_S * rate_hz).ceil().max(1.0) as usize;
     for step in 1..=steps {
-        let x = crate::trajectory::min_jerk(step as f64 / steps as f64);
+        let x = crate::plan::trajectory::min_jerk(step as f64 / steps as f64);
         let q: Vec<f64> = hold
             .iter()
             .zip(&lifted)
@@ -222,7 +222,7 @@ fn lift_and_hold(
 }
 
 /// An open connection to the hardware, one control cycle at a time: what [`execute`] streams a
-/// whole trajectory through, and what a closed loop (the scale search, [`crate::calibrate`])
+/// whole trajectory through, and what a closed loop (the scale search, [`crate::studies::calibrate`])
 /// drives cycle by cycle, deciding each goal from what it has measured.
 ///
 /// Every [`step`](Session::step) writes one set of joint goals, reads the joint states and

@@ -54,13 +54,13 @@ use servoscore_plugin_sdk::{
     PitchMap, PitchMapError, PointRecord,
 };
 
-use crate::detector::{DetectorSettings, PitchDetector};
-use crate::executor::{self, ExecError, RunLog, Session, StopReason};
+use servoscore_listen::{DetectorSettings, PitchDetector};
+use crate::run::executor::{self, ExecError, RunLog, Session, StopReason};
 use crate::perform::{PerformError, RigSetup, safe_lift};
-use crate::plugins::rig::{Rig, RigError};
+use crate::rig::{Rig, RigError};
 use crate::robot::{IkOptions, RobotModel};
-use crate::stem::Stem;
-use crate::trajectory::{StemPoint, min_jerk};
+use crate::plan::stem::Stem;
+use crate::plan::trajectory::{StemPoint, min_jerk};
 
 /// How the search moves, listens and decides.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -278,7 +278,7 @@ pub enum CalibrateError {
     #[error("{0}")]
     Setup(#[from] PerformError),
     #[error("{0}")]
-    Stem(#[from] crate::stem::StemError),
+    Stem(#[from] crate::plan::stem::StemError),
     #[error(
         "the rig's hardware has no audio input: the scale search listens to the instrument; use a rig whose hardware plugin records sound"
     )]
@@ -545,7 +545,7 @@ pub fn calibrate(
     let request = |hz: f64| NoteRequest {
         hz,
         midi: hz_to_midi(hz, a4_hz),
-        velocity: crate::theory::DEFAULT_VELOCITY,
+        velocity: servoscore_score::theory::DEFAULT_VELOCITY,
         articulation: Articulation::NORMAL,
     };
     // The press depth the instrument asks for (at the default velocity); the deepest is checked
@@ -1000,19 +1000,19 @@ pub(crate) fn utc_now() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::diagnostic::SourceFile;
+    use servoscore_score::diagnostic::SourceFile;
     use std::sync::atomic::Ordering;
 
     /// The built-in rig with its simulated otamatone `lower_mm` below where the rig says it is.
     fn rig_with_instrument_lower_by(lower_mm: f64) -> Rig {
         let z = 0.15 - lower_mm / 1000.0;
-        let text = crate::plugins::rig::BUILTIN_RIG_TOML.replace(
+        let text = crate::rig::BUILTIN_RIG_TOML.replace(
             "[hardware.config.otamatone]\ntop = [0.25, 0.10, 0.15]\ntoward = [0.25, 0.30, 0.15]",
             &format!(
                 "[hardware.config.otamatone]\ntop = [0.25, 0.10, {z}]\ntoward = [0.25, 0.30, {z}]"
             ),
         );
-        assert_ne!(text, crate::plugins::rig::BUILTIN_RIG_TOML);
+        assert_ne!(text, crate::rig::BUILTIN_RIG_TOML);
         Rig::parse(&SourceFile::new("lowered.toml", text), Path::new(".")).unwrap()
     }
 

@@ -15,9 +15,9 @@
 
 use servoscore_plugin_sdk::{Gains, IdentifiedModel};
 
-use crate::diagnostic::SourceFile;
+use servoscore_score::diagnostic::SourceFile;
 use crate::perform::{self, PerformError, PerformOptions, Performed};
-use crate::plugins::rig::Rig;
+use crate::rig::Rig;
 use crate::plugins::{self, PluginSource};
 
 /// The three ways of playing, in the order they are compared.
@@ -99,7 +99,7 @@ pub fn moves_table(moves: &[(String, (f64, f64))]) -> String {
 }
 
 /// Each joint's largest move in `source` as planned on `rig` (see
-/// [`JointTrajectory::largest_moves`](crate::trajectory::JointTrajectory::largest_moves)); joints
+/// [`JointTrajectory::largest_moves`](crate::plan::trajectory::JointTrajectory::largest_moves)); joints
 /// that do not move are left out.
 pub fn largest_moves(
     source: &SourceFile,
@@ -189,7 +189,7 @@ pub fn verdicts(runs: &[Run]) -> Vec<(String, bool)> {
     ) else {
         return Vec::new();
     };
-    let together = |r: &crate::report::Report| r.summary.notes - r.summary.separated;
+    let together = |r: &crate::judge::report::Report| r.summary.notes - r.summary.separated;
     let mean = ff.summary.mean_abs_onset_ms.unwrap_or(f64::INFINITY);
     let worst = ff.summary.max_abs_onset_ms.unwrap_or(f64::INFINITY);
     vec![

@@ -30,11 +30,11 @@ use serde::{Deserialize, Serialize};
 use servoscore_plugin_sdk::abi::GOAL_EFFORT;
 use servoscore_plugin_sdk::{ActuatorLimits, Gains, IdentifiedModel, JointGoal, JointModel};
 
-use crate::diagnostic::{Diagnostic, SourceFile};
+use servoscore_score::diagnostic::{Diagnostic, SourceFile};
 
-use crate::executor::{self, ExecError, Session, StopReason};
+use crate::run::executor::{self, ExecError, Session, StopReason};
 use crate::perform::{PerformError, RigSetup};
-use crate::plugins::rig::Rig;
+use crate::rig::Rig;
 
 /// One joint's second-order model and how well it fits.
 #[derive(Debug, Clone, PartialEq)]
@@ -682,7 +682,7 @@ pub fn identify(
     let travel = |session: &mut Session<'_, '_>, from: &[f64], to: &[f64]| {
         let n = (3.0 * rate) as usize;
         for k in 1..=n {
-            let x = crate::trajectory::min_jerk(k as f64 / n as f64);
+            let x = crate::plan::trajectory::min_jerk(k as f64 / n as f64);
             let q: Vec<f64> = from.iter().zip(to).map(|(a, b)| a + (b - a) * x).collect();
             session.step_goals(&hold_goals(&q))?;
         }
@@ -814,7 +814,7 @@ pub fn identify(
     });
     let model = ModelFile {
         rig: rig.name.clone(),
-        date: crate::calibrate::utc_now(),
+        date: crate::studies::calibrate::utc_now(),
         joints: joints
             .iter()
             .map(|j| {
@@ -983,7 +983,7 @@ mod tests {
 #[cfg(test)]
 mod rig_tests {
     use super::*;
-    use crate::plugins::rig::BUILTIN_RIG_TOML;
+    use crate::rig::BUILTIN_RIG_TOML;
     use std::path::Path;
 
     fn rig(preset: &str) -> Rig {

@@ -1,9 +1,9 @@
 //! Helpers shared by the test binaries that link the engine. Each test binary uses some.
 #![allow(dead_code)]
 
-use servoscore::eval::Performance;
-use servoscore::keyframes::{Action, Keyframe};
-use servoscore::{CompileOptions, Compiled, Outcome, SourceFile};
+use servoscore_score::eval::Timeline;
+use servoscore_score::keyframes::{Action, Keyframe};
+use servoscore_score::{CompileOptions, Compiled, Outcome, SourceFile};
 use servoscore_otamatone::Otamatone;
 
 /// Every diagnostic rendered, for assertion messages.
@@ -16,9 +16,9 @@ pub fn render_all(source: &SourceFile, diags: &[servoscore::Diagnostic]) -> Stri
 }
 
 /// The timed notes of `text`, which must produce no diagnostic at all (not even a warning).
-pub fn performance(text: &str) -> Performance {
+pub fn performance(text: &str) -> Timeline {
     let source = SourceFile::new("test.score", text);
-    let (performance, diags) = servoscore::notes(&source);
+    let (performance, diags) = servoscore_score::notes(&source);
     assert!(
         diags.is_empty(),
         "unexpected diagnostics for {text:?}:\n{}",
@@ -31,7 +31,7 @@ pub fn performance(text: &str) -> Performance {
 pub fn outcome_with(text: &str, options: CompileOptions) -> (SourceFile, Outcome) {
     let source = SourceFile::new("test.score", text);
     let mut instrument = Otamatone::nominal();
-    let outcome = servoscore::compile(&source, &mut instrument, options);
+    let outcome = servoscore_score::compile(&source, &mut instrument, options);
     (source, outcome)
 }
 
@@ -67,7 +67,7 @@ pub fn check_keyframe_invariants(compiled: &Compiled) -> Result<(), String> {
             ));
         }
     }
-    let mut onsets = vec![0usize; compiled.performance.notes.len()];
+    let mut onsets = vec![0usize; compiled.timeline.notes.len()];
     for k in frames {
         if matches!(k.action, Action::Press | Action::Slide) {
             match onsets.get_mut(k.note) {

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use servoscore::plugins::PluginSource;
-use servoscore::plugins::rig::{BUILTIN_RIG_TOML, Rig};
+use servoscore::rig::{BUILTIN_RIG_TOML, Rig};
 use servoscore_dynamixel_emulator::{Emulator, FaultSpec, world_of_rig};
 
 #[derive(clap::Args)]

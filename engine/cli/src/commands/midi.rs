@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::ValueEnum;
 use servoscore::SourceFile;
-use servoscore::midi::{self, ImportOptions, smf};
+use servoscore_score::midi::{self, ImportOptions, smf};
 use servoscore_plugin_sdk::Instrument;
 use servoscore_plugin_sdk::pitch::hz_to_midi;
 
@@ -185,7 +185,7 @@ pub fn import(args: ImportArgs) -> Result<ExitCode> {
     );
     match &args.output {
         Some(out) => {
-            servoscore::fsutil::write_atomic(out, imported.score.as_bytes())
+            servoscore::files::write_atomic(out, imported.score.as_bytes())
                 .with_context(|| format!("cannot write '{}'", out.display()))?;
             eprintln!(
                 "imported {}: {summary}; wrote {}",
@@ -248,7 +248,7 @@ pub fn export(args: ExportArgs) -> Result<ExitCode> {
     for d in &diags {
         eprintln!("{}", source.render(d));
     }
-    servoscore::fsutil::write_atomic(&out, &exported.bytes)
+    servoscore::files::write_atomic(&out, &exported.bytes)
         .with_context(|| format!("cannot write '{}'", out.display()))?;
     eprintln!(
         "exported {} notes to {}{}",
