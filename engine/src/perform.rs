@@ -10,12 +10,12 @@
 use std::path::Path;
 
 use nalgebra::Vector3;
-use servoscore_plugin_sdk::{Gains, Hardware, IdentifiedModel, JointModel};
+use servoscore_plugin_sdk::Gains;
 
 use servoscore_score::diagnostic::{Diagnostic, SourceFile};
-use crate::run::executor::{self, Clock, ExecError, RunLog};
+use crate::run::executor::{self, ExecError, RunLog};
+use crate::rig::setup::{RigSetup, SetupError};
 use crate::rig::{Rig, RigError};
-use crate::plugins::{self, PluginError};
 use crate::judge::report::{self, Report};
 use crate::robot::RobotModel;
 use crate::plan::stem::{Stem, StemError};
@@ -39,13 +39,13 @@ pub struct PerformOptions<'a> {
     pub feedforward: Option<bool>,
 }
 
-/// How far the safe stop lifts the finger off the instrument, mm.
-pub const SAFE_LIFT_MM: f64 = 30.0;
-
 /// Everything a performance produced.
 #[derive(Debug, Clone)]
 pub struct Performed {
     pub compiled: Compiled,
+    /// The arm that played (the rig's) and its tool point in the last link's frame, m.
+    pub arm: RobotModel,
+    pub tool: Vector3<f64>,
     pub stem: Stem,
     pub trajectory: JointTrajectory,
     pub gains: Gains,
@@ -57,6 +57,31 @@ pub struct Performed {
     pub diagnostics: Vec<Diagnostic>,
 }
 
+impl Performed {
+    /// Writes the report, the audio, the run log and the plots into `dir` (created if needed),
+    /// each file atomically; returns the paths written.
+    pub fn write_outputs(
+        &self,
+        dir: &Path,
+        title: &str,
+    ) -> Result<Vec<std::path::PathBuf>, report::OutputError> {
+        report::write_outputs(
+            dir,
+            title,
+            &report::Outputs {
+                report: &self.report,
+                log: &self.log,
+                heard: &self.heard,
+                trajectory: &self.trajectory,
+                notes: &self.compiled.timeline.notes,
+                stem: &self.stem,
+                arm: &self.arm,
+                tool: &self.tool,
+            },
+        )
+    }
+}
+
 /// Why a performance did not happen (or stopped).
 #[derive(Debug, thiserror::Error)]
 pub enum PerformError {
@@ -65,22 +90,12 @@ pub enum PerformError {
     Score(Vec<Diagnostic>),
     #[error("{}", .0.render())]
     Rig(RigError),
-    #[error(
-        "the rig has no [instrument.placement]: say where the instrument lies in the robot's frame"
-    )]
-    NoPlacement,
-    #[error("the rig has no [hardware]: name a hardware plugin (e.g. plugin = \"sim\")")]
-    NoHardware,
+    #[error("{0}")]
+    Setup(#[from] SetupError),
     #[error("{0}")]
     Stem(#[from] StemError),
     #[error("{0}")]
     Trajectory(#[from] TrajectoryError),
-    #[error("{0}")]
-    Plugin(#[from] PluginError),
-    #[error("the controller-tuning plugin failed: {0}")]
-    Tuning(String),
-    #[error("the gains name joint '{joint}', which the robot does not have (joints: {joints})")]
-    UnknownJoint { joint: String, joints: String },
     #[error("{0}")]
     Exec(#[from] ExecError),
     /// The run stopped safely part way (a fault, the watchdog, Ctrl-C): what was played up to
@@ -94,35 +109,6 @@ pub enum PerformError {
         time_s: f64,
         reason: executor::StopReason,
     },
-}
-
-/// The joint models the tuner gets until the joints are identified on the robot: the study's
-/// identified models (Tables II and III), with each joint's servo model.
-pub fn published_joint_models(arm: &RobotModel) -> IdentifiedModel {
-    IdentifiedModel {
-        joints: arm
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(i, joint)| {
-                let params = servoscore_sim::joint_params(servoscore_sim::Preset::Paper, i);
-                let servoscore_sim::Mechanics::Identified { a, b, c } = params.mechanics else {
-                    unreachable!("the paper preset is identified")
-                };
-                JointModel {
-                    joint: joint.name.clone(),
-                    a,
-                    b,
-                    c,
-                    motor: None,
-                    limits: None,
-                    servo_model: Some(joint.servo_model.clone()),
-                    counts_per_rad: None,
-                    controller_period_s: None,
-                }
-            })
-            .collect(),
-    }
 }
 
 /// A performance planned and ready to run: the compiled score, the rig set up (hardware
@@ -219,13 +205,7 @@ pub fn perform(
         trajectory,
         diagnostics,
     } = plan(source, rig, options)?;
-    let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
-    let lift = |q: &[f64]| safe_lift(arm, stem, tool, q);
-    let safety = executor::Safety {
-        interrupt: options.interrupt,
-        lift: Some(&lift),
-        watchdog: setup.watchdog,
-    };
+    let safety = setup.safety(options.interrupt);
     let (log, stopped) = match executor::execute(
         &trajectory,
         &mut *setup.hardware,
@@ -243,13 +223,16 @@ pub fn perform(
         Err(e) => return Err(e.into()),
     };
     let heard = report::hear(&log);
+    let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
     let mut report = report::analyse(&compiled, &trajectory, &log, &heard, arm, stem, tool);
     report.wall_s = started.elapsed().as_secs_f64();
     let performed = Performed {
         compiled,
-        stem: setup.stem.clone(),
+        arm: setup.arm,
+        tool: setup.tool,
+        stem: setup.stem,
         trajectory,
-        gains: setup.gains.clone(),
+        gains: setup.gains,
         log,
         heard,
         report,
@@ -264,127 +247,6 @@ pub fn perform(
             reason,
         }),
     }
-}
-
-/// A rig made ready to move: where its instrument lies, the arm, the hardware (created, not yet
-/// opened), the control rate, the gains and the clock. [`perform`] and the scale search
-/// ([`crate::studies::calibrate`]) both start from it.
-pub struct RigSetup {
-    pub stem: Stem,
-    pub arm: RobotModel,
-    /// The tool point in the last link's frame (the fingertip), m.
-    pub tool: Vector3<f64>,
-    pub hardware: Box<dyn Hardware>,
-    /// The control rate: the hardware config's `rate_hz`, else 200 Hz, at most the hardware's.
-    pub rate_hz: f64,
-    /// Each joint's goal resolution, rad (the hardware's [`JointInfo::resolution_rad`]; 0:
-    /// continuous).
-    ///
-    /// [`JointInfo::resolution_rad`]: servoscore_plugin_sdk::JointInfo::resolution_rad
-    pub steps: Vec<f64>,
-    /// `--gains`, else the rig's controller-tuning plugin's, fed [`published_joint_models`].
-    pub gains: Gains,
-    pub clock: Clock,
-    /// When the executor stops by itself (the rig's `[control]`).
-    pub watchdog: executor::Watchdog,
-}
-
-impl std::fmt::Debug for RigSetup {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RigSetup")
-            .field("stem", &self.stem)
-            .field("rate_hz", &self.rate_hz)
-            .field("clock", &self.clock)
-            .finish_non_exhaustive()
-    }
-}
-
-impl RigSetup {
-    /// Places the rig's instrument, creates its hardware (with `seed` overriding the config's
-    /// `seed`) and decides the gains (`gains`, else the rig's tuner's).
-    pub fn new(rig: &Rig, gains: Option<&Gains>, seed: Option<u64>) -> Result<Self, PerformError> {
-        let placement = rig
-            .instrument
-            .placement
-            .as_ref()
-            .ok_or(PerformError::NoPlacement)?;
-        let hardware_ref = rig.hardware.as_ref().ok_or(PerformError::NoHardware)?;
-        let stem = Stem::from_placement(placement)?;
-        let arm = RobotModel::sciurus17_left_arm();
-        let mut config: toml::Table = toml::from_str(&hardware_ref.config_toml).unwrap_or_default();
-        if let Some(seed) = seed {
-            config.insert("seed".into(), toml::Value::Integer(seed as i64));
-        }
-        let hardware = plugins::hardware(
-            &hardware_ref.source,
-            &toml::to_string(&config).unwrap_or_default(),
-        )?;
-        let info = hardware.describe();
-        let gains = match gains {
-            Some(gains) => gains.clone(),
-            None => match &rig.tuning {
-                Some(tuning) => plugins::tuner(&tuning.source, &tuning.config_toml)?
-                    .compute_gains(&published_joint_models(&arm))
-                    .map_err(|e| PerformError::Tuning(e.0))?,
-                None => Gains::default(),
-            },
-        };
-        if let Some(g) = gains
-            .joints
-            .iter()
-            .find(|g| !arm.joints.iter().any(|j| j.name == g.joint))
-        {
-            return Err(PerformError::UnknownJoint {
-                joint: g.joint.clone(),
-                joints: arm
-                    .joints
-                    .iter()
-                    .map(|j| j.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            });
-        }
-        Ok(RigSetup {
-            stem,
-            arm,
-            tool: Vector3::zeros(),
-            hardware,
-            rate_hz: rate_of(&config, info.max_rate_hz),
-            steps: info.joints.iter().map(|j| j.resolution_rad).collect(),
-            gains,
-            clock: if info.simulated {
-                Clock::Simulated
-            } else {
-                Clock::RealTime
-            },
-            watchdog: rig.control.watchdog(),
-        })
-    }
-}
-
-/// Joint angles with the finger lifted [`SAFE_LIFT_MM`] along the stem's normal from `q`: where
-/// the safe stop takes the arm.
-pub fn safe_lift(arm: &RobotModel, stem: &Stem, tool: &Vector3<f64>, q: &[f64]) -> Vec<f64> {
-    let target = arm.tool_position(q, tool) + stem.normal.into_inner() * (SAFE_LIFT_MM / 1000.0);
-    arm.ik(
-        &target,
-        tool,
-        q,
-        &arm.init_pose,
-        &crate::robot::IkOptions::default(),
-    )
-    .q
-}
-
-/// The control rate: the hardware config's `rate_hz` (the simulator's), else 200 Hz, at most
-/// what the hardware supports.
-fn rate_of(config: &toml::Table, max_rate_hz: f64) -> f64 {
-    let rate = match config.get("rate_hz") {
-        Some(toml::Value::Integer(i)) => *i as f64,
-        Some(toml::Value::Float(f)) => *f,
-        _ => 200.0,
-    };
-    rate.min(max_rate_hz)
 }
 
 #[cfg(test)]

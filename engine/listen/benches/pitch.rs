@@ -6,8 +6,8 @@
 //! C4; the window lengths; and each target met or missed. Then criterion times one estimate
 //! (full range, narrowed settings, `estimate_near`) on one core.
 //!
-//! `cargo bench -p servoscore --bench pitch` regenerates the table in `docs/pitch-detection.md`.
-//! `cargo bench -p servoscore --bench pitch -- --test` prints the tables and runs each timed
+//! `cargo bench -p servoscore-listen --bench pitch` regenerates the table in `docs/pitch-detection.md`.
+//! `cargo bench -p servoscore-listen --bench pitch -- --test` prints the tables and runs each timed
 //! function once (no timing).
 
 use std::hint::black_box;

@@ -1,5 +1,5 @@
 //! A labelled set of otamatone-like signals with their ground truth, and how a detector is
-//! scored on it. The unit tests and `engine/benches/pitch.rs` share it; every signal and every
+//! scored on it. The unit tests and `engine/listen/benches/pitch.rs` share it; every signal and every
 //! noise sample is seeded, so each run gives the same numbers.
 //!
 //! # The signals

@@ -93,7 +93,7 @@
 //! # The labelled set
 //!
 //! [`labelled`] synthesises otamatone-like test signals with their ground truth every 10 ms and
-//! scores a detector on them; `engine/benches/pitch.rs` prints the table (see
+//! scores a detector on them; `engine/listen/benches/pitch.rs` prints the table (see
 //! `docs/pitch-detection.md`).
 
 #[cfg(any(test, feature = "labelled"))]

@@ -1,6 +1,6 @@
 //! Parse and compile a generated 10,000-note score (goal: under 10 ms in release).
 //!
-//! `cargo bench -p servoscore --bench compile`
+//! `cargo bench -p servoscore-score --bench compile`
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoscore_score::{CompileOptions, SourceFile};

@@ -27,12 +27,13 @@ use servoscore_plugin_sdk::pitch::cents;
 use servoscore_score::Compiled;
 use crate::judge::audio;
 use servoscore_listen::{DetectorSettings, PitchEstimate};
-use crate::run::executor::{self, RunLog};
+use crate::run::executor::RunLog;
 use servoscore_score::keyframes::Action;
 use crate::judge::plots::{self, Series, TargetNote};
 use crate::robot::RobotModel;
 use crate::plan::stem::Stem;
-use crate::plan::trajectory::{JointTrajectory, StemPoint};
+use crate::plan::stem::StemPoint;
+use crate::plan::trajectory::JointTrajectory;
 
 /// Time between pitch estimates, s. The detector is [`DetectorSettings::otamatone`] at the
 /// audio's rate (140–1300 Hz, a 15 ms window at 44.1 kHz).
@@ -161,7 +162,7 @@ pub fn analyse(
     tool: &Vector3<f64>,
 ) -> Report {
     let notes = judge_notes(compiled, &trajectory.frames, log, heard);
-    let (y, z) = executor::error_norm(&trajectory.joints, log, arm, stem, tool);
+    let (y, z) = error_norm(&trajectory.joints, log, arm, stem, tool);
     let summary = summarise(&notes);
     Report {
         notes,
@@ -430,6 +431,28 @@ pub fn run_log_csv(log: &RunLog, arm: &RobotModel, path: &[(StemPoint, StemPoint
     out
 }
 
+/// The study's error norm of the fingertip path, sqrt(∫(planned − measured)² dt), along the
+/// stem (y) and along its normal (z), in mm·s^½, from the joint angles through forward
+/// kinematics. The reference is the plan (`planned`, one row per cycle as the log has them),
+/// not the goals sent: those run early when the goals are advanced.
+pub fn error_norm(
+    planned: &[Vec<f64>],
+    log: &RunLog,
+    arm: &RobotModel,
+    stem: &Stem,
+    tool: &nalgebra::Vector3<f64>,
+) -> (f64, f64) {
+    let dt = 1.0 / log.rate_hz;
+    let (mut y, mut z) = (0.0, 0.0);
+    for (planned, measured) in planned.iter().zip(&log.measured) {
+        let c = stem.coordinates(&arm.tool_position(planned, tool));
+        let m = stem.coordinates(&arm.tool_position(measured, tool));
+        y += (c.position_mm - m.position_mm).powi(2) * dt;
+        z += (c.height_mm - m.height_mm).powi(2) * dt;
+    }
+    (y.sqrt(), z.sqrt())
+}
+
 /// Why the outputs could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
@@ -437,24 +460,38 @@ pub enum OutputError {
     Write { path: PathBuf, reason: String },
 }
 
+/// What [`write_outputs`] writes from: a run and what it was judged against.
+#[derive(Debug, Clone, Copy)]
+pub struct Outputs<'a> {
+    pub report: &'a Report,
+    pub log: &'a RunLog,
+    pub heard: &'a Heard,
+    pub trajectory: &'a JointTrajectory,
+    /// The score's notes (the pitch plot's targets).
+    pub notes: &'a [servoscore_score::eval::Note],
+    pub stem: &'a Stem,
+    pub arm: &'a RobotModel,
+    /// The tool point in the last link's frame, m.
+    pub tool: &'a Vector3<f64>,
+}
+
 /// Writes the report, the audio, the run log and the plots into `dir` (created if needed).
 /// Every file is written atomically. Returns the paths written.
 pub fn write_outputs(
     dir: &Path,
     title: &str,
-    performed: &crate::perform::Performed,
-    arm: &RobotModel,
-    tool: &Vector3<f64>,
+    performed: &Outputs<'_>,
 ) -> Result<Vec<PathBuf>, OutputError> {
+    let (arm, tool) = (performed.arm, performed.tool);
     let fail = |path: &Path, reason: String| OutputError::Write {
         path: path.to_path_buf(),
         reason,
     };
     std::fs::create_dir_all(dir).map_err(|e| fail(dir, e.to_string()))?;
     let mut written = Vec::new();
-    let log = &performed.log;
+    let log = performed.log;
     let path = dir.join("report.json");
-    crate::files::write_atomic(&path, to_json(&performed.report).as_bytes())
+    crate::files::write_atomic(&path, to_json(performed.report).as_bytes())
         .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     if let Some(rate) = log.audio_rate_hz {
@@ -467,7 +504,7 @@ pub fn write_outputs(
         &performed.trajectory.joints,
         log,
         arm,
-        &performed.stem,
+        performed.stem,
         tool,
     );
     let path = dir.join("run-log.csv");
@@ -503,14 +540,14 @@ pub fn write_outputs(
     .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     // The pitch heard over the notes asked for.
-    let heard = &performed.heard;
+    let heard = performed.heard;
     let track_times: Vec<f64> = heard.track.iter().map(|e| e.time_s).collect();
     let track_hz: Vec<f64> = heard.track.iter().map(|e| e.hz).collect();
     let targets: Vec<TargetNote> = performed
         .report
         .notes
         .iter()
-        .zip(&performed.compiled.timeline.notes)
+        .zip(performed.notes)
         .map(|(r, n)| TargetNote {
             start_s: n.start_s,
             end_s: n.start_s + n.duration_s * n.gate,

@@ -11,6 +11,14 @@ use serde::Deserialize;
 
 use crate::robot::{IkOptions, RobotModel};
 
+/// A fingertip point in stem coordinates: how far along the stem from its top end, and how
+/// high above its surface (negative: pressed into it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StemPoint {
+    pub position_mm: f64,
+    pub height_mm: f64,
+}
+
 /// A stem placed in the arm's base frame (metres).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stem {
@@ -97,9 +105,9 @@ impl Stem {
 
     /// Where `p` (m, arm base frame) is in stem coordinates: the inverse of [`Self::target`]
     /// (the part across the stem is dropped).
-    pub fn coordinates(&self, p: &Vector3<f64>) -> crate::plan::trajectory::StemPoint {
+    pub fn coordinates(&self, p: &Vector3<f64>) -> StemPoint {
         let r = p - self.top;
-        crate::plan::trajectory::StemPoint {
+        StemPoint {
             position_mm: r.dot(&self.along) * 1000.0,
             height_mm: r.dot(&self.normal) * 1000.0,
         }

@@ -13,7 +13,7 @@ use nalgebra::Vector3;
 use servoscore_score::eval::Note;
 use servoscore_score::keyframes::{Action, Keyframe};
 use crate::robot::{IkOptions, RobotModel};
-use crate::plan::stem::Stem;
+use crate::plan::stem::{Stem, StemPoint};
 use servoscore_score::syntax::ast::SlideCurve;
 
 /// Settings of [`plan`].
@@ -43,13 +43,6 @@ impl Default for TrajectoryOptions {
             lift_acceleration: 40.0,
         }
     }
-}
-
-/// A fingertip point in stem coordinates.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StemPoint {
-    pub position_mm: f64,
-    pub height_mm: f64,
 }
 
 /// The planned motion.

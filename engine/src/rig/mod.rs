@@ -31,6 +31,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use servoscore_plugin_sdk::{Calibration, Instrument};
+use servoscore_robot::{Arm, RobotSpec};
 
 use crate::plugins::{PluginError, PluginSource};
 use servoscore_score::diagnostic::{Diagnostic, SourceFile};
@@ -60,8 +61,11 @@ pub struct Rig {
     pub instrument: PluginRef,
     pub tuning: Option<PluginRef>,
     pub hardware: Option<PluginRef>,
-    /// The `[robot]` table as written (used by the robot stage).
-    pub robot: Option<toml::Table>,
+    /// The `[robot]` table, its file paths made absolute (so that it means the same to a
+    /// hardware plugin in another folder or process).
+    pub robot: RobotSpec,
+    /// The arm that table names, read once here: every stage after the rig uses this one.
+    pub arm: Arm,
     pub control: Control,
 }
 
@@ -126,7 +130,7 @@ struct RawRig {
     instrument: RawPlugin,
     tuning: Option<RawPlugin>,
     hardware: Option<RawPlugin>,
-    robot: Option<toml::Table>,
+    robot: Option<Spanned<RobotSpec>>,
     control: Option<Control>,
 }
 
@@ -167,12 +171,11 @@ impl Rig {
     /// Parses a rig from `source`; relative paths are resolved against `base`.
     pub fn parse(source: &SourceFile, base: &Path) -> Result<Rig, Vec<Diagnostic>> {
         let raw: RawRig = toml::from_str(source.text()).map_err(|e| {
-            let span = e.span().unwrap_or(0..0);
-            vec![
-                Diagnostic::error(span, format!("rig file: {}", e.message().trim())).with_help(
-                    "a rig has name, description, [instrument], [tuning], [hardware], [robot] and [control]; each plugin table has plugin or path, and optional calibration and [….config]",
-                ),
-            ]
+            vec![crate::files::toml_diagnostic(
+                &e,
+                "rig file",
+                "a rig has name, description, [instrument], [tuning], [hardware], [robot] and [control]; each plugin table has plugin or path, and optional calibration and [….config]",
+            )]
         })?;
         let mut diags = Vec::new();
         let instrument = plugin_ref("instrument", raw.instrument, base, &mut diags);
@@ -182,6 +185,26 @@ impl Rig {
         let hardware = raw
             .hardware
             .map(|h| plugin_ref("hardware", h, base, &mut diags));
+        let (robot, arm) = match raw.robot {
+            None => {
+                let robot = RobotSpec::default();
+                let arm = robot.load(None).expect("the built-in arm loads (tested)");
+                (robot, Some(arm))
+            }
+            Some(spanned) => {
+                let span = spanned.span();
+                let robot = spanned.into_inner().with_absolute_paths(Some(base));
+                match robot.load(None) {
+                    Ok(arm) => (robot, Some(arm)),
+                    Err(e) => {
+                        diags.push(Diagnostic::error(span, format!("[robot]: {e}")).with_help(
+                            "[robot] names the arm: model = \"sciurus17_left_arm\" (or a model file), or urdf = \"arm.urdf\" with base_link and tip_link; paths are relative to the rig file",
+                        ));
+                        (robot, None)
+                    }
+                }
+            }
+        };
         if !diags.is_empty() {
             return Err(diags);
         }
@@ -192,7 +215,8 @@ impl Rig {
             instrument: instrument.expect("no diagnostics"),
             tuning: tuning.map(|t| t.expect("no diagnostics")),
             hardware: hardware.map(|h| h.expect("no diagnostics")),
-            robot: raw.robot,
+            robot,
+            arm: arm.expect("no diagnostics"),
             control: raw.control.unwrap_or_default(),
         })
     }
@@ -345,8 +369,7 @@ mod tests {
             .expect("the built-in rig places the otamatone");
         let stem = crate::plan::stem::Stem::from_placement(&placement).unwrap();
         assert_eq!(stem.length_mm, 150.0);
-        let arm = crate::robot::RobotModel::sciurus17_left_arm();
-        stem.check_reach(&arm, &nalgebra::Vector3::zeros(), 4.0, 10.0)
+        stem.check_reach(&rig.arm.model, &rig.arm.tool_point(), 4.0, 10.0)
             .unwrap();
     }
 
@@ -419,3 +442,5 @@ mod tests {
         );
     }
 }
+
+pub mod setup;

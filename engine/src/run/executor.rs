@@ -18,8 +18,6 @@ use servoscore_plugin_sdk::abi::{
 };
 use servoscore_plugin_sdk::{Gains, Hardware, HardwareError, JointGoal, JointState};
 
-use crate::robot::RobotModel;
-use crate::plan::stem::Stem;
 use crate::plan::trajectory::JointTrajectory;
 
 /// Which clock paces the loop.
@@ -148,17 +146,18 @@ pub fn fault_bits(flags: u32) -> Option<String> {
 /// How long the safe stop takes to lift the finger, s.
 pub const LIFT_S: f64 = 0.4;
 
-/// Joint angles with the finger lifted clear of the instrument, from joint angles `q`.
-pub type LiftFn<'a> = &'a dyn Fn(&[f64]) -> Vec<f64>;
+/// Joint angles with the finger lifted clear of the instrument, from joint angles `q`
+/// ([`crate::rig::setup::RigSetup::safety`] makes the one every run uses).
+pub type LiftFn = std::sync::Arc<dyn Fn(&[f64]) -> Vec<f64> + Send + Sync>;
 
 /// What the executor needs to stop safely.
-#[derive(Default, Clone, Copy)]
+#[derive(Default, Clone)]
 pub struct Safety<'a> {
     /// Set (by Ctrl-C, say) to stop the run at the next cycle.
     pub interrupt: Option<&'a AtomicBool>,
     /// Joint angles with the finger lifted clear of the instrument, from joint angles `q`;
     /// without it the arm holds where it was measured last.
-    pub lift: Option<LiftFn<'a>>,
+    pub lift: Option<LiftFn>,
     pub watchdog: Watchdog,
 }
 
@@ -199,7 +198,7 @@ fn lift_and_hold(
     if hardware.write_goals(goals).is_err() {
         return;
     }
-    let Some(lift) = safety.lift else {
+    let Some(lift) = &safety.lift else {
         return;
     };
     let lifted = lift(hold);
@@ -488,7 +487,7 @@ pub fn execute(
         hardware,
         gains,
         clock,
-        *safety,
+        safety.clone(),
         trajectory.rate_hz,
         trajectory.start_s,
     )?;
@@ -501,28 +500,6 @@ pub fn execute(
         }
     }
     Ok(session.finish())
-}
-
-/// The study's error norm of the fingertip path, sqrt(∫(planned − measured)² dt), along the
-/// stem (y) and along its normal (z), in mm·s^½, from the joint angles through forward
-/// kinematics. The reference is the plan (`planned`, one row per cycle as the log has them),
-/// not the goals sent: those run early when the goals are advanced.
-pub fn error_norm(
-    planned: &[Vec<f64>],
-    log: &RunLog,
-    arm: &RobotModel,
-    stem: &Stem,
-    tool: &nalgebra::Vector3<f64>,
-) -> (f64, f64) {
-    let dt = 1.0 / log.rate_hz;
-    let (mut y, mut z) = (0.0, 0.0);
-    for (planned, measured) in planned.iter().zip(&log.measured) {
-        let c = stem.coordinates(&arm.tool_position(planned, tool));
-        let m = stem.coordinates(&arm.tool_position(measured, tool));
-        y += (c.position_mm - m.position_mm).powi(2) * dt;
-        z += (c.height_mm - m.height_mm).powi(2) * dt;
-    }
-    (y.sqrt(), z.sqrt())
 }
 
 #[cfg(test)]
@@ -641,7 +618,7 @@ mod tests {
         let lift = |q: &[f64]| vec![q[0] + 0.5];
         let safety = Safety {
             interrupt: None,
-            lift: Some(&lift),
+            lift: Some(std::sync::Arc::new(lift)),
             watchdog: Watchdog::default(),
         };
         let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();

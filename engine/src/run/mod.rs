@@ -2,3 +2,4 @@
 //! the watchdog and the safe stop ([`executor`]).
 
 pub mod executor;
+pub mod safe_stop;

@@ -55,12 +55,13 @@ use servoscore_plugin_sdk::{
 };
 
 use servoscore_listen::{DetectorSettings, PitchDetector};
-use crate::run::executor::{self, ExecError, RunLog, Session, StopReason};
-use crate::perform::{PerformError, RigSetup, safe_lift};
+use crate::run::executor::{ExecError, RunLog, Session, StopReason};
+use crate::rig::setup::{RigSetup, SetupError};
 use crate::rig::{Rig, RigError};
 use crate::robot::{IkOptions, RobotModel};
 use crate::plan::stem::Stem;
-use crate::plan::trajectory::{StemPoint, min_jerk};
+use crate::plan::stem::StemPoint;
+use crate::plan::trajectory::min_jerk;
 
 /// How the search moves, listens and decides.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -276,7 +277,7 @@ pub enum CalibrateError {
     #[error("{}", .0.render())]
     Rig(RigError),
     #[error("{0}")]
-    Setup(#[from] PerformError),
+    Setup(#[from] SetupError),
     #[error("{0}")]
     Stem(#[from] crate::plan::stem::StemError),
     #[error(
@@ -555,11 +556,9 @@ pub fn calibrate(
         .filter_map(|t| instrument.press_target(&request(t.hz)).ok())
         .map(|p| p.depth_mm)
         .fold(f64::NAN, f64::max);
-    let depth_mm = if depth_mm.is_finite() {
-        depth_mm
-    } else {
-        servoscore_otamatone::DEFAULT_DEPTH_MM
-    };
+    // No target the instrument can press: each is reported as such by the search; the reach
+    // check then only asks for the surface.
+    let depth_mm = if depth_mm.is_finite() { depth_mm } else { 0.0 };
     setup
         .stem
         .check_reach(&setup.arm, &setup.tool, depth_mm, 5.0)?;
@@ -567,13 +566,8 @@ pub fn calibrate(
     let detector = PitchDetector::new(DetectorSettings::otamatone(44_100.0))
         .map_err(|e| CalibrateError::Detector(e.to_string()))?;
     let detector_settings = detector.settings().describe();
+    let safety = setup.safety(options.interrupt);
     let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
-    let lift = |q: &[f64]| safe_lift(arm, stem, tool, q);
-    let safety = executor::Safety {
-        interrupt: options.interrupt,
-        lift: Some(&lift),
-        watchdog: setup.watchdog,
-    };
     let session = Session::open(
         &mut *setup.hardware,
         Some(&setup.gains),
@@ -748,7 +742,7 @@ pub fn calibrate(
     calibration.a4_hz = a4_hz;
     calibration.measurement = Some(Measurement {
         rig: rig.name.clone(),
-        date: utc_now(),
+        date: crate::files::utc_now(),
         search: search.describe(),
         detector: detector_settings,
         unreached: missed.iter().map(ToString::to_string).collect(),
@@ -973,30 +967,6 @@ fn search_one(
     }
 }
 
-/// The current time as RFC 3339 UTC, to the second.
-pub(crate) fn utc_now() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1176,7 +1146,7 @@ mod tests {
 
     #[test]
     fn the_date_is_rfc3339_utc() {
-        let date = utc_now();
+        let date = crate::files::utc_now();
         assert_eq!(date.len(), 20, "{date}");
         assert!(
             date.starts_with("20") && date.ends_with('Z') && &date[10..11] == "T",

@@ -32,8 +32,8 @@ use servoscore_plugin_sdk::{ActuatorLimits, Gains, IdentifiedModel, JointGoal, J
 
 use servoscore_score::diagnostic::{Diagnostic, SourceFile};
 
-use crate::run::executor::{self, ExecError, Session, StopReason};
-use crate::perform::{PerformError, RigSetup};
+use crate::run::executor::{ExecError, Session, StopReason};
+use crate::rig::setup::{RigSetup, SetupError};
 use crate::rig::Rig;
 
 /// One joint's second-order model and how well it fits.
@@ -466,8 +466,11 @@ impl ModelFile {
     pub fn parse(source: &SourceFile) -> Result<ModelFile, Diagnostic> {
         let text = source.text();
         let file: ModelFile = toml::from_str(text).map_err(|e| {
-            Diagnostic::error(e.span().unwrap_or(0..0), format!("model file: {}", e.message().trim()))
-                .with_help("a model file has rig, date and [[joints]] tables with joint, a, b, c (and optional motor, limits, servo_model); `servoscore identify` writes one")
+            crate::files::toml_diagnostic(
+                &e,
+                "model file",
+                "a model file has rig, date and [[joints]] tables with joint, a, b, c (and optional motor, limits, servo_model); `servoscore identify` writes one",
+            )
         })?;
         if file.joints.is_empty() {
             return Err(
@@ -600,7 +603,7 @@ pub struct IdentifyRun {
 #[derive(Debug, thiserror::Error)]
 pub enum IdentifyError {
     #[error("{0}")]
-    Setup(#[from] PerformError),
+    Setup(#[from] SetupError),
     #[error("no joint named '{joint}' (the arm's joints: {joints})")]
     UnknownJoint { joint: String, joints: String },
     #[error("{0}; no model was written")]
@@ -636,13 +639,7 @@ pub fn identify(
         .filter(|&i| options.joints.is_empty() || options.joints.iter().any(|j| j == names[i]))
         .collect();
     let rest = arm.init_pose.clone();
-    let (stem, tool) = (&setup.stem, &setup.tool);
-    let lift = |q: &[f64]| crate::perform::safe_lift(arm, stem, tool, q);
-    let safety = executor::Safety {
-        interrupt: options.interrupt,
-        lift: Some(&lift),
-        watchdog: setup.watchdog,
-    };
+    let safety = setup.safety(options.interrupt);
     let rate = setup.rate_hz;
     let dt = 1.0 / rate;
     let mut session = Session::open(
@@ -814,7 +811,7 @@ pub fn identify(
     });
     let model = ModelFile {
         rig: rig.name.clone(),
-        date: crate::studies::calibrate::utc_now(),
+        date: crate::files::utc_now(),
         joints: joints
             .iter()
             .map(|j| {

@@ -74,6 +74,11 @@ pub struct DynamixelConfig {
     /// `servoscore emulate`'s own table (the simulated world, faults); the plugin ignores it.
     #[serde(default)]
     pub emulator: Option<IgnoredAny>,
+    /// The rig's `[robot]`, passed by the engine to every hardware plugin
+    /// ([`servoscore_plugin_sdk::ROBOT_CONFIG_KEY`]); the servos' joints are `joints` above,
+    /// which the engine matches with the robot's by name.
+    #[serde(default)]
+    pub robot: Option<IgnoredAny>,
 }
 
 /// One joint: which servo drives it and how its ticks map to radians.
@@ -365,6 +370,7 @@ mod tests {
                 joint("b", 2048, 1, -1.0, 1.0),
             ],
             emulator: None,
+            robot: None,
         };
         let err = base.check().unwrap_err();
         assert!(err.contains("id 1 is also a's"), "{err}");

@@ -11,6 +11,14 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::abi::{JointGoal, JointState};
 
+/// The key under which the engine passes the rig's `[robot]` table (its file paths made
+/// absolute) to every hardware plugin, inside the plugin's configuration table, unless the
+/// rig's `[hardware.config]` sets it itself. A simulator builds the arm it simulates from it
+/// (`servoscore_robot::RobotSpec`); a driver of real servos may check it against its own
+/// joints or ignore it — but its configuration type must accept the key (with
+/// `deny_unknown_fields`, declare `#[serde(default)] robot: Option<toml::Value>` or similar).
+pub const ROBOT_CONFIG_KEY: &str = "robot";
+
 /// One joint as the hardware sees it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JointInfo {

@@ -1,10 +1,10 @@
 //! # servoscore plugin SDK
 //!
 //! Everything a servoscore plugin implements, and the data that crosses between the engine and a
-//! plugin. Today the engine links its plugins statically and talks to them through the Rust
-//! traits here; the run-time plugin ABI (a later stage) wraps exactly these traits, so every type
-//! that crosses is deliberately plain: numbers, `String`s, small enums with explicit numeric
-//! values, and no references into engine state.
+//! plugin. Built-in plugins are linked into the engine and called through the Rust traits here;
+//! dynamic plugins are loaded at run time through the frozen C ABI ([`abi`], [`guest`]), which
+//! wraps exactly these traits, so every type that crosses is deliberately plain: numbers,
+//! `String`s, small enums with explicit numeric values, and no references into engine state.
 //!
 //! * [`instrument`]: the [`Instrument`] trait (how a pitch becomes a press position) and its types.
 //! * [`pitch_map`]: [`PitchMap`], a monotone Hz → press-position map interpolated in log-frequency.
@@ -28,7 +28,9 @@ pub mod tuner;
 pub struct PluginError(pub String);
 
 pub use calibration::{Calibration, CalibrationError, Measurement, PointRecord};
-pub use hardware::{Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState};
+pub use hardware::{
+    Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState, ROBOT_CONFIG_KEY,
+};
 pub use instrument::{
     ArgValue, Articulation, CommandArg, CommandSpec, Instrument, InstrumentCommand,
     InstrumentError, InstrumentInfo, NoteRequest, ParamKind, ParamSpec, PressTarget, Timing,

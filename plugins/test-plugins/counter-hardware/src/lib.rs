@@ -38,6 +38,10 @@ pub struct CounterConfig {
     /// How many joints, named `joint0`, `joint1`, ….
     #[serde(default = "default_joints")]
     pub joints: usize,
+    /// The rig's `[robot]`, which the engine passes to every hardware plugin; a counter has no
+    /// arm to build from it.
+    #[serde(default)]
+    pub robot: Option<serde::de::IgnoredAny>,
 }
 
 fn default_joints() -> usize {
@@ -47,6 +51,7 @@ fn default_joints() -> usize {
 impl Default for CounterConfig {
     fn default() -> CounterConfig {
         CounterConfig {
+            robot: None,
             joints: default_joints(),
         }
     }
