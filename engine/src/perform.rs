@@ -222,7 +222,7 @@ pub fn perform(
         }) => (*log, Some((cycle, time_s, reason))),
         Err(e) => return Err(e.into()),
     };
-    let heard = report::hear(&log);
+    let heard = report::hear(&log, &compiled.instrument);
     let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
     let mut report = report::analyse(&compiled, &trajectory, &log, &heard, arm, stem, tool);
     report.wall_s = started.elapsed().as_secs_f64();
@@ -271,8 +271,7 @@ mod tests {
         let rig = Rig::builtin();
         let config: SimConfig = toml::from_str(&rig.hardware.unwrap().config_toml).unwrap();
         let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
-        let arm = RobotModel::sciurus17_left_arm();
-        let tool = Vector3::zeros();
+        let (arm, tool) = (&rig.arm.model, rig.arm.tool_point());
         for position_mm in [10.0, 75.0, 140.0] {
             let mut sim = Sim::new(&config).unwrap();
             let target = stem.target(position_mm, -3.0);

@@ -121,8 +121,12 @@ const TRACK_CENTS: f64 = 200.0;
 /// pitch is above the range, not at the chosen sub-harmonic.
 const ABOVE_RANGE_FRACTION: f64 = 0.97;
 /// The otamatone's default search range, Hz. The nominal instrument plays D3–D6 (146.8–1174.7
-/// Hz); the simulated one 142–1157 Hz, and an uncalibrated robot plays up to ~60 cents off.
+/// Hz); the simulated one 142–1157 Hz, and an uncalibrated robot plays up to ~60 cents off:
+/// [`DetectorSettings::for_instrument`] of D3–D6.
 pub const OTAMATONE_RANGE_HZ: (f64, f64) = (140.0, 1300.0);
+/// How far beyond an instrument's range the detector searches, cents: an uncalibrated robot
+/// plays up to ~60 cents off ([`DetectorSettings::for_instrument`]).
+pub const INSTRUMENT_MARGIN_CENTS: f64 = 60.0;
 /// The default pre-filter cut-off, Hz (raised to twice `max_hz` for higher ranges).
 pub const DEFAULT_LOWPASS_HZ: f64 = 3000.0;
 
@@ -185,6 +189,18 @@ impl DetectorSettings {
         };
         settings.window = settings.shortest_window().unwrap_or(0);
         settings
+    }
+
+    /// Settings for an instrument that plays `min_hz`…`max_hz` (its pitch map's range): that
+    /// range widened by [`INSTRUMENT_MARGIN_CENTS`] either way, rounded out to 10 Hz below and
+    /// 100 Hz above (round figures: the window follows the lowest pitch, and a few Hz more
+    /// range change nothing a listener hears). For the otamatone's D3–D6 this is
+    /// [`OTAMATONE_RANGE_HZ`].
+    pub fn for_instrument(rate_hz: f64, min_hz: f64, max_hz: f64) -> DetectorSettings {
+        let margin = 2f64.powf(INSTRUMENT_MARGIN_CENTS / 1200.0);
+        let low = (min_hz / margin / 10.0).floor() * 10.0;
+        let high = (max_hz * margin / 100.0).ceil() * 100.0;
+        Self::for_range(rate_hz, low, high)
     }
 
     /// The default for the otamatone: 140–1300 Hz ([`OTAMATONE_RANGE_HZ`]: D3–D6 with a margin

@@ -744,3 +744,15 @@ fn the_streaming_detector_follows_a_glide_through_noise() {
         .scores();
     assert!(s.rpa50 >= 0.99 && s.voicing_recall >= 0.97, "{s:?}");
 }
+
+#[test]
+fn an_instruments_settings_are_its_range_widened_and_rounded_out() {
+    // The otamatone's D3–D6 gives exactly its default settings.
+    assert_eq!(
+        DetectorSettings::for_instrument(44_100.0, 146.832_383_98, 1174.659_071_67),
+        DetectorSettings::otamatone(44_100.0)
+    );
+    // A higher instrument (C5–C7, the example xylophone) searches 500–2200 Hz.
+    let s = DetectorSettings::for_instrument(44_100.0, 523.25, 2093.0);
+    assert_eq!((s.min_hz, s.max_hz), (500.0, 2200.0));
+}

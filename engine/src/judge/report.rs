@@ -27,6 +27,7 @@ use servoscore_plugin_sdk::pitch::cents;
 use servoscore_score::Compiled;
 use crate::judge::audio;
 use servoscore_listen::{DetectorSettings, PitchEstimate};
+use servoscore_plugin_sdk::InstrumentInfo;
 use crate::run::executor::RunLog;
 use servoscore_score::keyframes::Action;
 use crate::judge::plots::{self, Series, TargetNote};
@@ -35,8 +36,9 @@ use crate::plan::stem::Stem;
 use crate::plan::stem::StemPoint;
 use crate::plan::trajectory::JointTrajectory;
 
-/// Time between pitch estimates, s. The detector is [`DetectorSettings::otamatone`] at the
-/// audio's rate (140–1300 Hz, a 15 ms window at 44.1 kHz).
+/// Time between pitch estimates, s. The detector is [`DetectorSettings::for_instrument`] of the
+/// instrument's range at the audio's rate (the otamatone: 140–1300 Hz, a 15 ms window at
+/// 44.1 kHz).
 pub const PITCH_HOP_S: f64 = 0.010;
 /// Time after the onset before the pitch counts, s (the press settles).
 pub const SETTLE_S: f64 = 0.040;
@@ -137,12 +139,13 @@ fn median(values: &mut [f64]) -> Option<f64> {
     })
 }
 
-/// The pitch track of the run's audio, in score time.
-pub fn hear(log: &RunLog) -> Heard {
+/// The pitch track of the run's audio, in score time, listening over the range of the
+/// `instrument` that played.
+pub fn hear(log: &RunLog, instrument: &InstrumentInfo) -> Heard {
     let Some(rate) = log.audio_rate_hz else {
         return Heard::default();
     };
-    let settings = DetectorSettings::otamatone(rate);
+    let settings = DetectorSettings::for_instrument(rate, instrument.min_hz, instrument.max_hz);
     let mut track =
         servoscore_listen::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings).unwrap_or_default();
     for estimate in &mut track {

@@ -183,13 +183,13 @@ mod tests {
 
     #[test]
     fn a_reachable_stem_passes_and_a_far_one_is_a_clear_error() {
-        let arm = RobotModel::sciurus17_left_arm();
-        let tool = Vector3::zeros();
+        let builtin = crate::rig::Rig::builtin().arm;
+        let (arm, tool) = (&builtin.model, builtin.tool_point());
         let near =
             Stem::from_placement(&placement([0.25, 0.10, 0.15], [0.25, 0.30, 0.15])).unwrap();
-        near.check_reach(&arm, &tool, 4.0, 10.0).unwrap();
+        near.check_reach(arm, &tool, 4.0, 10.0).unwrap();
         let far = Stem::from_placement(&placement([0.90, 0.10, 0.15], [0.90, 0.30, 0.15])).unwrap();
-        let err = far.check_reach(&arm, &tool, 4.0, 10.0).unwrap_err();
+        let err = far.check_reach(arm, &tool, 4.0, 10.0).unwrap_err();
         let text = err.to_string();
         assert!(
             text.contains("out of the arm's reach") && text.contains("at 0 mm"),

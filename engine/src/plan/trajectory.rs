@@ -788,7 +788,7 @@ mod tests {
         let outcome = servoscore_score::compile(&source, &mut *instrument, CompileOptions::default());
         let compiled = outcome.compiled.expect("compiles");
         let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
-        (compiled, stem, RobotModel::sciurus17_left_arm())
+        (compiled, stem, rig.arm.model)
     }
 
     /// Compiles `score` on the built-in rig and plans it.
@@ -799,7 +799,7 @@ mod tests {
             &compiled.timeline.notes,
             &stem,
             &arm,
-            &Vector3::zeros(),
+            &Rig::builtin().arm.tool_point(),
             &TrajectoryOptions::default(),
         );
         (compiled, plan)
@@ -812,7 +812,7 @@ mod tests {
                 .unwrap();
         let (compiled, plan) = planned(&mary);
         let plan = plan.expect("Mary is within the arm's limits");
-        let arm = RobotModel::sciurus17_left_arm();
+        let arm = Rig::builtin().arm.model;
         for row in &plan.joints {
             for (q, joint) in row.iter().zip(&arm.joints) {
                 assert!(*q >= joint.lower && *q <= joint.upper);
@@ -877,7 +877,7 @@ mod tests {
             &compiled.timeline.notes,
             &stem,
             &arm,
-            &Vector3::zeros(),
+            &Rig::builtin().arm.tool_point(),
             &options,
         );
         assert!(
@@ -1049,7 +1049,7 @@ mod tests {
         #[test]
         fn no_commanded_joint_ever_leaves_its_limits(score in melody()) {
             let (_, plan) = planned(&score);
-            let arm = RobotModel::sciurus17_left_arm();
+            let arm = Rig::builtin().arm.model;
             match plan {
                 Ok(plan) => {
                     for row in &plan.joints {

@@ -563,7 +563,11 @@ pub fn calibrate(
         .stem
         .check_reach(&setup.arm, &setup.tool, depth_mm, 5.0)?;
 
-    let detector = PitchDetector::new(DetectorSettings::otamatone(44_100.0))
+    let detector = PitchDetector::new(DetectorSettings::for_instrument(
+        44_100.0,
+        info.min_hz,
+        info.max_hz,
+    ))
         .map_err(|e| CalibrateError::Detector(e.to_string()))?;
     let detector_settings = detector.settings().describe();
     let safety = setup.safety(options.interrupt);

@@ -801,14 +801,34 @@ pub fn identify(
     if joints.is_empty() {
         return Err(IdentifyError::NoneIdentified(failed));
     }
-    let preset = rig.hardware.as_ref().and_then(|h| match &h.source {
-        crate::plugins::PluginSource::Builtin(name) if name == "sim" => {
-            toml::from_str::<servoscore_sim::SimConfig>(&h.config_toml)
-                .ok()
-                .map(|c| c.preset)
-        }
-        _ => None,
-    });
+    // The motors the model file records: the servos' datasheets from the robot data, or the
+    // study's identified motors where the hardware simulates those (`preset = "paper"`, the
+    // simulator's setting; real servos are what their datasheet says).
+    let hardware_config: toml::Table = rig
+        .hardware
+        .as_ref()
+        .and_then(|h| toml::from_str(&h.config_toml).ok())
+        .unwrap_or_default();
+    let study_motors = hardware_config.get("preset").and_then(|p| p.as_str()) == Some("paper");
+    let simulated = info.simulated;
+    let motor_of = |i: usize| {
+        let servo = crate::robot::servo::spec(&arm.joints[i].servo_model)?;
+        let motor = if study_motors {
+            servo.study_motor()?
+        } else {
+            servo.datasheet_motor()
+        };
+        Some((
+            servoscore_plugin_sdk::MotorParams {
+                kt: motor.kt,
+                kv: motor.kv,
+                resistance: motor.resistance,
+                inductance: motor.inductance,
+                gear_ratio: motor.gear_ratio,
+            },
+            servo.datasheet_motor().kt,
+        ))
+    };
     let model = ModelFile {
         rig: rig.name.clone(),
         date: crate::files::utc_now(),
@@ -824,15 +844,11 @@ pub fn identify(
                     a: j.fit.a,
                     b: j.fit.b,
                     c: j.fit.c,
-                    motor: Some(servoscore_sim::motor_params(
-                        preset.unwrap_or(servoscore_sim::Preset::Datasheet),
-                        i,
-                    )),
-                    limits: Some(ActuatorLimits {
-                        supply_voltage: servoscore_sim::SUPPLY_V,
-                        pwm_limit: servoscore_sim::PWM_LIMIT,
-                        current_limit: arm.joints[i].effort
-                            / servoscore_sim::motor_params(servoscore_sim::Preset::Datasheet, i).kt,
+                    motor: motor_of(i).map(|(motor, _)| motor),
+                    limits: motor_of(i).map(|(_, datasheet_kt)| ActuatorLimits {
+                        supply_voltage: crate::robot::servo::SUPPLY_V,
+                        pwm_limit: crate::robot::servo::PWM_LIMIT,
+                        current_limit: arm.joints[i].effort / datasheet_kt,
                     }),
                     servo_model: Some(arm.joints[i].servo_model.clone()),
                     counts_per_rad: info
@@ -841,7 +857,7 @@ pub fn identify(
                         .filter(|j| j.resolution_rad > 0.0)
                         .map(|j| 1.0 / j.resolution_rad),
                     // The sim, like the Dynamixel X firmware it models, runs its PID every 1 ms.
-                    controller_period_s: preset.map(|_| 0.001),
+                    controller_period_s: simulated.then_some(0.001),
                 }
             })
             .collect(),

@@ -37,6 +37,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use servoscore_dynamixel::DynamixelConfig;
+use servoscore_robot::RobotSpec;
 use servoscore_sim::SimConfig;
 
 pub use bus::{FaultKind, FaultSpec};
@@ -55,8 +56,19 @@ pub struct EmulatorSection {
     pub faults: Vec<FaultSpec>,
 }
 
-/// The `sim` configuration in a rig file's text (its `[hardware.config]`).
+/// The `sim` configuration in a rig file's text (its `[hardware.config]`), with the rig's
+/// `[robot]` as the simulated arm where `[hardware.config]` names none. Paths in it are taken as
+/// relative to the current directory: see [`world_of_rig_in`].
 pub fn world_of_rig(rig_toml: &str, origin: &str) -> Result<SimConfig, String> {
+    world_of_rig_in(rig_toml, origin, None)
+}
+
+/// [`world_of_rig`] for a rig file in `rig_dir`: the robot's paths are made absolute against it.
+pub fn world_of_rig_in(
+    rig_toml: &str,
+    origin: &str,
+    rig_dir: Option<&Path>,
+) -> Result<SimConfig, String> {
     let table: toml::Table =
         toml::from_str(rig_toml).map_err(|e| format!("{origin}: {}", e.message().trim()))?;
     let config = table
@@ -64,12 +76,23 @@ pub fn world_of_rig(rig_toml: &str, origin: &str) -> Result<SimConfig, String> {
         .and_then(|h| h.get("config"))
         .cloned()
         .unwrap_or(toml::Value::Table(toml::Table::new()));
-    config.try_into().map_err(|e: toml::de::Error| {
+    let mut config: SimConfig = config.try_into().map_err(|e: toml::de::Error| {
         format!(
             "{origin}: [hardware.config] is not a simulated world: {}",
             e.message().trim()
         )
-    })
+    })?;
+    if config.robot.is_none()
+        && let Some(robot) = table.get("robot")
+    {
+        let spec: RobotSpec = robot
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| format!("{origin}: [robot]: {}", e.message().trim()))?;
+        config.robot = Some(spec);
+    }
+    config.robot = config.robot.map(|r| r.with_absolute_paths(rig_dir));
+    Ok(config)
 }
 
 /// The emulator's options for a `dynamixel` rig: its `[hardware.config]` as TOML text, the rig's
@@ -98,7 +121,7 @@ pub fn options_for_rig(
             let text = std::fs::read_to_string(&path).map_err(|e| {
                 format!("[hardware.config.emulator] world = {}: {e}", path.display())
             })?;
-            world_of_rig(&text, &path.display().to_string())?
+            world_of_rig_in(&text, &path.display().to_string(), path.parent())?
         }
         None => world_of_rig(default_world, "the built-in simulated rig")?,
     };
@@ -160,6 +183,34 @@ mod tests {
         .unwrap_err();
         assert!(
             err.contains("world = /nonexistent/no-such-rig.toml"),
+            "{err}"
+        );
+        let err = world_of_rig("[hardware.config]\npreset = \"cartoon\"\n", "w.toml").unwrap_err();
+        assert!(
+            err.contains("w.toml: [hardware.config] is not a simulated world"),
+            "{err}"
+        );
+    }
+
+    /// The world's arm is its rig's `[robot]` (paths made absolute against the rig's folder),
+    /// unless its `[hardware.config]` names one.
+    #[test]
+    fn the_world_s_arm_is_its_rig_s_robot() {
+        let rig = "[hardware]\nplugin = \"sim\"\n[robot]\nurdf = \"robots/arm.urdf\"\nbase_link = \"b\"\ntip_link = \"t\"\n";
+        let world = world_of_rig_in(rig, "w.toml", Some(Path::new("/rigs"))).unwrap();
+        let robot = world.robot.unwrap();
+        assert_eq!(
+            robot.urdf.as_deref(),
+            Some(Path::new("/rigs/robots/arm.urdf"))
+        );
+        let own = format!("{rig}[hardware.config.robot]\nmodel = \"sciurus17_right_arm\"\n");
+        let world = world_of_rig_in(&own, "w.toml", Some(Path::new("/rigs"))).unwrap();
+        assert_eq!(world.robot, Some(RobotSpec::builtin("sciurus17_right_arm")));
+        let none = world_of_rig(WORLD, "w.toml").unwrap();
+        assert_eq!(none.robot, None, "no [robot]: the simulator's default arm");
+        let err = world_of_rig("[robot]\nmodle = \"x\"\n", "w.toml").unwrap_err();
+        assert!(
+            err.starts_with("w.toml: [robot]: unknown field `modle`"),
             "{err}"
         );
         let err = world_of_rig("[hardware.config]\npreset = \"cartoon\"\n", "w.toml").unwrap_err();

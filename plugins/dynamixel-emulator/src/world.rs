@@ -26,7 +26,7 @@ use servoscore_plugin_sdk::abi::{GOAL_EFFORT, GOAL_POSITION, STATE_FAULT};
 use servoscore_plugin_sdk::{Gains, Hardware, JointGains, JointGoal, JointState};
 use servoscore_robot::RobotModel;
 use servoscore_sim::otamatone::OtamatoneWorld;
-use servoscore_sim::{Sim, SimConfig, joint_params};
+use servoscore_sim::{Sim, SimConfig};
 
 use crate::bus::Servos;
 use crate::table::address;
@@ -52,10 +52,13 @@ impl Finger {
     }
 }
 
-/// The simulated arm behind the servos.
+/// The simulated arm behind the servos (the world's robot: its `robot` spec, by default the
+/// Sciurus17 left arm).
 pub struct World {
     sim: Sim,
     model: RobotModel,
+    /// The fingertip in the tip frame.
+    tool: Vector3<f64>,
     instrument: Option<OtamatoneWorld>,
     /// Sim joint of each servo (the rig's joint names in the robot model).
     joint_of: Vec<usize>,
@@ -76,7 +79,8 @@ impl World {
         let mut config = config.clone();
         config.rate_hz = 1.0 / STEP_S;
         let sim = Sim::new(&config).map_err(|e| format!("the simulated world: {}", e.0))?;
-        let model = RobotModel::sciurus17_left_arm();
+        let model = sim.model().clone();
+        let tool = sim.tool_point();
         let mut joint_of = Vec::new();
         let mut kt = Vec::new();
         for s in &servos.servos {
@@ -91,7 +95,7 @@ impl World {
             };
             joint_of.push(j);
             // The simulator's own torque constant, so that an effort means the same torque.
-            kt.push(joint_params(config.preset, j).kt);
+            kt.push(sim.params(j).expect("a joint of the simulated arm").kt);
         }
         let n = model.joints.len();
         let rest = model.init_pose.clone();
@@ -113,6 +117,7 @@ impl World {
             audio: vec![0.0; 4096],
             time_s: 0.0,
             model,
+            tool,
         };
         world.set_gains(servos);
         Ok(world)
@@ -257,9 +262,7 @@ impl World {
     /// The fingertip against the instrument, if the world has one.
     pub fn finger(&self) -> Option<Finger> {
         let world = self.instrument.as_ref()?;
-        let p = self
-            .model
-            .tool_position(&self.sim.angles(), &Vector3::zeros());
+        let p = self.model.tool_position(&self.sim.angles(), &self.tool);
         let top = Vector3::from(world.top);
         let along = (Vector3::from(world.toward) - top).normalize();
         let n = Vector3::from(world.normal);

@@ -1,4 +1,9 @@
-//! # The `sim` hardware plugin: a simulated Sciurus17 left arm
+//! # The `sim` hardware plugin: a simulated arm (by default the Sciurus17 left arm)
+//!
+//! The arm is the rig's robot (`[hardware.config] robot`, a [`RobotSpec`] the engine fills from
+//! the rig's `[robot]` table; none: the Sciurus17 left arm): its chain, link masses, limits,
+//! rest pose, tool point and each joint's servo model, whose data ([`servoscore_robot::servo`])
+//! the presets read.
 //!
 //! Per joint, the study's block diagram: the servo's own position PID in its raw units
 //! (X series: KPP = P/128, KPI = I/65536, KPD = D/16, on the error in encoder pulses, output in
@@ -8,20 +13,25 @@
 //! period (the rig's rate, default 200 Hz), on a simulated clock.
 //!
 //! Two parameter presets:
-//! * `paper` — the study's Tables II and III: Kv 0.678 V·s/rad; Kt 2.409 / 1.783 / 1.659 N·m/A,
-//!   R 2.5 / 5.2 / 2.7 Ω for joints 1–2 / 3, 5, 6, 7 / 4, L 0.05 H; mechanics
-//!   M(s) = A/(s² + B s + C) from torque to angle (about the starting angle) with
-//!   A, B, C = 0.112, 1.985, 1.308 (joints 1–2), 0.264, 1.532, 0.897 (3, 5, 6, 7),
-//!   0.137, 1.352, 0.805 (joint 4).
-//! * `datasheet` — ROBOTIS' specifications at 12 V (XM540-W270 on joints 1–2, XM540-W150 on
-//!   joint 4, XM430-W350 on 3, 5, 6, 7; the study's "XM540-W350" does not exist): Kt = stall
-//!   torque / stall current, R = 12 V / stall current, Kv = 12 V / no-load speed; an assumed
-//!   L = 1 mH (not published); inertia and gravity from the robot model's link masses in the
-//!   current configuration plus an assumed reflected rotor inertia (see [`joint_params`]); an
-//!   assumed viscous friction of 0.05 N·m·s/rad.
+//! * `paper` — the study's Tables II and III, by the joint's servo model (the study's joint
+//!   groups of the Sciurus17 are exactly its servo models): Kv 0.678 V·s/rad; Kt 2.409 / 1.783
+//!   / 1.659 N·m/A, R 2.5 / 5.2 / 2.7 Ω for the XM540-W270 (joints 1–2) / XM430-W350 (3, 5, 6,
+//!   7) / XM540-W150 (4), L 0.05 H; mechanics M(s) = A/(s² + B s + C) from torque to angle
+//!   (about the starting angle) with A, B, C = 0.112, 1.985, 1.308 (XM540-W270), 0.264, 1.532,
+//!   0.897 (XM430-W350), 0.137, 1.352, 0.805 (XM540-W150). On another arm these are only a
+//!   stand-in: they were identified on the Sciurus17's links.
+//! * `datasheet` — ROBOTIS' specifications at 12 V of the joint's servo model (the study's
+//!   "XM540-W350" does not exist): Kt = stall torque / stall current, R = 12 V / stall current,
+//!   Kv = 12 V / no-load speed; an assumed L = 1 mH (not published); inertia and gravity from
+//!   the robot model's link masses in the current configuration plus an assumed reflected rotor
+//!   inertia (see [`servoscore_robot::servo::ServoSpec::rotor_inertia`]); an assumed viscous
+//!   friction of 0.05 N·m·s/rad.
+//!
+//! A joint whose servo model the simulator does not know is an error naming it (a URDF arm's
+//! joints have none until the rig's `[robot.joints.<name>]` gives `servo_model`).
 //!
 //! With an `[otamatone]` table the simulated world holds the instrument ([`otamatone`]): the
-//! fingertip (the tip of the last link) presses its stem with a contact stiffness, the reaction
+//! fingertip (the arm's tool point) presses its stem with a contact stiffness, the reaction
 //! acts on the arm, and the ribbon's sound at 44.1 kHz is the rig's audio input (`read_audio`).
 //! Without it the arm moves in free space and has no audio.
 
@@ -34,7 +44,8 @@ use servoscore_plugin_sdk::guest::HardwarePlugin;
 use servoscore_plugin_sdk::{
     Gains, Hardware, HardwareError, HardwareInfo, JointGoal, JointInfo, JointState, PluginError,
 };
-use servoscore_robot::RobotModel;
+use servoscore_robot::servo::{self, ServoSpec};
+use servoscore_robot::{Joint, RobotModel, RobotSpec};
 use std::collections::VecDeque;
 
 use otamatone::{AUDIO_RATE_HZ, Contact, Otamatone, OtamatoneWorld};
@@ -42,9 +53,9 @@ use otamatone::{AUDIO_RATE_HZ, Contact, Otamatone, OtamatoneWorld};
 /// Encoder pulses per revolution.
 pub const PULSES_PER_REV: f64 = 4096.0;
 /// The PWM command's full scale.
-pub const PWM_LIMIT: f64 = 885.0;
+pub use servoscore_robot::servo::PWM_LIMIT;
 /// Supply voltage, V.
-pub const SUPPLY_V: f64 = 12.0;
+pub use servoscore_robot::servo::SUPPLY_V;
 /// The longest physics sub-step, s.
 pub const MAX_SUBSTEP_S: f64 = 0.0005;
 /// The fastest host control rate the simulator takes, Hz (it reports it as `max_rate_hz`).
@@ -80,75 +91,116 @@ pub enum Preset {
     Datasheet,
 }
 
-/// Each joint group's gear ratio (motor turns per output turn): XM540-W270 (joints 1–2),
-/// XM430-W350 (3, 5, 6, 7), XM540-W150 (4), from ROBOTIS' specifications.
-pub const GEAR_RATIOS: [f64; 3] = [272.5, 353.5, 152.3];
+/// The parameters of a joint driven by `servo` under `preset`; `None` where the preset has no
+/// model of it (the study identified only the Sciurus17's servos).
+pub fn servo_params(preset: Preset, servo: &ServoSpec) -> Option<JointParams> {
+    Some(match preset {
+        Preset::Paper => {
+            let study = servo.study?;
+            let motor = servo.study_motor()?;
+            JointParams {
+                kt: motor.kt,
+                kv: motor.kv,
+                resistance: motor.resistance,
+                inductance: motor.inductance,
+                mechanics: Mechanics::Identified {
+                    a: study.a,
+                    b: study.b,
+                    c: study.c,
+                },
+            }
+        }
+        Preset::Datasheet => JointParams {
+            kt: servo.kt(),
+            kv: servo.kv(),
+            resistance: servo.resistance(),
+            inductance: servo::ASSUMED_INDUCTANCE_H,
+            mechanics: Mechanics::Rigid {
+                viscous: 0.05,
+                rotor_inertia: servo.reflected_rotor_inertia(),
+            },
+        },
+    })
+}
 
-/// The motor of joint `index` under `preset`, as a model file records it (`servoscore identify`).
+/// The servo on `joint`, or an error naming the joint and the servo models the simulator knows.
+fn servo_of(joint: &Joint) -> Result<&'static ServoSpec, PluginError> {
+    servo::spec(&joint.servo_model).ok_or_else(|| {
+        let model = if joint.servo_model.is_empty() {
+            "no servo model".to_string()
+        } else {
+            format!("servo model \"{}\"", joint.servo_model)
+        };
+        PluginError(format!(
+            "joint {} has {model}, and the simulator knows only {}: give it in the rig's [robot.joints.{}] servo_model",
+            joint.name,
+            servo::known_models(),
+            joint.name
+        ))
+    })
+}
+
+/// The parameters of `joint` (by its servo model) under `preset`.
+pub fn joint_params_for(preset: Preset, joint: &Joint) -> Result<JointParams, PluginError> {
+    let spec = servo_of(joint)?;
+    servo_params(preset, spec).ok_or_else(|| {
+        PluginError(format!(
+            "joint {}: the paper preset has no model of the {} (the study identified the {})",
+            joint.name,
+            spec.model,
+            servo::SERVOS
+                .iter()
+                .filter(|s| s.study.is_some())
+                .map(|s| s.model)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))
+    })
+}
+
+/// The motor of `joint` under `preset`, as a model file records it (`servoscore identify`).
+pub fn motor_params_for(
+    preset: Preset,
+    joint: &Joint,
+) -> Result<servoscore_plugin_sdk::MotorParams, PluginError> {
+    let p = joint_params_for(preset, joint)?;
+    Ok(servoscore_plugin_sdk::MotorParams {
+        kt: p.kt,
+        kv: p.kv,
+        resistance: p.resistance,
+        inductance: p.inductance,
+        gear_ratio: servo_of(joint)?.gear_ratio,
+    })
+}
+
+/// The servo on the Sciurus17 left arm's joint `index` (0-based): XM540-W270 on joints 1–2,
+/// XM540-W150 on joint 4, XM430-W350 on the rest (any later index too).
+fn sciurus17_servo(index: usize) -> &'static ServoSpec {
+    match index {
+        0 | 1 => &servo::XM540_W270,
+        3 => &servo::XM540_W150,
+        _ => &servo::XM430_W350,
+    }
+}
+
+/// The motor of the Sciurus17 left arm's joint `index` under `preset` (compatibility: prefer
+/// [`motor_params_for`] with the rig's joint).
 pub fn motor_params(preset: Preset, index: usize) -> servoscore_plugin_sdk::MotorParams {
     let p = joint_params(preset, index);
-    let group = match index {
-        0 | 1 => 0,
-        3 => 2,
-        _ => 1,
-    };
     servoscore_plugin_sdk::MotorParams {
         kt: p.kt,
         kv: p.kv,
         resistance: p.resistance,
         inductance: p.inductance,
-        gear_ratio: GEAR_RATIOS[group],
+        gear_ratio: sciurus17_servo(index).gear_ratio,
     }
 }
 
-/// The parameters of joint `index` (0-based) under `preset`.
+/// The parameters of the Sciurus17 left arm's joint `index` (0-based) under `preset`
+/// (compatibility: prefer [`joint_params_for`] with the rig's joint).
 pub fn joint_params(preset: Preset, index: usize) -> JointParams {
-    // Groups: joints 1–2, joint 4, the rest.
-    let group = match index {
-        0 | 1 => 0,
-        3 => 2,
-        _ => 1,
-    };
-    match preset {
-        Preset::Paper => {
-            let (kt, r) = [(2.409, 2.5), (1.783, 5.2), (1.659, 2.7)][group];
-            let (a, b, c) = [
-                (0.112, 1.985, 1.308),
-                (0.264, 1.532, 0.897),
-                (0.137, 1.352, 0.805),
-            ][group];
-            JointParams {
-                kt,
-                kv: 0.678,
-                resistance: r,
-                inductance: 0.05,
-                mechanics: Mechanics::Identified { a, b, c },
-            }
-        }
-        Preset::Datasheet => {
-            // (stall torque N·m, stall current A, no-load speed rev/min) at 12 V, and the
-            // reflected rotor inertia: ROBOTIS publishes no rotor inertia; we assume 1e-7 kg·m²
-            // for the XM540's motor and 4e-8 for the XM430's, times the gear ratio squared
-            // (GEAR_RATIOS). It dominates the wrist, whose links weigh almost nothing
-            // about their own axes.
-            let (torque, current, rpm, rotor_inertia) = [
-                (10.6, 4.4, 30.0, 1e-7 * GEAR_RATIOS[0].powi(2)),
-                (4.1, 2.3, 46.0, 4e-8 * GEAR_RATIOS[1].powi(2)),
-                (7.3, 4.4, 53.0, 1e-7 * GEAR_RATIOS[2].powi(2)),
-            ][group];
-            let speed = rpm * std::f64::consts::TAU / 60.0;
-            JointParams {
-                kt: torque / current,
-                kv: SUPPLY_V / speed,
-                resistance: SUPPLY_V / current,
-                inductance: 1e-3,
-                mechanics: Mechanics::Rigid {
-                    viscous: 0.05,
-                    rotor_inertia,
-                },
-            }
-        }
-    }
+    servo_params(preset, sciurus17_servo(index))
+        .expect("the study identified the Sciurus17's servos")
 }
 
 /// The simulator's configuration (`[hardware.config]` of a rig).
@@ -169,6 +221,10 @@ pub struct SimConfig {
     /// The instrument in the simulated world, if any.
     #[serde(default)]
     pub otamatone: Option<OtamatoneWorld>,
+    /// The arm (the rig's `[robot]` table, its paths absolute or relative to the current
+    /// directory); none: the Sciurus17 left arm.
+    #[serde(default)]
+    pub robot: Option<RobotSpec>,
 }
 
 fn default_preset() -> Preset {
@@ -189,6 +245,7 @@ impl Default for SimConfig {
             seed: 0,
             noise_pulses: default_noise(),
             otamatone: None,
+            robot: None,
         }
     }
 }
@@ -219,6 +276,8 @@ struct JointSim {
 /// The simulated arm.
 pub struct Sim {
     model: RobotModel,
+    /// The fingertip in the tip frame.
+    tool: Vector3<f64>,
     joints: Vec<JointSim>,
     rate_hz: f64,
     time_s: f64,
@@ -265,13 +324,16 @@ impl Sim {
             .map(Otamatone::new)
             .transpose()
             .map_err(PluginError)?;
-        let model = RobotModel::sciurus17_left_arm();
-        let joints = model
-            .init_pose
-            .iter()
-            .enumerate()
-            .map(|(i, &angle)| JointSim {
-                params: joint_params(config.preset, i),
+        let arm = match &config.robot {
+            Some(spec) => spec.load(None),
+            None => RobotSpec::default().load(None),
+        }
+        .map_err(|e| PluginError(format!("the simulated arm: {e}")))?;
+        let model = arm.model;
+        let mut joints = Vec::with_capacity(model.dof());
+        for (joint, &angle) in model.joints.iter().zip(&model.init_pose) {
+            joints.push(JointSim {
+                params: joint_params_for(config.preset, joint)?,
                 angle,
                 velocity: 0.0,
                 current: 0.0,
@@ -284,10 +346,11 @@ impl Sim {
                 feedforward: [0.0, 0.0],
                 goal_velocity: 0.0,
                 goal_acceleration: 0.0,
-            })
-            .collect();
+            });
+        }
         Ok(Sim {
             model,
+            tool: arm.tool.translation.vector,
             joints,
             rate_hz: config.rate_hz,
             time_s: 0.0,
@@ -305,6 +368,21 @@ impl Sim {
     /// Simulated time, s.
     pub fn time_s(&self) -> f64 {
         self.time_s
+    }
+
+    /// The simulated arm's model.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// The fingertip in the tip frame (the arm's tool point).
+    pub fn tool_point(&self) -> Vector3<f64> {
+        self.tool
+    }
+
+    /// The motor and mechanics of joint `index`.
+    pub fn params(&self, index: usize) -> Option<JointParams> {
+        self.joints.get(index).map(|j| j.params)
     }
 
     /// Joint angles, rad (exact, not as measured).
@@ -341,27 +419,8 @@ impl Sim {
 
     /// Gravity torque on every joint for the current angles, N·m (rigid mechanics only).
     fn gravity(&self) -> Vec<f64> {
-        let q = self.angles();
-        let frames = self.model.frames(&q);
-        let g = nalgebra::Vector3::new(0.0, 0.0, -9.81);
-        let coms: Vec<(f64, nalgebra::Vector3<f64>)> = self
-            .model
-            .links
-            .iter()
-            .zip(&frames)
-            .map(|(l, f)| (l.mass, (f * nalgebra::Point3::from(l.com)).coords))
-            .collect();
-        (0..self.joints.len())
-            .map(|j| {
-                let axis = frames[j].rotation * self.model.joints[j].axis.into_inner();
-                let origin = frames[j].translation.vector;
-                // τ = Σ axis · ((p − o) × m g) over the links the joint carries.
-                coms[j..]
-                    .iter()
-                    .map(|(m, p)| axis.dot(&(p - origin).cross(&(g * *m))))
-                    .sum()
-            })
-            .collect()
+        self.model
+            .gravity_torques(&self.angles(), &Vector3::new(0.0, 0.0, -9.81))
     }
 
     /// Advances the physics (and the instrument's sound) by `dt` seconds.
@@ -394,7 +453,7 @@ impl Sim {
         // once per call (one host period, a few ms) is enough, and it keeps the simulator fast.
         // Within the call the fingertip moves with the linearised kinematics p0 + J (q − q0).
         let gravity = self.gravity();
-        let tip = Vector3::zeros();
+        let tip = self.tool;
         let kinematics = self.instrument.as_ref().map(|_| {
             (
                 self.model.tool_position(&q0, &tip),
@@ -808,5 +867,198 @@ mod tests {
         {
             assert!(*q >= j.lower && *q <= j.upper, "{} = {q}", j.name);
         }
+    }
+
+    /// The generic 6-axis arm of `rigs/robots/generic6.urdf`, its servos given by joint name.
+    fn generic6(rest: &str) -> RobotSpec {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../rigs/robots/generic6.urdf"
+        );
+        let text = format!(
+            "urdf = \"{path}\"\nbase_link = \"base_link\"\ntip_link = \"tool_link\"\n{rest}\n\
+             [joints.joint1]\nservo_model = \"XM540-W270\"\n[joints.joint2]\nservo_model = \"XM540-W270\"\n\
+             [joints.joint3]\nservo_model = \"XM540-W150\"\n[joints.joint4]\nservo_model = \"XM430-W350\"\n\
+             [joints.joint5]\nservo_model = \"XM430-W350\"\n[joints.joint6]\nservo_model = \"XM430-W350\"\n"
+        );
+        toml::from_str(&text).unwrap()
+    }
+
+    #[test]
+    fn a_urdf_arm_simulates_and_holds_its_rest_pose() {
+        let rest = [0.0, 0.6, 1.2, 0.0, 1.0, 0.0];
+        for preset in [Preset::Datasheet, Preset::Paper] {
+            let config = SimConfig {
+                preset,
+                noise_pulses: 0.0,
+                robot: Some(generic6("rest = [0.0, 0.6, 1.2, 0.0, 1.0, 0.0]")),
+                ..SimConfig::default()
+            };
+            let mut sim = Sim::new(&config).unwrap();
+            let info = sim.describe();
+            assert_eq!(info.joints.len(), 6);
+            assert_eq!(info.joints[1].name, "joint2");
+            assert_eq!(
+                (info.joints[1].max_velocity, info.joints[1].max_effort),
+                (6.0, 10.0)
+            );
+            assert_eq!(sim.angles(), rest);
+            // Bent forward, gravity pulls on the shoulder, the elbow and the wrist.
+            let gravity = sim.gravity();
+            assert!(
+                gravity[1].abs() > 0.5 && gravity[2].abs() > 0.2,
+                "{gravity:?}"
+            );
+            let goals: Vec<JointGoal> = rest
+                .iter()
+                .map(|&q| JointGoal {
+                    position: q,
+                    ..JointGoal::default()
+                })
+                .collect();
+            let mut states = vec![JointState::default(); 6];
+            for _ in 0..400 {
+                sim.write_goals(&goals).unwrap();
+                sim.read_states(&mut states).unwrap();
+                assert!(states.iter().all(|s| s.flags & STATE_FAULT == 0));
+            }
+            // The factory gains (P only) hold it within a couple of degrees, still: the shoulder
+            // sags the most, ~1.3 N·m of gravity on the XM540-W270's ~49 N·m/rad at P = 800.
+            for (i, (q, r)) in sim.angles().iter().zip(rest).enumerate() {
+                assert!(
+                    (q - r).abs() < 2.5f64.to_radians(),
+                    "{preset:?}: joint{} at {q}, rest {r}",
+                    i + 1
+                );
+            }
+            assert!(
+                sim.joints.iter().all(|j| j.velocity.abs() < 1e-3),
+                "{preset:?}: still moving"
+            );
+        }
+    }
+
+    #[test]
+    fn a_joint_without_a_known_servo_model_is_named() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../rigs/robots/generic6.urdf"
+        );
+        let config = SimConfig {
+            robot: Some(RobotSpec::urdf(path, "base_link", "tool_link")),
+            ..SimConfig::default()
+        };
+        let err = Sim::new(&config).err().unwrap();
+        assert_eq!(
+            err.0,
+            "joint joint1 has no servo model, and the simulator knows only XM540-W270, XM430-W350, XM540-W150: give it in the rig's [robot.joints.joint1] servo_model"
+        );
+        let mut spec = generic6("");
+        spec.joints.get_mut("joint4").unwrap().servo_model = Some("XL330-M288".into());
+        let err = Sim::new(&SimConfig {
+            robot: Some(spec),
+            ..SimConfig::default()
+        })
+        .err()
+        .unwrap();
+        assert!(
+            err.0.starts_with(
+                "joint joint4 has servo model \"XL330-M288\", and the simulator knows only"
+            ),
+            "{}",
+            err.0
+        );
+        // A [robot] table that does not load is the simulated arm's error.
+        let config: SimConfig =
+            toml::from_str("[robot]\nmodel = \"sciurus17_middle_arm\"").unwrap();
+        let err = Sim::new(&config).err().unwrap();
+        assert!(
+            err.0
+                .starts_with("the simulated arm: [robot] model = \"sciurus17_middle_arm\""),
+            "{}",
+            err.0
+        );
+        assert!(toml::from_str::<SimConfig>("[robot]\nmodle = \"x\"").is_err());
+    }
+
+    /// The study's joint groups are the servo models: by joint or by index, the same numbers.
+    #[test]
+    fn the_left_arm_s_parameters_come_from_its_servo_models_unchanged() {
+        let arm = RobotModel::sciurus17_left_arm();
+        for preset in [Preset::Paper, Preset::Datasheet] {
+            for (i, joint) in arm.joints.iter().enumerate() {
+                assert_eq!(
+                    joint_params_for(preset, joint).unwrap(),
+                    joint_params(preset, i)
+                );
+                assert_eq!(
+                    motor_params_for(preset, joint).unwrap(),
+                    motor_params(preset, i)
+                );
+            }
+        }
+        // The published numbers (the paper preset is the study's tables).
+        let p = joint_params(Preset::Paper, 3);
+        assert_eq!(
+            (p.kt, p.resistance, p.kv, p.inductance),
+            (1.659, 2.7, 0.678, 0.05)
+        );
+        assert_eq!(
+            p.mechanics,
+            Mechanics::Identified {
+                a: 0.137,
+                b: 1.352,
+                c: 0.805
+            }
+        );
+        let d = joint_params(Preset::Datasheet, 0);
+        assert_eq!((d.kt, d.resistance), (10.6 / 4.4, 12.0 / 4.4));
+        assert_eq!(
+            d.mechanics,
+            Mechanics::Rigid {
+                viscous: 0.05,
+                rotor_inertia: 1e-7 * 272.5f64.powi(2)
+            }
+        );
+        assert_eq!(motor_params(Preset::Datasheet, 3).gear_ratio, 152.3);
+        let sim = quiet(Preset::Datasheet);
+        assert_eq!(sim.params(3), Some(joint_params(Preset::Datasheet, 3)));
+        assert_eq!(sim.tool_point(), Vector3::zeros());
+    }
+
+    /// The fingertip is the arm's tool point: with the stem 2 mm above where the tool is at rest,
+    /// the finger presses it; without the tool (the tip 20 mm away) it does not.
+    #[test]
+    fn the_fingertip_is_the_tool_point() {
+        let arm = RobotModel::sciurus17_left_arm();
+        let tool = Vector3::new(0.0, 0.02, 0.0);
+        let p = arm.tool_position(&arm.init_pose, &tool);
+        let top = p - Vector3::y() * 0.075 + Vector3::z() * 0.002;
+        let world = format!(
+            "top = [{}, {}, {}]\ntoward = [{}, {}, {}]\nnormal = [0.0, 0.0, 1.0]\nlength_mm = 150\n",
+            top.x,
+            top.y,
+            top.z,
+            top.x,
+            top.y + 0.1,
+            top.z
+        );
+        let press = |robot: &str| {
+            let config: SimConfig = toml::from_str(&format!(
+                "noise_pulses = 0.0\n[robot]\n{robot}\n[otamatone]\n{world}"
+            ))
+            .unwrap();
+            let mut sim = Sim::new(&config).unwrap();
+            let mut states = vec![JointState::default(); 7];
+            sim.read_states(&mut states).unwrap();
+            sim.contact()
+        };
+        let with = press("model = \"sciurus17_left_arm\"\ntool = { xyz = [0.0, 0.02, 0.0] }");
+        assert!(
+            with.force_n > 3.0 && (with.position_mm - 75.0).abs() < 1.0,
+            "{with:?}"
+        );
+        let without = press("model = \"sciurus17_left_arm\"");
+        assert_eq!(without.force_n, 0.0, "{without:?}");
     }
 }

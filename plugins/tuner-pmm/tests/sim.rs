@@ -36,6 +36,7 @@ fn run_sim(gains: &JointGains) -> Vec<f64> {
         seed: 0,
         noise_pulses: 0.0,
         otamatone: None,
+        robot: None,
     })
     .unwrap();
     sim.open().unwrap();
