@@ -12,14 +12,14 @@ use std::path::Path;
 use nalgebra::Vector3;
 use servoscore_plugin_sdk::Gains;
 
-use servoscore_score::diagnostic::{Diagnostic, SourceFile};
-use crate::run::executor::{self, ExecError, RunLog};
-use crate::rig::setup::{RigSetup, SetupError};
-use crate::rig::{Rig, RigError};
 use crate::judge::report::{self, Report};
-use crate::robot::RobotModel;
 use crate::plan::stem::{Stem, StemError};
 use crate::plan::trajectory::{self, JointTrajectory, TrajectoryError, TrajectoryOptions};
+use crate::rig::setup::{RigSetup, SetupError};
+use crate::rig::{Rig, RigError};
+use crate::robot::RobotModel;
+use crate::run::executor::{self, ExecError, RunLog};
+use servoscore_score::diagnostic::{Diagnostic, SourceFile};
 use servoscore_score::{CompileOptions, Compiled};
 
 /// Settings of [`perform`].
@@ -252,8 +252,8 @@ pub fn perform(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use servoscore_listen::{DetectorSettings, PitchDetector};
     use crate::robot::IkOptions;
+    use servoscore_listen::{DetectorSettings, PitchDetector};
     use servoscore_plugin_sdk::{Hardware, JointGoal, JointState};
     use servoscore_sim::{Sim, SimConfig};
 

@@ -11,7 +11,13 @@ use servoscore_tests::workspace_root;
 fn dependencies() -> BTreeMap<String, BTreeSet<String>> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = std::process::Command::new(cargo)
-        .args(["metadata", "--no-deps", "--format-version", "1", "--offline"])
+        .args([
+            "metadata",
+            "--no-deps",
+            "--format-version",
+            "1",
+            "--offline",
+        ])
         .current_dir(workspace_root())
         .output()
         .expect("cargo metadata runs");
@@ -111,7 +117,12 @@ fn crates_depend_only_on_what_their_stage_may_know() {
     for plugin in PLUGIN_CRATES.iter().chain(&["servoscore-plugin-sdk"]) {
         must_not(
             plugin,
-            &["servoscore", "servoscore-cli", "servoscore-score", "libloading"],
+            &[
+                "servoscore",
+                "servoscore-cli",
+                "servoscore-score",
+                "libloading",
+            ],
             "plugins see the engine only through the SDK",
         );
     }

@@ -19,8 +19,8 @@
 
 use std::path::Path;
 
-use servoscore_score::{CompileOptions, Diagnostic, Severity, SourceFile, Transpose};
 use servoscore_otamatone::Otamatone;
+use servoscore_score::{CompileOptions, Diagnostic, Severity, SourceFile, Transpose};
 use servoscore_tests::{Annotations, Expected, Level, parse_annotations, score_files_in};
 
 fn diagnostics_dir() -> std::path::PathBuf {
@@ -362,7 +362,8 @@ fn nesting_hidden_from_the_depth_check_is_still_reported_as_nesting() {
     for (text, first_too_deep) in cases {
         let source = SourceFile::new("deep.score", text.clone());
         let mut instrument = Otamatone::nominal();
-        let outcome = servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
+        let outcome =
+            servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
         assert!(outcome.has_errors());
         let nesting = outcome
             .diagnostics

@@ -4,9 +4,9 @@
 //!
 //! To accept a deliberate change, run with `SERVOSCORE_BLESS=1` and review the diff.
 
+use servoscore::SourceFile;
 use servoscore::perform::{PerformOptions, perform};
 use servoscore::rig::Rig;
-use servoscore::SourceFile;
 use servoscore_tests::{example_scores, workspace_root};
 
 #[test]
@@ -29,7 +29,10 @@ fn every_example_score_plays_as_before_on_the_builtin_rig() {
             continue;
         }
         let expected = std::fs::read_to_string(&golden).unwrap_or_else(|e| {
-            panic!("{}: {e}; run with SERVOSCORE_BLESS=1 to write it", golden.display())
+            panic!(
+                "{}: {e}; run with SERVOSCORE_BLESS=1 to write it",
+                golden.display()
+            )
         });
         if expected != json {
             let first = expected

@@ -3,10 +3,10 @@
 mod common;
 
 use common::{check_keyframe_invariants, render_all};
-use servoscore_score::keyframes::Action;
-use servoscore_score::{CompileOptions, Compiled, SourceFile};
 use servoscore_otamatone::Otamatone;
 use servoscore_plugin_sdk::{Calibration, PitchMap};
+use servoscore_score::keyframes::Action;
+use servoscore_score::{CompileOptions, Compiled, SourceFile};
 use servoscore_tests::{example_scores, workspace_root};
 
 fn mary_source() -> SourceFile {
@@ -65,10 +65,7 @@ fn mary_lasts_24_seconds_at_4_80_and_starts_on_e4() {
     let notes = &c.timeline.notes;
     // 8 bars of 4/4 at 4=80: 32 quarters of 0.75 s.
     assert!((c.timeline.duration_s - 24.0).abs() < 1e-9);
-    assert_eq!(
-        c.timeline.title.as_deref(),
-        Some("Mary Had a Little Lamb")
-    );
+    assert_eq!(c.timeline.title.as_deref(), Some("Mary Had a Little Lamb"));
     assert_eq!(notes[0].midi, 64.0);
     assert_eq!(notes[0].start_s, 0.0);
     assert!((notes[0].duration_s - 0.75).abs() < 1e-9);

@@ -21,8 +21,7 @@ fn mary() -> SourceFile {
 fn play_mary_on(rig_file: &str) -> servoscore::perform::Performed {
     let rig = Rig::load(&workspace_root().join(rig_file))
         .unwrap_or_else(|e| panic!("{rig_file}: {}", e.render()));
-    perform(&mary(), &rig, &PerformOptions::default())
-        .unwrap_or_else(|e| panic!("{rig_file}: {e}"))
+    perform(&mary(), &rig, &PerformOptions::default()).unwrap_or_else(|e| panic!("{rig_file}: {e}"))
 }
 
 #[test]
@@ -31,7 +30,10 @@ fn the_right_arm_plays_mary_in_the_simulator() {
     assert_eq!(performed.arm.joints[0].name, "r_arm_joint1");
     assert_eq!(performed.arm.joints[0].servo_id, 2);
     let summary = &performed.report.summary;
-    assert_eq!((summary.notes, summary.heard, summary.separated), (26, 26, 26));
+    assert_eq!(
+        (summary.notes, summary.heard, summary.separated),
+        (26, 26, 26)
+    );
     // The mirror image of the built-in rig: the same notes, as flat as the left arm plays them
     // with the nominal calibration.
     for note in &performed.report.notes {
@@ -49,7 +51,10 @@ fn a_urdf_arm_plays_mary_in_the_simulator() {
     let performed = play_mary_on("rigs/generic6-urdf.toml");
     assert_eq!(performed.arm.dof(), 6);
     let summary = &performed.report.summary;
-    assert_eq!((summary.notes, summary.heard, summary.separated), (26, 26, 26));
+    assert_eq!(
+        (summary.notes, summary.heard, summary.separated),
+        (26, 26, 26)
+    );
     for note in &performed.report.notes {
         assert!(note.cents_error.unwrap().abs() < 100.0, "{note:?}");
         assert!(note.onset_error_ms.unwrap().abs() < 50.0, "{note:?}");
@@ -84,7 +89,12 @@ fn a_hardware_whose_joints_differ_from_the_robots_is_refused_naming_both_lists()
         panic!("{err}");
     };
     let message = err.to_string();
-    for needle in ["l_arm_joint1", "r_arm_joint1", "built-in plugin 'sim'", "sciurus17"] {
+    for needle in [
+        "l_arm_joint1",
+        "r_arm_joint1",
+        "built-in plugin 'sim'",
+        "sciurus17",
+    ] {
         assert!(message.contains(needle), "{needle}: {message}");
     }
 }
@@ -103,15 +113,17 @@ fn a_broken_urdf_is_refused_naming_the_rig_line_the_file_and_the_link() {
         })
     };
     // A tip link the file does not have.
-    let err = rig("[robot]\nurdf = \"arm.urdf\"\nbase_link = \"base_link\"\ntip_link = \"no_such_link\"")
-        .unwrap_err();
+    let err =
+        rig("[robot]\nurdf = \"arm.urdf\"\nbase_link = \"base_link\"\ntip_link = \"no_such_link\"")
+            .unwrap_err();
     let shown = err.render();
     assert!(shown.contains("rig.toml:"), "{shown}");
     assert!(shown.contains("arm.urdf"), "{shown}");
     assert!(shown.contains("no_such_link"), "{shown}");
     // A URDF that is not there: the path, relative to the rig file.
-    let err = rig("[robot]\nurdf = \"missing.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"")
-        .unwrap_err();
+    let err =
+        rig("[robot]\nurdf = \"missing.urdf\"\nbase_link = \"base_link\"\ntip_link = \"tool0\"")
+            .unwrap_err();
     let shown = err.render();
     assert!(shown.contains("missing.urdf"), "{shown}");
     // Not XML at all.

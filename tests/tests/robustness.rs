@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 use common::check_keyframe_invariants;
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use servoscore_score::{CompileOptions, Outcome, SourceFile, Transpose};
 use servoscore_otamatone::Otamatone;
+use servoscore_score::{CompileOptions, Outcome, SourceFile, Transpose};
 
 /// Compiles `text` and checks everything that must hold whatever the text is.
 fn check_with(text: &str, options: CompileOptions) -> Result<Outcome, String> {

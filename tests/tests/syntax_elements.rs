@@ -15,10 +15,10 @@
 mod common;
 
 use common::{actions_of, compiled, frames_of, performance};
+use servoscore_plugin_sdk::{Instrument, NoteRequest};
 use servoscore_score::eval::{Approach, Note};
 use servoscore_score::keyframes::Action;
 use servoscore_score::syntax::ast::SlideCurve;
-use servoscore_plugin_sdk::{Instrument, NoteRequest};
 
 const EPS: f64 = 1e-9;
 

@@ -749,7 +749,7 @@ fn the_streaming_detector_follows_a_glide_through_noise() {
 fn an_instruments_settings_are_its_range_widened_and_rounded_out() {
     // The otamatone's D3–D6 gives exactly its default settings.
     assert_eq!(
-        DetectorSettings::for_instrument(44_100.0, 146.832_383_98, 1174.659_071_67),
+        DetectorSettings::for_instrument(44_100.0, 146.832_383_98, 1_174.659_071_67),
         DetectorSettings::otamatone(44_100.0)
     );
     // A higher instrument (C5–C7, the example xylophone) searches 500–2200 Hz.

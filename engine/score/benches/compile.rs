@@ -3,8 +3,8 @@
 //! `cargo bench -p servoscore-score --bench compile`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use servoscore_score::{CompileOptions, SourceFile};
 use servoscore_otamatone::Otamatone;
+use servoscore_score::{CompileOptions, SourceFile};
 use std::hint::black_box;
 
 /// A generated score of at least `notes` notes, built by repeating `bars`, four to a line.
@@ -51,7 +51,8 @@ fn bench_compile(c: &mut Criterion) {
     for (name, bars) in [("melody", &MELODY[..]), ("dense", &DENSE[..])] {
         let source = SourceFile::new("bench.score", generated_score(10_000, bars));
         let mut instrument = Otamatone::nominal();
-        let outcome = servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
+        let outcome =
+            servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
         assert!(!outcome.has_errors(), "{:?}", outcome.diagnostics.first());
         let notes = outcome
             .compiled

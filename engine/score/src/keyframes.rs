@@ -22,7 +22,7 @@ use servoscore_plugin_sdk::{
 };
 
 use crate::diagnostic::Diagnostic;
-use crate::eval::{Approach, Note, Timeline, TimedCommand};
+use crate::eval::{Approach, Note, TimedCommand, Timeline};
 use crate::syntax::ast::{self, SlideCurve};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

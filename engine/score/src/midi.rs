@@ -33,7 +33,7 @@ use servoscore_midi::write::{ExportNote, ExportSong};
 use servoscore_midi::{Melody, MidiError, ReadOptions, ReduceOptions, Song, Warning, WarningKind};
 
 use crate::diagnostic::{Diagnostic, SourceFile};
-use crate::eval::{Approach, Timeline, TempoPoint};
+use crate::eval::{Approach, TempoPoint, Timeline};
 use crate::front_matter;
 use crate::syntax::ast::Mode;
 use crate::theory::{self, NATURAL_SEMITONES};

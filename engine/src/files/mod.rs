@@ -56,7 +56,6 @@ pub fn utc_now() -> String {
     )
 }
 
-
 /// A TOML syntax or type error in a file of kind `what` ("rig file", "gains file", …) as a
 /// diagnostic at its span, with `help` for what the file should hold. The one way every TOML
 /// file the engine reads reports its errors, so they all name the file, line and column.

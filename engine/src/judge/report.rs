@@ -24,17 +24,17 @@ use serde::Serialize;
 
 use servoscore_plugin_sdk::pitch::cents;
 
-use servoscore_score::Compiled;
 use crate::judge::audio;
-use servoscore_listen::{DetectorSettings, PitchEstimate};
-use servoscore_plugin_sdk::InstrumentInfo;
-use crate::run::executor::RunLog;
-use servoscore_score::keyframes::Action;
 use crate::judge::plots::{self, Series, TargetNote};
-use crate::robot::RobotModel;
 use crate::plan::stem::Stem;
 use crate::plan::stem::StemPoint;
 use crate::plan::trajectory::JointTrajectory;
+use crate::robot::RobotModel;
+use crate::run::executor::RunLog;
+use servoscore_listen::{DetectorSettings, PitchEstimate};
+use servoscore_plugin_sdk::InstrumentInfo;
+use servoscore_score::Compiled;
+use servoscore_score::keyframes::Action;
 
 /// Time between pitch estimates, s. The detector is [`DetectorSettings::for_instrument`] of the
 /// instrument's range at the audio's rate (the otamatone: 140–1300 Hz, a 15 ms window at
@@ -146,8 +146,8 @@ pub fn hear(log: &RunLog, instrument: &InstrumentInfo) -> Heard {
         return Heard::default();
     };
     let settings = DetectorSettings::for_instrument(rate, instrument.min_hz, instrument.max_hz);
-    let mut track =
-        servoscore_listen::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings).unwrap_or_default();
+    let mut track = servoscore_listen::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings)
+        .unwrap_or_default();
     for estimate in &mut track {
         estimate.time_s += log.start_s;
     }
@@ -503,13 +503,7 @@ pub fn write_outputs(
             .map_err(|e| fail(&path, e.to_string()))?;
         written.push(path);
     }
-    let fingertip = fingertip_path(
-        &performed.trajectory.joints,
-        log,
-        arm,
-        performed.stem,
-        tool,
-    );
+    let fingertip = fingertip_path(&performed.trajectory.joints, log, arm, performed.stem, tool);
     let path = dir.join("run-log.csv");
     crate::files::write_atomic(&path, run_log_csv(log, arm, &fingertip).as_bytes())
         .map_err(|e| fail(&path, e.to_string()))?;

@@ -10,10 +10,10 @@
 
 use nalgebra::Vector3;
 
+use crate::plan::stem::{Stem, StemPoint};
+use crate::robot::{IkOptions, RobotModel};
 use servoscore_score::eval::Note;
 use servoscore_score::keyframes::{Action, Keyframe};
-use crate::robot::{IkOptions, RobotModel};
-use crate::plan::stem::{Stem, StemPoint};
 use servoscore_score::syntax::ast::SlideCurve;
 
 /// Settings of [`plan`].
@@ -785,14 +785,20 @@ mod tests {
         let rig = Rig::builtin();
         let mut instrument = rig.instrument(None).unwrap();
         let source = SourceFile::new("t.score", score);
-        let outcome = servoscore_score::compile(&source, &mut *instrument, CompileOptions::default());
+        let outcome =
+            servoscore_score::compile(&source, &mut *instrument, CompileOptions::default());
         let compiled = outcome.compiled.expect("compiles");
         let stem = Stem::from_placement(rig.instrument.placement.as_ref().unwrap()).unwrap();
         (compiled, stem, rig.arm.model)
     }
 
     /// Compiles `score` on the built-in rig and plans it.
-    fn planned(score: &str) -> (servoscore_score::Compiled, Result<JointTrajectory, TrajectoryError>) {
+    fn planned(
+        score: &str,
+    ) -> (
+        servoscore_score::Compiled,
+        Result<JointTrajectory, TrajectoryError>,
+    ) {
         let (compiled, stem, arm) = compiled(score);
         let plan = plan(
             &compiled.keyframes,

@@ -9,7 +9,6 @@ mod adapters;
 mod builtin;
 mod loader;
 
-
 use std::fmt;
 use std::path::{Path, PathBuf};
 

@@ -237,7 +237,9 @@ impl Rig {
             let instrument_name = match &self.instrument.source {
                 PluginSource::Builtin(name) => name.clone(),
                 PluginSource::Path(path) => {
-                    crate::plugins::load_library(path).map_err(RigError::Plugin)?.name
+                    crate::plugins::load_library(path)
+                        .map_err(RigError::Plugin)?
+                        .name
                 }
             };
             if let Err(err) = Calibration::from_toml_str_for(source.text(), &instrument_name) {
@@ -259,15 +261,28 @@ impl Rig {
             );
         }
         let config_toml = toml::to_string(&config).unwrap_or_default();
-        crate::plugins::instrument(&self.instrument.source, &config_toml).map_err(|e| match e {
-            PluginError::Create { plugin, message } if message.contains("calibration_toml") => {
-                RigError::Plugin(PluginError::Create {
+        match crate::plugins::instrument(&self.instrument.source, &config_toml) {
+            Ok(instrument) => Ok(instrument),
+            // Refused with the calibration: if it starts without one, the calibration is what it
+            // refused (it takes none, or not this one); say so rather than pass on the plugin's
+            // words about configuration keys the user never wrote.
+            Err(PluginError::Create { plugin, message })
+                if config.contains_key("calibration_toml")
+                    && crate::plugins::instrument(
+                        &self.instrument.source,
+                        &self.instrument.config_toml,
+                    )
+                    .is_ok() =>
+            {
+                Err(RigError::Plugin(PluginError::Create {
                     plugin,
-                    message: "this instrument takes no calibration file (remove `calibration` from the rig, or --calibration)".into(),
-                })
+                    message: format!(
+                        "this instrument refused the calibration file ({message}); if it takes no calibration, remove `calibration` from the rig, or --calibration"
+                    ),
+                }))
             }
-            other => RigError::Plugin(other),
-        })
+            Err(other) => Err(RigError::Plugin(other)),
+        }
     }
 }
 

@@ -211,4 +211,3 @@ fn rate_of(config: &toml::Table, max_rate_hz: f64) -> f64 {
     };
     rate.min(max_rate_hz)
 }
-

@@ -23,4 +23,3 @@ pub fn safe_lift(arm: &RobotModel, stem: &Stem, tool: &Vector3<f64>, q: &[f64]) 
     )
     .q
 }
-

@@ -54,14 +54,14 @@ use servoscore_plugin_sdk::{
     PitchMap, PitchMapError, PointRecord,
 };
 
-use servoscore_listen::{DetectorSettings, PitchDetector};
-use crate::run::executor::{ExecError, RunLog, Session, StopReason};
-use crate::rig::setup::{RigSetup, SetupError};
-use crate::rig::{Rig, RigError};
-use crate::robot::{IkOptions, RobotModel};
 use crate::plan::stem::Stem;
 use crate::plan::stem::StemPoint;
 use crate::plan::trajectory::min_jerk;
+use crate::rig::setup::{RigSetup, SetupError};
+use crate::rig::{Rig, RigError};
+use crate::robot::{IkOptions, RobotModel};
+use crate::run::executor::{ExecError, RunLog, Session, StopReason};
+use servoscore_listen::{DetectorSettings, PitchDetector};
 
 /// How the search moves, listens and decides.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -568,7 +568,7 @@ pub fn calibrate(
         info.min_hz,
         info.max_hz,
     ))
-        .map_err(|e| CalibrateError::Detector(e.to_string()))?;
+    .map_err(|e| CalibrateError::Detector(e.to_string()))?;
     let detector_settings = detector.settings().describe();
     let safety = setup.safety(options.interrupt);
     let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);

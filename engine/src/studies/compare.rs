@@ -15,10 +15,10 @@
 
 use servoscore_plugin_sdk::{Gains, IdentifiedModel};
 
-use servoscore_score::diagnostic::SourceFile;
 use crate::perform::{self, PerformError, PerformOptions, Performed};
-use crate::rig::Rig;
 use crate::plugins::{self, PluginSource};
+use crate::rig::Rig;
+use servoscore_score::diagnostic::SourceFile;
 
 /// The three ways of playing, in the order they are compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -32,9 +32,9 @@ use servoscore_plugin_sdk::{ActuatorLimits, Gains, IdentifiedModel, JointGoal, J
 
 use servoscore_score::diagnostic::{Diagnostic, SourceFile};
 
-use crate::run::executor::{ExecError, Session, StopReason};
-use crate::rig::setup::{RigSetup, SetupError};
 use crate::rig::Rig;
+use crate::rig::setup::{RigSetup, SetupError};
+use crate::run::executor::{ExecError, Session, StopReason};
 
 /// One joint's second-order model and how well it fits.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,10 +1,10 @@
 //! Helpers shared by the test binaries that link the engine. Each test binary uses some.
 #![allow(dead_code)]
 
+use servoscore_otamatone::Otamatone;
 use servoscore_score::eval::Timeline;
 use servoscore_score::keyframes::{Action, Keyframe};
 use servoscore_score::{CompileOptions, Compiled, Outcome, SourceFile};
-use servoscore_otamatone::Otamatone;
 
 /// Every diagnostic rendered, for assertion messages.
 pub fn render_all(source: &SourceFile, diags: &[servoscore::Diagnostic]) -> String {

@@ -6,51 +6,24 @@
 //! standard input and on its control socket.
 
 use std::io::BufRead;
-use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use servoscore::plugins::PluginSource;
-use servoscore::rig::{BUILTIN_RIG_TOML, Rig};
-use servoscore_dynamixel_emulator::{Emulator, FaultSpec, world_of_rig};
+use servoscore::rig::BUILTIN_RIG_TOML;
+use servoscore_dynamixel_emulator::{Emulator, FaultSpec, world_of_rig_in};
 
-#[derive(clap::Args)]
-#[command(
-    after_help = "Examples:\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml\n  servoscore play scores/mary.score --rig rigs/sciurus17-dynamixel.toml   (in another terminal)\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml --fault \"12 overload after_s=3\"\n  servoscore emulate --rig my-rig.toml --bus-file /tmp/bus.toml --status-every 1\n  SERVOSCORE_EMULATOR=/tmp/bus.toml servoscore play song.score --rig my-rig.toml\n\nServes the rig's servos ([[hardware.config.joints]]: id, model) on a pseudo-terminal, their\nmotors the simulated arm of [hardware.config.emulator] world (default: the built-in simulated\nrig), its otamatone's sound on the audio socket. A rig with port = \"emulator\" finds it through\nthe bus file (default: $SERVOSCORE_EMULATOR, else $XDG_RUNTIME_DIR/servoscore-emulator.toml).\nCommands on standard input or the control socket: status | fault ID KIND [after_s=S]\n[count=N] [every=N] [delay_ms=MS] | clear ID | quit. KIND: silent, crc, slow, overload,\noverheat, voltage, electrical-shock, encoder. See docs/hardware.md."
-)]
-pub struct EmulateArgs {
-    /// The rig whose servos to emulate (its hardware plugin must be `dynamixel`).
-    #[arg(long, value_name = "RIG")]
-    pub rig: Option<PathBuf>,
-    /// Where to write the bus file (the sockets go beside it).
-    #[arg(long, value_name = "FILE")]
-    pub bus_file: Option<PathBuf>,
-    /// The simulated world: a `sim` rig whose [hardware.config] to use (overrides the rig's).
-    #[arg(long, value_name = "RIG")]
-    pub world: Option<PathBuf>,
-    /// The simulator's noise seed (overrides the world's).
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
-    /// A fault to inject, as `ID KIND [key=value …]` (repeatable); armed when the servo's
-    /// torque is first turned on.
-    #[arg(long, value_name = "SPEC")]
-    pub fault: Vec<String>,
-    /// Print the status line (finger, torque, errors) every this many seconds.
-    #[arg(long, value_name = "S")]
-    pub status_every: Option<f64>,
-}
+use crate::args::EmulateArgs;
+use crate::common::{catch_ctrl_c, interrupted, rig, toml_error};
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-pub fn emulate(args: EmulateArgs) -> Result<ExitCode> {
+pub fn run(args: EmulateArgs) -> Result<ExitCode> {
     let Some(rig_path) = args.rig else {
         bail!(
             "give the rig whose servos to emulate: servoscore emulate --rig rigs/sciurus17-dynamixel.toml"
         );
     };
-    let rig = Rig::load(&rig_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rig = rig(Some(&rig_path))?;
     let Some(hardware) = &rig.hardware else {
         bail!("{}: the rig has no [hardware] table", rig_path.display());
     };
@@ -75,8 +48,14 @@ pub fn emulate(args: EmulateArgs) -> Result<ExitCode> {
     if let Some(world) = &args.world {
         let text = std::fs::read_to_string(world)
             .with_context(|| format!("cannot read {}", world.display()))?;
-        options.world =
-            world_of_rig(&text, &world.display().to_string()).map_err(|e| anyhow::anyhow!(e))?;
+        // A syntax error is shown at its line and column, as in any other rig file.
+        toml::from_str::<toml::Table>(&text)
+            .map_err(|e| toml_error("world rig", world, &text, &e))?;
+        options.world = world_of_rig_in(&text, &world.display().to_string(), world.parent())
+            .map_err(|e| anyhow::anyhow!(e))?;
+    } else {
+        // The emulated servos drive the arm of the rig they belong to.
+        options.world.robot = Some(rig.robot.clone());
     }
     if let Some(seed) = args.seed {
         options.world.seed = seed;
@@ -88,7 +67,7 @@ pub fn emulate(args: EmulateArgs) -> Result<ExitCode> {
     }
     let ids: Vec<String> = options.joints.iter().map(|j| j.id.to_string()).collect();
     let emulator = Emulator::start(options).map_err(|e| anyhow::anyhow!("{e}"))?;
-    if let Err(e) = ctrlc::set_handler(|| STOP.store(true, Ordering::Relaxed)) {
+    if let Err(e) = catch_ctrl_c() {
         eprintln!("warning: Ctrl-C will not stop the emulator cleanly: {e}");
     }
     println!(
@@ -114,7 +93,7 @@ pub fn emulate(args: EmulateArgs) -> Result<ExitCode> {
         }
     });
     let mut last_status = Instant::now();
-    while !STOP.load(Ordering::Relaxed) && !emulator.stopping() {
+    while !interrupted() && !emulator.stopping() {
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(line) if line.trim().is_empty() => {}
             Ok(line) => match emulator.command(&line) {

@@ -1,4 +1,14 @@
-//! One module per command that has its own orchestration.
+//! One module per command, each with `pub fn run(args) -> anyhow::Result<ExitCode>`.
 
+pub mod calibrate;
+pub mod check;
+pub mod compare;
+pub mod compile;
 pub mod emulate;
-pub mod midi;
+pub mod export;
+pub mod identify;
+pub mod import;
+pub mod pitch;
+pub mod play;
+pub mod plugins;
+pub mod tune;

@@ -222,7 +222,11 @@ mod tests {
 
     #[test]
     fn echoes_goals_with_a_counter_stamp() {
-        let mut hw = CounterHardware::new(CounterConfig { joints: 3 }).unwrap();
+        let mut hw = CounterHardware::new(CounterConfig {
+            joints: 3,
+            ..CounterConfig::default()
+        })
+        .unwrap();
         let goals: Vec<JointGoal> = (0..3)
             .map(|i| JointGoal {
                 position: i as f64 * 0.5,
@@ -244,14 +248,24 @@ mod tests {
 
     #[test]
     fn joint_count_is_checked() {
-        assert!(CounterHardware::new(CounterConfig { joints: 0 }).is_err());
+        assert!(
+            CounterHardware::new(CounterConfig {
+                joints: 0,
+                ..CounterConfig::default()
+            })
+            .is_err()
+        );
         let hw = CounterHardware::new(CounterConfig::default()).unwrap();
         assert_eq!(hw.describe().joints.len(), 7);
     }
 
     #[test]
     fn gains_for_unknown_joints_are_refused() {
-        let mut hw = CounterHardware::new(CounterConfig { joints: 2 }).unwrap();
+        let mut hw = CounterHardware::new(CounterConfig {
+            joints: 2,
+            ..CounterConfig::default()
+        })
+        .unwrap();
         let gains = |name: &str| Gains {
             joints: vec![servoscore_plugin_sdk::JointGains {
                 joint: name.into(),

@@ -1,0 +1,392 @@
+//! Every clap definition of the `servoscore` command line: the commands, their arguments and
+//! the value parsers. Nothing here runs anything; `main` parses, `commands::*::run` acts.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use servoscore_score::Transpose;
+
+#[derive(Parser)]
+#[command(
+    name = "servoscore",
+    version,
+    about = "Compile music scores to robot keyframes and play them on an instrument.",
+    after_help = "Examples:\n  servoscore play scores/mary.score\n  servoscore check scores/*.score\n  servoscore compile scores/mary.score --format table\n\nRun `servoscore help <command>` for each command's options."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Check scores and report every error and warning; writes nothing.
+    #[command(
+        after_help = "Examples:\n  servoscore check scores/mary.score\n  servoscore check --strict scores/*.score\n\nExit status: 0 when there are no errors (warnings alone are fine), 1 otherwise."
+    )]
+    Check(CheckArgs),
+    /// Compile a score to notes and press/release keyframes on the instrument.
+    #[command(
+        after_help = "Examples:\n  servoscore compile scores/mary.score --format table\n  servoscore compile scores/mary.score -o mary.json\n  servoscore compile song.score --transpose auto --calibration my-otamatone.toml\n\nThe JSON has `notes` (index, midi, hz, start_s, duration_s, velocity, articulation, line, col, …)\nand `keyframes` (time_s, action = move|press|slide|release, position_mm, note, …)."
+    )]
+    Compile(CompileArgs),
+    /// Play a score on the rig (default: the built-in simulated one) and report how it went.
+    #[command(
+        after_help = "Examples:\n  servoscore play scores/mary.score\n  servoscore play scores/mary.score --out results/mary --seed 3\n  servoscore play song.score --rig my-rig.toml --calibration my-otamatone.toml --gains tuned.toml\n\nWrites into DIR (default out/<score name>/): report.json (per note: index, line, target_hz,\nmeasured_hz, cents_error, onset_error_ms, separated; error_norm_mm y and z; duration_s; wall_s),\nperformance.wav (what the rig heard), run-log.csv (every command and measurement),\nfingertip.svg (y and z, planned against measured) and pitch.svg (pitch heard over the notes).\nPrints a summary table. Exit status 1 when the score has errors or the run stopped early."
+    )]
+    Play(PlayArgs),
+    /// Find where each note is on the instrument by listening (the scale search) and write a
+    /// calibration file.
+    #[command(
+        after_help = "Examples:\n  servoscore calibrate\n  servoscore calibrate --notes c4,d4,e4,g4 -o my-otamatone.toml\n  servoscore calibrate --range c4..c6 --rig my-rig.toml\n  servoscore play scores/mary.score --calibration sim-calibration.toml\n\nFor each pitch: press where the current map says it is, listen, and correct the press position\nwith a PID loop on the pitch error until it stays within ±3 cents; then fit the map through\nthe points, play each pitch again from it (the residuals), and write the file atomically (an\ninterrupted calibration leaves an existing file as it was). Pitches that cannot be reached are\nreported by name and the rest go on. Default: the instrument's whole chromatic range, written\nto <rig name>-calibration.toml. Exit status 1 when no calibration could be made."
+    )]
+    Calibrate(CalibrateArgs),
+    /// Identify each joint's mechanics M(s) = A/(s² + B s + C) on the rig and write a model file.
+    #[command(
+        after_help = "Examples:\n  servoscore identify\n  servoscore identify --joints l_arm_joint1,l_arm_joint4 -o arm-model.toml\n  servoscore identify --rig my-rig.toml --seconds 60\n\nOne joint at a time, the others holding the rest pose: torque steps (a fraction of the joint's\neffort limit, held 0.2–0.5 s) plus a multisine about the torque that held it; a joint that\nleaves ±0.1 rad of its start is taken back to position control and reported. Each fit is\noutput-error least squares (as MATLAB's tfest); printed with standard errors and fit %, plotted\n(measured against model) into DIR, and written with the rig's motor parameters to MODEL\n(default <rig name>-model.toml), atomically."
+    )]
+    Identify(IdentifyArgs),
+    /// Play a score with the factory gains, PMM gains and PMM with feedforward, and print them
+    /// side by side.
+    #[command(
+        after_help = "Examples:\n  servoscore compare scores/mary.score\n  servoscore compare scores/mary.score --model sim-model.toml --calibration sim-calibration.toml\n  servoscore compare song.score --rig my-rig.toml --out results/compare\n\nWithout --model the rig's joints are identified first (as `servoscore identify`) and the model\nis written into DIR. PMM gains come from the pmm tuner inside the servos' registers, checked on\nthe score's largest move of each joint; PMM + feedforward adds the inverse model's velocity and\nacceleration feedforward and sends each joint's goals its loop's lag early. Writes into DIR\n(default out/compare/<score name>/): model.toml (when identified), <run>-gains.toml and each\nrun's outputs in <run>/ (as `play`), and comparison.md (the table and whether each target of\ndocs/control.md holds). Exit status 1 when a run failed."
+    )]
+    Compare(CompareArgs),
+    /// Serve an emulated Dynamixel servo bus on a pseudo-terminal (the rig's servos, moved by
+    /// the simulator's joint dynamics).
+    Emulate(EmulateArgs),
+    /// Read a MIDI file and write it as a score you can read and edit.
+    Import(ImportArgs),
+    /// Write a score's compiled notes as a type-1 MIDI file.
+    Export(ExportArgs),
+    /// PID gains for each joint from an identified model (`servoscore identify`), by partial
+    /// model matching to a third-order reference (the `pmm` tuner) or another tuner.
+    #[command(
+        after_help = "Examples:\n  servoscore tune --model sim-model.toml -o tuned.toml\n  servoscore tune --model sim-model.toml --form binomial --wm 3\n  servoscore play scores/mary.score --gains tuned.toml\n\n--wm auto picks the fastest reference model for which every gain is ≥ 0, the loop is stable and\nthe servo's PWM stays inside its limit on a 0.2 rad step; an explicit --wm that gives a negative\ngain or an unstable loop is refused, naming the joint and the range that works. Gains are in\nthe servo's controller units (Dynamixel X: KPP = P/128 on the error in counts, I and D per\n1 ms cycle), within the X series' register range unless --gain-limits none."
+    )]
+    Tune(TuneArgs),
+    /// Print the pitch track of a recording (WAV), to check an instrument by ear and by numbers.
+    #[command(
+        after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
+    )]
+    Pitch(PitchArgs),
+    /// List the built-in plugins and the plugins a rig uses.
+    #[command(
+        after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
+    )]
+    Plugins(PluginsArgs),
+}
+
+// The options every score-compiling command shares.
+#[derive(clap::Args)]
+pub struct Common {
+    /// The rig file naming the instrument (and later hardware) plugins; default: the built-in
+    /// simulated rig.
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// The otamatone calibration file (Hz → stem position); default: the built-in nominal one.
+    #[arg(long, value_name = "CAL")]
+    pub calibration: Option<PathBuf>,
+    /// Move the melody: `auto` (by octaves into the instrument's range) or a number of semitones.
+    #[arg(long, value_name = "auto|N", value_parser = parse_transpose, allow_hyphen_values = true)]
+    pub transpose: Option<Transpose>,
+    /// Treat warnings as errors.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+#[derive(clap::Args)]
+pub struct CheckArgs {
+    /// Score files to check.
+    #[arg(required = true, value_name = "FILE")]
+    pub files: Vec<PathBuf>,
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(clap::Args)]
+pub struct CompileArgs {
+    /// The score file.
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Json)]
+    pub format: Format,
+    /// Write the result here (atomically) instead of to standard output.
+    #[arg(short = 'o', long = "output", value_name = "OUT")]
+    pub output: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Format {
+    Json,
+    Table,
+}
+
+#[derive(clap::Args)]
+pub struct PlayArgs {
+    /// The score file.
+    #[arg(value_name = "SCORE")]
+    pub file: PathBuf,
+    /// PID gains (a TOML file of [[joints]] with joint, kp, ki, kd) instead of the rig's
+    /// controller-tuning plugin.
+    #[arg(long, value_name = "GAINS")]
+    pub gains: Option<PathBuf>,
+    /// Where to write the outputs; default out/<score name>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's); the same seed gives the same report.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Play with the gains' feedforward (goals sent each joint's lag early, the servos'
+    /// velocity and acceleration feedforward) or without; default: the rig's
+    /// `[control] feedforward` (on).
+    #[arg(long, value_name = "on|off", value_parser = on_off)]
+    pub feedforward: Option<bool>,
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(clap::Args)]
+pub struct CalibrateArgs {
+    /// The rig file; default: the built-in simulated rig.
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// The calibration to start from (its map gives the first guesses); default: the rig's.
+    #[arg(long, value_name = "CAL")]
+    pub calibration: Option<PathBuf>,
+    /// The notes to find, e.g. c4,d4,e4,g4 (sharps # or s, flats b).
+    #[arg(long, value_name = "NOTES", conflicts_with = "range")]
+    pub notes: Option<String>,
+    /// Every semitone from one note to another, e.g. c4..c6.
+    #[arg(long, value_name = "LOW..HIGH")]
+    pub range: Option<String>,
+    /// Where to write the calibration; default <rig name>-calibration.toml.
+    #[arg(short = 'o', long = "output", value_name = "CAL")]
+    pub output: Option<PathBuf>,
+    /// PID gains for the arm (a TOML file of [[joints]]) instead of the rig's tuning plugin.
+    #[arg(long, value_name = "GAINS")]
+    pub gains: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+#[derive(clap::Args)]
+pub struct IdentifyArgs {
+    /// The rig file; default: the built-in simulated rig.
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// The joints to identify, comma-separated; default: all.
+    #[arg(long, value_name = "JOINTS", value_delimiter = ',')]
+    pub joints: Vec<String>,
+    /// Where to write the model; default <rig name>-model.toml.
+    #[arg(short = 'o', long = "output", value_name = "MODEL")]
+    pub output: Option<PathBuf>,
+    /// Where to write the plots (identify-<joint>.svg); default out/identify/.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// How long each joint is excited, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub seconds: f64,
+    /// The torque steps' size as a fraction of each joint's effort limit.
+    #[arg(long, default_value_t = 0.08)]
+    pub amplitude: f64,
+    /// Gains for the joints that hold still (a TOML file of [[joints]]).
+    #[arg(long, value_name = "GAINS")]
+    pub gains: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+#[derive(clap::Args)]
+pub struct CompareArgs {
+    /// The score file.
+    #[arg(value_name = "SCORE")]
+    pub file: PathBuf,
+    /// The joint model to tune on (`servoscore identify`); default: identify the rig now.
+    #[arg(long, value_name = "MODEL")]
+    pub model: Option<PathBuf>,
+    /// Where to write the outputs; default out/compare/<score name>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the rig's), the same for every run.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(clap::Args)]
+pub struct TuneArgs {
+    /// The joint model file (`servoscore identify` writes one).
+    #[arg(long, value_name = "MODEL")]
+    pub model: PathBuf,
+    /// The tuner: `pmm` (partial model matching) or `default` (the factory gains), or a path to
+    /// a tuner plugin library.
+    #[arg(long, default_value = "pmm")]
+    pub method: String,
+    /// The controller structure (pmm): pid, pi-d or i-pd (the latter two need a hardware that
+    /// applies them; see docs/control.md).
+    #[arg(long, default_value = "pid")]
+    pub structure: String,
+    /// The reference form (pmm): itae, itae-gl, binomial, butterworth, bessel, cdm.
+    #[arg(long, default_value = "itae")]
+    pub form: String,
+    /// The reference model's speed ωm in rad/s, or `auto`.
+    #[arg(long, default_value = "auto")]
+    pub wm: String,
+    /// Bound the gains to the hardware's registers: dynamixel-x or none.
+    #[arg(long, default_value = "dynamixel-x")]
+    pub gain_limits: String,
+    /// Accept pi-d or i-pd gains although the hardware applies kp, ki and kd to the error as a
+    /// PID (the loop then has the reference's poles but not its zeros; see docs/control.md).
+    #[arg(long)]
+    pub allow_structure_mismatch: bool,
+    /// Add velocity and acceleration feedforward from the inverse model (pmm; the servo's
+    /// Feedforward 1st/2nd Gain). `play` uses it unless --feedforward off.
+    #[arg(long)]
+    pub feedforward: bool,
+    /// Check the PWM limit on this score's largest move of each joint (planned on --rig)
+    /// instead of 0.2 rad in 0.2 s.
+    #[arg(long, value_name = "SCORE")]
+    pub score: Option<PathBuf>,
+    /// The rig --score is planned on (default: the built-in simulated rig).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// Where to write the gains (TOML, for `play --gains`); default: standard output.
+    #[arg(short = 'o', long = "output", value_name = "GAINS")]
+    pub output: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct PitchArgs {
+    /// The recording.
+    #[arg(value_name = "FILE.wav")]
+    pub file: PathBuf,
+    /// Also write the track as CSV here (atomically).
+    #[arg(long, value_name = "OUT")]
+    pub csv: Option<PathBuf>,
+    /// Also plot it as SVG here.
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct PluginsArgs {
+    /// The rig file; default: the built-in simulated rig.
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml\n  servoscore play scores/mary.score --rig rigs/sciurus17-dynamixel.toml   (in another terminal)\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml --fault \"12 overload after_s=3\"\n  servoscore emulate --rig my-rig.toml --bus-file /tmp/bus.toml --status-every 1\n  SERVOSCORE_EMULATOR=/tmp/bus.toml servoscore play song.score --rig my-rig.toml\n\nServes the rig's servos ([[hardware.config.joints]]: id, model) on a pseudo-terminal, their\nmotors the simulated arm of [hardware.config.emulator] world (default: the built-in simulated\nrig), its otamatone's sound on the audio socket. A rig with port = \"emulator\" finds it through\nthe bus file (default: $SERVOSCORE_EMULATOR, else $XDG_RUNTIME_DIR/servoscore-emulator.toml).\nCommands on standard input or the control socket: status | fault ID KIND [after_s=S]\n[count=N] [every=N] [delay_ms=MS] | clear ID | quit. KIND: silent, crc, slow, overload,\noverheat, voltage, electrical-shock, encoder. See docs/hardware.md."
+)]
+pub struct EmulateArgs {
+    /// The rig whose servos to emulate (its hardware plugin must be `dynamixel`).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// Where to write the bus file (the sockets go beside it).
+    #[arg(long, value_name = "FILE")]
+    pub bus_file: Option<PathBuf>,
+    /// The simulated world: a `sim` rig whose [hardware.config] to use (overrides the rig's).
+    #[arg(long, value_name = "RIG")]
+    pub world: Option<PathBuf>,
+    /// The simulator's noise seed (overrides the world's).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// A fault to inject, as `ID KIND [key=value …]` (repeatable); armed when the servo's
+    /// torque is first turned on.
+    #[arg(long, value_name = "SPEC")]
+    pub fault: Vec<String>,
+    /// Print the status line (finger, torque, errors) every this many seconds.
+    #[arg(long, value_name = "S")]
+    pub status_every: Option<f64>,
+}
+
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md."
+)]
+pub struct ImportArgs {
+    /// The MIDI file (.mid, .midi, or RIFF .rmi).
+    #[arg(value_name = "MIDI")]
+    pub file: PathBuf,
+    /// Write the score here (atomically) instead of to standard output.
+    #[arg(short = 'o', long = "output", value_name = "OUT")]
+    pub output: Option<PathBuf>,
+    /// Take the melody from this track (counting from 1; all its channels unless --channel).
+    #[arg(long, value_name = "N")]
+    pub track: Option<usize>,
+    /// Take the melody from this channel (1–16; channel 10 is drums).
+    #[arg(long, value_name = "N")]
+    pub channel: Option<u8>,
+    /// Format 2 files: which sequence to read (counting from 1); default the first with notes.
+    #[arg(long, value_name = "N")]
+    pub sequence: Option<usize>,
+    /// Which note plays when several sound at once.
+    #[arg(long, value_enum, default_value_t = PriorityArg::Highest)]
+    pub priority: PriorityArg,
+    /// Move the melody: `auto` (by octaves into the instrument's range) or a number of semitones.
+    #[arg(long, value_name = "auto|N", allow_hyphen_values = true, value_parser = parse_transpose)]
+    pub transpose: Option<Transpose>,
+    /// The rig whose instrument's range the melody is fitted to (default: the built-in rig's
+    /// otamatone).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// Let the automatic choice take channel 10 (drums) too.
+    #[arg(long)]
+    pub drums: bool,
+    /// Ignore the sustain pedal (controller 64): notes end at their note-off.
+    #[arg(long)]
+    pub no_sustain: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum PriorityArg {
+    /// The highest note (the melody on top).
+    Highest,
+    /// The lowest note (a bass line).
+    Lowest,
+    /// The newest note.
+    Last,
+}
+
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  servoscore export scores/mary.score -o mary.mid\n  servoscore export scores/otamatone-showcase.score\n  servoscore export song.mid -o cleaned.mid\n\nA type-1 file: a conductor track (title, the score's starting tempo, meter and key) and the\nmelody on channel 1 with its velocities, each note as long as it is pressed, cents and slides\nas pitch bend (its range set by RPN 0). Default output: the score's path with .mid. Importing\nthe file gives back the same notes. See docs/midi.md."
+)]
+pub struct ExportArgs {
+    /// The score file (or a MIDI file, which is imported first).
+    #[arg(value_name = "SCORE")]
+    pub file: PathBuf,
+    /// Where to write the MIDI file (atomically); default the score's path with .mid.
+    #[arg(short = 'o', long = "output", value_name = "OUT.mid")]
+    pub output: Option<PathBuf>,
+}
+
+/// `--feedforward on|off`.
+pub fn on_off(text: &str) -> Result<bool, String> {
+    match text {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("'{text}': give on or off")),
+    }
+}
+
+/// `--transpose auto|N` (compiling and importing alike).
+pub fn parse_transpose(text: &str) -> Result<Transpose, String> {
+    if text == "auto" {
+        return Ok(Transpose::Auto);
+    }
+    match text.trim_start_matches('+').parse::<i32>() {
+        Ok(n) if n.abs() <= 48 => Ok(Transpose::Semitones(n)),
+        _ => Err(format!(
+            "expected `auto` or a number of semitones from -48 to 48, found '{text}'"
+        )),
+    }
+}

@@ -1,0 +1,206 @@
+//! What several commands share, each in one place: reading scores, rigs, instruments, gains
+//! and model files; rendering diagnostics; writing files and standard output; Ctrl-C.
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result};
+use servoscore::rig::{Rig, RigError};
+use servoscore::studies::identify::ModelFile;
+use servoscore::{Diagnostic, SourceFile};
+use servoscore_plugin_sdk::{Gains, Instrument};
+use servoscore_score::CompileOptions;
+
+use crate::args::Common;
+use crate::midi;
+
+/// The compile options `--transpose` and `--strict` give.
+pub fn compile_options(common: &Common) -> CompileOptions {
+    CompileOptions {
+        transpose: common.transpose.unwrap_or_default(),
+        strict: common.strict,
+    }
+}
+
+/// A score file as text (a MIDI file is imported first, as `servoscore import` would, into the
+/// range of the instrument of `rig_path`'s rig, the built-in one without).
+pub fn read_source(path: &Path, rig_path: Option<&Path>) -> Result<SourceFile> {
+    if midi::is_midi(path) {
+        return midi::read_midi_source(path, instrument_range(rig_path)?);
+    }
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read '{}'", path.display()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!(
+            "'{}' is not UTF-8 text (invalid byte at offset {}); save it as UTF-8",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })?;
+    Ok(SourceFile::new(path.display().to_string(), text))
+}
+
+/// The score's name for output folders and titles: its file name without the extension.
+pub fn score_name(path: &Path) -> String {
+    path.file_stem()
+        .map_or("score".to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+/// A rig error as every command shows it: with the file, line and column where there is one.
+pub fn rig_error(e: &RigError) -> anyhow::Error {
+    anyhow::anyhow!("invalid rig\n{}", e.render())
+}
+
+/// The rig from `--rig`, or the built-in simulated one.
+pub fn rig(path: Option<&Path>) -> Result<Rig> {
+    match path {
+        Some(path) => Rig::load(path).map_err(|e| rig_error(&e)),
+        None => Ok(Rig::builtin()),
+    }
+}
+
+/// The range of the rig's instrument as MIDI numbers (its nominal map), for a MIDI import's
+/// transposition and range warnings.
+pub fn instrument_range(rig_path: Option<&Path>) -> Result<(f64, f64)> {
+    let info = rig(rig_path)?
+        .instrument(None)
+        .map_err(|e| anyhow::anyhow!("{}", e.render()))?
+        .describe();
+    let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
+    Ok((
+        servoscore_plugin_sdk::pitch::hz_to_midi(info.min_hz, a4),
+        servoscore_plugin_sdk::pitch::hz_to_midi(info.max_hz, a4),
+    ))
+}
+
+/// The rig's instrument; `--calibration` overrides the rig's calibration.
+pub fn instrument(common: &Common) -> Result<Box<dyn Instrument>> {
+    rig(common.rig.as_deref())?
+        .instrument(common.calibration.as_deref())
+        .map_err(|e| match e {
+            RigError::Invalid { .. } => anyhow::anyhow!("invalid calibration file\n{}", e.render()),
+            other => anyhow::anyhow!("{}", other.render()),
+        })
+}
+
+/// A TOML syntax or shape error in `path` (holding `text`), rendered with its line and column
+/// (through the library's one TOML diagnostic, [`servoscore::files::toml_diagnostic`]).
+pub fn toml_error(what: &str, path: &Path, text: &str, e: &toml::de::Error) -> anyhow::Error {
+    let source = SourceFile::new(path.display().to_string(), text.to_string());
+    let d = servoscore::files::toml_diagnostic(e, what, &format!("fix the {what}'s TOML"));
+    anyhow::anyhow!("invalid {what}\n{}", source.render(&d))
+}
+
+/// Exit status 1 when something failed, else 0.
+pub fn exit_status(failed: bool) -> ExitCode {
+    if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+/// Reads a gains file; its errors name the file, line and column.
+pub fn read_gains(path: &Path) -> Result<Gains> {
+    servoscore::files::read_gains(path).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Reads a joint model file (`servoscore identify` writes them); errors with line and column.
+pub fn read_model(path: &Path) -> Result<ModelFile> {
+    let source = read_source(path, None)?;
+    ModelFile::parse(&source)
+        .map_err(|d| anyhow::anyhow!("invalid model file\n{}", source.render(&d)))
+}
+
+/// Shows at most this many diagnostics per file; the rest are counted.
+const MAX_SHOWN: usize = 200;
+
+/// A score's diagnostics on standard error, at most [`MAX_SHOWN`] of them.
+pub fn report(source: &SourceFile, diagnostics: &[Diagnostic]) {
+    for d in diagnostics.iter().take(MAX_SHOWN) {
+        eprintln!("{}", source.render(d));
+    }
+    if diagnostics.len() > MAX_SHOWN {
+        let hidden = &diagnostics[MAX_SHOWN..];
+        let errors = hidden.iter().filter(|d| d.is_error()).count();
+        eprintln!(
+            "… and {} more in {} ({errors} errors, {} warnings): fix the first ones and check again",
+            hidden.len(),
+            source.name(),
+            hidden.len() - errors
+        );
+    }
+}
+
+/// Writes `bytes` to `path` atomically.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    servoscore::files::write_atomic(path, bytes)
+        .with_context(|| format!("cannot write '{}'", path.display()))
+}
+
+/// Writes `bytes` to `path` atomically; an error names what the file is.
+pub fn write_file_as(what: &str, path: &Path, bytes: &[u8]) -> Result<()> {
+    servoscore::files::write_atomic(path, bytes)
+        .with_context(|| format!("cannot write the {what} '{}'", path.display()))
+}
+
+/// `text` on standard output; a reader that stops early (`| head`) is not an error.
+pub fn print_stdout(text: &str) -> Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(e).context("cannot write to standard output")
+        }
+        _ => Ok(()),
+    }
+}
+
+/// The gains as a table on standard error.
+pub fn print_gains(gains: &Gains) {
+    eprintln!(
+        "{:<14} {:>10} {:>11} {:>10} {:>10} {:>10} {:>8}",
+        "joint", "kp", "ki", "kd", "ff vel", "ff acc", "lag ms"
+    );
+    for g in &gains.joints {
+        eprintln!(
+            "{:<14} {:>10.4} {:>11.7} {:>10.3} {:>10.2} {:>10.2} {:>8.2}",
+            g.joint,
+            g.kp,
+            g.ki,
+            g.kd,
+            g.feedforward_velocity,
+            g.feedforward_acceleration,
+            g.lag_s * 1000.0
+        );
+    }
+}
+
+/// Set by Ctrl-C (see [`catch_ctrl_c`]).
+static INTERRUPT: AtomicBool = AtomicBool::new(false);
+
+/// Installs the Ctrl-C handler that sets the interrupt flag, once per process; an error says
+/// why Ctrl-C will not set it.
+pub fn catch_ctrl_c() -> Result<(), String> {
+    static INSTALLED: OnceLock<Result<(), String>> = OnceLock::new();
+    INSTALLED
+        .get_or_init(|| {
+            ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed))
+                .map_err(|e| e.to_string())
+        })
+        .clone()
+}
+
+/// True once Ctrl-C was pressed.
+pub fn interrupted() -> bool {
+    INTERRUPT.load(Ordering::Relaxed)
+}
+
+/// The Ctrl-C flag: set, a run stops safely (the finger is lifted) instead of the engine being
+/// killed with the arm wherever it is.
+pub fn interrupt_flag() -> &'static AtomicBool {
+    if let Err(e) = catch_ctrl_c() {
+        log::warn!(target: "servoscore", "Ctrl-C will not stop the run safely: {e}");
+    }
+    &INTERRUPT
+}
