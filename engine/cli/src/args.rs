@@ -273,6 +273,9 @@ pub struct PitchArgs {
     /// Also plot it as SVG here.
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
+    /// Listen over the range of this rig's instrument (default: the built-in rig's otamatone).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

@@ -60,13 +60,17 @@ pub fn rig(path: Option<&Path>) -> Result<Rig> {
     }
 }
 
+/// The instrument of `rig_path`'s rig (the built-in rig's without), with the rig's calibration.
+pub fn instrument_of(rig_path: Option<&Path>) -> Result<Box<dyn Instrument>> {
+    rig(rig_path)?
+        .instrument(None)
+        .map_err(|e| anyhow::anyhow!("{}", e.render()))
+}
+
 /// The range of the rig's instrument as MIDI numbers (its nominal map), for a MIDI import's
 /// transposition and range warnings.
 pub fn instrument_range(rig_path: Option<&Path>) -> Result<(f64, f64)> {
-    let info = rig(rig_path)?
-        .instrument(None)
-        .map_err(|e| anyhow::anyhow!("{}", e.render()))?
-        .describe();
+    let info = instrument_of(rig_path)?.describe();
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
     Ok((
         servoscore_plugin_sdk::pitch::hz_to_midi(info.min_hz, a4),

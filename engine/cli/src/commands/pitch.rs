@@ -7,7 +7,7 @@ use anyhow::Result;
 use servoscore_plugin_sdk::pitch::{hz_to_midi, note_name};
 
 use crate::args::PitchArgs;
-use crate::common::{print_stdout, write_file};
+use crate::common::{instrument_of, print_stdout, write_file};
 
 pub fn run(args: PitchArgs) -> Result<ExitCode> {
     let (file, csv, plot) = (&args.file, args.csv.as_deref(), args.plot.as_deref());
@@ -18,7 +18,9 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
         file.display()
     );
     let rate = f64::from(rate);
-    let settings = servoscore_listen::DetectorSettings::otamatone(rate);
+    let info = instrument_of(args.rig.as_deref())?.describe();
+    let settings =
+        servoscore_listen::DetectorSettings::for_instrument(rate, info.min_hz, info.max_hz);
     let track = servoscore_listen::pitch_track(&samples, rate, 0.010, &settings)
         .map_err(|e| anyhow::anyhow!("cannot analyse '{}': {e}", file.display()))?;
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
