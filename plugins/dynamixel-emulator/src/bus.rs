@@ -2,9 +2,10 @@
 //! packets it answers with, and the faults it can be given.
 //!
 //! Instructions: Ping (a broadcast ping is answered by every servo in id order), Read, Write,
-//! Reg Write and Action, Factory Reset, Reboot, Clear, Sync Read and Sync Write, Bulk Read and
-//! Bulk Write. A packet with a bad CRC addressed to a servo is answered with the CRC error; an
-//! unknown instruction with the instruction error. Status Return Level 0 answers only pings, 1
+//! Reg Write and Action, Factory Reset (a broadcast one with option 0xFF, reset all, is not
+//! carried out, as from X-series firmware 42), Reboot, Clear, Sync Read and Sync Write, Bulk
+//! Read and Bulk Write. A packet with a bad CRC addressed to a servo is answered with the CRC
+//! error; an unknown instruction with the instruction error. Status Return Level 0 answers only pings, 1
 //! also reads, 2 everything. Each answer waits the servo's Return Delay Time (2 µs a unit,
 //! factory 250 = 0.5 ms) first.
 //!
@@ -307,7 +308,7 @@ impl Servo {
                     f.armed_at = Some(now);
                 }
             }
-            self.table.set(a, value);
+            self.table.store(a, value);
             match a {
                 address::GOAL_POSITION | address::GOAL_CURRENT => changes.goals = true,
                 address::TORQUE_ENABLE | address::OPERATING_MODE => changes.modes = true,
@@ -430,7 +431,7 @@ impl Servos {
         now: Instant,
         replies: &mut Vec<Reply>,
     ) {
-        match self.servos[i].table.read(at, len).map(<[u8]>::to_vec) {
+        match self.servos[i].table.read(at, len) {
             Some(data) => self.answer(i, inst, error::NONE, &data, now, replies),
             None => self.answer(i, inst, error::ACCESS, &[], now, replies),
         }
@@ -590,7 +591,7 @@ impl Servos {
                 }
                 let at = u16::from_le_bytes([params[0], params[1]]);
                 let len = u16::from_le_bytes([params[2], params[3]]);
-                match self.servos[i].table.read(at, len).map(<[u8]>::to_vec) {
+                match self.servos[i].table.read(at, len) {
                     Some(data) => reply(self, error::NONE, &data),
                     None => reply(self, error::ACCESS, &[]),
                 }
@@ -642,6 +643,10 @@ impl Servos {
                 let (keep_id, keep_baud) = match params.first() {
                     Some(0x01) => (true, false),
                     Some(0x02) => (true, true),
+                    // Protocol 2.0, Factory Reset: with the broadcast id and option 0xFF (reset
+                    // all) it is NOT carried out, from X-series firmware 42 on (ours is 48):
+                    // every servo would become id 1. 0x01 and 0x02 are carried out.
+                    Some(0xFF) | None if broadcast => return,
                     Some(0xFF) | None => (false, false),
                     Some(_) => return reply(self, error::DATA_RANGE, &[]),
                 };
@@ -811,6 +816,32 @@ mod tests {
         );
         assert_eq!(r[0].status_params(), &120u16.to_le_bytes());
         assert_eq!(r[1].status_params(), &[30]);
+    }
+
+    #[test]
+    fn a_broadcast_reset_all_is_not_carried_out_and_the_others_are() {
+        let mut b = bus();
+        send(&mut b, &encode(1, instruction::WRITE, &[9, 0, 0]));
+        let (r, _) = send(
+            &mut b,
+            &encode(BROADCAST, instruction::FACTORY_RESET, &[0xFF]),
+        );
+        assert!(r.is_empty());
+        assert_eq!((b.servos[0].id(), b.servos[1].id()), (1, 2));
+        assert_eq!(b.servos[0].table.get(address::RETURN_DELAY_TIME), 0);
+        send(
+            &mut b,
+            &encode(BROADCAST, instruction::FACTORY_RESET, &[0x01]),
+        );
+        assert_eq!((b.servos[0].id(), b.servos[1].id()), (1, 2));
+        assert_eq!(b.servos[0].table.get(address::RETURN_DELAY_TIME), 250);
+        let (r, _) = send(&mut b, &encode(2, instruction::FACTORY_RESET, &[0xFF]));
+        assert_eq!(
+            (r[0].id, r[0].error()),
+            (2, Some(0)),
+            "answered before the reset"
+        );
+        assert_eq!(b.servos[1].id(), 1);
     }
 
     #[test]

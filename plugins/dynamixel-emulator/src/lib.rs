@@ -7,7 +7,8 @@
 //!
 //! * [`protocol`] — packets: CRC-16, byte stuffing, the decoder and encoder.
 //! * [`table`] — one servo's control table (XM540-W270 1120, XM540-W150 1130, XM430-W350 1020)
-//!   and its write rules (EEPROM write-protected while the torque is on).
+//!   and its write rules (EEPROM write-protected while the torque is on), indirect addressing,
+//!   the XM540's external ports.
 //! * [`bus`] — what the servos do with each instruction, their status packets, the faults.
 //! * [`world`] — their motors: the simulator's joints (`servoscore_sim::Sim`) in real time, and
 //!   the simulated otamatone whose sound a rig hears through the audio socket.

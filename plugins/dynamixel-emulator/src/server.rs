@@ -407,8 +407,9 @@ impl Emulator {
     pub fn item(&self, id: u8, address: u16) -> Option<i64> {
         let state = self.shared.lock();
         let i = state.servos.index_of(id)?;
-        crate::table::item_at(address)?;
-        Some(state.servos.servos[i].table.get(address))
+        let table = &state.servos.servos[i].table;
+        table.item(address)?;
+        Some(table.get(address))
     }
 
     /// Runs one command, as the control socket does:

@@ -312,6 +312,37 @@ impl BusFile {
         })?;
         toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message().trim()))
     }
+
+    /// Reads the bus file at `path` and checks that the emulator it names is running: a bus
+    /// file left by one that was killed names a pseudo-terminal nobody serves.
+    pub fn read_running(path: &Path) -> Result<BusFile, String> {
+        let file = BusFile::read(path)?;
+        if !process_running(file.pid) {
+            return Err(format!(
+                "the emulator named by {} is not running (pid {}): the file was left by one that did not stop cleanly; start it with `servoscore emulate --rig RIG --bus-file {}` (it replaces the file), or remove the file",
+                path.display(),
+                file.pid,
+                path.display()
+            ));
+        }
+        Ok(file)
+    }
+}
+
+/// Whether process `pid` is alive: `/proc/<pid>` is there and not a zombie. Where there is no
+/// `/proc`, every process is taken as alive.
+pub fn process_running(pid: u32) -> bool {
+    if !Path::new("/proc/self").exists() {
+        return true;
+    }
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // `pid (comm) state …`; comm may hold spaces and parentheses.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| !matches!(state, "Z" | "X" | "x")),
+        Err(_) => false,
+    }
 }
 
 #[cfg(test)]
@@ -387,5 +418,55 @@ mod tests {
         c.joints[1].id = 2;
         c.joints[1].rest_tick = Some(4000);
         assert!(c.check().unwrap_err().contains("rest_tick = 4000"));
+    }
+
+    /// A pid that was a process and is not any more (a child that exited and was reaped).
+    fn dead_pid() -> u32 {
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id();
+        child.wait().unwrap();
+        pid
+    }
+
+    #[test]
+    fn a_bus_file_of_an_emulator_that_is_not_running_is_refused_naming_it() {
+        let dir = std::env::temp_dir().join(format!("servoscore-busfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bus.toml");
+        let mut file = BusFile {
+            port: "/dev/pts/999".into(),
+            audio_socket: "a".into(),
+            control_socket: "c".into(),
+            pid: dead_pid(),
+        };
+        std::fs::write(&path, toml::to_string(&file).unwrap()).unwrap();
+        let err = BusFile::read_running(&path).unwrap_err();
+        assert!(
+            err.contains(&format!(
+                "the emulator named by {} is not running (pid {})",
+                path.display(),
+                file.pid
+            )) && err.contains("start it with `servoscore emulate --rig RIG --bus-file"),
+            "{err}"
+        );
+        assert!(BusFile::read(&path).is_ok(), "the file itself reads");
+        file.pid = std::process::id();
+        std::fs::write(&path, toml::to_string(&file).unwrap()).unwrap();
+        assert_eq!(BusFile::read_running(&path), Ok(file));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_zombie_is_not_running() {
+        assert!(process_running(std::process::id()));
+        assert!(!process_running(dead_pid()));
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        // Exited, not reaped yet: a zombie (however long the exit takes on a busy machine).
+        let stat = format!("/proc/{}/stat", child.id());
+        while !std::fs::read_to_string(&stat).unwrap().contains(") Z") {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert!(!process_running(child.id()));
+        child.wait().unwrap();
     }
 }

@@ -273,7 +273,8 @@ impl Dynamixel {
     /// The serial port `port` names: itself, or for `"emulator"` the emulator's pty.
     fn resolve_port(&self) -> Result<(String, Option<BusFile>), DynamixelError> {
         if self.config.port == EMULATOR_PORT {
-            let file = BusFile::read(&config::bus_file_path()).map_err(DynamixelError::Emulator)?;
+            let file = BusFile::read_running(&config::bus_file_path())
+                .map_err(DynamixelError::Emulator)?;
             Ok((file.port.clone(), Some(file)))
         } else {
             Ok((self.config.port.clone(), None))
@@ -1044,7 +1045,7 @@ impl Hardware for Dynamixel {
             Some(EMULATOR_PORT) => match &bus_file {
                 Some(file) => Some(file.audio_socket.clone()),
                 None => Some(
-                    BusFile::read(&config::bus_file_path())
+                    BusFile::read_running(&config::bus_file_path())
                         .map_err(DynamixelError::Emulator)?
                         .audio_socket,
                 ),

@@ -60,12 +60,14 @@ impl Model {
         }
     }
 
-    /// The factory Velocity Limit (address 44), raw units of 0.229 rev/min.
+    /// The factory Velocity Limit (address 44), raw units of 0.229 rev/min: the current
+    /// e-Manual pages' control tables (the ones with Default Value / Range / Unit columns).
+    /// (Older revisions of the pages said 350 for the XM430-W350 and 380 for the XM540-W150.)
     pub fn velocity_limit(self) -> u32 {
         match self {
             Model::Xm540W270 => 128,
             Model::Xm540W150 => 230,
-            Model::Xm430W350 => 350,
+            Model::Xm430W350 => 200,
         }
     }
 }

@@ -2,8 +2,9 @@
 //! `dynamixel` rig and the simulator's arm as their motors (`servoscore-dynamixel-emulator`).
 //!
 //! It prints the pty's path and writes the bus file that `port = "emulator"` reads, then runs
-//! until Ctrl-C or a `quit` command, taking commands (`status`, `fault …`, `clear ID`) on
-//! standard input and on its control socket.
+//! until Ctrl-C, SIGTERM or SIGHUP (ctrlc's `termination` feature: a plain `kill`, a closed
+//! terminal) or a `quit` command, taking commands (`status`, `fault …`, `clear ID`) on standard
+//! input and on its control socket; each way out removes the bus file and the sockets.
 
 use std::io::BufRead;
 use std::process::ExitCode;
@@ -68,7 +69,9 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
     let ids: Vec<String> = options.joints.iter().map(|j| j.id.to_string()).collect();
     let emulator = Emulator::start(options).map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Err(e) = catch_ctrl_c() {
-        eprintln!("warning: Ctrl-C will not stop the emulator cleanly: {e}");
+        eprintln!(
+            "warning: Ctrl-C, SIGTERM and SIGHUP will not stop the emulator cleanly (its bus file would be left behind): {e}"
+        );
     }
     println!(
         "emulating {} servo(s) (ids {}) of rig '{}' on {}",
