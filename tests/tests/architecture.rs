@@ -114,6 +114,19 @@ fn crates_depend_only_on_what_their_stage_may_know() {
         &leaf,
         "the grammar is the grammar, nothing else",
     );
+    let mut capture_forbidden: Vec<&str> = vec![
+        "servoscore",
+        "servoscore-cli",
+        "servoscore-score",
+        "servoscore-robot",
+        "libloading",
+    ];
+    capture_forbidden.extend(PLUGIN_CRATES);
+    must_not(
+        "servoscore-capture",
+        &capture_forbidden,
+        "the microphone hands samples to the detector; it knows no score, robot or plugin",
+    );
     for plugin in PLUGIN_CRATES.iter().chain(&["servoscore-plugin-sdk"]) {
         must_not(
             plugin,
