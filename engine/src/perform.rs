@@ -100,14 +100,15 @@ pub enum PerformError {
     Exec(#[from] ExecError),
     /// The run stopped safely part way (a fault, the watchdog, Ctrl-C): what was played up to
     /// there, analysed like a whole run, and why it stopped.
-    #[error(
-        "the performance stopped safely at {time_s:.3} s (cycle {cycle}): {reason}; the finger was lifted and the arm holds its position"
-    )]
+    /// The report's `stop` says the same.
+    #[error("the performance stopped safely at {time_s:.3} s (cycle {cycle}): {reason}; {finger}")]
     Stopped {
         performed: Box<Performed>,
         cycle: usize,
         time_s: f64,
         reason: executor::StopReason,
+        /// What the safe stop knows of the finger.
+        finger: Box<executor::FingerState>,
     },
 }
 
@@ -218,14 +219,22 @@ pub fn perform(
             cycle,
             time_s,
             reason,
+            finger,
             log,
-        }) => (*log, Some((cycle, time_s, reason))),
+        }) => (*log, Some((cycle, time_s, reason, finger))),
         Err(e) => return Err(e.into()),
     };
     let heard = report::hear(&log, &compiled.instrument);
     let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
     let mut report = report::analyse(&compiled, &trajectory, &log, &heard, arm, stem, tool);
     report.wall_s = started.elapsed().as_secs_f64();
+    if let Some((cycle, time_s, reason, finger)) = &stopped {
+        let names: Vec<String> = arm.joints.iter().map(|j| j.name.clone()).collect();
+        let joint = reason.joint(&names).map(|j| names[j].clone());
+        report.stop = Some(report::StopReport::new(
+            *cycle, *time_s, reason, joint, finger,
+        ));
+    }
     let performed = Performed {
         compiled,
         arm: setup.arm,
@@ -240,11 +249,12 @@ pub fn perform(
     };
     match stopped {
         None => Ok(performed),
-        Some((cycle, time_s, reason)) => Err(PerformError::Stopped {
+        Some((cycle, time_s, reason, finger)) => Err(PerformError::Stopped {
             performed: Box::new(performed),
             cycle,
             time_s,
             reason,
+            finger,
         }),
     }
 }

@@ -30,7 +30,7 @@ use crate::plan::stem::Stem;
 use crate::plan::stem::StemPoint;
 use crate::plan::trajectory::JointTrajectory;
 use crate::robot::RobotModel;
-use crate::run::executor::RunLog;
+use crate::run::executor::{FingerState, RunLog, StopReason};
 use servoscore_listen::{DetectorSettings, PitchEstimate};
 use servoscore_plugin_sdk::InstrumentInfo;
 use servoscore_score::Compiled;
@@ -108,6 +108,74 @@ pub struct Report {
     pub max_jitter_ms: f64,
     /// Notes the planner let go early so that the arm reaches the next one in time.
     pub adjustments: Vec<AdjustedNote>,
+    /// Why the run stopped early and what is known of the finger; absent on a complete run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop: Option<StopReport>,
+}
+
+/// A safe stop, as `report.json` tells it (the same words as the message `play` prints).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StopReport {
+    /// Why the run stopped.
+    pub reason: String,
+    /// The joint the stop is about, if one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub joint: Option<String>,
+    /// Score time of the stop, s.
+    pub time_s: f64,
+    pub cycle: usize,
+    pub finger: FingerReport,
+}
+
+/// What is known of the finger after a safe stop ([`FingerState`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FingerReport {
+    /// `"lifted_confirmed"`, `"lifted_not_confirmed"` or `"not_lifted"`.
+    pub state: String,
+    /// The fingertip's height above the stem last measured after the lift, mm (none when nothing
+    /// was measured).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub height_mm: Option<f64>,
+    /// The joints that did not answer when the lift was to be confirmed.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub not_answering: Vec<String>,
+    /// In words: "the finger was lifted (confirmed: 28.7 mm above the stem)", "the finger was
+    /// lifted but not confirmed: joint l_arm_joint3 did not answer", "the finger could not be
+    /// lifted: …".
+    pub message: String,
+}
+
+impl StopReport {
+    /// The stop at `cycle` (score time `time_s`) for `reason`, about `joint`, with `finger`.
+    pub fn new(
+        cycle: usize,
+        time_s: f64,
+        reason: &StopReason,
+        joint: Option<String>,
+        finger: &FingerState,
+    ) -> StopReport {
+        let (state, height_mm, not_answering) = match finger {
+            FingerState::LiftedConfirmed { height_mm } => {
+                ("lifted_confirmed", Some(*height_mm), Vec::new())
+            }
+            FingerState::LiftedNotConfirmed { joints, .. } => {
+                ("lifted_not_confirmed", None, joints.clone())
+            }
+            FingerState::NotLifted { height_mm, .. } => ("not_lifted", *height_mm, Vec::new()),
+        };
+        StopReport {
+            reason: reason.to_string(),
+            joint,
+            time_s,
+            cycle,
+            finger: FingerReport {
+                state: state.into(),
+                height_mm,
+                not_answering,
+                message: finger.to_string(),
+            },
+        }
+    }
 }
 
 /// A note let go early (see [`crate::plan::trajectory::Adjustment`]).
@@ -184,6 +252,7 @@ pub fn analyse(
                 earlier_ms: a.earlier_s * 1000.0,
             })
             .collect(),
+        stop: None,
     }
 }
 

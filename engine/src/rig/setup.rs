@@ -15,7 +15,7 @@ use crate::plugins::{self, PluginError};
 use crate::rig::Rig;
 use crate::robot::RobotModel;
 use crate::run::executor::{self, Clock, Safety};
-use crate::run::safe_stop::safe_lift;
+use crate::run::safe_stop::StemLift;
 
 /// Why a rig cannot be set up.
 #[derive(Debug, thiserror::Error)]
@@ -190,12 +190,17 @@ impl RigSetup {
 
 impl RigSetup {
     /// The safe stop every run on this rig uses: `interrupt` (Ctrl-C) stops it, the finger is
-    /// lifted [`crate::run::safe_stop::SAFE_LIFT_MM`] off the stem, the rig's watchdog applies.
+    /// lifted [`crate::run::safe_stop::SAFE_LIFT_MM`] off the stem and checked from the
+    /// measured angles through the arm model, the stem and the tool
+    /// ([`StemLift`]), the rig's watchdog applies.
     pub fn safety<'a>(&self, interrupt: Option<&'a AtomicBool>) -> Safety<'a> {
-        let (arm, stem, tool) = (self.arm.clone(), self.stem.clone(), self.tool);
         Safety {
             interrupt,
-            lift: Some(Arc::new(move |q: &[f64]| safe_lift(&arm, &stem, &tool, q))),
+            lift: Some(Arc::new(StemLift {
+                arm: self.arm.clone(),
+                stem: self.stem.clone(),
+                tool: self.tool,
+            })),
             watchdog: self.watchdog,
         }
     }

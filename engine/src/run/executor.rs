@@ -9,6 +9,14 @@
 //! A device fault (an error, or a joint state flagged as faulted), a panic in the plugin, or an
 //! interrupt (Ctrl-C) leads to a safe stop: from the last measured position the finger is lifted
 //! clear of the instrument over [`LIFT_S`], and the arm holds there.
+//!
+//! The lift is a sequence of goal writes that does not depend on reads: every step is written
+//! on the clock whatever the reads say (the fault that stopped the run may be the reads
+//! themselves), a write that fails is tried again at the next step, and the joint the stop is
+//! about is kept where it was measured while the others lift (so that the lift holds whether or
+//! not that servo still moves). Reads only confirm it, where they work: after the lift the
+//! states are read (a few tries) and the fingertip's height above the stem computed from the
+//! measured angles. What is known is the stop's [`FingerState`].
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -63,16 +71,84 @@ pub enum ExecError {
     Open(HardwareError),
     #[error("the hardware refused the gains: {0}")]
     Gains(HardwareError),
-    #[error(
-        "safe stop at cycle {cycle} ({time_s:.3} s): {reason}; the finger was lifted and the arm holds its position"
-    )]
+    #[error("safe stop at cycle {cycle} ({time_s:.3} s): {reason}; {finger}")]
     SafeStop {
         cycle: usize,
         time_s: f64,
         reason: StopReason,
+        /// What the safe stop knows of the finger afterwards.
+        finger: Box<FingerState>,
         /// What was recorded up to the stop.
         log: Box<RunLog>,
     },
+}
+
+/// What the safe stop knows of the finger when it is done: only what a measurement showed is
+/// said to be so.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FingerState {
+    /// The lift's goals were written and the angles measured after it put the fingertip
+    /// `height_mm` above the stem (at least [`CLEAR_MM`]).
+    LiftedConfirmed { height_mm: f64 },
+    /// Every goal of the lift reached the hardware, but no measurement came back to check it:
+    /// `joints` did not answer (empty when the hardware's error names none); `error` is the
+    /// hardware's last one.
+    LiftedNotConfirmed { joints: Vec<String>, error: String },
+    /// The finger could not be lifted: the goals did not reach the hardware, or the fingertip
+    /// was measured short of [`CLEAR_MM`] above the stem after the lift (`height_mm`, the last
+    /// measurement); `why` says which.
+    NotLifted { why: String, height_mm: Option<f64> },
+}
+
+impl std::fmt::Display for FingerState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FingerState::LiftedConfirmed { height_mm } => write!(
+                f,
+                "the finger was lifted (confirmed: {height_mm:.1} mm above the stem)"
+            ),
+            FingerState::LiftedNotConfirmed { joints, error } if joints.is_empty() => write!(
+                f,
+                "the finger was lifted but not confirmed: the hardware did not answer ({error})"
+            ),
+            FingerState::LiftedNotConfirmed { joints, .. } => write!(
+                f,
+                "the finger was lifted but not confirmed: {} did not answer",
+                joint_list(joints)
+            ),
+            FingerState::NotLifted { why, .. } => {
+                write!(f, "the finger could not be lifted: {why}")
+            }
+        }
+    }
+}
+
+/// "joint a", "joints a and b", "joints a, b and c".
+fn joint_list(joints: &[String]) -> String {
+    match joints {
+        [] => "no joint".into(),
+        [one] => format!("joint {one}"),
+        [rest @ .., last] => format!("joints {} and {last}", rest.join(", ")),
+    }
+}
+
+/// The joints (indices into `names`) that `text` names: a name counts where it stands alone,
+/// not inside a longer word (`l_arm_joint1` is not in `l_arm_joint12`).
+pub fn joints_named(text: &str, names: &[String]) -> Vec<usize> {
+    let word = |c: char| c.is_alphanumeric() || c == '_';
+    names
+        .iter()
+        .enumerate()
+        .filter(|(_, name)| {
+            !name.is_empty()
+                && text.match_indices(name.as_str()).any(|(at, _)| {
+                    let before = text[..at].chars().next_back();
+                    let after = text[at + name.len()..].chars().next();
+                    !before.is_some_and(word) && !after.is_some_and(word)
+                })
+        })
+        .map(|(j, _)| j)
+        .collect()
 }
 
 /// Why a run stopped safely.
@@ -100,6 +176,23 @@ pub enum StopReason {
     },
     #[error("interrupted")]
     Interrupted,
+}
+
+impl StopReason {
+    /// The joint the stop is about (an index into `names`, the hardware's joints): the one that
+    /// reports a fault or lags, or the first one a hardware error names; `None` for an
+    /// interrupt or an error that names no joint.
+    pub fn joint(&self, names: &[String]) -> Option<usize> {
+        match self {
+            StopReason::JointFault { joint, .. } | StopReason::FollowingError { joint, .. } => {
+                Some(*joint)
+            }
+            StopReason::Hardware { error, .. } => {
+                joints_named(&error.to_string(), names).first().copied()
+            }
+            StopReason::Interrupted => None,
+        }
+    }
 }
 
 /// When the executor stops a run by itself.
@@ -146,17 +239,41 @@ pub fn fault_bits(flags: u32) -> Option<String> {
 /// How long the safe stop takes to lift the finger, s.
 pub const LIFT_S: f64 = 0.4;
 
-/// Joint angles with the finger lifted clear of the instrument, from joint angles `q`
-/// ([`crate::rig::setup::RigSetup::safety`] makes the one every run uses).
-pub type LiftFn = std::sync::Arc<dyn Fn(&[f64]) -> Vec<f64> + Send + Sync>;
+/// How long, at most, the safe stop reads the states after the lift to see the finger clear
+/// (it stops as soon as the fingertip is within [`SETTLED_MM`] of the lift's height), s.
+pub const CONFIRM_S: f64 = 1.0;
+
+/// Failed reads after the lift after which the safe stop gives up confirming it.
+pub const CONFIRM_TRIES: u32 = 5;
+
+/// The fingertip this high above the stem, or higher, counts as lifted clear of it, mm.
+pub const CLEAR_MM: f64 = 5.0;
+
+/// Within this of the lifted pose's height the fingertip counts as arrived, mm.
+pub const SETTLED_MM: f64 = 2.0;
+
+/// Where the safe stop takes the arm, and how it checks from measured angles that the finger
+/// got there ([`crate::rig::setup::RigSetup::safety`] makes the one every run uses, from the
+/// arm model, the stem and the tool).
+pub trait Lift: Send + Sync {
+    /// Joint angles with the finger lifted clear of the instrument from joint angles `q`; the
+    /// joints in `held` (indices) keep their angles in `q` and the others do the lift.
+    fn lifted(&self, q: &[f64], held: &[usize]) -> Vec<f64>;
+    /// The fingertip's height above the instrument's surface at joint angles `q`, mm
+    /// (negative: pressed into it).
+    fn height_mm(&self, q: &[f64]) -> f64;
+}
+
+/// The lift a [`Safety`] carries.
+pub type LiftFn = std::sync::Arc<dyn Lift>;
 
 /// What the executor needs to stop safely.
 #[derive(Default, Clone)]
 pub struct Safety<'a> {
     /// Set (by Ctrl-C, say) to stop the run at the next cycle.
     pub interrupt: Option<&'a AtomicBool>,
-    /// Joint angles with the finger lifted clear of the instrument, from joint angles `q`;
-    /// without it the arm holds where it was measured last.
+    /// Where the finger goes when the run stops, and how to check it got there; without it
+    /// the arm holds where it was measured last.
     pub lift: Option<LiftFn>,
     pub watchdog: Watchdog,
 }
@@ -183,39 +300,210 @@ fn goals_from(q: &[f64], goals: &mut [JointGoal]) {
 /// Audio read per call of `read_audio`, samples.
 const AUDIO_CHUNK: usize = 4096;
 
-/// Lifts the finger from `hold` over [`LIFT_S`] and leaves the arm there (best effort: a
-/// hardware that fails again is left holding its last goal).
+/// Paces the safe stop's cycles: on a real-time clock cycle k is due `k` periods after the
+/// start (a late one goes at once); on a simulated clock there is nothing to wait for.
+struct Pacer {
+    clock: Clock,
+    period: Duration,
+    began: Instant,
+    cycles: u32,
+}
+
+impl Pacer {
+    fn new(clock: Clock, rate_hz: f64) -> Pacer {
+        Pacer {
+            clock,
+            period: Duration::from_secs_f64(1.0 / rate_hz),
+            began: Instant::now(),
+            cycles: 0,
+        }
+    }
+
+    fn wait(&mut self) {
+        self.cycles += 1;
+        if self.clock == Clock::RealTime {
+            let due = self.began + self.period * self.cycles;
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+    }
+}
+
+/// "3.2 mm above the stem", "1.5 mm below the stem's surface".
+fn height_words(height_mm: f64) -> String {
+    if height_mm >= 0.0 {
+        format!("{height_mm:.1} mm above the stem")
+    } else {
+        format!("{:.1} mm below the stem's surface", -height_mm)
+    }
+}
+
+/// The safe stop's lift: from `hold` (the angles measured last) the finger is lifted over
+/// [`LIFT_S`], `held` joints kept where they are, every step written whatever the reads say
+/// (a failed write is tried again at the next step); then the states are read to confirm it.
+/// `names`: the joints' names, for the outcome.
+#[allow(clippy::too_many_arguments)]
 fn lift_and_hold(
     hold: &[f64],
+    held: &[usize],
     hardware: &mut dyn Hardware,
     safety: &Safety<'_>,
     clock: Clock,
     rate_hz: f64,
     goals: &mut [JointGoal],
     states: &mut [JointState],
-) {
-    goals_from(hold, goals);
-    if hardware.write_goals(goals).is_err() {
-        return;
-    }
+    names: &[String],
+) -> FingerState {
+    let mut pacer = Pacer::new(clock, rate_hz);
     let Some(lift) = &safety.lift else {
-        return;
+        // Nothing to lift with: hold where the arm was measured last.
+        goals_from(hold, goals);
+        let mut error = None;
+        for _ in 0..CONFIRM_TRIES {
+            match hardware.write_goals(goals) {
+                Ok(()) => {
+                    return FingerState::NotLifted {
+                        why: "this run has no lift; the arm was told to hold where it was measured last"
+                            .into(),
+                        height_mm: None,
+                    };
+                }
+                Err(e) => error = Some(e),
+            }
+            pacer.wait();
+        }
+        return FingerState::NotLifted {
+            why: format!(
+                "this run has no lift, and the hold could not be written either ({})",
+                error.map_or_else(String::new, |e| e.to_string())
+            ),
+            height_mm: None,
+        };
     };
-    let lifted = lift(hold);
+    let lifted = lift.lifted(hold, held);
     let steps = (LIFT_S * rate_hz).ceil().max(1.0) as usize;
-    for step in 1..=steps {
+    let at = |step: usize| -> Vec<f64> {
         let x = crate::plan::trajectory::min_jerk(step as f64 / steps as f64);
-        let q: Vec<f64> = hold
-            .iter()
+        hold.iter()
             .zip(&lifted)
             .map(|(a, b)| a + (b - a) * x)
-            .collect();
-        goals_from(&q, goals);
-        if hardware.write_goals(goals).is_err() || hardware.read_states(states).is_err() {
-            return;
+            .collect()
+    };
+    // The lift: step 0 is the hold, step `steps` the lifted pose.
+    let mut written: Option<usize> = None;
+    let mut write_error: Option<HardwareError> = None;
+    for step in 0..=steps {
+        goals_from(&at(step), goals);
+        match hardware.write_goals(goals) {
+            Ok(()) => written = Some(step),
+            Err(e) => write_error = Some(e),
         }
-        if clock == Clock::RealTime {
-            std::thread::sleep(Duration::from_secs_f64(1.0 / rate_hz));
+        // A simulated hardware keeps its time by its reads; a real one needs none to move, and a
+        // read that fails costs its timeouts: on a real-time clock the lift is writes alone.
+        if clock == Clock::Simulated {
+            let _ = hardware.read_states(states);
+        }
+        pacer.wait();
+    }
+    // The confirmation: the lifted pose written again (a write that failed gets more tries),
+    // the states read until the fingertip is there, for at most CONFIRM_S.
+    let mut lifted_written = written == Some(steps);
+    let target_mm = lift.height_mm(&lifted);
+    let mut measured: Option<f64> = None;
+    let mut read_error: Option<HardwareError> = None;
+    let mut failed_reads = 0;
+    let mut angles = vec![0.0; states.len()];
+    goals_from(&lifted, goals);
+    for _ in 0..(CONFIRM_S * rate_hz).ceil().max(1.0) as usize {
+        match hardware.write_goals(goals) {
+            Ok(()) => lifted_written = true,
+            Err(e) => write_error = Some(e),
+        }
+        match hardware.read_states(states) {
+            Ok(_) => {
+                for (a, s) in angles.iter_mut().zip(states.iter()) {
+                    *a = s.position;
+                }
+                let height = lift.height_mm(&angles);
+                measured = Some(height);
+                if height >= target_mm - SETTLED_MM {
+                    break;
+                }
+            }
+            Err(e) => {
+                read_error = Some(e);
+                failed_reads += 1;
+                if failed_reads >= CONFIRM_TRIES {
+                    break;
+                }
+            }
+        }
+        pacer.wait();
+    }
+    let held_words = || {
+        if held.is_empty() {
+            String::new()
+        } else {
+            let held: Vec<String> = held.iter().filter_map(|&j| names.get(j).cloned()).collect();
+            format!(
+                " (the lift kept {} where it was measured and moved the others)",
+                joint_list(&held)
+            )
+        }
+    };
+    // A measurement short of clear says the lift failed only when every read after the lift
+    // worked: a servo that answers late may be answering an earlier request (the reading from
+    // before the lift took effect).
+    match measured {
+        Some(height_mm) if height_mm >= CLEAR_MM => FingerState::LiftedConfirmed { height_mm },
+        Some(height_mm) if failed_reads == 0 => FingerState::NotLifted {
+            why: format!(
+                "after the lift the fingertip was still measured {}{}",
+                height_words(height_mm),
+                held_words()
+            ),
+            height_mm: Some(height_mm),
+        },
+        _ => {
+            let error =
+                read_error.map_or_else(|| "no state was read".to_string(), |e| e.to_string());
+            let silent: Vec<String> = joints_named(&error, names)
+                .into_iter()
+                .map(|j| names[j].clone())
+                .collect();
+            if lifted_written {
+                return FingerState::LiftedNotConfirmed {
+                    joints: silent,
+                    error,
+                };
+            }
+            let write_error = write_error.map_or_else(String::new, |e| e.to_string());
+            let unconfirmed = if !silent.is_empty() {
+                format!(
+                    "{} did not answer, so nothing could be confirmed",
+                    joint_list(&silent)
+                )
+            } else if error == write_error {
+                "nothing could be read back either, so nothing about the finger could be confirmed"
+                    .to_string()
+            } else {
+                format!(
+                    "nothing could be read back either ({error}), so nothing about the finger could be confirmed"
+                )
+            };
+            FingerState::NotLifted {
+                height_mm: None,
+                why: match written {
+                    None => format!(
+                        "none of the lift's goals reached the hardware ({write_error}); {unconfirmed}"
+                    ),
+                    Some(step) => format!(
+                        "the hardware took the lift's goals only up to step {step} of {steps} ({} as planned), then {write_error}; {unconfirmed}",
+                        height_words(lift.height_mm(&at(step)))
+                    ),
+                },
+            }
         }
     }
 }
@@ -439,7 +727,9 @@ impl<'h, 's> Session<'h, 's> {
     }
 
     /// The safe stop after a failed step: from what was measured last (or `fallback`, before any
-    /// measurement) the finger is lifted and the arm holds; the hardware is closed.
+    /// measurement) the finger is lifted (the joint `reason` is about kept where it is) and the
+    /// lift checked by reading the states; the hardware is closed. The error says what is known
+    /// of the finger ([`FingerState`]).
     pub fn stop(mut self, reason: StopReason, fallback: &[f64]) -> ExecError {
         let cycle = self.log.commanded.len();
         let hold = self
@@ -448,21 +738,27 @@ impl<'h, 's> Session<'h, 's> {
             .last()
             .cloned()
             .unwrap_or_else(|| fallback.to_vec());
-        lift_and_hold(
+        let held: Vec<usize> = reason.joint(&self.joint_names).into_iter().collect();
+        let finger = lift_and_hold(
             &hold,
+            &held,
             self.hardware,
             &self.safety,
             self.clock,
             self.log.rate_hz,
             &mut self.goals,
             &mut self.states,
+            &self.joint_names,
         );
-        let _ = self.hardware.close();
+        if let Err(e) = self.hardware.close() {
+            log::warn!("closing the hardware after the safe stop: {e}");
+        }
         self.log.wall_s = self.started.elapsed().as_secs_f64();
         ExecError::SafeStop {
             cycle,
             time_s: self.log.time_of(cycle),
             reason,
+            finger: Box::new(finger),
             log: Box::new(self.log),
         }
     }
@@ -608,6 +904,29 @@ mod tests {
         }
     }
 
+    /// A lift of 0.5 rad on the one joint; the "fingertip" is 100 mm per rad high.
+    struct Up;
+
+    impl Lift for Up {
+        fn lifted(&self, q: &[f64], held: &[usize]) -> Vec<f64> {
+            q.iter()
+                .enumerate()
+                .map(|(j, q)| if held.contains(&j) { *q } else { q + 0.5 })
+                .collect()
+        }
+        fn height_mm(&self, q: &[f64]) -> f64 {
+            q[0] * 100.0
+        }
+    }
+
+    fn lifting() -> Safety<'static> {
+        Safety {
+            interrupt: None,
+            lift: Some(std::sync::Arc::new(Up)),
+            watchdog: Watchdog::default(),
+        }
+    }
+
     #[test]
     fn failed_cycles_in_a_row_lift_the_finger_from_the_last_measured_position_and_hold() {
         let mut device = Flaky {
@@ -615,13 +934,19 @@ mod tests {
             fail_for: 3,
             ..Flaky::new()
         };
-        let lift = |q: &[f64]| vec![q[0] + 0.5];
-        let safety = Safety {
-            interrupt: None,
-            lift: Some(std::sync::Arc::new(lift)),
-            watchdog: Watchdog::default(),
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let ExecError::SafeStop { finger, .. } = &err else {
+            panic!("{err}")
         };
-        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        assert!(
+            matches!(**finger, FingerState::LiftedConfirmed { height_mm } if (height_mm - 52.8).abs() < 1e-9),
+            "{err}"
+        );
+        assert!(
+            err.to_string()
+                .ends_with("; the finger was lifted (confirmed: 52.8 mm above the stem)"),
+            "{err}"
+        );
         let (cycle, reason, log) = safe_stop(err);
         // Reads 30 and 31 fail and are logged with the last measurement; read 32 is the third.
         assert_eq!(cycle, 31);
@@ -639,13 +964,174 @@ mod tests {
         assert_eq!(log.measured.len(), 31);
         assert_eq!(log.failed_cycles, vec![29, 30]);
         assert_eq!(log.measured[29], log.measured[28]);
-        // After the stop: hold the last measurement (0.028), then rise smoothly to 0.528.
+        // After the stop: hold the last measurement (0.028), then rise smoothly to 0.528, and
+        // the lifted pose again while it is confirmed (at once: the device follows exactly).
         let after = &device.goals[32..];
+        let steps = (LIFT_S * 100.0) as usize;
         assert!((after[0] - 0.028).abs() < 1e-12, "{after:?}");
-        assert!((after.last().unwrap() - 0.528).abs() < 1e-12, "{after:?}");
+        assert!((after[steps] - 0.528).abs() < 1e-12, "{after:?}");
         assert!(after.windows(2).all(|w| w[1] >= w[0]), "{after:?}");
-        assert_eq!(after.len(), 1 + (LIFT_S * 100.0) as usize);
+        assert_eq!(after.len(), 1 + steps + 1);
         assert!(device.closed);
+    }
+
+    /// A two-joint device (l_arm_joint1, l_arm_joint3) that follows its goals, but never
+    /// answers a read again from read `silent_from` on (the error names l_arm_joint3), and fails
+    /// the writes listed in `failed_writes` (counted from 1). `goals`: joint 0's goals taken.
+    struct Silent {
+        silent_from: usize,
+        failed_writes: Vec<usize>,
+        writes: usize,
+        reads: usize,
+        position: [f64; 2],
+        goals: Vec<f64>,
+    }
+
+    impl Hardware for Silent {
+        fn describe(&self) -> HardwareInfo {
+            let mut info = Flaky::new().describe();
+            let joint = info.joints[0].clone();
+            info.joints = ["l_arm_joint1", "l_arm_joint3"]
+                .map(|name| JointInfo {
+                    name: name.into(),
+                    ..joint.clone()
+                })
+                .to_vec();
+            info
+        }
+        fn open(&mut self) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn close(&mut self) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn set_gains(&mut self, _: &Gains) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError> {
+            self.writes += 1;
+            if self.failed_writes.contains(&self.writes) {
+                return Err(HardwareError::Other("write failed on /dev/pts/9".into()));
+            }
+            self.goals.push(goals[0].position);
+            self.position = [goals[0].position, goals[1].position];
+            Ok(())
+        }
+        fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError> {
+            self.reads += 1;
+            if self.reads >= self.silent_from {
+                return Err(HardwareError::Other(
+                    "servo 12 (l_arm_joint3) did not answer the Sync Read".into(),
+                ));
+            }
+            states[0].position = self.position[0];
+            states[1].position = self.position[1];
+            Ok(2)
+        }
+    }
+
+    fn silent_from(read: usize, failed_writes: Vec<usize>) -> Silent {
+        Silent {
+            silent_from: read,
+            failed_writes,
+            writes: 0,
+            reads: 0,
+            position: [0.0; 2],
+            goals: Vec::new(),
+        }
+    }
+
+    /// [`ramp`] on joint 0 of two, joint 1 at 0.2 rad.
+    fn ramp2() -> JointTrajectory {
+        let mut trajectory = ramp();
+        for q in &mut trajectory.joints {
+            q.push(0.2);
+        }
+        trajectory
+    }
+
+    #[test]
+    fn a_servo_that_stops_answering_is_still_lifted_to_the_end_and_the_stop_says_it_is_not_confirmed()
+     {
+        let mut device = silent_from(30, Vec::new());
+        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let ExecError::SafeStop { finger, .. } = &err else {
+            panic!("{err}")
+        };
+        assert!(
+            matches!(&**finger, FingerState::LiftedNotConfirmed { joints, .. } if joints == &["l_arm_joint3"]),
+            "{finger:?}"
+        );
+        assert!(
+            err.to_string().ends_with(
+                "; the finger was lifted but not confirmed: joint l_arm_joint3 did not answer"
+            ),
+            "{err}"
+        );
+        // Every step of the lift written although no read answered, and the lifted pose again
+        // while it was to be confirmed; the joint that did not answer kept where it was.
+        let steps = (LIFT_S * 100.0) as usize;
+        let after = &device.goals[32..];
+        assert_eq!(after.len(), 1 + steps + CONFIRM_TRIES as usize, "{after:?}");
+        assert!((after[0] - 0.028).abs() < 1e-12, "{after:?}");
+        assert!(after.windows(2).all(|w| w[1] >= w[0]), "{after:?}");
+        assert!(after[steps..].iter().all(|&g| (g - 0.528).abs() < 1e-12));
+        assert_eq!(device.position[1], 0.2);
+        let names = ["l_arm_joint1".to_string(), "l_arm_joint3".to_string()];
+        let (_, reason, _) = safe_stop(err);
+        assert_eq!(reason.joint(&names), Some(1));
+        assert_eq!(
+            joints_named("servo 10 (l_arm_joint1x) and l_arm_joint3", &names),
+            [1]
+        );
+    }
+
+    #[test]
+    fn a_write_that_fails_during_the_lift_is_tried_again_and_one_that_never_goes_through_is_said() {
+        // Writes 33–40 (the hold and the first steps of the lift) fail: the lift goes on.
+        let mut device = silent_from(30, (33..41).collect());
+        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        assert!(
+            err.to_string().ends_with(
+                "the finger was lifted but not confirmed: joint l_arm_joint3 did not answer"
+            ),
+            "{err}"
+        );
+        assert!((device.goals.last().unwrap() - 0.528).abs() < 1e-12);
+        // From write 33 on nothing goes through: nothing was lifted and nothing confirmed.
+        let mut device = silent_from(30, (33..10_000).collect());
+        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        assert!(
+            err.to_string().ends_with(
+                "; the finger could not be lifted: none of the lift's goals reached the hardware (write failed on /dev/pts/9); joint l_arm_joint3 did not answer, so nothing could be confirmed"
+            ),
+            "{err}"
+        );
+        // Writes up to step 10 of 40, then none: said, with the height planned there.
+        let mut device = silent_from(30, (44..10_000).collect());
+        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        assert!(
+            err.to_string().contains(
+                "the finger could not be lifted: the hardware took the lift's goals only up to step 10 of 40 (8.0 mm above the stem as planned), then write failed on /dev/pts/9;"
+            ),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_lift_measured_short_of_clear_is_not_called_lifted() {
+        // The joint does not move at all: the lift is written, the reads say it is still there.
+        let mut device = Flaky {
+            stuck: true,
+            overload_at: 20,
+            ..Flaky::new()
+        };
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let message = err.to_string();
+        assert!(
+            message.contains("reports an overload; the finger could not be lifted: after the lift the fingertip was still measured 0.0 mm above the stem (the lift kept joint j where it was measured and moved the others)"),
+            "{message}"
+        );
     }
 
     #[test]

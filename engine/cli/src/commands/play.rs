@@ -34,9 +34,10 @@ pub fn run(args: PlayArgs) -> Result<ExitCode> {
             cycle,
             time_s,
             reason,
+            finger,
         }) => {
             let message = format!(
-                "the performance stopped safely at {time_s:.3} s in the score (cycle {cycle}): {reason}; the finger was lifted and the arm holds its position"
+                "the performance stopped safely at {time_s:.3} s in the score (cycle {cycle}): {reason}; {finger}"
             );
             (*performed, Some(message))
         }
