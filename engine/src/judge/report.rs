@@ -106,11 +106,24 @@ pub struct Report {
     pub summary: Summary,
     /// The loop's worst lateness against its schedule, ms (0 on a simulated clock).
     pub max_jitter_ms: f64,
+    /// On a real-time clock: how late the cycles started (p50, p99, max) and the missed
+    /// periods, and whether the loop had real-time priority; absent on a simulated clock.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<Timing>,
     /// Notes the planner let go early so that the arm reaches the next one in time.
     pub adjustments: Vec<AdjustedNote>,
     /// Why the run stopped early and what is known of the finger; absent on a complete run.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stop: Option<StopReport>,
+}
+
+/// The control loop's timing on a real-time clock.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Timing {
+    #[serde(flatten)]
+    pub jitter: crate::run::realtime::Jitter,
+    /// "real-time (SCHED_FIFO 50, memory locked)" or "normal scheduler: <why>".
+    pub priority: String,
 }
 
 /// A safe stop, as `report.json` tells it (the same words as the message `play` prints).
@@ -242,6 +255,24 @@ pub fn analyse(
         wall_s: log.wall_s,
         summary,
         max_jitter_ms: log.max_jitter_s * 1000.0,
+        timing: log.lateness.summary().map(|jitter| Timing {
+            jitter,
+            priority: match &log.priority {
+                Some(crate::run::realtime::Priority::RealTime { memory_locked }) => format!(
+                    "real-time (SCHED_FIFO {}{})",
+                    crate::run::realtime::CONTROL_PRIORITY,
+                    if *memory_locked {
+                        ", memory locked"
+                    } else {
+                        ""
+                    }
+                ),
+                Some(crate::run::realtime::Priority::Normal { why }) => {
+                    format!("normal scheduler: {why}")
+                }
+                None => "normal scheduler".into(),
+            },
+        }),
         adjustments: trajectory
             .adjustments
             .iter()
@@ -451,6 +482,18 @@ pub fn to_table(report: &Report) -> String {
         report.wall_s,
         report.duration_s / report.wall_s.max(1e-9)
     );
+    if let Some(t) = &report.timing {
+        let _ = writeln!(
+            out,
+            "control loop: {} cycles started late by p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; {} missed period(s); {}",
+            t.jitter.cycles,
+            t.jitter.p50_ms,
+            t.jitter.p99_ms,
+            t.jitter.max_ms,
+            t.jitter.missed_periods,
+            t.priority
+        );
+    }
     out
 }
 

@@ -21,6 +21,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::run::realtime::{Deadlines, Lateness, Priority};
+
 use servoscore_plugin_sdk::abi::{
     GOAL_POSITION, STATE_FAULT, STATE_OVERHEAT, STATE_OVERLOAD, STATE_VOLTAGE,
 };
@@ -48,6 +50,11 @@ pub struct RunLog {
     pub stamps_ns: Vec<u64>,
     /// Largest lateness of a cycle against its schedule, s (0 on a simulated clock).
     pub max_jitter_s: f64,
+    /// How late each cycle started against its absolute deadline, and the missed periods (a
+    /// real-time clock only; empty on a simulated one).
+    pub lateness: Lateness,
+    /// What the control thread got from the scheduler (a real-time clock only).
+    pub priority: Option<Priority>,
     /// Wall time of the run, s.
     pub wall_s: f64,
     /// Cycles whose write or read failed alone (their measurement repeats the one before).
@@ -526,6 +533,7 @@ pub struct Session<'h, 's> {
     states: Vec<JointState>,
     period: Duration,
     started: Instant,
+    deadlines: Deadlines,
     log: RunLog,
     joint_names: Vec<String>,
     failed_in_a_row: u32,
@@ -571,6 +579,7 @@ impl<'h, 's> Session<'h, 's> {
             states: vec![JointState::default(); joints],
             period: Duration::from_secs_f64(1.0 / rate_hz),
             started: Instant::now(),
+            deadlines: Deadlines::new(),
             log: RunLog {
                 rate_hz,
                 start_s,
@@ -586,6 +595,9 @@ impl<'h, 's> Session<'h, 's> {
         self.log.commanded.reserve(cycles);
         self.log.measured.reserve(cycles);
         self.log.stamps_ns.reserve(cycles);
+        if self.clock == Clock::RealTime {
+            self.log.lateness.reserve(cycles);
+        }
     }
 
     /// The log so far.
@@ -624,13 +636,13 @@ impl<'h, 's> Session<'h, 's> {
     fn cycle(&mut self) -> Result<(), StopReason> {
         let cycle = self.log.commanded.len();
         if self.clock == Clock::RealTime {
-            let due = self.started + self.period * cycle as u32;
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
-            } else {
-                self.log.max_jitter_s = self.log.max_jitter_s.max((now - due).as_secs_f64());
-            }
+            // Absolute deadlines: cycle k is due k periods after the start, however late the
+            // cycles before it were, so lateness never accumulates.
+            let offset = self.period * cycle as u32;
+            self.deadlines.sleep_until(offset);
+            let late = self.deadlines.anchor().elapsed().saturating_sub(offset);
+            self.log.lateness.record(late, self.period);
+            self.log.max_jitter_s = self.log.max_jitter_s.max(late.as_secs_f64());
         }
         if self
             .safety
@@ -771,8 +783,63 @@ impl<'h, 's> Session<'h, 's> {
     }
 }
 
-/// Opens `hardware`, sets `gains` (when given), runs `trajectory` and closes it.
+/// Opens `hardware`, sets `gains` (when given), runs `trajectory` and closes it. On a
+/// real-time clock the loop runs on its own thread, with real-time priority where the system
+/// allows ([`crate::run::realtime`]).
 pub fn execute(
+    trajectory: &JointTrajectory,
+    hardware: &mut dyn Hardware,
+    gains: Option<&Gains>,
+    clock: Clock,
+    safety: &Safety<'_>,
+) -> Result<RunLog, ExecError> {
+    if clock == Clock::Simulated {
+        return run_trajectory(trajectory, hardware, gains, clock, safety);
+    }
+    std::thread::scope(|scope| {
+        std::thread::Builder::new()
+            .name("servoscore-control".into())
+            .spawn_scoped(scope, || {
+                let priority = crate::run::realtime::promote_current_thread();
+                let attach = |mut log: RunLog| {
+                    log.priority = Some(priority.clone());
+                    log
+                };
+                match run_trajectory(trajectory, hardware, gains, clock, safety) {
+                    Ok(log) => Ok(attach(log)),
+                    Err(ExecError::SafeStop {
+                        cycle,
+                        time_s,
+                        reason,
+                        finger,
+                        log,
+                    }) => Err(ExecError::SafeStop {
+                        cycle,
+                        time_s,
+                        reason,
+                        finger,
+                        log: Box::new(attach(*log)),
+                    }),
+                    Err(other) => Err(other),
+                }
+            })
+            .map_or_else(
+                |e| {
+                    Err(ExecError::Open(HardwareError::Other(format!(
+                        "cannot start the control thread: {e}"
+                    ))))
+                },
+                |thread| {
+                    thread
+                        .join()
+                        .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+                },
+            )
+    })
+}
+
+/// The loop of [`execute`], on the calling thread.
+fn run_trajectory(
     trajectory: &JointTrajectory,
     hardware: &mut dyn Hardware,
     gains: Option<&Gains>,

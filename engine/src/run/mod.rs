@@ -2,4 +2,5 @@
 //! the watchdog and the safe stop ([`executor`]).
 
 pub mod executor;
+pub mod realtime;
 pub mod safe_stop;
