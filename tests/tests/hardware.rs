@@ -1,7 +1,13 @@
 //! The real-hardware path end to end: `servoscore emulate` serves the Sciurus17 rig's servo bus
 //! on a pseudo-terminal, and `servoscore play --rig rigs/sciurus17-dynamixel.toml` plays on it
-//! through the `dynamixel` plugin, in real time, as it would on the robot. Faults injected into
-//! the emulator must end in the documented safe stop; Ctrl-C must leave the finger lifted.
+//! through the `dynamixel` plugin, as it would on the robot. Faults injected into the emulator
+//! must end in the documented safe stop; Ctrl-C must leave the finger lifted.
+//!
+//! The emulator runs in lock-step (`--lock-step`: its simulated time advances one control
+//! period per control cycle of the plugin, and the engine runs as fast as it can), so that the
+//! results do not depend on how busy the machine is. Only the Ctrl-C test, a person's
+//! interrupt at a moment of the performance, runs on the wall clock (in lock-step the world
+//! stops with the last cycle, before the lifted finger has settled where the test looks).
 //!
 //! Needs the binary: `cargo build -p servoscore` before `cargo test -p servoscore-tests --test
 //! hardware` (`cargo test --workspace` builds it).
@@ -161,7 +167,7 @@ fn compare(emulated: &Value, simulated: &Value, cents: f64, ms: f64, spare: usiz
 fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
     let o = play(
         &mut emulator.servoscore(dir.path()),
         "short.score",
@@ -184,9 +190,10 @@ fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
         20.0,
         1,
     );
-    assert!(
-        emulated["max_jitter_ms"].as_f64().unwrap() >= 0.0,
-        "a real-time run reports its lateness"
+    assert_eq!(
+        emulated["max_jitter_ms"].as_f64().unwrap(),
+        0.0,
+        "a lock-step run is on the simulated clock: no lateness"
     );
     // close = "rest-hold": back at the rest ticks with the torque on.
     let servos = emulator.status_value("servos");
@@ -212,7 +219,7 @@ fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
         .join("scores/mary.score")
         .display()
         .to_string();
-    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
     let o = play(
         &mut emulator.servoscore(dir.path()),
         &mary,
@@ -237,9 +244,8 @@ fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
         &report(&dir.path().join("simulated")),
         3.0,
         20.0,
-        // A cycle late on a busy machine (the tests run side by side) can move an onset by
-        // a period or two, or blur one note into the next: a quiet machine gives all 26
-        // within 1 ms and 0.1 cent.
+        // In lock-step a busy machine changes nothing; the spare notes are kept from the
+        // real-time days (docs/hardware.md §8 gives the measured differences).
         2,
     );
     println!("{table}");
@@ -295,7 +301,11 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
 fn an_overload_stops_the_performance_safely_naming_the_joint() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig(), &["--fault", "12 overload after_s=1.5"]);
+    let emulator = Emulator::start(
+        dir.path(),
+        &rig(),
+        &["--lock-step", "--fault", "12 overload after_s=1.5"],
+    );
     let o = play(
         &mut emulator.servoscore(dir.path()),
         "short.score",
@@ -335,7 +345,11 @@ fn an_overload_stops_the_performance_safely_naming_the_joint() {
 fn a_servo_that_stops_answering_stops_the_performance_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig(), &["--fault", "14 silent after_s=1.5"]);
+    let emulator = Emulator::start(
+        dir.path(),
+        &rig(),
+        &["--lock-step", "--fault", "14 silent after_s=1.5"],
+    );
     let o = play(
         &mut emulator.servoscore(dir.path()),
         "short.score",
@@ -356,7 +370,7 @@ fn a_servo_that_stops_answering_stops_the_performance_naming_it() {
 fn a_rig_naming_the_wrong_servo_model_is_refused_before_anything_moves() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
     let text_of_rig = std::fs::read_to_string(rig()).unwrap();
     let wrong = text_of_rig.replacen(
         "id = 12\nmodel = \"XM430-W350\"",

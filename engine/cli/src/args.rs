@@ -70,6 +70,17 @@ pub enum Command {
         after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
     )]
     Pitch(PitchArgs),
+    /// List the audio input devices (microphones) with their sample rates and channels.
+    #[command(
+        after_help = "Examples:\n  servoscore devices\n  servoscore listen --device 1\n\nNeeds a build with --features microphone (see docs/microphone.md)."
+    )]
+    Devices,
+    /// A live tuner: listen to an input device and show the note, cents, confidence and level
+    /// 20 times a second.
+    #[command(
+        after_help = "Examples:\n  servoscore listen\n  servoscore listen --device \"USB Audio\" --channel 0 --seconds 10 --record take.wav\n  servoscore listen --rig rigs/xylophone.toml\n\nThe detector listens over the range of the rig's instrument. On a terminal one line is\nrewritten in place; otherwise one line per update. Ctrl-C stops (and still writes --record).\nNeeds a build with --features microphone (see docs/microphone.md)."
+    )]
+    Listen(ListenArgs),
     /// List the built-in plugins and the plugins a rig uses.
     #[command(
         after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
@@ -263,6 +274,31 @@ pub struct TuneArgs {
 }
 
 #[derive(clap::Args)]
+pub struct ListenArgs {
+    /// The input: `default`, an index or a name from `servoscore devices`.
+    #[arg(long, value_name = "D", default_value = "default")]
+    pub device: String,
+    /// Listen to one channel (from 0) instead of the mix of all.
+    #[arg(long, value_name = "C")]
+    pub channel: Option<u16>,
+    /// Ask the device for this sample rate, Hz (default: its own).
+    #[arg(long, value_name = "HZ")]
+    pub sample_rate: Option<u32>,
+    /// Input latency to subtract from the audio's times, ms (see docs/microphone.md).
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    pub latency_ms: f64,
+    /// Listen over the range of this rig's instrument (default: the built-in rig's otamatone).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// Keep what was heard as a WAV file (written atomically at the end).
+    #[arg(long, value_name = "take.wav")]
+    pub record: Option<PathBuf>,
+    /// Stop after this many seconds of audio (default: at Ctrl-C).
+    #[arg(long, value_name = "S")]
+    pub seconds: Option<f64>,
+}
+
+#[derive(clap::Args)]
 pub struct PitchArgs {
     /// The recording.
     #[arg(value_name = "FILE.wav")]
@@ -287,7 +323,7 @@ pub struct PluginsArgs {
 
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml\n  servoscore play scores/mary.score --rig rigs/sciurus17-dynamixel.toml   (in another terminal)\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml --fault \"12 overload after_s=3\"\n  servoscore emulate --rig my-rig.toml --bus-file /tmp/bus.toml --status-every 1\n  SERVOSCORE_EMULATOR=/tmp/bus.toml servoscore play song.score --rig my-rig.toml\n\nServes the rig's servos ([[hardware.config.joints]]: id, model) on a pseudo-terminal, their\nmotors the simulated arm of [hardware.config.emulator] world (default: the built-in simulated\nrig), its otamatone's sound on the audio socket. A rig with port = \"emulator\" finds it through\nthe bus file (default: $SERVOSCORE_EMULATOR, else $XDG_RUNTIME_DIR/servoscore-emulator.toml).\nCommands on standard input or the control socket: status | fault ID KIND [after_s=S]\n[count=N] [every=N] [delay_ms=MS] | clear ID | quit. KIND: silent, crc, slow, overload,\noverheat, voltage, electrical-shock, encoder. See docs/hardware.md."
+    after_help = "Examples:\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml\n  servoscore play scores/mary.score --rig rigs/sciurus17-dynamixel.toml   (in another terminal)\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml --fault \"12 overload after_s=3\"\n  servoscore emulate --rig my-rig.toml --bus-file /tmp/bus.toml --status-every 1\n  servoscore emulate --rig rigs/sciurus17-dynamixel.toml --lock-step   (deterministic, for tests)\n  SERVOSCORE_EMULATOR=/tmp/bus.toml servoscore play song.score --rig my-rig.toml\n\nServes the rig's servos ([[hardware.config.joints]]: id, model) on a pseudo-terminal, their\nmotors the simulated arm of [hardware.config.emulator] world (default: the built-in simulated\nrig), its otamatone's sound on the audio socket. A rig with port = \"emulator\" finds it through\nthe bus file (default: $SERVOSCORE_EMULATOR, else $XDG_RUNTIME_DIR/servoscore-emulator.toml).\nCommands on standard input or the control socket: status | fault ID KIND [after_s=S]\n[count=N] [every=N] [delay_ms=MS] | clear ID | quit. KIND: silent, crc, slow, overload,\noverheat, voltage, electrical-shock, encoder. See docs/hardware.md."
 )]
 pub struct EmulateArgs {
     /// The rig whose servos to emulate (its hardware plugin must be `dynamixel`).
@@ -309,6 +345,12 @@ pub struct EmulateArgs {
     /// Print the status line (finger, torque, errors) every this many seconds.
     #[arg(long, value_name = "S")]
     pub status_every: Option<f64>,
+    /// Lock-step: the simulated time advances one control period (the rig's rate_hz) per
+    /// control cycle of the host (its Sync Write of goals), not with the wall clock, so that
+    /// a run is deterministic whatever the machine's load; the plugin then runs as a
+    /// simulator (as fast as it can). Without it: real time, with the bus's wire time.
+    #[arg(long)]
+    pub lock_step: bool,
 }
 
 #[derive(clap::Args)]

@@ -16,6 +16,9 @@ use serde::Serialize;
 /// kernel's own threaded interrupts, as real-time Linux guides advise).
 pub const CONTROL_PRIORITY: i32 = 50;
 
+/// The environment variable that turns the request for real-time priority off (`off`).
+pub const REALTIME_ENV: &str = "SERVOSCORE_REALTIME";
+
 /// What the control thread got.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Priority {
@@ -28,7 +31,15 @@ pub enum Priority {
 /// Asks for SCHED_FIFO priority for the calling thread and locks the process's memory (no page
 /// fault in the loop). Where the system refuses (no permission, a container without
 /// CAP_SYS_NICE) the thread stays as it is and the reason is logged once per process.
+///
+/// `SERVOSCORE_REALTIME=off` in the environment keeps the normal scheduler (to measure what the
+/// priority buys, as the load benchmark does).
 pub fn promote_current_thread() -> Priority {
+    if std::env::var_os(REALTIME_ENV).is_some_and(|v| v == "off") {
+        return Priority::Normal {
+            why: format!("{REALTIME_ENV}=off"),
+        };
+    }
     let priority = promote();
     if let Priority::Normal { why } = &priority {
         static SAID: Once = Once::new();

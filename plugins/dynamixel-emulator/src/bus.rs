@@ -294,7 +294,7 @@ impl Servo {
     }
 
     /// Applies a checked write. Returns what it changed.
-    fn apply(&mut self, writes: &[(u16, i64)], changes: &mut Changes) {
+    fn apply(&mut self, writes: &[(u16, i64)], changes: &mut Changes, now: Instant) {
         for &(a, value) in writes {
             if a == address::TORQUE_ENABLE && value == 1 && !self.torque_on() {
                 // The goal starts where the joint is, and the rig's faults start counting.
@@ -303,7 +303,6 @@ impl Servo {
                     self.table.set(address::GOAL_POSITION, present);
                 }
                 self.supported = false;
-                let now = Instant::now();
                 for f in self.faults.iter_mut().filter(|f| f.armed_at.is_none()) {
                     f.armed_at = Some(now);
                 }
@@ -319,7 +318,7 @@ impl Servo {
     }
 
     /// Checks and applies a host write of `data` at `address_`; the status error number.
-    fn write(&mut self, at: u16, data: &[u8], changes: &mut Changes) -> u8 {
+    fn write(&mut self, at: u16, data: &[u8], changes: &mut Changes, now: Instant) -> u8 {
         match self.table.check_write(at, data) {
             Ok(writes) => {
                 let enabling = writes
@@ -330,7 +329,7 @@ impl Servo {
                     // Shut down: only a Reboot brings the torque back.
                     return error::RESULT_FAIL;
                 }
-                self.apply(&writes, changes);
+                self.apply(&writes, changes, now);
                 error::NONE
             }
             Err(e) => e,
@@ -512,7 +511,7 @@ impl Servos {
                         .filter(|&i| !self.servos[i].silent(now))
                     {
                         // No status is sent to a broadcast; a refused write is dropped.
-                        self.servos[i].write(at, &chunk[1..], changes);
+                        self.servos[i].write(at, &chunk[1..], changes, now);
                     }
                 }
             }
@@ -537,7 +536,7 @@ impl Servos {
                         break;
                     };
                     if let Some(i) = self.index_of(id).filter(|&i| !self.servos[i].silent(now)) {
-                        self.servos[i].write(at, data, changes);
+                        self.servos[i].write(at, data, changes, now);
                     }
                     k += 5 + len;
                 }
@@ -601,7 +600,7 @@ impl Servos {
                     return reply(self, error::DATA_LENGTH, &[]);
                 }
                 let at = u16::from_le_bytes([params[0], params[1]]);
-                let number = self.servos[i].write(at, &params[2..], changes);
+                let number = self.servos[i].write(at, &params[2..], changes, now);
                 reply(self, number, &[]);
             }
             instruction::REG_WRITE => {
@@ -624,7 +623,7 @@ impl Servos {
                 match servo.registered.take() {
                     Some((at, data)) => {
                         servo.table.set(address::REGISTERED_INSTRUCTION, 0);
-                        let number = servo.write(at, &data, changes);
+                        let number = servo.write(at, &data, changes, now);
                         reply(self, number, &[]);
                     }
                     None => reply(self, error::INSTRUCTION, &[]),

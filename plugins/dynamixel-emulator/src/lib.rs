@@ -132,6 +132,8 @@ pub fn options_for_rig(
         world,
         faults: section.faults,
         bus_file,
+        baud: config.baud,
+        lock_step: false,
     })
 }
 

@@ -26,7 +26,8 @@ use servoscore_sim::SimConfig;
 use servoscore_sim::otamatone::AUDIO_RATE_HZ;
 
 use crate::bus::{FaultSpec, Servo, Servos};
-use crate::protocol::Decoder;
+use crate::protocol::{BROADCAST, Decoded, Decoder, instruction};
+use crate::table::address;
 use crate::world::{Finger, STEP_S, World};
 
 /// Why the emulator could not start.
@@ -53,6 +54,11 @@ pub struct EmulatorOptions {
     pub faults: Vec<FaultSpec>,
     /// Where to write the bus file; the sockets go beside it (`<file>.audio`, `<file>.control`).
     pub bus_file: PathBuf,
+    /// The bus's rate (the rig's `baud`): every byte takes 10 bits of it on the wire.
+    pub baud: u32,
+    /// Lock-step: the simulated time advances one host period per control cycle of the host
+    /// (its Sync Write of goals), not with the wall clock; see [`crate::server`].
+    pub lock_step: bool,
 }
 
 /// A snapshot of the emulator for people and tests.
@@ -62,6 +68,17 @@ pub struct Status {
     pub time_s: f64,
     pub finger: Option<Finger>,
     pub servos: Vec<ServoStatus>,
+    /// Whether the emulator runs in lock-step.
+    pub lock_step: bool,
+    /// The host's control cycles so far (Sync Writes of goals that began one).
+    pub cycles: u64,
+    /// The wire time of the last cycle's bytes (both ways) at the bus's baud rate, s.
+    pub cycle_wire_s: f64,
+    /// The longest cycle's wire time, s.
+    pub max_cycle_wire_s: f64,
+    /// Cycles whose bytes took longer on the wire than the host's period: a real bus at this
+    /// baud rate could not have kept the rate.
+    pub overruns: u64,
 }
 
 /// One servo in a [`Status`].
@@ -111,13 +128,29 @@ impl std::fmt::Display for Status {
                 write!(f, ":{fault}")?;
             }
         }
-        Ok(())
+        write!(
+            f,
+            " clock={} cycles={} cycle_wire_ms={:.3} max_cycle_wire_ms={:.3} overruns={}",
+            if self.lock_step { "lock-step" } else { "wall" },
+            self.cycles,
+            self.cycle_wire_s * 1000.0,
+            self.max_cycle_wire_s * 1000.0,
+            self.overruns
+        )
     }
 }
 
 struct State {
     servos: Servos,
     world: World,
+    /// Physics steps so far (the servos' Realtime Tick).
+    ticks: u64,
+    /// Bytes on the wire (both ways) since the last cycle began.
+    cycle_bytes: usize,
+    cycles: u64,
+    cycle_wire_s: f64,
+    max_cycle_wire_s: f64,
+    overruns: u64,
 }
 
 /// A listener of the audio socket, with what it has not taken yet.
@@ -182,6 +215,11 @@ impl Listener {
             self.pending.extend_from_slice(samples);
             self.frames.push_back(samples.len() + 8);
         }
+        self.flush()
+    }
+
+    /// Sends what it can of the backlog. Returns false when the listener has gone.
+    fn flush(&mut self) -> bool {
         while !self.pending.is_empty() {
             match std::io::Write::write(&mut self.stream, &self.pending) {
                 Ok(0) => return false,
@@ -208,9 +246,30 @@ struct Shared {
     state: Mutex<State>,
     stop: AtomicBool,
     listeners: Mutex<Vec<Listener>>,
+    lock_step: bool,
+    baud: u32,
+    /// The host's control period, s.
+    host_period_s: f64,
+    /// When the emulator started: in lock-step, the simulated time is counted from it.
+    origin: Instant,
 }
 
 impl Shared {
+    /// The emulator's time: the wall clock, or in lock-step the simulated time (as an instant
+    /// `time_s` after the start, so that faults' `after_s` count simulated seconds).
+    fn now(&self, state: &State) -> Instant {
+        if self.lock_step {
+            self.origin + Duration::from_secs_f64(state.world.time_s())
+        } else {
+            Instant::now()
+        }
+    }
+
+    /// The time `bytes` take on the wire, s (10 bits a byte: start, 8 data, stop).
+    fn wire_s(&self, bytes: usize) -> f64 {
+        servoscore_dynamixel::model::wire_time_s(bytes, self.baud)
+    }
+
     fn lock(&self) -> MutexGuard<'_, State> {
         // A thread that panicked with the lock held left a consistent table (each item is
         // written whole): keep serving.
@@ -311,9 +370,22 @@ impl Emulator {
         let control_listener = bind(&control_socket)?;
 
         let shared = Arc::new(Shared {
-            state: Mutex::new(State { servos, world }),
+            state: Mutex::new(State {
+                servos,
+                world,
+                ticks: 0,
+                cycle_bytes: 0,
+                cycles: 0,
+                cycle_wire_s: 0.0,
+                max_cycle_wire_s: 0.0,
+                overruns: 0,
+            }),
             stop: AtomicBool::new(false),
             listeners: Mutex::new(Vec::new()),
+            lock_step: options.lock_step,
+            baud: options.baud,
+            host_period_s: 1.0 / options.host_rate_hz,
+            origin: Instant::now(),
         });
         let mut threads = Vec::new();
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
@@ -329,7 +401,7 @@ impl Emulator {
                 Box::new(move || serve_bus(&shared, master)),
             )?);
         }
-        {
+        if !options.lock_step {
             let shared = shared.clone();
             threads.push(spawn(
                 "emulator-physics",
@@ -369,6 +441,8 @@ impl Emulator {
             audio_socket: self.audio_socket.display().to_string(),
             control_socket: self.control_socket.display().to_string(),
             pid: std::process::id(),
+            lock_step: self.shared.lock_step,
+            rate_hz: Some(1.0 / self.shared.host_period_s),
         };
         let text = toml::to_string(&file).map_err(|e| file_error(&self.bus_file, e))?;
         let partial = with_suffix(&self.bus_file, ".partial");
@@ -400,7 +474,12 @@ impl Emulator {
 
     /// A snapshot of the servos and the finger.
     pub fn status(&self) -> Status {
-        status_of(&self.shared.lock())
+        status_of(&self.shared, &self.shared.lock())
+    }
+
+    /// Whether it runs in lock-step.
+    pub fn lock_step(&self) -> bool {
+        self.shared.lock_step
     }
 
     /// The value of servo `id`'s control-table item at `address` (for tests and tools).
@@ -450,8 +529,13 @@ impl Drop for Emulator {
     }
 }
 
-fn status_of(state: &State) -> Status {
+fn status_of(shared: &Shared, state: &State) -> Status {
     Status {
+        lock_step: shared.lock_step,
+        cycles: state.cycles,
+        cycle_wire_s: state.cycle_wire_s,
+        max_cycle_wire_s: state.max_cycle_wire_s,
+        overruns: state.overruns,
         time_s: state.world.time_s(),
         finger: state.world.finger(),
         servos: state
@@ -474,7 +558,7 @@ fn command(shared: &Shared, line: &str) -> Result<String, String> {
     let line = line.trim();
     let (word, rest) = line.split_once(char::is_whitespace).unwrap_or((line, ""));
     match word {
-        "status" => Ok(status_of(&shared.lock()).to_string()),
+        "status" => Ok(status_of(shared, &shared.lock()).to_string()),
         "fault" => {
             let spec = FaultSpec::parse(rest)?;
             let mut state = shared.lock();
@@ -482,7 +566,8 @@ fn command(shared: &Shared, line: &str) -> Result<String, String> {
                 .servos
                 .index_of(spec.servo)
                 .ok_or_else(|| format!("no servo {} on this bus", spec.servo))?;
-            state.servos.servos[i].add_fault(spec, Some(Instant::now()));
+            let now = shared.now(&state);
+            state.servos.servos[i].add_fault(spec, Some(now));
             Ok("ok".into())
         }
         "clear" => {
@@ -504,11 +589,43 @@ fn command(shared: &Shared, line: &str) -> Result<String, String> {
     }
 }
 
+/// The address of a broadcast Sync Write of Goal Position or Goal Current: the host's goals
+/// of a control cycle (the `dynamixel` plugin sends one of Goal Position, and one of Goal
+/// Current after it when some joints take effort goals).
+fn goal_sync_write(decoded: &Decoded) -> Option<u16> {
+    let Decoded::Packet(p) = decoded else {
+        return None;
+    };
+    if p.instruction != instruction::SYNC_WRITE || p.id != BROADCAST || p.params.len() < 4 {
+        return None;
+    }
+    let at = u16::from_le_bytes([p.params[0], p.params[1]]);
+    matches!(at, address::GOAL_POSITION | address::GOAL_CURRENT).then_some(at)
+}
+
+/// The bytes a decoded packet took on the wire (0 for one with a bad CRC: its length is not
+/// known for sure).
+fn wire_len(decoded: &Decoded) -> usize {
+    match decoded {
+        Decoded::Packet(p) => crate::protocol::encode(p.id, p.instruction, &p.params).len(),
+        Decoded::BadCrc { .. } => 0,
+    }
+}
+
 fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
     let _ = master.set_read_timeout(Duration::from_millis(20));
     let mut decoder = Decoder::new();
     let mut buffer = [0u8; 1024];
     let mut last_byte = Instant::now();
+    // Wall clock: when the wire is free again, the last byte received or sent gone over it.
+    let mut wire_free = Instant::now();
+    // The goal Sync Writes of the cycle so far (bit 0 Goal Position, bit 1 Goal Current), and
+    // whether the packet before was one of them.
+    let mut cycle_goals = 0u8;
+    let mut after_goal = false;
+    // Lock-step: a cycle has begun whose period has not run yet.
+    let mut pending = false;
+    let mut sound = Vec::with_capacity(8192);
     while !shared.stop.load(Ordering::Relaxed) {
         match master.read(&mut buffer) {
             Ok(0) => std::thread::sleep(Duration::from_millis(1)),
@@ -530,21 +647,67 @@ fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
             }
         }
         while let Some(decoded) = decoder.next_packet() {
+            let bit = match goal_sync_write(&decoded) {
+                Some(address::GOAL_POSITION) => 1,
+                Some(_) => 2,
+                None => 0,
+            };
+            // A goal Sync Write begins a cycle unless it is the other one of the same cycle.
+            let begins = bit != 0 && !(after_goal && cycle_goals & bit == 0);
+            after_goal = bit != 0;
+            // Lock-step: the cycle's period runs once its goals are all written, before the
+            // next packet that is not one of them (the Sync Read reads its end).
+            if pending && (bit == 0 || begins) {
+                run_period(shared, &mut sound);
+                pending = false;
+            }
+            let len = wire_len(&decoded);
+            // The host's packet is the servos' once its last byte is over the wire.
+            wire_free = wire_free.max(last_byte) + Duration::from_secs_f64(shared.wire_s(len));
             let replies = {
                 let mut state = shared.lock();
-                let (replies, changes) = state.servos.handle(&decoded, Instant::now());
-                let State { servos, world } = &mut *state;
+                if begins {
+                    cycle_goals = 0;
+                    let wire_s = shared.wire_s(state.cycle_bytes);
+                    if state.cycles > 0 {
+                        state.cycle_wire_s = wire_s;
+                        state.max_cycle_wire_s = state.max_cycle_wire_s.max(wire_s);
+                        if wire_s > shared.host_period_s {
+                            state.overruns += 1;
+                        }
+                    }
+                    state.cycles += 1;
+                    state.cycle_bytes = 0;
+                    pending = shared.lock_step;
+                }
+                cycle_goals |= bit;
+                let now = shared.now(&state);
+                let (replies, changes) = state.servos.handle(&decoded, now);
+                let State { servos, world, .. } = &mut *state;
                 if changes.gains {
                     world.set_gains(servos);
                 }
                 if changes.goals || changes.modes {
                     world.apply_goals(servos);
                 }
+                state.cycle_bytes += len + replies.iter().map(|r| r.bytes.len()).sum::<usize>();
                 replies
             };
             for reply in replies {
-                if !reply.delay.is_zero() {
-                    std::thread::sleep(reply.delay);
+                if shared.lock_step {
+                    // Wire time is simulated time only (the cycle's tally above).
+                    if !reply.delay.is_zero() {
+                        std::thread::sleep(reply.delay);
+                    }
+                } else {
+                    // After its Return Delay Time (and a slow fault's delay) the status goes
+                    // over the wire; the host has it when its last byte has arrived.
+                    wire_free = wire_free.max(Instant::now())
+                        + reply.delay
+                        + Duration::from_secs_f64(shared.wire_s(reply.bytes.len()));
+                    if let Some(wait) = wire_free.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
                 }
                 let _ = master.write_all(&reply.bytes);
             }
@@ -552,12 +715,69 @@ fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
     }
 }
 
+/// One millisecond of physics under the lock (faults, the simulator's step, a shutdown's new
+/// goals); the step's sound appended to `sound` as f32 LE bytes.
+fn physics_step(shared: &Shared, state: &mut State, sound: &mut Vec<u8>) {
+    let now = shared.now(state);
+    let State {
+        servos,
+        world,
+        ticks,
+        ..
+    } = state;
+    let mut shutdown = false;
+    for s in servos.servos.iter_mut() {
+        shutdown |= s.update_faults(now);
+    }
+    shutdown |= world.step(servos, *ticks, |samples| {
+        for s in samples {
+            sound.extend_from_slice(&s.to_le_bytes());
+        }
+    });
+    if shutdown {
+        world.apply_goals(servos);
+    }
+    *ticks += 1;
+}
+
+/// Lock-step: one host period of physics (whole milliseconds, the remainder carried to the
+/// next), then its sound as one frame to every listener, sent whole before the bus answers
+/// the next packet.
+fn run_period(shared: &Shared, sound: &mut Vec<u8>) {
+    sound.clear();
+    {
+        let mut state = shared.lock();
+        let target = state.cycles as f64 * shared.host_period_s;
+        // Steps until the simulated time has reached the end of this cycle's period.
+        while state.world.time_s() + STEP_S / 2.0 <= target {
+            physics_step(shared, &mut state, sound);
+        }
+    }
+    let mut listeners = shared
+        .listeners
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    listeners.retain_mut(|l| {
+        if !(l.take_requests() && l.send(sound)) {
+            return false;
+        }
+        // The host reads this cycle's sound right after its Sync Read: it must be there.
+        let began = Instant::now();
+        while !l.pending.is_empty() && began.elapsed() < Duration::from_millis(500) {
+            std::thread::sleep(Duration::from_micros(50));
+            if !l.flush() {
+                return false;
+            }
+        }
+        true
+    });
+}
+
 fn run_physics(shared: &Shared) {
     let step = Duration::from_secs_f64(STEP_S);
     let start = Instant::now();
     let mut next = start;
-    let mut ticks: u64 = 0;
-    let mut bytes = Vec::with_capacity(8192);
+    let mut sound = Vec::with_capacity(8192);
     while !shared.stop.load(Ordering::Relaxed) {
         next += step;
         let now = Instant::now();
@@ -570,31 +790,14 @@ fn run_physics(shared: &Shared) {
         // Otherwise a late step runs at once, and the next ones until the simulated time has
         // caught up with the wall clock: the sound keeps the wall clock's time line, which is
         // the one the host's control loop keeps (a step takes tens of microseconds).
-        bytes.clear();
-        {
-            let mut state = shared.lock();
-            let State { servos, world } = &mut *state;
-            let mut shutdown = false;
-            let now = Instant::now();
-            for s in servos.servos.iter_mut() {
-                shutdown |= s.update_faults(now);
-            }
-            shutdown |= world.step(servos, ticks, |samples| {
-                for s in samples {
-                    bytes.extend_from_slice(&s.to_le_bytes());
-                }
-            });
-            if shutdown {
-                world.apply_goals(servos);
-            }
-        }
-        ticks += 1;
-        if !bytes.is_empty() {
+        sound.clear();
+        physics_step(shared, &mut shared.lock(), &mut sound);
+        if !sound.is_empty() {
             let mut listeners = shared
                 .listeners
                 .lock()
                 .unwrap_or_else(std::sync::PoisonError::into_inner);
-            listeners.retain_mut(|l| l.take_requests() && l.send(&bytes));
+            listeners.retain_mut(|l| l.take_requests() && l.send(&sound));
         }
     }
 }
@@ -604,15 +807,17 @@ fn accept_audio(shared: &Shared, listener: UnixListener) {
         match listener.accept() {
             Ok((mut stream, _)) => {
                 let has_audio = shared.lock().world.has_audio();
+                // Listed before the header goes out: a client that has the header gets every
+                // frame after it (in lock-step, its first cycle's).
+                let mut listeners = shared
+                    .listeners
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
                 if !has_audio || stream.write_all(&AUDIO_RATE_HZ.to_le_bytes()).is_err() {
                     continue;
                 }
                 if stream.set_nonblocking(true).is_ok() {
-                    shared
-                        .listeners
-                        .lock()
-                        .unwrap_or_else(std::sync::PoisonError::into_inner)
-                        .push(Listener::new(stream));
+                    listeners.push(Listener::new(stream));
                 }
             }
             Err(_) => std::thread::sleep(Duration::from_millis(10)),

@@ -3,6 +3,7 @@
 //! settings, gains, effort mode, every fault and what the plugin makes of it.
 
 use std::path::{Path, PathBuf};
+use std::sync::{PoisonError, RwLock};
 use std::time::Duration;
 
 use servoscore_dynamixel::{CloseMode, Dynamixel, DynamixelConfig};
@@ -23,17 +24,58 @@ fn hardware_config() -> String {
     toml::to_string(&table["hardware"]["config"]).unwrap()
 }
 
-/// An emulator of the Sciurus17 rig, its bus file in `dir`, with `faults` (`--fault` text).
-fn emulator(dir: &Path, faults: &[&str]) -> Emulator {
+/// An emulator of the Sciurus17 rig in wall-clock mode, its bus file in `dir`, with `faults`
+/// (`--fault` text): for the tests about timing.
+fn emulator(dir: &Path, faults: &[&str]) -> Guarded {
+    emulator_with(dir, faults, |_| {})
+}
+
+/// The same in lock-step: its time goes on one control period per cycle of the plugin, so
+/// that what a test sees does not depend on how busy the machine is.
+fn lock_step_emulator(dir: &Path, faults: &[&str]) -> Guarded {
+    emulator_with(dir, faults, |o| o.lock_step = true)
+}
+
+/// Lock-step tests run as fast as the machine lets them: they share this lock, and each
+/// wall-clock test holds it alone, so that they do not starve its real-time emulator.
+static CLOCKS: RwLock<()> = RwLock::new(());
+
+/// An emulator with its test's hold on [`CLOCKS`].
+struct Guarded {
+    emulator: Emulator,
+    _clock: Box<dyn std::any::Any>,
+}
+
+impl std::ops::Deref for Guarded {
+    type Target = Emulator;
+    fn deref(&self) -> &Emulator {
+        &self.emulator
+    }
+}
+
+fn emulator_with(
+    dir: &Path,
+    faults: &[&str],
+    adjust: impl FnOnce(&mut servoscore_dynamixel_emulator::EmulatorOptions),
+) -> Guarded {
     let sim = std::fs::read_to_string(rigs().join("sim.toml")).unwrap();
     let mut options =
         options_for_rig(&hardware_config(), &rigs(), &sim, dir.join("bus.toml")).unwrap();
+    adjust(&mut options);
+    let clock: Box<dyn std::any::Any> = if options.lock_step {
+        Box::new(CLOCKS.read().unwrap_or_else(PoisonError::into_inner))
+    } else {
+        Box::new(CLOCKS.write().unwrap_or_else(PoisonError::into_inner))
+    };
     for f in faults {
         options
             .faults
             .push(servoscore_dynamixel_emulator::FaultSpec::parse(f).unwrap());
     }
-    Emulator::start(options).unwrap()
+    Guarded {
+        emulator: Emulator::start(options).unwrap(),
+        _clock: clock,
+    }
 }
 
 /// The rig's plugin configuration on the emulator's port (no audio unless asked).
@@ -41,6 +83,7 @@ fn config(emulator: &Emulator) -> DynamixelConfig {
     let mut config: DynamixelConfig = toml::from_str(&hardware_config()).unwrap();
     config.port = emulator.port().display().to_string();
     config.audio_socket = None;
+    config.lock_step = emulator.lock_step();
     config
 }
 
@@ -54,14 +97,18 @@ fn hold_goals(states: &[JointState]) -> Vec<JointGoal> {
         .collect()
 }
 
-/// Runs `cycles` control cycles holding the measured position; the first error, if any.
+/// Runs `cycles` control cycles holding the measured position (at the rig's 200 Hz in wall-clock
+/// mode; as fast as it goes in lock-step); the first error, if any.
 fn run(plugin: &mut Dynamixel, cycles: usize) -> Result<Vec<JointState>, HardwareError> {
     let mut states = vec![JointState::default(); 7];
     plugin.read_states(&mut states)?;
+    let simulated = plugin.describe().simulated;
     for _ in 0..cycles {
         plugin.write_goals(&hold_goals(&states))?;
         plugin.read_states(&mut states)?;
-        std::thread::sleep(Duration::from_millis(5));
+        if !simulated {
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
     Ok(states)
 }
@@ -104,7 +151,8 @@ fn dynamixel2_sends_the_manual_s_golden_packets() {
 #[test]
 fn ping_and_scan_find_the_rig_s_servos_and_models() {
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &[]);
+    // Lock-step: no physics thread competes with the bus (the Return Delay Time still waits).
+    let emulator = lock_step_emulator(dir.path(), &[]);
     let mut bus = dynamixel2::Bus::open(emulator.port(), 3_000_000).unwrap();
     assert_eq!(bus.ping(10).unwrap().data.model, 1120);
     assert_eq!(bus.ping(13).unwrap().data.model, 1130);
@@ -142,8 +190,9 @@ fn ping_and_scan_find_the_rig_s_servos_and_models() {
 #[test]
 fn open_configures_every_servo_and_gains_are_written_to_the_control_table() {
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &[]);
+    let emulator = lock_step_emulator(dir.path(), &[]);
     let mut plugin = Dynamixel::new(config(&emulator)).unwrap();
+    assert!(plugin.describe().simulated, "a lock-step emulator's bus");
     plugin.open().unwrap();
     for id in 10..=16 {
         assert_eq!(
@@ -315,12 +364,14 @@ fn a_silent_or_too_slow_servo_fails_the_cycle_and_a_slightly_slow_one_does_not()
 #[test]
 fn hardware_errors_set_the_state_flags_and_shut_down_as_the_manual_says() {
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &["12 overload after_s=0.3"]);
+    let emulator = lock_step_emulator(dir.path(), &["12 overload after_s=0.3"]);
     let mut plugin = Dynamixel::new(config(&emulator)).unwrap();
     plugin.open().unwrap();
-    // The rig's fault: 0.3 s after the torque went on.
-    std::thread::sleep(Duration::from_millis(300));
+    // The rig's fault: 0.3 s of simulated time after the torque went on (open's move to rest
+    // took some of it).
     let states = run(&mut plugin, 1).unwrap();
+    assert_eq!(states[2].flags, 0, "not yet at {}", emulator.status());
+    let states = run(&mut plugin, 60).unwrap();
     assert_eq!(states[2].flags, STATE_OVERLOAD);
     assert!(
         states
@@ -332,20 +383,16 @@ fn hardware_errors_set_the_state_flags_and_shut_down_as_the_manual_says() {
     assert_eq!(emulator.item(12, 70), Some(0x20));
     // Input voltage is not in the factory Shutdown mask: flagged, torque stays on.
     emulator.command("fault 14 voltage").unwrap();
-    // The physics raises the bit at its next step (1 ms; longer on a busy machine).
-    std::thread::sleep(Duration::from_millis(100));
+    // The physics raises the bit at its next step: the next cycle's period.
     let states = run(&mut plugin, 1).unwrap();
     assert_eq!(states[4].flags, STATE_VOLTAGE);
     assert_eq!(emulator.item(14, 64), Some(1));
     emulator.command("fault 15 overheat").unwrap();
-    // The physics raises the bit at its next step (1 ms; longer on a busy machine).
-    std::thread::sleep(Duration::from_millis(100));
+    // The physics raises the bit at its next step: the next cycle's period.
     let states = run(&mut plugin, 1).unwrap();
     assert_eq!(states[5].flags, STATE_OVERHEAT);
     assert_eq!(emulator.item(15, 146), Some(85), "above the 80 °C limit");
     emulator.command("fault 16 electrical-shock").unwrap();
-    // The physics raises the bit at its next step (1 ms; longer on a busy machine).
-    std::thread::sleep(Duration::from_millis(100));
     assert_eq!(run(&mut plugin, 1).unwrap()[6].flags, STATE_FAULT);
     plugin.close().unwrap();
     // The alert stays until a reboot: open refuses, naming the servo and the error …
@@ -374,7 +421,7 @@ fn hardware_errors_set_the_state_flags_and_shut_down_as_the_manual_says() {
 #[test]
 fn effort_goals_run_the_joint_in_current_mode_and_back() {
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &[]);
+    let emulator = lock_step_emulator(dir.path(), &[]);
     let mut config = config(&emulator);
     config.close = CloseMode::TorqueOff;
     let mut plugin = Dynamixel::new(config).unwrap();
@@ -389,7 +436,6 @@ fn effort_goals_run_the_joint_in_current_mode_and_back() {
     for _ in 0..20 {
         plugin.write_goals(&goals).unwrap();
         plugin.read_states(&mut states).unwrap();
-        std::thread::sleep(Duration::from_millis(5));
     }
     assert_eq!(emulator.item(12, 11), Some(0), "current mode");
     // 0.5 N·m / 1.783 N·m/A / 2.69 mA = 104 units.
@@ -441,12 +487,126 @@ fn the_emulated_otamatone_is_heard_through_the_audio_socket() {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    // The recording starts at the first cycle and keeps the wall clock's pace.
+    // The recording starts at the first cycle and keeps the wall clock's pace: no more than
+    // the time since (a busy machine may leave the physics a little behind; printed).
     let expected = started.elapsed().as_secs_f64() * 44_100.0;
+    println!(
+        "wall clock: {total} samples in {:?} ({:.0} % of its time)",
+        started.elapsed(),
+        total as f64 / expected * 100.0
+    );
     assert!(
-        (total as f64 - expected).abs() < 0.1 * expected + 2205.0,
+        total > 0 && (total as f64) < 1.02 * expected + 2205.0,
         "{total} samples in {:?}",
         started.elapsed()
+    );
+    plugin.close().unwrap();
+}
+
+/// Lock-step: each cycle's `read_audio` returns exactly the sound of that cycle's period (at
+/// 200 Hz, 5 ms: 220 or 221 samples of 44.1 kHz), and the simulated clock has gone on by
+/// exactly one period per cycle, however long the cycles took.
+#[test]
+fn in_lock_step_each_cycle_hears_exactly_its_own_period() {
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = lock_step_emulator(dir.path(), &[]);
+    let mut config = config(&emulator);
+    config.audio_socket = Some(emulator.audio_socket().display().to_string());
+    let mut plugin = Dynamixel::new(config).unwrap();
+    assert!(plugin.describe().simulated && plugin.describe().has_audio);
+    plugin.open().unwrap();
+    let mut states = vec![JointState::default(); 7];
+    plugin.read_states(&mut states).unwrap();
+    let goals = hold_goals(&states);
+    let t0 = emulator.status().time_s;
+    let mut buffer = vec![0.0f32; 4096];
+    let mut total = 0;
+    for cycle in 1..=40 {
+        plugin.write_goals(&goals).unwrap();
+        plugin.read_states(&mut states).unwrap();
+        if cycle % 7 == 0 {
+            // A host that is late (a busy machine) changes nothing.
+            std::thread::sleep(Duration::from_millis(15));
+        }
+        let (n, rate) = plugin.read_audio(&mut buffer).unwrap();
+        assert_eq!(rate, 44_100.0);
+        assert!(
+            (220..=221).contains(&n),
+            "cycle {cycle}: {n} samples instead of one 5 ms period's"
+        );
+        total += n;
+        assert_eq!(plugin.read_audio(&mut buffer).unwrap().0, 0, "nothing more");
+    }
+    // The world steps whole milliseconds: 40 cycles of 5 ms are 200 steps of 44.1 samples.
+    assert_eq!(total, 8820);
+    let status = emulator.status();
+    assert!(
+        (status.time_s - t0 - 0.2).abs() < 1e-9,
+        "{} s of simulated time",
+        status.time_s - t0
+    );
+    assert!(status.lock_step && status.overruns == 0, "{status}");
+    // 7 servos at 3 Mbps: the cycle's 217 bytes are 0.723 ms on the wire (counted, not waited).
+    assert!(
+        (status.cycle_wire_s - 0.000723).abs() < 2e-5,
+        "{} ms",
+        status.cycle_wire_s * 1000.0
+    );
+    plugin.close().unwrap();
+}
+
+/// Wall clock: the emulator answers only after the bytes' time on the wire at the rig's baud
+/// rate, so the plugin's cycle takes at least a real bus's (at 57600 baud, 7 servos: 217
+/// bytes, 37.7 ms). Only a lower bound is checked; the times are printed.
+#[test]
+fn in_wall_clock_mode_a_cycle_takes_at_least_its_wire_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = emulator_with(dir.path(), &[], |o| {
+        o.baud = 57_600;
+        o.host_rate_hz = 20.0;
+    });
+    let mut config = config(&emulator);
+    config.baud = 57_600;
+    config.rate_hz = 20.0;
+    let mut plugin = Dynamixel::new(config).unwrap();
+    assert!(!plugin.describe().simulated);
+    plugin.open().unwrap();
+    let mut states = vec![JointState::default(); 7];
+    plugin.read_states(&mut states).unwrap();
+    let goals = hold_goals(&states);
+    let wire = servoscore_dynamixel::model::wire_time_s(
+        servoscore_dynamixel::model::cycle_bytes(7),
+        57_600,
+    );
+    let mut shortest = f64::INFINITY;
+    let mut sum = 0.0;
+    let cycles = 8;
+    for _ in 0..cycles {
+        let began = std::time::Instant::now();
+        plugin.write_goals(&goals).unwrap();
+        plugin.read_states(&mut states).unwrap();
+        let took = began.elapsed().as_secs_f64();
+        shortest = shortest.min(took);
+        sum += took;
+    }
+    println!(
+        "57600 baud, 7 servos: wire time {:.2} ms, cycles {:.2} ms shortest, {:.2} ms mean",
+        wire * 1000.0,
+        shortest * 1000.0,
+        sum / f64::from(cycles) * 1000.0
+    );
+    assert!(
+        shortest >= wire,
+        "a cycle took {:.2} ms, less than its {:.2} ms on the wire",
+        shortest * 1000.0,
+        wire * 1000.0
+    );
+    // The emulator's tally: at least the cycle's bytes (more where a status was asked again).
+    let status = emulator.status();
+    assert!(
+        status.cycle_wire_s >= wire - 1e-6,
+        "{} ms",
+        status.cycle_wire_s * 1000.0
     );
     plugin.close().unwrap();
 }

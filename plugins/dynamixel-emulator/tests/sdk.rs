@@ -15,13 +15,15 @@ fn rigs() -> PathBuf {
 }
 
 /// An emulator of the Sciurus17 rig (ids 10, 11 XM540-W270; 13 XM540-W150; 12, 14–16
-/// XM430-W350), its bus file in `dir`.
+/// XM430-W350), its bus file in `dir`. In lock-step: these tests drive the control table, not
+/// time, and an emulator with no physics thread of its own answers promptly on a busy machine.
 fn emulator(dir: &Path) -> Emulator {
     let rig = std::fs::read_to_string(rigs().join("sciurus17-dynamixel.toml")).unwrap();
     let table: toml::Table = toml::from_str(&rig).unwrap();
     let config = toml::to_string(&table["hardware"]["config"]).unwrap();
     let sim = std::fs::read_to_string(rigs().join("sim.toml")).unwrap();
-    let options = options_for_rig(&config, &rigs(), &sim, dir.join("bus.toml")).unwrap();
+    let mut options = options_for_rig(&config, &rigs(), &sim, dir.join("bus.toml")).unwrap();
+    options.lock_step = true;
     Emulator::start(options).unwrap()
 }
 

@@ -65,6 +65,12 @@ pub struct DynamixelConfig {
     /// Reboot a servo that reports a hardware error at open (instead of refusing to start).
     #[serde(default)]
     pub reboot_on_error: bool,
+    /// The port is a `servoscore emulate --lock-step` emulator's pseudo-terminal, named by its
+    /// path (`/dev/pts/N`; tests): the plugin describes itself as simulated. With
+    /// `port = "emulator"` the bus file says so and this is not needed. Refused for any other
+    /// port: a real bus must be driven in real time.
+    #[serde(default)]
+    pub lock_step: bool,
     /// Accepted so that `servoscore play --seed` works on every rig; real servos have no
     /// noise seed, so it changes nothing.
     #[serde(default)]
@@ -196,6 +202,12 @@ impl DynamixelConfig {
                 rates.join(", ")
             ));
         }
+        if self.lock_step && self.port != EMULATOR_PORT && !self.port.starts_with("/dev/pts/") {
+            return Err(format!(
+                "lock_step = true on port {}: only an emulator's pseudo-terminal (/dev/pts/N, or \"emulator\") runs in lock-step; a real bus runs in real time",
+                self.port
+            ));
+        }
         if !(self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
             return Err(format!("rate_hz = {} must be in (0, 1000]", self.rate_hz));
         }
@@ -288,7 +300,7 @@ pub fn bus_file_path() -> PathBuf {
 }
 
 /// What a running emulator's bus file says.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct BusFile {
     /// The pseudo-terminal the bus is on.
@@ -299,6 +311,15 @@ pub struct BusFile {
     pub control_socket: String,
     /// The emulator's process id.
     pub pid: u32,
+    /// Whether the emulator runs in lock-step (`servoscore emulate --lock-step`): its simulated
+    /// time advances one control period per control cycle of the host, not with the wall
+    /// clock, so the plugin describes itself as simulated and the engine runs as fast as it
+    /// can. Absent (an older emulator): false.
+    #[serde(default)]
+    pub lock_step: bool,
+    /// The control rate the emulator steps its time by in lock-step (the rig's `rate_hz`), Hz.
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
 }
 
 impl BusFile {
@@ -395,6 +416,7 @@ mod tests {
             close: CloseMode::Rest,
             rest_speed: 0.5,
             reboot_on_error: false,
+            lock_step: false,
             seed: None,
             joints: vec![
                 joint("a", 2048, 1, -1.0, 1.0),
@@ -410,6 +432,17 @@ mod tests {
         assert_eq!(c.check(), Ok(()));
         c.baud = 1_500_000;
         assert!(c.check().unwrap_err().contains("baud = 1500000"));
+        // Lock-step is an emulator's: never a real adapter's port.
+        let mut c = base.clone();
+        c.joints[1].id = 2;
+        c.lock_step = true;
+        assert!(
+            c.check()
+                .unwrap_err()
+                .contains("lock_step = true on port /dev/ttyUSB0")
+        );
+        c.port = "/dev/pts/3".into();
+        assert_eq!(c.check(), Ok(()));
         let mut c = base.clone();
         c.joints[1].id = 2;
         c.joints[1].max_position = 4.0;
@@ -438,6 +471,8 @@ mod tests {
             audio_socket: "a".into(),
             control_socket: "c".into(),
             pid: dead_pid(),
+            lock_step: false,
+            rate_hz: None,
         };
         std::fs::write(&path, toml::to_string(&file).unwrap()).unwrap();
         let err = BusFile::read_running(&path).unwrap_err();

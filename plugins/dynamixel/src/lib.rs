@@ -152,6 +152,11 @@ struct Link {
     pending: Vec<u8>,
     /// Whether the next `write_goals` is the first cycle (the audio read so far is dropped).
     first_cycle: bool,
+    /// Lock-step: goals were written whose period the emulator has not run yet (it runs it at
+    /// the next packet that is not a goal Sync Write of the same cycle).
+    cycle_pending: bool,
+    /// Whether the last Sync Read of the states missed a servo.
+    failed_last: bool,
 }
 
 /// The audio stream of `audio_socket`: 8 bytes of sample rate (f64 LE), then frames of
@@ -174,6 +179,14 @@ struct AudioInput {
     frame_keep: bool,
     sample: [u8; 4],
     sample_len: usize,
+    /// Lock-step: the emulator sends one frame per control cycle; the frames of this epoch
+    /// whose cycles have run (`due`) and those read whole (`done`). A read waits for the due
+    /// ones, so that it returns exactly the sound of the cycles run so far.
+    lock_step: bool,
+    due: u64,
+    done: u64,
+    /// Since when a lock-step read has waited for a due frame.
+    waited: Option<Instant>,
 }
 
 /// The byte a client of an audio socket sends to start the recording again. The stream is 8
@@ -190,6 +203,9 @@ pub struct Dynamixel {
     link: Option<Link>,
     audio: Option<AudioInput>,
     epoch: Instant,
+    /// Whether the bus is a lock-step emulator's (the bus file's `lock_step`, or the config's):
+    /// decided at `new`, since `describe` (before `open`) tells the engine which clock to run.
+    lock_step: bool,
 }
 
 impl std::fmt::Debug for Dynamixel {
@@ -213,8 +229,22 @@ pub fn max_rate_hz(baud: u32, servos: usize) -> f64 {
 /// How close to its rest tick a joint must come before a move to rest counts as done, ticks
 /// (the factory gains leave a few under gravity).
 const SETTLED_TICKS: i32 = 12;
+/// The shortest status timeout in lock-step (see `read_raw_states`).
+const LOCK_STEP_TIMEOUT: Duration = Duration::from_millis(500);
 /// The longest wait for the arm to settle at rest, s.
 const SETTLE_S: f64 = 2.0;
+
+/// Byte stuffing undone: the 0xFD after each FF FF FD removed (Protocol 2.0).
+fn unstuff(bytes: &[u8]) -> Vec<u8> {
+    let mut out: Vec<u8> = Vec::with_capacity(bytes.len());
+    for &b in bytes {
+        if b == 0xFD && out.ends_with(&[0xFF, 0xFF, 0xFD]) {
+            continue;
+        }
+        out.push(b);
+    }
+    out
+}
 
 /// The minimum-jerk blend 10x³ − 15x⁴ + 6x⁵ (0 at 0, 1 at 1, at rest at both ends).
 fn min_jerk(x: f64) -> f64 {
@@ -256,7 +286,13 @@ impl Dynamixel {
                 }
             })
             .collect();
+        // A lock-step emulator found through its bus file (one that is not there, or not
+        // running, is reported by `open`).
+        let lock_step = config.lock_step
+            || (config.port == EMULATOR_PORT
+                && BusFile::read_running(&config::bus_file_path()).is_ok_and(|f| f.lock_step));
         Ok(Dynamixel {
+            lock_step,
             config,
             joints,
             link: None,
@@ -332,7 +368,7 @@ impl Dynamixel {
         what: &str,
     ) -> Result<(), DynamixelError> {
         let id = self.joints[j].config.id;
-        let tries = self.config.retries + 1;
+        let tries = self.setup_tries();
         let mut last = String::new();
         for _ in 0..tries {
             let link = self.link()?;
@@ -360,7 +396,7 @@ impl Dynamixel {
         address: u16,
     ) -> Result<[u8; N], DynamixelError> {
         let id = self.joints[j].config.id;
-        let tries = self.config.retries + 1;
+        let tries = self.setup_tries();
         let mut last = String::new();
         for _ in 0..tries {
             let link = self.link()?;
@@ -393,7 +429,7 @@ impl Dynamixel {
     /// Pings servo `j` and checks its model; returns whether its alert bit is set.
     fn ping_and_check(&mut self, j: usize) -> Result<bool, DynamixelError> {
         let facts = self.joints[j].config.clone();
-        let tries = self.config.retries + 1;
+        let tries = self.setup_tries();
         let mut last = String::new();
         for _ in 0..tries {
             let link = self.link()?;
@@ -428,15 +464,72 @@ impl Dynamixel {
         Err(self.no_answer(j, "a ping", tries, last))
     }
 
+    /// How many times a setup transfer (ping, Read, Write) is tried: `retries` + 1, and in
+    /// lock-step at least 10 (`dynamixel2` waits 34 ms beyond the transfer time for each; a
+    /// busy machine must not fail a deterministic run).
+    fn setup_tries(&self) -> u32 {
+        if self.lock_step {
+            (self.config.retries + 1).max(10)
+        } else {
+            self.config.retries + 1
+        }
+    }
+
+    /// Lock-step: the next packet on the bus makes the emulator run the period of goals
+    /// written before it, and send its sound: one more frame due.
+    fn cycle_ran(link: &mut Link, audio: Option<&mut AudioInput>) {
+        if link.cycle_pending {
+            link.cycle_pending = false;
+            if let Some(audio) = audio {
+                audio.due += 1;
+            }
+        }
+    }
+
+    /// The bus file's emulator must run the mode `describe` told the engine (it may have been
+    /// restarted in between), and in lock-step step the rig's control period.
+    fn check_mode(&self, file: &BusFile) -> Result<(), DynamixelError> {
+        let path = config::bus_file_path();
+        let mode = |lock_step: bool| if lock_step { "lock-step" } else { "wall-clock" };
+        if file.lock_step != self.lock_step {
+            return Err(DynamixelError::Emulator(format!(
+                "the emulator named by {} runs in {} mode, but the run was set up for {} (was it restarted?); run again",
+                path.display(),
+                mode(file.lock_step),
+                mode(self.lock_step)
+            )));
+        }
+        if let (true, Some(rate)) = (file.lock_step, file.rate_hz)
+            && (rate - self.config.rate_hz).abs() > 1e-9 * rate
+        {
+            return Err(DynamixelError::Emulator(format!(
+                "the lock-step emulator named by {} steps {rate} Hz control periods, but this rig's rate_hz is {}; start the emulator with the same rig",
+                path.display(),
+                self.config.rate_hz
+            )));
+        }
+        Ok(())
+    }
+
     /// The Sync Read of present current, velocity and position of every servo into
     /// `link.raw`, asking again for those missing. `[control]`
     fn read_raw_states(&mut self) -> Result<(), DynamixelError> {
         let tries = self.config.retries + 1;
-        let timeout = Duration::from_secs_f64(self.config.timeout_ms / 1000.0);
+        let mut timeout = Duration::from_secs_f64(self.config.timeout_ms / 1000.0);
         let baud = self.config.baud;
+        let lock_step = self.lock_step;
         let Some(link) = self.link.as_mut() else {
             return Err(DynamixelError::Goal("the servo bus is not open".into()));
         };
+        if lock_step && !link.failed_last {
+            // Time does not run on while a lock-step emulator is late (a busy machine): only a
+            // servo that does not answer at all (a fault) should time out. After a failed
+            // cycle the rig's own timeout applies again, so that a silent servo costs little.
+            timeout = timeout.max(LOCK_STEP_TIMEOUT);
+        }
+        // A lock-step emulator runs the written cycle's period before it answers this read.
+        let mut wrote_goals = link.cycle_pending;
+        Self::cycle_ran(link, self.audio.as_mut());
         link.raw.fill(None);
         let mut last = String::from("timed out");
         let mut bad_crcs = 0;
@@ -467,7 +560,13 @@ impl Dynamixel {
                     reason: e.to_string(),
                 });
             }
-            let bytes = 14 + pending.len() * 22;
+            // The read and its answers; the first try also waits for the cycle's Sync Write
+            // of goals still on the wire ahead of it (the port takes it at once).
+            let mut bytes = 14 + pending.len() * 22;
+            if wrote_goals {
+                bytes += 14 + 5 * link.ids.len();
+                wrote_goals = false;
+            }
             let deadline =
                 Instant::now() + Duration::from_secs_f64(model::wire_time_s(bytes, baud)) + timeout;
             let mut answered = 0;
@@ -475,7 +574,16 @@ impl Dynamixel {
                 match link.bus.read_status_response_deadline(deadline) {
                     Ok(status) => {
                         let id = status.packet_id();
-                        let params = status.parameters();
+                        let raw_params = status.parameters();
+                        // `dynamixel2` 0.9 leaves the stuffing in where FF FF FF FD occurs
+                        // (current −1 and velocity −2 at rest give FF FF FE FF FF FF FD …).
+                        let unstuffed;
+                        let params = if raw_params.len() != 10 {
+                            unstuffed = unstuff(raw_params);
+                            &unstuffed[..]
+                        } else {
+                            raw_params
+                        };
                         let Some(j) = link.ids.iter().position(|&i| i == id) else {
                             continue;
                         };
@@ -508,6 +616,7 @@ impl Dynamixel {
                 }
             }
         }
+        link.failed_last = link.raw.iter().any(Option::is_none);
         if let Some(j) = link.raw.iter().position(Option::is_none) {
             // A corrupted status is the likelier story than the timeout that followed it.
             let reason = if bad_crcs > 0 {
@@ -562,7 +671,10 @@ impl Dynamixel {
 
     /// One Sync Write of Goal Position, ticks (already inside the limits). `[control]`
     fn write_ticks(&mut self, ticks: &[i32]) -> Result<(), DynamixelError> {
-        let link = self.link()?;
+        let Some(link) = self.link.as_mut() else {
+            return Err(DynamixelError::Goal("the servo bus is not open".into()));
+        };
+        Self::cycle_ran(link, self.audio.as_mut());
         for (slot, &tick) in link.positions.iter_mut().zip(ticks) {
             slot.data = tick.to_le_bytes();
         }
@@ -571,7 +683,9 @@ impl Dynamixel {
             .map_err(|e| DynamixelError::Write {
                 port: link.port.clone(),
                 reason: e.to_string(),
-            })
+            })?;
+        link.cycle_pending = true;
+        Ok(())
     }
 
     /// Moves every joint with a rest tick there along a minimum-jerk path no faster than
@@ -610,14 +724,21 @@ impl Dynamixel {
             }
             self.write_ticks(&ticks)?;
             let due = began + period * k;
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            if let Some(wait) = due.checked_duration_since(Instant::now())
+                && !self.lock_step
+            {
                 std::thread::sleep(wait);
             }
         }
         // Hold there until every joint has arrived (a loaded arm lags its goal), so that
         // what comes next starts from the rest pose; at most SETTLE_S.
         let settle = Instant::now();
+        let mut cycles = 0u32;
         loop {
+            // The target again each period: a lock-step emulator's time goes on with the
+            // host's goal writes (on servos it changes nothing).
+            self.write_ticks(&target)?;
+            cycles += 1;
             let now = self.present_ticks()?;
             let off = now
                 .iter()
@@ -628,13 +749,20 @@ impl Dynamixel {
             if off <= SETTLED_TICKS {
                 break;
             }
-            if settle.elapsed().as_secs_f64() > SETTLE_S {
+            let waited_s = if self.lock_step {
+                f64::from(cycles) / self.config.rate_hz
+            } else {
+                settle.elapsed().as_secs_f64()
+            };
+            if waited_s > SETTLE_S {
                 log::warn!(
                     "dynamixel: the arm is still {off} tick(s) from its rest pose after {SETTLE_S} s"
                 );
                 break;
             }
-            std::thread::sleep(period);
+            if !self.lock_step {
+                std::thread::sleep(period);
+            }
         }
         Ok(())
     }
@@ -848,7 +976,7 @@ pub fn latency_timer_ms(port: &str) -> Option<u32> {
 }
 
 impl AudioInput {
-    fn connect(path: &str) -> Result<AudioInput, DynamixelError> {
+    fn connect(path: &str, lock_step: bool) -> Result<AudioInput, DynamixelError> {
         let fail = |reason: String| DynamixelError::Audio {
             path: path.to_string(),
             reason,
@@ -886,6 +1014,10 @@ impl AudioInput {
             frame_keep: false,
             sample: [0; 4],
             sample_len: 0,
+            lock_step,
+            due: 0,
+            done: 0,
+            waited: None,
         })
     }
 
@@ -904,6 +1036,7 @@ impl AudioInput {
             }
         }
         self.epoch = self.epoch.wrapping_add(1);
+        (self.due, self.done) = (0, 0);
         Ok(())
     }
 
@@ -924,12 +1057,37 @@ impl AudioInput {
     /// As many samples of the current epoch as have arrived, at most `out.len()`; never
     /// waits. `[control]`
     fn read(&mut self, out: &mut [f32]) -> Result<usize, DynamixelError> {
+        self.waited = None;
         let mut n = 0;
         while n < out.len() {
             if self.pos == self.len {
+                if self.lock_step && self.done >= self.due && self.frame_left == 0 {
+                    // Every cycle's sound is in: nothing more belongs to this read.
+                    break;
+                }
                 match self.stream.read(&mut self.bytes) {
                     Ok(0) => return Err(self.closed()),
-                    Ok(got) => (self.pos, self.len) = (0, got),
+                    Ok(got) => {
+                        (self.pos, self.len) = (0, got);
+                        self.waited = None;
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && self.lock_step => {
+                        // The emulator sends a cycle's frame before it answers the cycle's
+                        // Sync Read: it is on its way (or the emulator is stuck).
+                        if self.waited.get_or_insert_with(Instant::now).elapsed()
+                            > Duration::from_secs(2)
+                        {
+                            return Err(self.failed(std::io::Error::new(
+                                std::io::ErrorKind::TimedOut,
+                                format!(
+                                    "the lock-step emulator sent the sound of {} of {} cycle(s) in 2 s",
+                                    self.done, self.due
+                                ),
+                            )));
+                        }
+                        std::thread::sleep(Duration::from_micros(50));
+                        continue;
+                    }
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                     Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                     Err(e) => return Err(self.failed(e)),
@@ -947,6 +1105,9 @@ impl AudioInput {
                     self.frame_left = u32::from_le_bytes([h[4], h[5], h[6], h[7]]);
                     self.frame_keep = epoch == self.epoch;
                     self.header_len = 0;
+                    if self.frame_keep && self.frame_left == 0 {
+                        self.done += 1;
+                    }
                 }
                 continue;
             }
@@ -960,6 +1121,9 @@ impl AudioInput {
                     if self.frame_keep {
                         out[n] = f32::from_le_bytes(self.sample);
                         n += 1;
+                        if self.frame_left == 0 {
+                            self.done += 1;
+                        }
                     }
                 }
             }
@@ -988,7 +1152,8 @@ impl Hardware for Dynamixel {
             max_rate_hz: max_rate_hz(self.config.baud, self.joints.len()),
             supports_effort: true,
             has_audio: self.config.audio_socket.is_some(),
-            simulated: false,
+            // A lock-step emulator keeps simulated time: the engine runs as fast as it can.
+            simulated: self.lock_step,
         }
     }
 
@@ -999,6 +1164,9 @@ impl Hardware for Dynamixel {
             return Ok(());
         }
         let (port, bus_file) = self.resolve_port()?;
+        if let Some(file) = &bus_file {
+            self.check_mode(file)?;
+        }
         if let Some(ms) = latency_timer_ms(&port)
             && ms > 1
         {
@@ -1036,6 +1204,8 @@ impl Hardware for Dynamixel {
             raw: vec![None; n],
             pending: Vec::with_capacity(n),
             first_cycle: true,
+            cycle_pending: false,
+            failed_last: false,
         });
         if let Err(e) = self.prepare() {
             self.link = None;
@@ -1053,7 +1223,7 @@ impl Hardware for Dynamixel {
             other => other.map(str::to_string),
         };
         if let Some(path) = audio_path {
-            match AudioInput::connect(&path) {
+            match AudioInput::connect(&path, self.lock_step) {
                 Ok(audio) => self.audio = Some(audio),
                 Err(e) => {
                     let _ = self.close();
@@ -1161,6 +1331,10 @@ impl Hardware for Dynamixel {
                 self.switch_mode(j, mode)?;
             }
         }
+        if let Some(link) = self.link.as_mut() {
+            // A cycle written before without a read: this one's Sync Write runs its period.
+            Self::cycle_ran(link, self.audio.as_mut());
+        }
         if let (Some(link), Some(audio)) = (self.link.as_mut(), self.audio.as_mut())
             && link.first_cycle
         {
@@ -1225,6 +1399,7 @@ impl Hardware for Dynamixel {
                 .sync_write(address::GOAL_CURRENT, 2, &link.currents)
                 .map_err(failed)?;
         }
+        link.cycle_pending = true;
         Ok(())
     }
 
@@ -1275,6 +1450,18 @@ mod tests {
         assert_eq!(error_flags(hardware_error::INPUT_VOLTAGE), STATE_VOLTAGE);
         assert_eq!(error_flags(hardware_error::ELECTRICAL_SHOCK), STATE_FAULT);
         assert_eq!(error_flags(0), STATE_FAULT);
+    }
+
+    #[test]
+    fn stuffing_is_undone_where_dynamixel2_leaves_it() {
+        let stuffed = [
+            0xFF, 0xFF, 0xFE, 0xFF, 0xFF, 0xFF, 0xFD, 0xFD, 0x07, 0x00, 0x00,
+        ];
+        assert_eq!(
+            unstuff(&stuffed),
+            [0xFF, 0xFF, 0xFE, 0xFF, 0xFF, 0xFF, 0xFD, 0x07, 0x00, 0x00]
+        );
+        assert_eq!(unstuff(&[1, 2, 0xFD, 0xFD]), [1, 2, 0xFD, 0xFD]);
     }
 
     #[test]

@@ -21,6 +21,8 @@ fn open_refuses_a_stale_bus_file_naming_it_and_the_pid() {
         audio_socket: dir.join("bus.toml.audio").display().to_string(),
         control_socket: dir.join("bus.toml.control").display().to_string(),
         pid,
+        lock_step: false,
+        rate_hz: None,
     };
     std::fs::write(&path, toml::to_string(&file).unwrap()).unwrap();
     // SAFETY: the only test in this binary, and no other thread reads the environment.

@@ -61,12 +61,14 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
     if let Some(seed) = args.seed {
         options.world.seed = seed;
     }
+    options.lock_step = args.lock_step;
     for spec in &args.fault {
         options
             .faults
             .push(FaultSpec::parse(spec).map_err(|e| anyhow::anyhow!("--fault {e}"))?);
     }
     let ids: Vec<String> = options.joints.iter().map(|j| j.id.to_string()).collect();
+    let (options_rate, baud) = (options.host_rate_hz, options.baud);
     let emulator = Emulator::start(options).map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Err(e) = catch_ctrl_c() {
         eprintln!(
@@ -80,6 +82,16 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
         rig.name,
         emulator.port().display()
     );
+    if args.lock_step {
+        println!(
+            "lock-step: {} ms of simulated time per control cycle (rate_hz {}); wire time at {} baud counted, not waited",
+            1000.0 / options_rate,
+            options_rate,
+            baud
+        );
+    } else {
+        println!("wall clock: real time, answers delayed by their wire time at {baud} baud");
+    }
     println!("bus file: {}", emulator.bus_file().display());
     println!("audio socket: {}", emulator.audio_socket().display());
     println!("control socket: {}", emulator.control_socket().display());
