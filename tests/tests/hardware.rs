@@ -25,6 +25,22 @@ use servoscore_tests::{assert_exit, servoscore_bin, text, workspace_root};
 const SHORT: &str =
     "+++\ntitle = \"short\"\ntempo = \"4=120\"\nmeter = \"4/4\"\n+++\no4 e4 d c d |]\n";
 
+/// The wall-clock test runs alone: lock-step runs go flat out and would starve its real-time
+/// loop (and so its emulator's physics) on a small machine; lock-step tests share.
+static CLOCKS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn wall_clock_alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    CLOCKS
+        .write()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn lock_step_together() -> std::sync::RwLockReadGuard<'static, ()> {
+    CLOCKS
+        .read()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn rig() -> String {
     workspace_root()
         .join("rigs/sciurus17-dynamixel.toml")
@@ -165,6 +181,7 @@ fn compare(emulated: &Value, simulated: &Value, cents: f64, ms: f64, spare: usiz
 
 #[test]
 fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
@@ -214,6 +231,7 @@ fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
 /// within a few cents and milliseconds of the simulator's.
 #[test]
 fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     let mary = workspace_root()
         .join("scores/mary.score")
@@ -253,6 +271,7 @@ fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
 
 #[test]
 fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
+    let _alone = wall_clock_alone();
     let dir = tempfile::tempdir().unwrap();
     let mary = workspace_root()
         .join("scores/mary.score")
@@ -299,6 +318,7 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
 
 #[test]
 fn an_overload_stops_the_performance_safely_naming_the_joint() {
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let emulator = Emulator::start(
@@ -343,6 +363,7 @@ fn an_overload_stops_the_performance_safely_naming_the_joint() {
 
 #[test]
 fn a_servo_that_stops_answering_stops_the_performance_naming_it() {
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let emulator = Emulator::start(
@@ -368,6 +389,7 @@ fn a_servo_that_stops_answering_stops_the_performance_naming_it() {
 
 #[test]
 fn a_rig_naming_the_wrong_servo_model_is_refused_before_anything_moves() {
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
@@ -405,6 +427,7 @@ fn a_rig_naming_the_wrong_servo_model_is_refused_before_anything_moves() {
 
 #[test]
 fn without_a_running_emulator_play_says_how_to_start_one() {
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let o = Command::new(servoscore_bin())
