@@ -364,6 +364,89 @@ pub fn build_plugin(package: &str, extra_rustc_args: &[&str]) -> PathBuf {
     library
 }
 
+/// A running `servoscore emulate` (the tests of the emulated bus start their own, on a bus file
+/// in their temporary folder), killed when dropped.
+pub struct Emulator {
+    child: std::process::Child,
+    bus_file: PathBuf,
+}
+
+impl Emulator {
+    /// Starts the emulator for the rig file `rig` with its bus file in `dir` and `extra`
+    /// arguments (`--lock-step`, `--fault …`), and waits until it is ready.
+    pub fn start(dir: &Path, rig: impl AsRef<std::ffi::OsStr>, extra: &[&str]) -> Emulator {
+        use std::process::{Command, Stdio};
+        let bus_file = dir.join("bus.toml");
+        let child = Command::new(servoscore_bin())
+            .arg("emulate")
+            .arg("--rig")
+            .arg(rig)
+            .arg("--bus-file")
+            .arg(&bus_file)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start servoscore emulate");
+        let emulator = Emulator { child, bus_file };
+        // Generous: a loaded machine may take a while to start a process.
+        let started = std::time::Instant::now();
+        while !emulator.bus_file.exists() {
+            assert!(
+                started.elapsed() < std::time::Duration::from_secs(60),
+                "the emulator wrote no bus file"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        emulator
+    }
+
+    /// The bus file it announced itself in.
+    pub fn bus_file(&self) -> &Path {
+        &self.bus_file
+    }
+
+    /// One command on the control socket, and its answer.
+    pub fn command(&self, line: &str) -> String {
+        use std::io::{BufRead, Write};
+        let socket = PathBuf::from(format!("{}.control", self.bus_file.display()));
+        let mut stream =
+            std::os::unix::net::UnixStream::connect(&socket).expect("the control socket");
+        stream
+            .set_read_timeout(Some(std::time::Duration::from_secs(30)))
+            .unwrap();
+        writeln!(stream, "{line}").unwrap();
+        let mut answer = String::new();
+        std::io::BufReader::new(stream)
+            .read_line(&mut answer)
+            .unwrap();
+        answer.trim_end().to_string()
+    }
+
+    /// `servoscore` with this emulator's bus file in the environment, run in `dir`.
+    pub fn servoscore(&self, dir: &Path) -> std::process::Command {
+        let mut command = std::process::Command::new(servoscore_bin());
+        command
+            .current_dir(dir)
+            .env("SERVOSCORE_EMULATOR", &self.bus_file);
+        command
+    }
+
+    /// Kills it now (a test of what a dead bus does).
+    pub fn kill(&mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,14 +12,12 @@
 //! Needs the binary: `cargo build -p servoscore` before `cargo test -p servoscore-tests --test
 //! hardware` (`cargo test --workspace` builds it).
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use servoscore_tests::{assert_exit, servoscore_bin, text, workspace_root};
+use servoscore_tests::{Emulator, assert_exit, servoscore_bin, text, workspace_root};
 
 /// Four quarter notes at 120 bpm: a 2 s performance.
 const SHORT: &str =
@@ -48,75 +46,14 @@ fn rig() -> String {
         .to_string()
 }
 
-/// A running `servoscore emulate`, killed when dropped.
-struct Emulator {
-    child: Child,
-    bus_file: PathBuf,
-}
-
-impl Emulator {
-    /// Starts the emulator for `rig` with its bus file in `dir`, and waits until it is ready.
-    fn start(dir: &Path, rig: &str, extra: &[&str]) -> Emulator {
-        let bus_file = dir.join("bus.toml");
-        let child = Command::new(servoscore_bin())
-            .args(["emulate", "--rig", rig, "--bus-file"])
-            .arg(&bus_file)
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start servoscore emulate");
-        let emulator = Emulator { child, bus_file };
-        let started = Instant::now();
-        while !emulator.bus_file.exists() {
-            assert!(
-                started.elapsed() < Duration::from_secs(20),
-                "the emulator wrote no bus file"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        emulator
-    }
-
-    /// One command on the control socket, and its answer.
-    fn command(&self, line: &str) -> String {
-        let socket = PathBuf::from(format!("{}.control", self.bus_file.display()));
-        let mut stream = UnixStream::connect(&socket).expect("the control socket");
-        stream
-            .set_read_timeout(Some(Duration::from_secs(5)))
-            .unwrap();
-        writeln!(stream, "{line}").unwrap();
-        let mut answer = String::new();
-        BufReader::new(stream).read_line(&mut answer).unwrap();
-        answer.trim_end().to_string()
-    }
-
-    /// The value of `key=` in the status line.
-    fn status_value(&self, key: &str) -> String {
-        let status = self.command("status");
-        status
-            .split_whitespace()
-            .find_map(|w| w.strip_prefix(&format!("{key}=")))
-            .unwrap_or_else(|| panic!("no {key} in {status:?}"))
-            .to_string()
-    }
-
-    /// `servoscore ARGS` with this emulator's bus file in the environment, in `dir`.
-    fn servoscore(&self, dir: &Path) -> Command {
-        let mut command = Command::new(servoscore_bin());
-        command
-            .current_dir(dir)
-            .env("SERVOSCORE_EMULATOR", &self.bus_file);
-        command
-    }
-}
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// The value of `key=` in the emulator's status line.
+fn status_value(emulator: &Emulator, key: &str) -> String {
+    let status = emulator.command("status");
+    status
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix(&format!("{key}=")))
+        .unwrap_or_else(|| panic!("no {key} in {status:?}"))
+        .to_string()
 }
 
 fn report(out: &Path) -> Value {
@@ -184,7 +121,7 @@ fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
     let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
+    let emulator = Emulator::start(dir.path(), rig(), &["--lock-step"]);
     let o = play(
         &mut emulator.servoscore(dir.path()),
         "short.score",
@@ -213,7 +150,7 @@ fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
         "a lock-step run is on the simulated clock: no lateness"
     );
     // close = "rest-hold": back at the rest ticks with the torque on.
-    let servos = emulator.status_value("servos");
+    let servos = status_value(&emulator, "servos");
     let rest = [2048, 3072, 2048, 271, 2048, 3413, 2048];
     for (servo, rest) in servos.split(',').zip(rest) {
         let fields: Vec<&str> = servo.split(':').collect();
@@ -223,7 +160,7 @@ fn a_short_score_plays_through_the_emulated_bus_as_on_the_simulator() {
             "{servo}: expected torque on near tick {rest} ({servos})"
         );
     }
-    let height: f64 = emulator.status_value("height_mm").parse().unwrap();
+    let height: f64 = status_value(&emulator, "height_mm").parse().unwrap();
     assert!(height > 50.0, "the finger rests {height} mm above the stem");
 }
 
@@ -237,7 +174,7 @@ fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
         .join("scores/mary.score")
         .display()
         .to_string();
-    let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
+    let emulator = Emulator::start(dir.path(), rig(), &["--lock-step"]);
     let o = play(
         &mut emulator.servoscore(dir.path()),
         &mary,
@@ -277,7 +214,7 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
         .join("scores/mary.score")
         .display()
         .to_string();
-    let emulator = Emulator::start(dir.path(), &rig(), &[]);
+    let emulator = Emulator::start(dir.path(), rig(), &[]);
     let child = emulator
         .servoscore(dir.path())
         .args(["play", &mary, "--rig", &rig(), "--out"])
@@ -288,7 +225,7 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
         .unwrap();
     // Wait for the finger to press a note, then interrupt, as a person at the keyboard would.
     let started = Instant::now();
-    while emulator.status_value("finger") != "pressing" {
+    while status_value(&emulator, "finger") != "pressing" {
         assert!(
             started.elapsed() < Duration::from_secs(30),
             "the finger never pressed"
@@ -311,8 +248,8 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
         dir.path().join("out/report.json").exists(),
         "the report up to the stop"
     );
-    assert_eq!(emulator.status_value("finger"), "lifted");
-    let height: f64 = emulator.status_value("height_mm").parse().unwrap();
+    assert_eq!(status_value(&emulator, "finger"), "lifted");
+    let height: f64 = status_value(&emulator, "height_mm").parse().unwrap();
     assert!(height > 20.0, "the finger is {height} mm above the stem");
 }
 
@@ -323,7 +260,7 @@ fn an_overload_stops_the_performance_safely_naming_the_joint() {
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let emulator = Emulator::start(
         dir.path(),
-        &rig(),
+        rig(),
         &["--lock-step", "--fault", "12 overload after_s=1.5"],
     );
     let o = play(
@@ -341,7 +278,7 @@ fn an_overload_stops_the_performance_safely_naming_the_joint() {
     );
     assert!(dir.path().join("out/report.json").exists());
     // The servo shut down (torque off, Overload Error) and stays so until a reboot.
-    let servos = emulator.status_value("servos");
+    let servos = status_value(&emulator, "servos");
     assert!(
         servos.contains("12:off:") && servos.contains(":error=0x20"),
         "{servos}"
@@ -368,7 +305,7 @@ fn a_servo_that_stops_answering_stops_the_performance_naming_it() {
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
     let emulator = Emulator::start(
         dir.path(),
-        &rig(),
+        rig(),
         &["--lock-step", "--fault", "14 silent after_s=1.5"],
     );
     let o = play(
@@ -392,7 +329,7 @@ fn a_rig_naming_the_wrong_servo_model_is_refused_before_anything_moves() {
     let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig(), &["--lock-step"]);
+    let emulator = Emulator::start(dir.path(), rig(), &["--lock-step"]);
     let text_of_rig = std::fs::read_to_string(rig()).unwrap();
     let wrong = text_of_rig.replacen(
         "id = 12\nmodel = \"XM430-W350\"",
@@ -417,8 +354,7 @@ fn a_rig_naming_the_wrong_servo_model_is_refused_before_anything_moves() {
         "{stderr}"
     );
     assert!(
-        emulator
-            .status_value("servos")
+        status_value(&emulator, "servos")
             .split(',')
             .all(|s| s.contains(":off:")),
         "no torque was turned on"

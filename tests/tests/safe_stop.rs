@@ -13,15 +13,13 @@
 //! Needs the binary: `cargo build -p servoscore-cli` before `cargo test -p servoscore-tests
 //! --test safe_stop` (`cargo test --workspace` builds it).
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::{Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use servoscore_tests::{assert_exit, servoscore_bin, text, workspace_root};
+use servoscore_tests::{Emulator, assert_exit, servoscore_bin, text, workspace_root};
 
 /// Two whole notes at 60 bpm: the finger presses for 4 s at a time, long enough to stop it
 /// while it presses however busy the machine.
@@ -74,65 +72,8 @@ fn rig(dir: &Path, close: Close) -> PathBuf {
     path
 }
 
-/// A running `servoscore emulate`, killed when dropped.
-struct Emulator {
-    child: Child,
-    bus_file: PathBuf,
-}
-
-impl Emulator {
-    fn start(dir: &Path, rig: &Path) -> Emulator {
-        let bus_file = dir.join("bus.toml");
-        let child = Command::new(servoscore_bin())
-            .args(["emulate", "--rig"])
-            .arg(rig)
-            .arg("--bus-file")
-            .arg(&bus_file)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start servoscore emulate");
-        let emulator = Emulator { child, bus_file };
-        let started = Instant::now();
-        while !emulator.bus_file.exists() {
-            assert!(
-                started.elapsed() < Duration::from_secs(60),
-                "the emulator wrote no bus file"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        emulator
-    }
-
-    /// One command on the control socket, and its answer.
-    fn command(&self, line: &str) -> String {
-        let socket = PathBuf::from(format!("{}.control", self.bus_file.display()));
-        let mut stream = UnixStream::connect(&socket).expect("the control socket");
-        stream
-            .set_read_timeout(Some(Duration::from_secs(30)))
-            .unwrap();
-        writeln!(stream, "{line}").unwrap();
-        let mut answer = String::new();
-        BufReader::new(stream).read_line(&mut answer).unwrap();
-        answer.trim_end().to_string()
-    }
-
-    fn status(&self) -> Status {
-        Status::parse(&self.command("status"))
-    }
-
-    fn kill(&mut self) {
-        self.child.kill().unwrap();
-        self.child.wait().unwrap();
-    }
-}
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+fn status(emulator: &Emulator) -> Status {
+    Status::parse(&emulator.command("status"))
 }
 
 /// The emulator's status line, the parts these tests read.
@@ -200,10 +141,10 @@ fn stop_while_pressing(dir: &Path, close: Close, fault: Fault<'_>) -> Result<Sto
     std::fs::create_dir_all(dir).unwrap();
     let rig = rig(dir, close);
     std::fs::write(dir.join("held.score"), HELD).unwrap();
-    let mut emulator = Emulator::start(dir, &rig);
+    let mut emulator = Emulator::start(dir, &rig, &[]);
     let mut child = Command::new(servoscore_bin())
         .current_dir(dir)
-        .env("SERVOSCORE_EMULATOR", &emulator.bus_file)
+        .env("SERVOSCORE_EMULATOR", emulator.bus_file())
         .args(["play", "held.score", "--out", "out", "--rig"])
         .arg(&rig)
         .stdout(Stdio::piped())
@@ -212,7 +153,7 @@ fn stop_while_pressing(dir: &Path, close: Close, fault: Fault<'_>) -> Result<Sto
         .unwrap();
     let started = Instant::now();
     let before = loop {
-        let status = emulator.status();
+        let status = status(&emulator);
         if status.pressing && status.force_n > 1.0 {
             break status;
         }
@@ -288,7 +229,7 @@ fn stop_message(o: &Output) -> String {
 fn lifted_within(emulator: &Emulator, within: Duration) -> Status {
     let started = Instant::now();
     loop {
-        let status = emulator.status();
+        let status = status(emulator);
         if status.lifted_clear() || started.elapsed() > within {
             return status;
         }
@@ -321,7 +262,7 @@ fn check_the_truth(stopped: &Stopped) {
             message_ends(&format!(
                 "the finger was lifted (confirmed: {height:.1} mm above the stem)"
             ));
-            let after = emulator.status();
+            let after = status(emulator);
             assert!(after.lifted_clear(), "{message}\nafter: {}", after.line);
             // Where the plugin leaves the arm, the emulator's finger is where the message says
             // (within a few encoder steps: measured angles are whole ticks).
@@ -361,7 +302,7 @@ fn check_the_truth(stopped: &Stopped) {
                 "{message}"
             );
             if !killed {
-                let after = emulator.status();
+                let after = status(emulator);
                 assert!(
                     !after.lifted_clear(),
                     "{message}\nbut the emulator's finger is clear: {}",
@@ -464,7 +405,7 @@ fn torque_off(kind: &str, says: &str, bit: &str) {
     let stopped = scenario(Close::Hold, Fault::Inject(&format!("12 {kind}")), |s| {
         confirmed(s, says)
     });
-    let after = stopped.emulator.status();
+    let after = status(&stopped.emulator);
     assert!(
         after.line.contains("12:off:") && after.line.contains(bit),
         "{}",
@@ -494,7 +435,7 @@ fn an_input_voltage_error_mid_piece_keeps_the_torque_on_and_the_lift_is_confirme
     let stopped = scenario(Close::Hold, Fault::Inject("12 voltage"), |s| {
         confirmed(s, "an input-voltage error")
     });
-    let after = stopped.emulator.status();
+    let after = status(&stopped.emulator);
     assert!(
         after.line.contains("12:on:") && after.line.contains(":error=0x01"),
         "{}",
@@ -510,11 +451,11 @@ fn a_servo_that_answers_late_within_the_timeout_does_not_stop_the_piece() {
     let dir = tempfile::tempdir().unwrap();
     let rig = rig(dir.path(), Close::Hold);
     std::fs::write(dir.path().join("held.score"), HELD).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig);
+    let emulator = Emulator::start(dir.path(), &rig, &[]);
     assert_eq!(emulator.command("fault 12 slow delay_ms=2"), "ok");
     let o = Command::new(servoscore_bin())
         .current_dir(dir.path())
-        .env("SERVOSCORE_EMULATOR", &emulator.bus_file)
+        .env("SERVOSCORE_EMULATOR", emulator.bus_file())
         .args(["play", "held.score", "--out", "out", "--rig"])
         .arg(&rig)
         .output()
@@ -528,7 +469,7 @@ fn a_servo_that_answers_late_within_the_timeout_does_not_stop_the_piece() {
         let stopped = Stopped {
             message: stop_message(&o),
             stop: report["stop"].clone(),
-            before: emulator.status(),
+            before: status(&emulator),
             emulator,
             close: Close::Hold,
             killed: false,
@@ -541,7 +482,7 @@ fn a_servo_that_answers_late_within_the_timeout_does_not_stop_the_piece() {
     assert_exit(&o, 0);
     let report = std::fs::read_to_string(dir.path().join("out/report.json")).unwrap();
     assert!(!report.contains("\"stop\""), "a complete run has no stop");
-    let after = emulator.status();
+    let after = status(&emulator);
     assert!(!after.pressing && after.force_n == 0.0, "{}", after.line);
 }
 
