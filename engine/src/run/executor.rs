@@ -794,34 +794,14 @@ pub fn execute(
     safety: &Safety<'_>,
 ) -> Result<RunLog, ExecError> {
     if clock == Clock::Simulated {
-        return run_trajectory(trajectory, hardware, gains, clock, safety);
+        return run_trajectory(trajectory, hardware, gains, clock, safety, None);
     }
     std::thread::scope(|scope| {
         std::thread::Builder::new()
             .name("servoscore-control".into())
             .spawn_scoped(scope, || {
                 let priority = crate::run::realtime::promote_current_thread();
-                let attach = |mut log: RunLog| {
-                    log.priority = Some(priority.clone());
-                    log
-                };
-                match run_trajectory(trajectory, hardware, gains, clock, safety) {
-                    Ok(log) => Ok(attach(log)),
-                    Err(ExecError::SafeStop {
-                        cycle,
-                        time_s,
-                        reason,
-                        finger,
-                        log,
-                    }) => Err(ExecError::SafeStop {
-                        cycle,
-                        time_s,
-                        reason,
-                        finger,
-                        log: Box::new(attach(*log)),
-                    }),
-                    Err(other) => Err(other),
-                }
+                run_trajectory(trajectory, hardware, gains, clock, safety, Some(priority))
             })
             .map_or_else(
                 |e| {
@@ -838,13 +818,15 @@ pub fn execute(
     })
 }
 
-/// The loop of [`execute`], on the calling thread.
+/// The loop of [`execute`], on the calling thread; `priority` (what that thread got from the
+/// scheduler) goes into the log, so a stop's log has it too.
 fn run_trajectory(
     trajectory: &JointTrajectory,
     hardware: &mut dyn Hardware,
     gains: Option<&Gains>,
     clock: Clock,
     safety: &Safety<'_>,
+    priority: Option<Priority>,
 ) -> Result<RunLog, ExecError> {
     let mut session = Session::open(
         hardware,
@@ -854,6 +836,7 @@ fn run_trajectory(
         trajectory.rate_hz,
         trajectory.start_s,
     )?;
+    session.log.priority = priority;
     session.reserve(trajectory.joints.len());
     let mut q = Vec::new();
     for k in 0..trajectory.joints.len() {

@@ -839,13 +839,14 @@ pub fn identify(
                     .iter()
                     .position(|n| *n == j.joint)
                     .expect("a chosen joint");
+                let motor = motor_of(i);
                 JointModel {
                     joint: j.joint.clone(),
                     a: j.fit.a,
                     b: j.fit.b,
                     c: j.fit.c,
-                    motor: motor_of(i).map(|(motor, _)| motor),
-                    limits: motor_of(i).map(|(_, datasheet_kt)| ActuatorLimits {
+                    motor: motor.map(|(motor, _)| motor),
+                    limits: motor.map(|(_, datasheet_kt)| ActuatorLimits {
                         supply_voltage: crate::robot::servo::SUPPLY_V,
                         pwm_limit: crate::robot::servo::PWM_LIMIT,
                         current_limit: arm.joints[i].effort / datasheet_kt,
