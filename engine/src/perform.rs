@@ -213,6 +213,7 @@ pub fn perform(
         Some(&setup.gains),
         setup.clock,
         &safety,
+        setup.microphone.as_ref(),
     ) {
         Ok(log) => (log, None),
         Err(ExecError::SafeStop {

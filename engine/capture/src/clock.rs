@@ -1,4 +1,4 @@
-//! The capture's monotonic clock and the arithmetic that dates a callback's first sample.
+//! The capture's monotonic clock and the estimator that dates a stream's samples.
 //!
 //! Times are nanoseconds since the clock's base `Instant` (on Linux `Instant` is
 //! `CLOCK_MONOTONIC`), so they convert to `Instant`s and compare with any other `Instant` taken
@@ -58,58 +58,250 @@ impl Clock {
     }
 }
 
-/// The time, ns on a [`Clock`], at which the first frame of a callback's buffer reached the
-/// input, less the extra latency the driver does not see.
+/// `t` as nanoseconds of `CLOCK_MONOTONIC`, the clock every process on the machine shares (on
+/// Linux `Instant` reads it): how two programs say when something happened, e.g. the emulator
+/// when it made a click. Good to a microsecond or so.
+pub fn monotonic_ns(t: Instant) -> i64 {
+    let (at, at_ns) = monotonic_pair();
+    at_ns + Clock { base: at }.ns_of(t)
+}
+
+/// The `Instant` of `CLOCK_MONOTONIC` nanoseconds `ns` (from another process).
+pub fn instant_of_monotonic_ns(ns: i64) -> Instant {
+    let (at, at_ns) = monotonic_pair();
+    Clock { base: at }.instant(ns - at_ns)
+}
+
+/// An `Instant` and the same moment in `CLOCK_MONOTONIC` ns, read once per process.
+fn monotonic_pair() -> (Instant, i64) {
+    static PAIR: std::sync::OnceLock<(Instant, i64)> = std::sync::OnceLock::new();
+    *PAIR.get_or_init(|| {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime writes the timespec it is given; CLOCK_MONOTONIC always exists.
+        let at = Instant::now();
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        (at, ts.tv_sec * 1_000_000_000 + ts.tv_nsec)
+    })
+}
+
+/// How long the lowest bound is remembered: long enough to hold several of a bursty driver's
+/// prompt deliveries, short enough that a device clock a few hundred ppm off the monotonic
+/// one moves the estimate by well under a millisecond before it is forgotten.
+pub const ORIGIN_WINDOW_NS: i64 = 4_000_000_000;
+
+/// A stretch over which every callback came this much later than the sample count says is a
+/// gap: samples the driver lost (an xrun it recovered from, a sound server's hiccup), not a
+/// late delivery, which the next prompt callback would undo.
+pub const GAP_NS: i64 = 10_000_000;
+
+/// How long the bounds must all stay above the origin to be a gap, ns.
+pub const GAP_WINDOW_NS: i64 = 250_000_000;
+
+/// Dates a capture stream's samples from the sample count: sample `n` is at
+/// `origin + n / rate`, and the origin is the lowest bound the callbacks give.
 ///
-/// - `arrival_ns`: when the callback ran (the clock read at its start);
-/// - `capture_to_callback`: how long before the callback its first frame was captured, from the
-///   driver's timestamps (cpal's `InputCallbackInfo::timestamp()`: `callback − capture`), when it
-///   gives them; without, the buffer's own duration, `frames / rate`, is taken (its first frame
-///   is at least that old);
-/// - `latency_ms`: the rest of the input path (microphone, converter, a USB interface's
-///   buffering) measured by the user, subtracted as well.
-pub fn first_sample_ns(
-    arrival_ns: i64,
-    capture_to_callback: Option<Duration>,
-    frames: usize,
-    rate_hz: u32,
-    latency_ms: f64,
-) -> i64 {
-    let delay_ns = match capture_to_callback {
-        Some(d) => d.as_nanos() as i64,
-        None => (frames as f64 * 1e9 / f64::from(rate_hz.max(1))).round() as i64,
-    };
-    arrival_ns - delay_ns - (latency_ms * 1e6).round() as i64
+/// A callback that delivers stream samples up to index `end` (exclusive) cannot run before
+/// its last sample was captured, so `arrival − end / rate` is an upper bound on the time of
+/// sample 0, and the lowest of them is the estimate: tight as soon as one callback comes
+/// promptly, whatever the others do. The drivers' own delay reports are not used: ALSA's
+/// PulseAudio plugin reports delays that are off by 300–730 ms (docs/microphone.md), while a
+/// late or bursty delivery only loosens some bounds. The minimum is taken over a sliding
+/// window (two halves of [`ORIGIN_WINDOW_NS`]) so that a device clock slower than the
+/// monotonic one is followed too; what is left is the shortest delivery delay (the driver's
+/// hand-over, tens of µs on a card, a few ms through a sound server), which the rig's
+/// `latency_ms` takes out with the rest of the input path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamOrigin {
+    rate_hz: f64,
+    /// The lowest bound of the current half-window, and of the one before.
+    current: Option<i64>,
+    previous: Option<i64>,
+    /// When the current half-window began (a callback's arrival), ns.
+    since_ns: i64,
+    /// The lowest bound since `recent_since_ns` (the gap check's window).
+    recent: Option<i64>,
+    recent_since_ns: i64,
+}
+
+impl StreamOrigin {
+    /// An estimator for a stream at `rate_hz` (its device's rate).
+    pub fn new(rate_hz: u32) -> StreamOrigin {
+        StreamOrigin {
+            rate_hz: f64::from(rate_hz.max(1)),
+            current: None,
+            previous: None,
+            since_ns: 0,
+            recent: None,
+            recent_since_ns: 0,
+        }
+    }
+
+    /// A callback that arrived at `arrival_ns` with the stream's samples up to `end_index`.
+    /// Returns the samples the driver lost before it, when the callbacks of the last
+    /// [`GAP_WINDOW_NS`] all came at least [`GAP_NS`] later than the count says: put that much
+    /// silence in before this callback's samples (and count it in later indices), and the count
+    /// is the time line again.
+    pub fn observe(&mut self, arrival_ns: i64, end_index: u64) -> Option<u64> {
+        let bound = arrival_ns - (end_index as f64 * 1e9 / self.rate_hz).round() as i64;
+        let gap = match (self.origin_ns(), self.recent) {
+            (Some(origin), Some(recent)) if arrival_ns - self.recent_since_ns >= GAP_WINDOW_NS => {
+                self.recent = Some(bound);
+                self.recent_since_ns = arrival_ns;
+                let late = recent.min(bound) - origin;
+                (late >= GAP_NS).then(|| (late as f64 * self.rate_hz / 1e9).round() as u64)
+            }
+            (_, recent) => {
+                self.recent = Some(recent.map_or(bound, |r| r.min(bound)));
+                if recent.is_none() {
+                    self.recent_since_ns = arrival_ns;
+                }
+                None
+            }
+        };
+        // After a gap this callback's bound is counted with the silence put in.
+        let bound = match gap {
+            Some(g) => {
+                let bound = bound - (g as f64 * 1e9 / self.rate_hz).round() as i64;
+                self.recent = Some(bound);
+                bound
+            }
+            None => bound,
+        };
+        match self.current {
+            None => {
+                self.current = Some(bound);
+                self.since_ns = arrival_ns;
+            }
+            Some(_) if arrival_ns - self.since_ns >= ORIGIN_WINDOW_NS / 2 => {
+                self.previous = self.current;
+                self.current = Some(bound);
+                self.since_ns = arrival_ns;
+            }
+            Some(c) => self.current = Some(c.min(bound)),
+        }
+        gap
+    }
+
+    /// The estimated time of sample 0, ns (`None` before the first callback).
+    pub fn origin_ns(&self) -> Option<i64> {
+        match (self.current, self.previous) {
+            (Some(c), Some(p)) => Some(c.min(p)),
+            (c, _) => c,
+        }
+    }
+
+    /// The time of stream position `position` (fractional samples), ns.
+    pub fn time_of(&self, position: f64) -> Option<i64> {
+        self.origin_ns()
+            .map(|o| o + (position * 1e9 / self.rate_hz).round() as i64)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// 48 kHz, 10 ms callbacks delivered by a driver that batches them: every fourth one
+    /// prompt, the others late by up to 30 ms.
     #[test]
-    fn the_driver_s_capture_time_is_used_when_it_is_given() {
-        let t = first_sample_ns(
-            1_000_000_000,
-            Some(Duration::from_micros(2500)),
-            480,
-            48_000,
-            0.0,
-        );
-        assert_eq!(t, 997_500_000);
+    fn the_origin_is_the_lowest_bound_of_bursty_deliveries() {
+        let mut origin = StreamOrigin::new(48_000);
+        assert_eq!(origin.origin_ns(), None);
+        let true_origin = 5_000_000_000i64;
+        for k in 0..100u64 {
+            let end = (k + 1) * 480;
+            let captured = true_origin + (end * 1_000_000_000 / 48_000) as i64;
+            let late = if k % 4 == 3 {
+                40_000
+            } else {
+                (3 - k % 4) as i64 * 10_000_000
+            };
+            assert_eq!(origin.observe(captured + late, end), None);
+        }
+        // Only the prompt deliveries' 40 µs remain.
+        assert_eq!(origin.origin_ns(), Some(true_origin + 40_000));
+        assert_eq!(origin.time_of(48_000.0), Some(true_origin + 1_000_040_000));
     }
 
     #[test]
-    fn without_it_the_buffer_s_duration_is_taken() {
-        // 480 frames at 48 kHz: 10 ms.
-        assert_eq!(
-            first_sample_ns(1_000_000_000, None, 480, 48_000, 0.0),
-            990_000_000
-        );
-        // 441 frames at 44.1 kHz, and 3.5 ms of measured input latency.
-        assert_eq!(
-            first_sample_ns(50_000_000, None, 441, 44_100, 3.5),
-            36_500_000
-        );
+    fn samples_lost_by_the_driver_are_found_as_a_gap() {
+        let mut origin = StreamOrigin::new(48_000);
+        let mut gaps = Vec::new();
+        let mut filled = 0u64;
+        // 10 ms callbacks; after one second the driver loses 60 ms (an xrun).
+        for k in 0..300u64 {
+            let end = (k + 1) * 480;
+            let lost_ns = if k >= 100 { 60_000_000 } else { 0 };
+            let arrival = (end * 1_000_000_000 / 48_000) as i64 + lost_ns + 200_000;
+            if let Some(g) = origin.observe(arrival, end + filled) {
+                gaps.push((k, g));
+                filled += g;
+            }
+        }
+        assert_eq!(gaps.len(), 1, "{gaps:?}");
+        let (at, samples) = gaps[0];
+        assert!((100..=130).contains(&at), "found at callback {at}");
+        assert_eq!(samples, 2_880, "60 ms at 48 kHz");
+        // With the silence counted the count is the time line again.
+        let end = 300 * 480 + filled;
+        let arrival = 300 * 480 * 1_000_000_000i64 / 48_000 + 60_200_000;
+        assert!((origin.time_of(end as f64).unwrap() - arrival).abs() < 1_000_000);
+    }
+
+    #[test]
+    fn late_deliveries_that_catch_up_are_no_gap() {
+        let mut origin = StreamOrigin::new(48_000);
+        for k in 0..1_000u64 {
+            let end = (k + 1) * 480;
+            // A stall of 150 ms every 2 s, then the backlog arrives at once.
+            let stall = if k % 200 < 15 {
+                (15 - k % 200) as i64 * 10_000_000
+            } else {
+                0
+            };
+            let arrival = (end * 1_000_000_000 / 48_000) as i64 + stall;
+            assert_eq!(origin.observe(arrival, end), None, "callback {k}");
+        }
+    }
+
+    #[test]
+    fn a_slow_device_clock_is_followed_within_the_window() {
+        // The device runs 200 ppm slow: 48 kHz nominal, 47 990.4 Hz by the monotonic clock.
+        let mut origin = StreamOrigin::new(48_000);
+        let true_rate = 48_000.0 * (1.0 - 200e-6);
+        let mut worst_ms = 0.0f64;
+        for k in 1..=6_000u64 {
+            let end = k * 480; // one minute of 10 ms callbacks
+            let arrival = (end as f64 / true_rate * 1e9) as i64 + 100_000;
+            assert_eq!(origin.observe(arrival, end), None);
+            if k > 100 {
+                let error = origin.time_of(end as f64).unwrap() - arrival;
+                worst_ms = worst_ms.max((error as f64 / 1e6).abs());
+            }
+        }
+        // Without the window the error would grow to 12 ms over the minute.
+        assert!(worst_ms < 1.0, "{worst_ms} ms");
+    }
+
+    #[test]
+    fn monotonic_ns_round_trips_and_is_the_system_clock() {
+        let t = Instant::now() + Duration::from_millis(3);
+        let ns = monotonic_ns(t);
+        let back = instant_of_monotonic_ns(ns);
+        let off = if back > t { back - t } else { t - back };
+        assert!(off < Duration::from_micros(1), "{off:?}");
+        // Against a fresh reading of the clock: within what it takes to read it.
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        let now = Instant::now();
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        let ns_now = ts.tv_sec * 1_000_000_000 + ts.tv_nsec;
+        assert!((monotonic_ns(now) - ns_now).abs() < 5_000_000);
     }
 
     #[test]

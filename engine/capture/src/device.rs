@@ -6,10 +6,26 @@ use std::time::Duration;
 use cpal::traits::{DeviceTrait, HostTrait, StreamTrait};
 use cpal::{FromSample, SampleFormat, SizedSample};
 
-use crate::clock::{Clock, first_sample_ns};
+use crate::clock::Clock;
 use crate::mix::ChannelPick;
+use crate::playback::{self, Feed, PlaybackConfig};
 use crate::ring::{Writer, ring};
-use crate::{Capture, CaptureConfig, CaptureError, DeviceInfo, DeviceSpec, StreamFormat, rates_in};
+use crate::{
+    Capture, CaptureConfig, CaptureError, DeviceInfo, DeviceSpec, Playback, StreamErrors,
+    StreamFormat, rates_in,
+};
+
+/// cpal's error callback: a device or host that is gone ends the stream; the rest (xruns,
+/// which cpal's ALSA worker recovers from by itself) are counted.
+fn record(errors: &Mutex<StreamErrors>, e: &cpal::Error) {
+    let fatal = matches!(
+        e.kind(),
+        cpal::ErrorKind::DeviceNotAvailable | cpal::ErrorKind::HostUnavailable
+    );
+    if let Ok(mut errors) = errors.lock() {
+        errors.record(fatal, e.to_string());
+    }
+}
 
 fn host_error(e: impl std::fmt::Display) -> CaptureError {
     CaptureError::Host(e.to_string())
@@ -29,8 +45,22 @@ fn id_of(device: &cpal::Device) -> String {
         .unwrap_or_default()
 }
 
+/// Which side of the host's devices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Input,
+    Output,
+}
+
+fn devices_of(host: &cpal::Host, side: Side) -> Result<Vec<cpal::Device>, CaptureError> {
+    Ok(match side {
+        Side::Input => host.input_devices().map_err(host_error)?.collect(),
+        Side::Output => host.output_devices().map_err(host_error)?.collect(),
+    })
+}
+
 fn inputs(host: &cpal::Host) -> Result<Vec<cpal::Device>, CaptureError> {
-    Ok(host.input_devices().map_err(host_error)?.collect())
+    devices_of(host, Side::Input)
 }
 
 pub fn input_devices() -> Result<Vec<DeviceInfo>, CaptureError> {
@@ -66,10 +96,14 @@ pub fn input_devices() -> Result<Vec<DeviceInfo>, CaptureError> {
     Ok(out)
 }
 
-/// The device `spec` names.
-fn find(host: &cpal::Host, spec: &DeviceSpec) -> Result<cpal::Device, CaptureError> {
-    let devices = || inputs(host);
+/// The device `spec` names, on `side`.
+fn find(host: &cpal::Host, spec: &DeviceSpec, side: Side) -> Result<cpal::Device, CaptureError> {
+    let devices = || devices_of(host, side);
     let missing = |devices: &[cpal::Device]| CaptureError::NoDevice {
+        side: match side {
+            Side::Input => "input",
+            Side::Output => "output",
+        },
         spec: spec.to_string(),
         available: devices
             .iter()
@@ -78,7 +112,12 @@ fn find(host: &cpal::Host, spec: &DeviceSpec) -> Result<cpal::Device, CaptureErr
             .collect(),
     };
     match spec {
-        DeviceSpec::Default => host.default_input_device().ok_or(CaptureError::NoDefault),
+        DeviceSpec::Default => match side {
+            Side::Input => host.default_input_device().ok_or(CaptureError::NoDefault),
+            Side::Output => host
+                .default_output_device()
+                .ok_or(CaptureError::NoDefaultOutput),
+        },
         DeviceSpec::Index(i) => {
             let mut all = devices()?;
             if *i < all.len() {
@@ -158,7 +197,7 @@ fn choose(
 
 pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
     let host = cpal::default_host();
-    let device = find(&host, &config.device)?;
+    let device = find(&host, &config.device, Side::Input)?;
     let name = name_of(&device);
     let supported = choose(&device, &name, config.sample_rate)?;
     let (rate, channels) = (supported.sample_rate(), supported.channels());
@@ -176,16 +215,9 @@ pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
         channels,
         sample_format: supported.sample_format().to_string(),
     };
-    let error = Arc::new(Mutex::new(None));
-    // 10 ms periods where the device allows (the tuner's updates then see fresh audio); the
-    // driver's default otherwise.
-    let period = rate / 100;
-    let fixed = match supported.buffer_size() {
-        cpal::SupportedBufferSize::Range { min, max } if (*min..=*max).contains(&period) => {
-            Some(cpal::BufferSize::Fixed(period))
-        }
-        _ => None,
-    };
+    let error = Arc::new(Mutex::new(StreamErrors::default()));
+    // 10 ms periods where the device allows (the tuner's updates then see fresh audio).
+    let fixed = period_of(&supported);
     let mut last_error = String::new();
     for buffer_size in [fixed, Some(cpal::BufferSize::Default)]
         .into_iter()
@@ -196,14 +228,21 @@ pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
             sample_rate: rate,
             buffer_size,
         };
-        let (writer, reader) = ring(capacity, channels, pick, rate, out_rate, clock);
+        let (writer, reader) = ring(
+            capacity,
+            channels,
+            pick,
+            rate,
+            out_rate,
+            clock,
+            config.latency_ms,
+        );
         match build(
             &device,
             &stream_config,
             supported.sample_format(),
             writer,
             clock,
-            config.latency_ms,
             error.clone(),
         ) {
             Ok(stream) => {
@@ -235,13 +274,12 @@ fn build(
     format: SampleFormat,
     writer: Writer,
     clock: Clock,
-    latency_ms: f64,
-    error: Arc<Mutex<Option<String>>>,
+    error: Arc<Mutex<StreamErrors>>,
 ) -> Result<cpal::Stream, String> {
     macro_rules! typed {
         ($($f:ident => $t:ty),* $(,)?) => {
             match format {
-                $(SampleFormat::$f => stream::<$t>(device, config, writer, clock, latency_ms, error),)*
+                $(SampleFormat::$f => stream::<$t>(device, config, writer, clock, error),)*
                 other => Err(format!("its sample format {other} is not supported")),
             }
         };
@@ -254,34 +292,117 @@ fn stream<T>(
     config: &cpal::StreamConfig,
     mut writer: Writer,
     clock: Clock,
-    latency_ms: f64,
-    error: Arc<Mutex<Option<String>>>,
+    error: Arc<Mutex<StreamErrors>>,
 ) -> Result<cpal::Stream, String>
 where
     T: SizedSample + Send + 'static,
     f32: FromSample<T>,
 {
-    let (rate, channels) = (config.sample_rate, usize::from(config.channels.max(1)));
     device
         .build_input_stream::<T, _, _>(
             *config,
-            move |data: &[T], info: &cpal::InputCallbackInfo| {
-                // Realtime: no lock, no allocation. The driver's capture time is relative to
-                // its callback time; both are on the stream's own clock, so the delay between
-                // them is anchored at this callback's arrival on ours.
-                let arrival = clock.now_ns();
-                let ts = info.timestamp();
-                let delay: Option<Duration> = ts.callback.checked_duration_since(ts.capture);
-                let first =
-                    first_sample_ns(arrival, delay, data.len() / channels, rate, latency_ms);
-                writer.push(data, first, <f32 as FromSample<T>>::from_sample_);
+            move |data: &[T], _: &cpal::InputCallbackInfo| {
+                // Realtime: no lock, no allocation. Only the arrival is kept: the reader dates
+                // the samples from their count and the arrivals (clock::StreamOrigin), which
+                // the drivers' delay reports cannot spoil.
+                writer.push(data, clock.now_ns(), <f32 as FromSample<T>>::from_sample_);
             },
-            move |e| {
-                if let Ok(mut slot) = error.lock() {
-                    slot.get_or_insert_with(|| e.to_string());
-                }
-            },
+            move |e| record(&error, &e),
             Some(Duration::from_secs(5)),
         )
         .map_err(|e| e.to_string())
+}
+
+/// The period to ask for: 10 ms where the device allows, the driver's default otherwise.
+fn period_of(supported: &cpal::SupportedStreamConfig) -> Option<cpal::BufferSize> {
+    let period = supported.sample_rate() / 100;
+    match supported.buffer_size() {
+        cpal::SupportedBufferSize::Range { min, max } if (*min..=*max).contains(&period) => {
+            Some(cpal::BufferSize::Fixed(period))
+        }
+        _ => None,
+    }
+}
+
+pub fn open_output(config: &PlaybackConfig) -> Result<(Playback, Feed), CaptureError> {
+    let host = cpal::default_host();
+    let device = find(&host, &config.device, Side::Output)?;
+    let name = name_of(&device);
+    let config_error = |reason: String| CaptureError::Config {
+        device: name.clone(),
+        reason,
+    };
+    let default = device
+        .default_output_config()
+        .map_err(|e| config_error(format!("it has no default output format ({e})")))?;
+    let supported = match config.sample_rate {
+        Some(rate) if rate != default.sample_rate() => device
+            .supported_output_configs()
+            .map_err(|e| config_error(e.to_string()))?
+            .filter(|c| c.contains_rate(rate) && c.sample_format() == SampleFormat::F32)
+            .max_by_key(|c| c.channels() == default.channels())
+            .map(|c| c.with_sample_rate(rate))
+            .ok_or_else(|| config_error(format!("it does not play f32 at {rate} Hz")))?,
+        _ => default,
+    };
+    if supported.sample_format() != SampleFormat::F32 {
+        return Err(config_error(format!(
+            "it plays {} by default; servoscore plays f32 (use a PulseAudio/PipeWire output or plughw:)",
+            supported.sample_format()
+        )));
+    }
+    let (rate, channels) = (supported.sample_rate(), supported.channels());
+    let mut last_error = String::new();
+    for buffer_size in [period_of(&supported), Some(cpal::BufferSize::Default)]
+        .into_iter()
+        .flatten()
+    {
+        let stream_config = cpal::StreamConfig {
+            channels,
+            sample_rate: rate,
+            buffer_size,
+        };
+        let (feed, mut source, counters) = playback::channel(config, rate);
+        let error = Arc::new(Mutex::new(StreamErrors::default()));
+        let (callback_counters, error_slot) = (counters.clone(), error.clone());
+        let built = device.build_output_stream::<f32, _, _>(
+            stream_config,
+            move |data: &mut [f32], info: &cpal::OutputCallbackInfo| {
+                let ts = info.timestamp();
+                callback_counters.report_delay(
+                    ts.playback
+                        .checked_duration_since(ts.callback)
+                        .map(|d| d.as_nanos() as u64),
+                );
+                source.fill(data, usize::from(channels));
+            },
+            move |e| record(&error_slot, &e),
+            Some(Duration::from_secs(5)),
+        );
+        match built {
+            Ok(stream) => {
+                stream.play().map_err(|e| CaptureError::Open {
+                    device: name.clone(),
+                    reason: e.to_string(),
+                })?;
+                let playback = Playback {
+                    device: name,
+                    format: StreamFormat {
+                        sample_rate: rate,
+                        channels,
+                        sample_format: "f32".into(),
+                    },
+                    counters,
+                    error,
+                    _stream: stream,
+                };
+                return Ok((playback, feed));
+            }
+            Err(e) => last_error = e.to_string(),
+        }
+    }
+    Err(CaptureError::Open {
+        device: name,
+        reason: last_error,
+    })
 }

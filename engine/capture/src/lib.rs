@@ -20,8 +20,10 @@
 
 pub mod clock;
 pub mod mix;
+pub mod playback;
 pub mod resample;
 pub mod ring;
+pub mod roundtrip;
 pub mod tuner;
 
 #[cfg(feature = "cpal")]
@@ -33,6 +35,7 @@ use std::sync::{Arc, Mutex};
 
 pub use clock::Clock;
 pub use mix::ChannelPick;
+pub use playback::{Feed, PlaybackConfig, PlaybackStats};
 pub use resample::Resampler;
 pub use ring::ChunkInfo;
 
@@ -41,8 +44,9 @@ pub use ring::ChunkInfo;
 pub enum CaptureError {
     #[error("servoscore was built without audio capture: rebuild with --features microphone")]
     NotBuilt,
-    #[error("no audio input device matches '{spec}'; the inputs are: {}", list_or_none(.available))]
+    #[error("no audio {side} device matches '{spec}'; the {side}s are: {}", list_or_none(.available))]
     NoDevice {
+        side: &'static str,
         spec: String,
         available: Vec<String>,
     },
@@ -50,6 +54,10 @@ pub enum CaptureError {
         "there is no default audio input device: connect a microphone (or start PulseAudio/PipeWire) and check `servoscore devices`"
     )]
     NoDefault,
+    #[error(
+        "there is no default audio output device: connect one (or start PulseAudio/PipeWire), or name one with --sound-out"
+    )]
+    NoDefaultOutput,
     #[error("cannot list the audio devices: {0}")]
     Host(String),
     #[error("the input '{device}' cannot be used so: {reason}")]
@@ -72,6 +80,33 @@ fn list_or_none(names: &[String]) -> String {
             .to_string()
     } else {
         names.join(", ")
+    }
+}
+
+/// A stream's errors as its driver reported them (cpal's error callback, not the data
+/// callback): a fatal one (the device is gone) ends the stream; the others (an xrun the driver
+/// recovered from, a sound server's hiccup) are counted and the stream goes on.
+#[derive(Debug, Default)]
+pub struct StreamErrors {
+    fatal: Option<String>,
+    recovered: u64,
+    last: Option<String>,
+}
+
+impl StreamErrors {
+    /// Records one error; `fatal` when the stream cannot go on.
+    pub fn record(&mut self, fatal: bool, message: String) {
+        if fatal {
+            self.fatal.get_or_insert(message);
+        } else {
+            self.recovered += 1;
+            self.last = Some(message);
+        }
+    }
+
+    /// The errors the stream went on after, and the last of them.
+    pub fn recovered(&self) -> (u64, Option<&str>) {
+        (self.recovered, self.last.as_deref())
     }
 }
 
@@ -223,8 +258,8 @@ pub struct Capture {
     device: String,
     format: StreamFormat,
     latency_ms: f64,
-    /// The stream's error, set by cpal's error callback (not the data callback).
-    error: Arc<Mutex<Option<String>>>,
+    /// The stream's errors, set by cpal's error callback (not the data callback).
+    error: Arc<Mutex<StreamErrors>>,
     #[cfg(feature = "cpal")]
     _stream: cpal::Stream,
 }
@@ -276,16 +311,93 @@ impl Capture {
         self.reader.received()
     }
 
+    /// Samples the driver lost (found as gaps in the callbacks' times and filled with silence,
+    /// so the sample count stays the time line), and in how many gaps.
+    pub fn lost(&self) -> (u64, u64) {
+        self.reader.lost()
+    }
+
+    /// The driver errors the stream recovered from so far (xruns and the like: each may have
+    /// lost audio), and the last one's words.
+    pub fn recovered_errors(&self) -> (u64, Option<String>) {
+        self.error.lock().map_or((0, None), |e| {
+            let (n, last) = e.recovered();
+            (n, last.map(str::to_string))
+        })
+    }
+
     /// Appends every sample available now (mono, at [`rate`](Self::rate)) to `out`; `None` when
     /// none has arrived since the last read. An error when the stream has failed.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Result<Option<ChunkInfo>, CaptureError> {
-        if let Some(reason) = self.error.lock().ok().and_then(|e| e.clone()) {
+        if let Some(reason) = self.error.lock().ok().and_then(|e| e.fatal.clone()) {
             return Err(CaptureError::Stream {
                 device: self.device.clone(),
                 reason,
             });
         }
         Ok(self.reader.read(out))
+    }
+}
+
+/// Opens an output and starts playing what is pushed into the returned [`Feed`] (silence until
+/// then); the [`Playback`] keeps the stream, dropping it stops.
+pub fn open_output(config: &PlaybackConfig) -> Result<(Playback, Feed), CaptureError> {
+    #[cfg(feature = "cpal")]
+    {
+        device::open_output(config)
+    }
+    #[cfg(not(feature = "cpal"))]
+    {
+        let _ = config;
+        Err(CaptureError::NotBuilt)
+    }
+}
+
+/// A running output; dropping it stops the stream. `[the thread that opened it]`
+pub struct Playback {
+    device: String,
+    format: StreamFormat,
+    counters: Arc<playback::Counters>,
+    error: Arc<Mutex<StreamErrors>>,
+    #[cfg(feature = "cpal")]
+    _stream: cpal::Stream,
+}
+
+impl fmt::Debug for Playback {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Playback")
+            .field("device", &self.device)
+            .field("format", &self.format)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Playback {
+    /// The device's name.
+    pub fn device(&self) -> &str {
+        &self.device
+    }
+
+    /// The format the device plays.
+    pub fn format(&self) -> &StreamFormat {
+        &self.format
+    }
+
+    /// What it has played, dropped and missed so far.
+    pub fn stats(&self) -> PlaybackStats {
+        self.counters.stats()
+    }
+
+    /// The stream's error, if it has failed.
+    pub fn error(&self) -> Option<CaptureError> {
+        self.error
+            .lock()
+            .ok()
+            .and_then(|e| e.fatal.clone())
+            .map(|reason| CaptureError::Stream {
+                device: self.device.clone(),
+                reason,
+            })
     }
 }
 

@@ -1,26 +1,37 @@
 //! The lock-free path from the audio callback to the reader: mono samples in an SPSC ring
 //! (`rtrb`), one time mark per callback in a second one, and a counter of the samples dropped
 //! when the reader was late (overruns). The callback side ([`Writer`]) neither locks nor
-//! allocates; the reader side ([`Reader`]) resamples to the output rate and stamps each chunk
-//! with the monotonic time of its first sample.
+//! allocates; the reader side ([`Reader`]) puts silence where samples were dropped (so that
+//! the sample count stays the stream's time line), resamples to the output rate and stamps each
+//! chunk with the monotonic time of its first sample ([`StreamOrigin`]: from the sample count
+//! and the callbacks' arrivals).
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use crate::clock::Clock;
+use crate::clock::{Clock, StreamOrigin};
 use crate::mix::ChannelPick;
 use crate::resample::Resampler;
 
 /// Time marks kept in flight (one per callback; a callback delivers 1–100 ms).
 const MARKS: usize = 1024;
 
-/// One callback's time mark: the stream index of the first sample it pushed and that sample's
-/// time, ns on the capture's [`Clock`].
+/// One callback's time mark.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Mark {
-    index: u64,
-    time_ns: i64,
+    /// Stream index of the callback's first frame (dropped frames count: they happened).
+    stream_index: u64,
+    /// Samples in the ring before the callback's first one (dropped ones do not count).
+    ring_index: u64,
+    /// Frames the callback delivered (written or dropped).
+    frames: u64,
+    /// When the callback ran, ns on the capture's [`Clock`].
+    arrival_ns: i64,
+    /// Silence the reader put in for samples the driver lost, up to this callback (set when
+    /// the mark is read).
+    lost_before: u64,
 }
 
 /// What both sides share.
@@ -41,8 +52,10 @@ pub struct Writer {
     shared: Arc<Shared>,
     pick: ChannelPick,
     channels: u16,
-    /// Stream index of the next sample pushed.
-    index: u64,
+    /// Stream index of the next frame delivered.
+    stream_index: u64,
+    /// Samples written to the ring so far.
+    ring_index: u64,
 }
 
 /// The reader's end: device-rate mono samples → output-rate chunks with their times.
@@ -52,11 +65,18 @@ pub struct Reader {
     shared: Arc<Shared>,
     clock: Clock,
     device_rate: u32,
+    latency_ns: i64,
+    origin: StreamOrigin,
     resampler: Resampler,
-    /// Stream index of the next sample read from the ring.
-    index: u64,
-    /// Marks read, oldest first (only those still needed).
-    pending_marks: std::collections::VecDeque<Mark>,
+    /// Samples read from the ring so far.
+    ring_index: u64,
+    /// Silence put in so far, for samples dropped here or lost by the driver.
+    filled: u64,
+    /// Samples the driver lost so far (found by [`StreamOrigin::observe`]), and the gaps.
+    lost: u64,
+    gaps: u64,
+    /// Marks whose first sample has not been read yet.
+    pending_marks: VecDeque<Mark>,
     /// The device-rate samples of the current read.
     scratch: Vec<f32>,
 }
@@ -75,7 +95,7 @@ pub struct ChunkInfo {
 }
 
 /// A ring for `capacity` device-rate mono samples, from `channels`-channel frames mixed or
-/// picked by `pick`, read out at `out_rate`.
+/// picked by `pick`, read out at `out_rate`; the chunks' times less `latency_ms`.
 pub fn ring(
     capacity: usize,
     channels: u16,
@@ -83,6 +103,7 @@ pub fn ring(
     device_rate: u32,
     out_rate: u32,
     clock: Clock,
+    latency_ms: f64,
 ) -> (Writer, Reader) {
     let (sp, sc) = rtrb::RingBuffer::new(capacity.max(1));
     let (mp, mc) = rtrb::RingBuffer::new(MARKS);
@@ -94,7 +115,8 @@ pub fn ring(
             shared: shared.clone(),
             pick,
             channels,
-            index: 0,
+            stream_index: 0,
+            ring_index: 0,
         },
         Reader {
             samples: sc,
@@ -102,19 +124,24 @@ pub fn ring(
             shared,
             clock,
             device_rate,
+            latency_ns: (latency_ms * 1e6).round() as i64,
+            origin: StreamOrigin::new(device_rate),
             resampler: Resampler::new(device_rate, out_rate),
-            index: 0,
-            pending_marks: std::collections::VecDeque::with_capacity(MARKS),
+            ring_index: 0,
+            filled: 0,
+            lost: 0,
+            gaps: 0,
+            pending_marks: VecDeque::with_capacity(MARKS),
             scratch: Vec::with_capacity(capacity),
         },
     )
 }
 
 impl Writer {
-    /// Pushes one callback's interleaved frames, whose first frame was captured at
-    /// `first_ns` (on the capture's clock). What does not fit is dropped and counted; nothing
-    /// here locks or allocates.
-    pub fn push<T: Copy>(&mut self, data: &[T], first_ns: i64, to_f32: impl Fn(T) -> f32 + Copy) {
+    /// Pushes one callback's interleaved frames; the callback ran at `arrival_ns` (on the
+    /// capture's clock). What does not fit is dropped and counted; nothing here locks or
+    /// allocates.
+    pub fn push<T: Copy>(&mut self, data: &[T], arrival_ns: i64, to_f32: impl Fn(T) -> f32 + Copy) {
         let frames = data.len() / usize::from(self.channels.max(1));
         if frames == 0 {
             return;
@@ -127,23 +154,33 @@ impl Writer {
                 .fetch_add((frames - n) as u64, Ordering::Relaxed);
             self.shared.overrun_events.fetch_add(1, Ordering::Relaxed);
         }
-        if n == 0 {
-            return;
-        }
-        // A full mark ring only loses this callback's mark: the reader extrapolates from the
-        // previous one.
+        // A full mark ring only loses this callback's mark: its bound on the time, and (when
+        // it dropped samples too) where the silence goes, which the next mark then says.
         let _ = self.marks.push(Mark {
-            index: self.index,
-            time_ns: first_ns,
+            stream_index: self.stream_index,
+            ring_index: self.ring_index,
+            frames: frames as u64,
+            arrival_ns,
+            lost_before: 0,
         });
-        if let Ok(chunk) = self.samples.write_chunk_uninit(n) {
+        if n > 0
+            && let Ok(chunk) = self.samples.write_chunk_uninit(n)
+        {
             let written = chunk.fill_from_iter(self.pick.frames(data, self.channels, to_f32));
-            self.index += written as u64;
+            self.ring_index += written as u64;
             self.shared
                 .pushed
                 .fetch_add(written as u64, Ordering::Relaxed);
         }
+        self.stream_index += frames as u64;
     }
+}
+
+/// Appends `range` of the concatenation `a ++ b` to `out`.
+fn extend_from_two(out: &mut Vec<f32>, a: &[f32], b: &[f32], range: std::ops::Range<usize>) {
+    let split = a.len();
+    out.extend_from_slice(&a[range.start.min(split)..range.end.min(split)]);
+    out.extend_from_slice(&b[range.start.max(split) - split..range.end.max(split) - split]);
 }
 
 impl Reader {
@@ -177,10 +214,25 @@ impl Reader {
         self.shared.pushed.load(Ordering::Relaxed)
     }
 
+    /// Samples the driver lost (gaps in the callbacks' times), filled with silence, and in how
+    /// many gaps.
+    pub fn lost(&self) -> (u64, u64) {
+        (self.lost, self.gaps)
+    }
+
     /// Appends every sample available now, at the output rate, to `out`; `None` when there
-    /// was none. The chunk's time is that of its first sample.
+    /// was none. The chunk's time is that of its first sample. Dropped samples come out as
+    /// silence, so the output's sample count keeps the stream's time.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Option<ChunkInfo> {
-        while let Ok(m) = self.marks.pop() {
+        while let Ok(mut m) = self.marks.pop() {
+            if let Some(lost) = self
+                .origin
+                .observe(m.arrival_ns, m.stream_index + m.frames + self.lost)
+            {
+                self.lost += lost;
+                self.gaps += 1;
+            }
+            m.lost_before = self.lost;
             self.pending_marks.push_back(m);
         }
         let available = self.samples.slots();
@@ -189,11 +241,25 @@ impl Reader {
             && let Ok(chunk) = self.samples.read_chunk(available)
         {
             let (a, b) = chunk.as_slices();
-            self.scratch.extend_from_slice(a);
-            self.scratch.extend_from_slice(b);
+            let (start, end) = (self.ring_index, self.ring_index + available as u64);
+            let mut at = 0usize;
+            while let Some(m) = self.pending_marks.front().copied() {
+                if m.ring_index > end {
+                    break;
+                }
+                let to = (m.ring_index - start) as usize;
+                extend_from_two(&mut self.scratch, a, b, at..to);
+                at = to;
+                let gap =
+                    (m.stream_index - m.ring_index + m.lost_before).saturating_sub(self.filled);
+                self.scratch.resize(self.scratch.len() + gap as usize, 0.0);
+                self.filled += gap;
+                self.pending_marks.pop_front();
+            }
+            extend_from_two(&mut self.scratch, a, b, at..available);
             chunk.commit_all();
+            self.ring_index = end;
         }
-        self.index += self.scratch.len() as u64;
         let first_index = self.resampler.next_output();
         let before = out.len();
         let n = self.resampler.process(&self.scratch, out);
@@ -202,38 +268,17 @@ impl Reader {
             return None;
         }
         let position = self.resampler.input_position(first_index);
-        let start_ns = self.time_of(position);
-        // Marks before the one that covers the next output are no longer needed.
-        let next_position = self.resampler.input_position(self.resampler.next_output());
-        while self.pending_marks.len() > 1 && (self.pending_marks[1].index as f64) <= next_position
-        {
-            self.pending_marks.pop_front();
-        }
+        let start_ns = self
+            .origin
+            .time_of(position)
+            .unwrap_or_else(|| self.clock.now_ns())
+            - self.latency_ns;
         Some(ChunkInfo {
             len: n,
             start: self.clock.instant(start_ns),
             start_ns,
             first_index,
         })
-    }
-
-    /// The time of device stream position `position` (fractional samples): from the last mark at
-    /// or before it, at the device rate.
-    fn time_of(&self, position: f64) -> i64 {
-        let mark = self
-            .pending_marks
-            .iter()
-            .rev()
-            .find(|m| m.index as f64 <= position)
-            .or(self.pending_marks.front());
-        match mark {
-            Some(m) => {
-                m.time_ns
-                    + ((position - m.index as f64) * 1e9 / f64::from(self.device_rate)).round()
-                        as i64
-            }
-            None => self.clock.now_ns(),
-        }
     }
 }
 
@@ -245,61 +290,81 @@ mod tests {
         x
     }
 
+    const MS: i64 = 1_000_000;
+
     #[test]
     fn samples_and_times_come_through_in_order() {
         let clock = Clock::new();
-        let (mut w, mut r) = ring(1000, 2, ChannelPick::Mix, 1000, 1000, clock);
-        // Two callbacks of 10 stereo frames at 1 kHz: 10 ms apart.
+        let (mut w, mut r) = ring(1000, 2, ChannelPick::Mix, 1000, 1000, clock, 0.0);
+        // Two callbacks of 10 stereo frames at 1 kHz, each arriving 10 ms after its first
+        // frame: sample 0 was at 5 ms.
         let a: Vec<f32> = (0..20).map(|i| (i / 2) as f32).collect();
         let b: Vec<f32> = (20..40).map(|i| (i / 2) as f32).collect();
-        w.push(&a, 5_000_000, id);
-        w.push(&b, 15_000_000, id);
+        w.push(&a, 15 * MS, id);
+        w.push(&b, 25 * MS, id);
         let mut out = Vec::new();
         let info = r.read(&mut out).unwrap();
         assert_eq!(out, (0..20).map(|i| i as f32).collect::<Vec<_>>());
-        assert_eq!(
-            (info.len, info.start_ns, info.first_index),
-            (20, 5_000_000, 0)
-        );
+        assert_eq!((info.len, info.start_ns, info.first_index), (20, 5 * MS, 0));
         assert!(r.read(&mut out).is_none());
-        let c = vec![1.0f32; 4];
-        w.push(&c, 25_000_000, id);
+        // A late callback does not move the times: the sample count does.
+        w.push(&[1.0f32; 4], 40 * MS, id);
         let info = r.read(&mut out).unwrap();
         assert_eq!(
             (info.len, info.start_ns, info.first_index),
-            (2, 25_000_000, 20)
+            (2, 25 * MS, 20)
         );
         assert_eq!(r.overruns(), 0);
     }
 
     #[test]
-    fn a_late_reader_loses_samples_and_they_are_counted() {
-        let (mut w, mut r) = ring(16, 1, ChannelPick::Mix, 1000, 1000, Clock::new());
+    fn a_late_reader_loses_samples_they_are_counted_and_silence_keeps_their_place() {
+        let (mut w, mut r) = ring(16, 1, ChannelPick::Mix, 1000, 1000, Clock::new(), 0.0);
         let block = [0.5f32; 10];
-        w.push(&block, 0, id);
-        w.push(&block, 10_000_000, id); // only 6 fit
-        w.push(&block, 20_000_000, id); // none fit
+        w.push(&block, 10 * MS, id);
+        w.push(&block, 20 * MS, id); // only 6 fit
+        w.push(&block, 30 * MS, id); // none fit
         assert_eq!(r.overruns(), 14);
         assert_eq!(r.overrun_events(), 2);
         let mut out = Vec::new();
         let info = r.read(&mut out).unwrap();
-        assert_eq!(info.len, 16);
+        // 16 samples, then the 4 dropped before the third callback's mark as silence.
+        assert_eq!((info.len, info.start_ns), (20, 0));
+        assert_eq!(&out[..16], &[0.5; 16]);
+        assert_eq!(&out[16..], &[0.0; 4]);
         assert_eq!(r.received(), 16);
-        // After the reader caught up, the ring takes samples again, with their own time.
-        w.push(&block, 30_000_000, id);
+        // After the reader caught up the ring takes samples again; the third callback's 10
+        // dropped samples come first, as silence, and the times stay on the count.
+        w.push(&block, 40 * MS, id);
+        out.clear();
         let info = r.read(&mut out).unwrap();
-        assert_eq!((info.len, info.start_ns), (10, 30_000_000));
+        assert_eq!(
+            (info.len, info.start_ns, info.first_index),
+            (20, 20 * MS, 20)
+        );
+        assert_eq!(&out[..10], &[0.0; 10]);
+        assert_eq!(&out[10..], &[0.5; 10]);
         assert_eq!(r.overruns(), 14);
     }
 
     #[test]
     fn resampled_chunks_carry_the_time_of_their_first_sample() {
-        let (mut w, mut r) = ring(100_000, 1, ChannelPick::Mix, 48_000, 44_100, Clock::new());
+        let (mut w, mut r) = ring(
+            100_000,
+            1,
+            ChannelPick::Mix,
+            48_000,
+            44_100,
+            Clock::new(),
+            0.0,
+        );
         let block = vec![0.0f32; 480]; // 10 ms
         let mut out = Vec::new();
         let mut expected_first = 0u64;
         for k in 0..50i64 {
-            w.push(&block, 1_000_000_000 + k * 10_000_000, id);
+            // Each callback arrives 10 ms after its first sample, some 3 ms later still.
+            let late = if k % 3 == 0 { 0 } else { 3 * MS };
+            w.push(&block, 1_000_000_000 + (k + 1) * 10 * MS + late, id);
             if let Some(info) = r.read(&mut out) {
                 assert_eq!(info.first_index, expected_first);
                 // Output sample n is at n/44100 s after the first input sample.
@@ -317,19 +382,20 @@ mod tests {
     }
 
     #[test]
-    fn times_follow_the_marks_across_a_gap() {
-        // A callback arriving late (a gap in time: samples were lost upstream) restarts the
-        // times from its own mark.
-        let (mut w, mut r) = ring(1000, 1, ChannelPick::Channel(0), 1000, 1000, Clock::new());
+    fn the_input_latency_is_taken_off_every_time() {
+        let (mut w, mut r) = ring(
+            1000,
+            1,
+            ChannelPick::Channel(0),
+            1000,
+            1000,
+            Clock::new(),
+            3.5,
+        );
         let mut out = Vec::new();
-        w.push(&[0.0f32; 10], 0, id);
-        assert_eq!(r.read(&mut out).unwrap().start_ns, 0);
-        w.push(&[0.0f32; 10], 500_000_000, id);
-        assert_eq!(r.read(&mut out).unwrap().start_ns, 500_000_000);
-        // Two callbacks read at once: the chunk starts at the first one's time.
-        w.push(&[0.0f32; 10], 510_000_000, id);
-        w.push(&[0.0f32; 10], 520_000_000, id);
-        let info = r.read(&mut out).unwrap();
-        assert_eq!((info.len, info.start_ns), (20, 510_000_000));
+        w.push(&[0.0f32; 10], 110 * MS, id);
+        assert_eq!(r.read(&mut out).unwrap().start_ns, 100 * MS - 3_500_000);
+        w.push(&[0.0f32; 10], 120 * MS, id);
+        assert_eq!(r.read(&mut out).unwrap().start_ns, 110 * MS - 3_500_000);
     }
 }

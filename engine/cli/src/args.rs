@@ -81,6 +81,12 @@ pub enum Command {
         after_help = "Examples:\n  servoscore listen\n  servoscore listen --device \"USB Audio\" --channel 0 --seconds 10 --record take.wav\n  servoscore listen --rig rigs/xylophone.toml\n\nThe detector listens over the range of the rig's instrument. On a terminal one line is\nrewritten in place; otherwise one line per update. Ctrl-C stops (and still writes --record).\nNeeds a build with --features microphone (see docs/microphone.md)."
     )]
     Listen(ListenArgs),
+    /// Measure an audio path's round trip: clicks played through an output and heard on an
+    /// input (what a rig's [audio] latency_ms takes off).
+    #[command(
+        after_help = "Examples:\n  servoscore roundtrip\n  servoscore roundtrip --rig my-rig.toml --output \"USB Audio\"\n  servoscore roundtrip --device 2 --output 3 --clicks 20\n  servoscore roundtrip --emulator /tmp/bus.toml --rig rig-with-audio.toml\n\nPlays a click every half second through --output, a millisecond at a time as the emulator\nplays its instrument, and finds each in the input's audio: heard (its capture time) less made.\nWith --rig the input is the rig's [audio] with its latency_ms already taken off, so the result\nis what is left to correct (near 0 once it is right). With --emulator the running emulator\nclicks in its own sound out (`servoscore emulate --sound-out`), and latency_ms is the round\ntrip; for a real instrument, click through a loop-back cable or a speaker by the instrument and\ntake the output's own latency off (see docs/microphone.md). Needs --features microphone."
+    )]
+    Roundtrip(RoundtripArgs),
     /// List the built-in plugins and the plugins a rig uses.
     #[command(
         after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
@@ -299,6 +305,38 @@ pub struct ListenArgs {
 }
 
 #[derive(clap::Args)]
+pub struct RoundtripArgs {
+    /// Listen through this rig's [audio] input (its device, channel, rate and latency_ms).
+    #[arg(long, value_name = "RIG", conflicts_with_all = ["device", "channel", "sample_rate"])]
+    pub rig: Option<PathBuf>,
+    /// The input: `default`, an index or a name from `servoscore devices`.
+    #[arg(long, value_name = "D")]
+    pub device: Option<String>,
+    /// Listen to one channel (from 0) instead of the mix of all.
+    #[arg(long, value_name = "C")]
+    pub channel: Option<u16>,
+    /// Ask the input for this sample rate, Hz.
+    #[arg(long, value_name = "HZ")]
+    pub sample_rate: Option<u32>,
+    /// The output to click through: `default`, an index or a name.
+    #[arg(
+        long,
+        value_name = "D",
+        default_value = "default",
+        conflicts_with = "emulator"
+    )]
+    pub output: String,
+    /// Have the running emulator click, in its own sound out (`servoscore emulate
+    /// --sound-out`; its bus file, default $SERVOSCORE_EMULATOR or the usual place): the round
+    /// trip of the very path a rig then hears the emulated instrument through.
+    #[arg(long, value_name = "BUS_FILE", num_args = 0..=1)]
+    pub emulator: Option<Option<PathBuf>>,
+    /// How many clicks.
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    pub clicks: usize,
+}
+
+#[derive(clap::Args)]
 pub struct PitchArgs {
     /// The recording.
     #[arg(value_name = "FILE.wav")]
@@ -351,6 +389,11 @@ pub struct EmulateArgs {
     /// simulator (as fast as it can). Without it: real time, with the bus's wire time.
     #[arg(long)]
     pub lock_step: bool,
+    /// Also play the otamatone's sound through this output device (`default`, an index or a
+    /// name), on the wall clock: a rig with an [audio] input then hears the emulated
+    /// instrument through a real audio path (needs --features microphone).
+    #[arg(long, value_name = "DEVICE", num_args = 0..=1, default_missing_value = "default")]
+    pub sound_out: Option<String>,
 }
 
 #[derive(clap::Args)]

@@ -81,5 +81,6 @@ fn run(command: Command) -> Result<ExitCode> {
         Command::Plugins(args) => plugins::run(args),
         Command::Devices => devices::run(),
         Command::Listen(args) => listen::run(args),
+        Command::Roundtrip(args) => roundtrip::run(args),
     }
 }

@@ -115,6 +115,15 @@ pub struct Report {
     /// Why the run stopped early and what is known of the finger; absent on a complete run.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stop: Option<StopReport>,
+    /// When the rig heard through its `[audio]` microphone: the device, the latency taken off,
+    /// the samples it dropped (overruns) and how often the audio was put back on its time line.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub microphone: Option<crate::run::microphone::MicrophoneStats>,
+    /// On a real-time clock: when the run's first cycle started, the time of sample 0 of
+    /// performance.wav, as `CLOCK_MONOTONIC` ns (to line the recording up with another
+    /// program's, e.g. the emulator's `click`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub audio_start_monotonic_ns: Option<i64>,
 }
 
 /// The control loop's timing on a real-time clock.
@@ -255,6 +264,8 @@ pub fn analyse(
         wall_s: log.wall_s,
         summary,
         max_jitter_ms: log.max_jitter_s * 1000.0,
+        microphone: log.microphone.clone(),
+        audio_start_monotonic_ns: log.first_cycle_monotonic_ns,
         timing: log.lateness.summary().map(|jitter| Timing {
             jitter,
             priority: match &log.priority {

@@ -20,6 +20,9 @@
 //! model = "sciurus17_left_arm"
 //! [control]                         # optional
 //! feedforward = true                # the default: see `Control`
+//! [audio]                           # optional: a microphone, for hardware without sound
+//! device = "default"                # see `AudioInput`
+//! latency_ms = 12.0
 //! ```
 //!
 //! Paths in a rig file are relative to the rig file. The built-in simulated rig
@@ -67,6 +70,123 @@ pub struct Rig {
     /// The arm that table names, read once here: every stage after the rig uses this one.
     pub arm: Arm,
     pub control: Control,
+    /// `[audio]`: the input device the rig listens through when its hardware has no audio of
+    /// its own (a real arm); `None` without the table.
+    pub audio: Option<AudioInput>,
+}
+
+/// `[audio]`: the microphone. Its keys are `servoscore listen`'s options (docs/microphone.md):
+///
+/// ```toml
+/// [audio]
+/// device = "default"   # "default", an index or a name from `servoscore devices`
+/// channel = 0          # optional: one channel (from 0); absent: the mean of all
+/// sample_rate = 48000  # optional: the rate to ask the device for; absent: its own
+/// latency_ms = 12.5    # the input path's latency the capture's times do not see
+/// ```
+///
+/// A hardware plugin with audio of its own (the simulator, the emulator's socket) keeps it:
+/// the table is then not used.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AudioInput {
+    /// How to open the device (the chunks at [`AUDIO_RATE_HZ`], the detector's rate).
+    pub capture: servoscore_capture::CaptureConfig,
+}
+
+/// The rate the engine hears at, whatever the device gives, Hz.
+pub const AUDIO_RATE_HZ: u32 = 44_100;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAudio {
+    device: Option<Spanned<toml::Value>>,
+    channel: Option<Spanned<i64>>,
+    sample_rate: Option<Spanned<i64>>,
+    latency_ms: Option<Spanned<f64>>,
+}
+
+/// The `[audio]` table checked, each bad value an error at its own span.
+fn audio_input(raw: RawAudio, diags: &mut Vec<Diagnostic>) -> Option<AudioInput> {
+    let before = diags.len();
+    let device = match raw.device {
+        None => servoscore_capture::DeviceSpec::Default,
+        Some(v) => {
+            let span = v.span();
+            match v.into_inner() {
+                toml::Value::String(s) => s.parse().unwrap_or_default(),
+                toml::Value::Integer(i) if i >= 0 => {
+                    servoscore_capture::DeviceSpec::Index(i as usize)
+                }
+                other => {
+                    diags.push(
+                        Diagnostic::error(
+                            span,
+                            format!("[audio] device must be a name or an index, not {other}"),
+                        )
+                        .with_help(
+                            "device = \"default\", a name, or an index from `servoscore devices`",
+                        ),
+                    );
+                    servoscore_capture::DeviceSpec::Default
+                }
+            }
+        }
+    };
+    let channel = raw.channel.and_then(|c| {
+        let span = c.span();
+        match u16::try_from(*c.get_ref()) {
+            Ok(ch) => Some(ch),
+            Err(_) => {
+                diags.push(
+                    Diagnostic::error(
+                        span,
+                        format!("[audio] channel {} is not a channel", c.get_ref()),
+                    )
+                    .with_help("channels count from 0; leave channel out to hear the mean of all"),
+                );
+                None
+            }
+        }
+    });
+    let sample_rate = raw.sample_rate.and_then(|r| {
+        let span = r.span();
+        match u32::try_from(*r.get_ref()) {
+            Ok(hz) if (4_000..=768_000).contains(&hz) => Some(hz),
+            _ => {
+                diags.push(
+                    Diagnostic::error(
+                        span,
+                        format!("[audio] sample_rate {} Hz is not a sound card's rate", r.get_ref()),
+                    )
+                    .with_help("use one of the rates `servoscore devices` lists (44100, 48000, …), or leave it out for the device's own"),
+                );
+                None
+            }
+        }
+    });
+    let latency_ms = match raw.latency_ms {
+        None => 0.0,
+        Some(l) => {
+            let (span, ms) = (l.span(), *l.get_ref());
+            if !(ms.is_finite() && (0.0..=2000.0).contains(&ms)) {
+                diags.push(
+                    Diagnostic::error(span, format!("[audio] latency_ms {ms} is out of range"))
+                        .with_help("the input latency is 0 to 2000 ms: measure it with `servoscore roundtrip` (docs/microphone.md)"),
+                );
+            }
+            ms
+        }
+    };
+    (diags.len() == before).then(|| AudioInput {
+        capture: servoscore_capture::CaptureConfig {
+            device,
+            channel,
+            sample_rate,
+            output_rate: Some(AUDIO_RATE_HZ),
+            latency_ms,
+            ..servoscore_capture::CaptureConfig::default()
+        },
+    })
 }
 
 /// `[control]`: how the performance uses the gains.
@@ -132,6 +252,7 @@ struct RawRig {
     hardware: Option<RawPlugin>,
     robot: Option<Spanned<RobotSpec>>,
     control: Option<Control>,
+    audio: Option<RawAudio>,
 }
 
 #[derive(Deserialize)]
@@ -174,7 +295,7 @@ impl Rig {
             vec![crate::files::toml_diagnostic(
                 &e,
                 "rig file",
-                "a rig has name, description, [instrument], [tuning], [hardware], [robot] and [control]; each plugin table has plugin or path, and optional calibration and [….config]",
+                "a rig has name, description, [instrument], [tuning], [hardware], [robot], [control] and [audio]; each plugin table has plugin or path, and optional calibration and [….config]",
             )]
         })?;
         let mut diags = Vec::new();
@@ -205,6 +326,7 @@ impl Rig {
                 }
             }
         };
+        let audio = raw.audio.and_then(|a| audio_input(a, &mut diags));
         if !diags.is_empty() {
             return Err(diags);
         }
@@ -218,6 +340,7 @@ impl Rig {
             robot,
             arm: arm.expect("no diagnostics"),
             control: raw.control.unwrap_or_default(),
+            audio,
         })
     }
 
@@ -356,6 +479,62 @@ impl RigError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn with_audio(table: &str) -> (SourceFile, Result<Rig, Vec<Diagnostic>>) {
+        let text = format!("{BUILTIN_RIG_TOML}\n[audio]\n{table}\n");
+        let source = SourceFile::new("audio-rig.toml", text);
+        let parsed = Rig::parse(&source, Path::new("."));
+        (source, parsed)
+    }
+
+    #[test]
+    fn the_audio_table_names_the_input_and_its_latency() {
+        assert_eq!(Rig::builtin().audio, None);
+        let (_, rig) = with_audio(
+            "device = \"USB Audio\"\nchannel = 1\nsample_rate = 48000\nlatency_ms = 12.5",
+        );
+        let capture = rig.unwrap().audio.unwrap().capture;
+        assert_eq!(
+            capture.device,
+            servoscore_capture::DeviceSpec::Name("USB Audio".into())
+        );
+        assert_eq!(capture.channel, Some(1));
+        assert_eq!(capture.sample_rate, Some(48_000));
+        assert_eq!(capture.output_rate, Some(AUDIO_RATE_HZ));
+        assert_eq!(capture.latency_ms, 12.5);
+        // An index, and the defaults.
+        let (_, rig) = with_audio("device = 2");
+        let capture = rig.unwrap().audio.unwrap().capture;
+        assert_eq!(capture.device, servoscore_capture::DeviceSpec::Index(2));
+        assert_eq!((capture.channel, capture.latency_ms), (None, 0.0));
+    }
+
+    #[test]
+    fn a_bad_audio_value_is_an_error_at_its_line_and_column() {
+        let rig_lines = BUILTIN_RIG_TOML.lines().count();
+        for (table, line, words) in [
+            ("latency_ms = -3.0", 1, "latency_ms -3 is out of range"),
+            (
+                "device = \"default\"\nchannel = -1",
+                2,
+                "channel -1 is not a channel",
+            ),
+            ("sample_rate = 12", 1, "sample_rate 12 Hz"),
+            ("device = 1.5", 1, "device must be a name or an index"),
+        ] {
+            let (source, rig) = with_audio(table);
+            let diags = rig.expect_err(table);
+            assert_eq!(diags.len(), 1, "{table}: {diags:?}");
+            let rendered = source.render(&diags[0]);
+            assert!(rendered.contains(words), "{table}: {rendered}");
+            let (at, _) = source.line_col(diags[0].span.start);
+            assert_eq!(at, rig_lines + 2 + line, "{table}: {rendered}");
+        }
+        // An unknown key is refused by name.
+        let (source, rig) = with_audio("latency = 3");
+        let rendered = source.render(&rig.unwrap_err()[0]);
+        assert!(rendered.contains("latency"), "{rendered}");
+    }
 
     #[test]
     fn builtin_rig_is_the_simulated_otamatone() {

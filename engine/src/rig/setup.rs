@@ -96,6 +96,9 @@ pub struct RigSetup {
     pub clock: Clock,
     /// When the executor stops by itself (the rig's `[control]`).
     pub watchdog: executor::Watchdog,
+    /// The input to listen through: the rig's `[audio]`, when the hardware has no audio of its
+    /// own (with audio of its own the hardware's is heard, and `[audio]` is not used).
+    pub microphone: Option<servoscore_capture::CaptureConfig>,
 }
 
 impl std::fmt::Debug for RigSetup {
@@ -184,6 +187,16 @@ impl RigSetup {
                 Clock::RealTime
             },
             watchdog: rig.control.watchdog(),
+            microphone: match &rig.audio {
+                Some(audio) if !info.has_audio => Some(audio.capture.clone()),
+                Some(_) => {
+                    log::info!(
+                        "the hardware has audio of its own: the rig's [audio] input is not used"
+                    );
+                    None
+                }
+                None => None,
+            },
         })
     }
 }

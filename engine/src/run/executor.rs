@@ -21,7 +21,9 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::run::microphone::{Microphone, MicrophoneStats};
 use crate::run::realtime::{Deadlines, Lateness, Priority};
+use servoscore_capture::CaptureConfig;
 
 use servoscore_plugin_sdk::abi::{
     GOAL_POSITION, STATE_FAULT, STATE_OVERHEAT, STATE_OVERLOAD, STATE_VOLTAGE,
@@ -62,6 +64,11 @@ pub struct RunLog {
     /// The hardware's audio input over the run (sample 0 at the first cycle's start), if any.
     pub audio: Vec<f32>,
     pub audio_rate_hz: Option<f64>,
+    /// What the rig's microphone did, when the audio came from it (not from the hardware).
+    pub microphone: Option<MicrophoneStats>,
+    /// On a real-time clock: when the first cycle started (sample 0 of the audio), as
+    /// `CLOCK_MONOTONIC` ns, the clock other programs on the machine can compare with.
+    pub first_cycle_monotonic_ns: Option<i64>,
 }
 
 impl RunLog {
@@ -78,6 +85,8 @@ pub enum ExecError {
     Open(HardwareError),
     #[error("the hardware refused the gains: {0}")]
     Gains(HardwareError),
+    #[error("the rig's microphone ([audio]): {0}")]
+    Microphone(String),
     #[error("safe stop at cycle {cycle} ({time_s:.3} s): {reason}; {finger}")]
     SafeStop {
         cycle: usize,
@@ -529,6 +538,8 @@ pub struct Session<'h, 's> {
     safety: Safety<'s>,
     has_audio: bool,
     chunk: Vec<f32>,
+    /// The rig's microphone, when the hardware has no audio and the rig an `[audio]`.
+    microphone: Option<Microphone>,
     goals: Vec<JointGoal>,
     states: Vec<JointState>,
     period: Duration,
@@ -575,6 +586,7 @@ impl<'h, 's> Session<'h, 's> {
             safety,
             has_audio,
             chunk: vec![0.0f32; if has_audio { AUDIO_CHUNK } else { 0 }],
+            microphone: None,
             goals: vec![JointGoal::default(); joints],
             states: vec![JointState::default(); joints],
             period: Duration::from_secs_f64(1.0 / rate_hz),
@@ -590,6 +602,28 @@ impl<'h, 's> Session<'h, 's> {
         })
     }
 
+    /// Listens through `audio` (the rig's `[audio]`) when the hardware has no audio of its own;
+    /// with audio of its own, or `None`, nothing changes. Waits until the device delivers.
+    /// `[control]`: on the thread that runs the loop, before the first step.
+    pub fn listen(&mut self, audio: Option<&CaptureConfig>) -> Result<(), ExecError> {
+        let Some(config) = audio.filter(|_| !self.has_audio) else {
+            return Ok(());
+        };
+        match Microphone::open(config) {
+            Ok(microphone) => {
+                self.log.audio_rate_hz = Some(microphone.rate_hz());
+                self.microphone = Some(microphone);
+                // The wait for the device is no lateness of the loop: its deadlines start now.
+                self.deadlines = Deadlines::new();
+                Ok(())
+            }
+            Err(e) => {
+                let _ = self.hardware.close();
+                Err(ExecError::Microphone(e.to_string()))
+            }
+        }
+    }
+
     /// Makes room in the log for `cycles` more cycles (so that a long run does not reallocate).
     pub fn reserve(&mut self, cycles: usize) {
         self.log.commanded.reserve(cycles);
@@ -597,6 +631,12 @@ impl<'h, 's> Session<'h, 's> {
         self.log.stamps_ns.reserve(cycles);
         if self.clock == Clock::RealTime {
             self.log.lateness.reserve(cycles);
+        }
+        if let Some(m) = &self.microphone {
+            let samples = m.rate_hz() * cycles as f64 / self.log.rate_hz;
+            self.log
+                .audio
+                .reserve(samples as usize + m.rate_hz() as usize);
         }
     }
 
@@ -657,6 +697,13 @@ impl<'h, 's> Session<'h, 's> {
                 .cloned()
                 .unwrap_or_else(|| format!("#{joint}"))
         };
+        if cycle == 0 && self.clock == Clock::RealTime {
+            let now = Instant::now();
+            self.log.first_cycle_monotonic_ns = Some(servoscore_capture::clock::monotonic_ns(now));
+            if let Some(m) = &mut self.microphone {
+                m.start(now);
+            }
+        }
         match self
             .hardware
             .write_goals(&self.goals)
@@ -726,6 +773,13 @@ impl<'h, 's> Session<'h, 's> {
                 break;
             }
         }
+        if let Some(m) = &mut self.microphone {
+            m.drain(&mut self.log.audio)
+                .map_err(|e| StopReason::Hardware {
+                    error: HardwareError::Other(format!("the rig's microphone: {e}")),
+                    cycles: 1,
+                })?;
+        }
         self.log
             .commanded
             .push(self.goals.iter().map(|g| g.position).collect());
@@ -765,6 +819,7 @@ impl<'h, 's> Session<'h, 's> {
         if let Err(e) = self.hardware.close() {
             log::warn!("closing the hardware after the safe stop: {e}");
         }
+        self.log.microphone = self.microphone.as_ref().map(Microphone::stats);
         self.log.wall_s = self.started.elapsed().as_secs_f64();
         ExecError::SafeStop {
             cycle,
@@ -778,12 +833,14 @@ impl<'h, 's> Session<'h, 's> {
     /// Closes the hardware → everything commanded and measured.
     pub fn finish(mut self) -> RunLog {
         let _ = self.hardware.close();
+        self.log.microphone = self.microphone.as_ref().map(Microphone::stats);
         self.log.wall_s = self.started.elapsed().as_secs_f64();
         self.log
     }
 }
 
-/// Opens `hardware`, sets `gains` (when given), runs `trajectory` and closes it. On a
+/// Opens `hardware`, sets `gains` (when given), listens through `audio` (the rig's `[audio]`,
+/// used when the hardware has no audio of its own), runs `trajectory` and closes it. On a
 /// real-time clock the loop runs on its own thread, with real-time priority where the system
 /// allows ([`crate::run::realtime`]).
 pub fn execute(
@@ -792,16 +849,25 @@ pub fn execute(
     gains: Option<&Gains>,
     clock: Clock,
     safety: &Safety<'_>,
+    audio: Option<&CaptureConfig>,
 ) -> Result<RunLog, ExecError> {
     if clock == Clock::Simulated {
-        return run_trajectory(trajectory, hardware, gains, clock, safety, None);
+        return run_trajectory(trajectory, hardware, gains, clock, safety, audio, None);
     }
     std::thread::scope(|scope| {
         std::thread::Builder::new()
             .name("servoscore-control".into())
             .spawn_scoped(scope, || {
                 let priority = crate::run::realtime::promote_current_thread();
-                run_trajectory(trajectory, hardware, gains, clock, safety, Some(priority))
+                run_trajectory(
+                    trajectory,
+                    hardware,
+                    gains,
+                    clock,
+                    safety,
+                    audio,
+                    Some(priority),
+                )
             })
             .map_or_else(
                 |e| {
@@ -826,6 +892,7 @@ fn run_trajectory(
     gains: Option<&Gains>,
     clock: Clock,
     safety: &Safety<'_>,
+    audio: Option<&CaptureConfig>,
     priority: Option<Priority>,
 ) -> Result<RunLog, ExecError> {
     let mut session = Session::open(
@@ -837,6 +904,7 @@ fn run_trajectory(
         trajectory.start_s,
     )?;
     session.log.priority = priority;
+    session.listen(audio)?;
     session.reserve(trajectory.joints.len());
     let mut q = Vec::new();
     for k in 0..trajectory.joints.len() {
@@ -984,7 +1052,15 @@ mod tests {
             fail_for: 3,
             ..Flaky::new()
         };
-        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let err = execute(
+            &ramp(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &lifting(),
+            None,
+        )
+        .unwrap_err();
         let ExecError::SafeStop { finger, .. } = &err else {
             panic!("{err}")
         };
@@ -1104,7 +1180,15 @@ mod tests {
     fn a_servo_that_stops_answering_is_still_lifted_to_the_end_and_the_stop_says_it_is_not_confirmed()
      {
         let mut device = silent_from(30, Vec::new());
-        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let err = execute(
+            &ramp2(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &lifting(),
+            None,
+        )
+        .unwrap_err();
         let ExecError::SafeStop { finger, .. } = &err else {
             panic!("{err}")
         };
@@ -1140,7 +1224,15 @@ mod tests {
     fn a_write_that_fails_during_the_lift_is_tried_again_and_one_that_never_goes_through_is_said() {
         // Writes 33–40 (the hold and the first steps of the lift) fail: the lift goes on.
         let mut device = silent_from(30, (33..41).collect());
-        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let err = execute(
+            &ramp2(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &lifting(),
+            None,
+        )
+        .unwrap_err();
         assert!(
             err.to_string().ends_with(
                 "the finger was lifted but not confirmed: joint l_arm_joint3 did not answer"
@@ -1150,7 +1242,15 @@ mod tests {
         assert!((device.goals.last().unwrap() - 0.528).abs() < 1e-12);
         // From write 33 on nothing goes through: nothing was lifted and nothing confirmed.
         let mut device = silent_from(30, (33..10_000).collect());
-        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let err = execute(
+            &ramp2(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &lifting(),
+            None,
+        )
+        .unwrap_err();
         assert!(
             err.to_string().ends_with(
                 "; the finger could not be lifted: none of the lift's goals reached the hardware (write failed on /dev/pts/9); joint l_arm_joint3 did not answer, so nothing could be confirmed"
@@ -1159,7 +1259,15 @@ mod tests {
         );
         // Writes up to step 10 of 40, then none: said, with the height planned there.
         let mut device = silent_from(30, (44..10_000).collect());
-        let err = execute(&ramp2(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let err = execute(
+            &ramp2(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &lifting(),
+            None,
+        )
+        .unwrap_err();
         assert!(
             err.to_string().contains(
                 "the finger could not be lifted: the hardware took the lift's goals only up to step 10 of 40 (8.0 mm above the stem as planned), then write failed on /dev/pts/9;"
@@ -1176,7 +1284,15 @@ mod tests {
             overload_at: 20,
             ..Flaky::new()
         };
-        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &lifting()).unwrap_err();
+        let err = execute(
+            &ramp(),
+            &mut device,
+            None,
+            Clock::Simulated,
+            &lifting(),
+            None,
+        )
+        .unwrap_err();
         let message = err.to_string();
         assert!(
             message.contains("reports an overload; the finger could not be lifted: after the lift the fingertip was still measured 0.0 mm above the stem (the lift kept joint j where it was measured and moved the others)"),
@@ -1197,6 +1313,7 @@ mod tests {
             None,
             Clock::Simulated,
             &Safety::default(),
+            None,
         )
         .unwrap();
         assert_eq!(log.measured.len(), 100);
@@ -1214,7 +1331,7 @@ mod tests {
             },
             ..Safety::default()
         };
-        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety, None).unwrap_err();
         assert_eq!(safe_stop(err).0, 49);
     }
 
@@ -1230,6 +1347,7 @@ mod tests {
             None,
             Clock::Simulated,
             &Safety::default(),
+            None,
         )
         .unwrap_err();
         let (cycle, reason, _) = safe_stop(err);
@@ -1250,7 +1368,7 @@ mod tests {
             },
             ..Safety::default()
         };
-        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety, None).unwrap_err();
         let (cycle, reason, _) = safe_stop(err);
         assert_eq!(cycle, 51, "{reason}");
         assert!(
@@ -1268,7 +1386,7 @@ mod tests {
             lift: None,
             watchdog: Watchdog::default(),
         };
-        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety).unwrap_err();
+        let err = execute(&ramp(), &mut device, None, Clock::Simulated, &safety, None).unwrap_err();
         assert!(
             matches!(
                 err,

@@ -281,7 +281,7 @@ pub enum CalibrateError {
     #[error("{0}")]
     Stem(#[from] crate::plan::stem::StemError),
     #[error(
-        "the rig's hardware has no audio input: the scale search listens to the instrument; use a rig whose hardware plugin records sound"
+        "the rig's hardware has no audio input and the rig no [audio] microphone: the scale search listens to the instrument; add an [audio] table naming the input (docs/microphone.md), or use a rig whose hardware plugin records sound"
     )]
     NoAudio,
     #[error(
@@ -428,9 +428,22 @@ impl Finger<'_, '_, '_> {
         expected_hz: f64,
         min_voiced: f64,
     ) -> Result<Listened, Halt> {
-        let audio_from = self.session.log().audio.len();
         let cycles_from = self.session.log().measured.len();
         self.hold(seconds)?;
+        // The window is the hold's time on the run's audio time line (sample 0 at the first
+        // cycle). Its end may still be on its way, a microphone's latency behind the loop:
+        // hold on until it is in (a second at most; the hardware's own audio is in already).
+        let rate = self.session.log().audio_rate_hz.unwrap_or(44_100.0);
+        let sample_at = |cycle: usize| (cycle as f64 / self.rate_hz * rate).floor() as usize;
+        let (audio_from, audio_to) = (
+            sample_at(cycles_from),
+            sample_at(self.session.log().measured.len()),
+        );
+        let mut waited = 0;
+        while self.session.log().audio.len() < audio_to && waited < self.cycles(1.0) {
+            self.hold(0.0)?;
+            waited += 1;
+        }
         let log = self.session.log();
         let measured = &log.measured[cycles_from..];
         let n = measured.len().max(1) as f64;
@@ -440,7 +453,7 @@ impl Finger<'_, '_, '_> {
                 *sum += q / n;
             }
         }
-        let audio = &log.audio[audio_from..];
+        let audio = &log.audio[audio_from.min(log.audio.len())..audio_to.min(log.audio.len())];
         let window = self.detector.window();
         let hop = (window / 2).max(1);
         let mut voiced = Vec::new();
@@ -540,7 +553,7 @@ pub fn calibrate(
     }
     let mut setup = RigSetup::new(rig, options.gains.as_ref(), options.seed)?;
     let hardware_info = setup.hardware.describe();
-    if !hardware_info.has_audio {
+    if !hardware_info.has_audio && setup.microphone.is_none() {
         return Err(CalibrateError::NoAudio);
     }
     let request = |hz: f64| NoteRequest {
@@ -572,7 +585,7 @@ pub fn calibrate(
     let detector_settings = detector.settings().describe();
     let safety = setup.safety(options.interrupt);
     let (arm, stem, tool) = (&setup.arm, &setup.stem, &setup.tool);
-    let session = Session::open(
+    let mut session = Session::open(
         &mut *setup.hardware,
         Some(&setup.gains),
         setup.clock,
@@ -581,6 +594,9 @@ pub fn calibrate(
         0.0,
     )
     .map_err(CalibrateError::Stopped)?;
+    session
+        .listen(setup.microphone.as_ref())
+        .map_err(CalibrateError::Stopped)?;
     let mut finger = Finger {
         session,
         arm,

@@ -42,7 +42,13 @@ use servoscore_robot::RobotSpec;
 use servoscore_sim::SimConfig;
 
 pub use bus::{FaultKind, FaultSpec};
-pub use server::{Emulator, EmulatorError, EmulatorOptions, ServoStatus, Status, send_command};
+
+/// The rate of the emulated otamatone's sound (on the audio socket and to
+/// [`Emulator::play_sound_into`]), Hz.
+pub const SOUND_RATE_HZ: f64 = servoscore_sim::otamatone::AUDIO_RATE_HZ;
+pub use server::{
+    Emulator, EmulatorError, EmulatorOptions, ServoStatus, SoundOut, Status, send_command,
+};
 
 /// `[hardware.config.emulator]` of a `dynamixel` rig.
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]

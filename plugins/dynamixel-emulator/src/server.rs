@@ -246,6 +246,14 @@ struct Shared {
     state: Mutex<State>,
     stop: AtomicBool,
     listeners: Mutex<Vec<Listener>>,
+    /// Where else the sound goes (a loudspeaker, a sound server's sink), set by
+    /// [`Emulator::play_sound_into`]; the wall clock only.
+    sound_out: Mutex<Option<SoundOut>>,
+    /// Samples of sound made so far (sample `n` is the simulated time `n / rate`: on the wall
+    /// clock, `origin + n / rate`).
+    sound_index: std::sync::atomic::AtomicU64,
+    /// Where the next click starts in the sound out (`click`), `u64::MAX` for none.
+    click_at: std::sync::atomic::AtomicU64,
     lock_step: bool,
     baud: u32,
     /// The host's control period, s.
@@ -278,6 +286,14 @@ impl Shared {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
+
+/// Takes each millisecond of the otamatone's sound (mono f32 at
+/// [`servoscore_sim::otamatone::AUDIO_RATE_HZ`]) as the physics thread makes it: it must not
+/// block (push into a lock-free ring).
+pub type SoundOut = Box<dyn FnMut(&[f32]) + Send>;
+
+/// How long after its start a click may still be sounding, samples (it is 5 ms).
+const CLICK_SAMPLES: u64 = 2_000;
 
 /// The audio a slow listener may fall behind by, bytes (2 s).
 const MAX_BACKLOG: usize = 2 * 44_100 * 4;
@@ -382,6 +398,9 @@ impl Emulator {
             }),
             stop: AtomicBool::new(false),
             listeners: Mutex::new(Vec::new()),
+            sound_out: Mutex::new(None),
+            sound_index: std::sync::atomic::AtomicU64::new(0),
+            click_at: std::sync::atomic::AtomicU64::new(u64::MAX),
             lock_step: options.lock_step,
             baud: options.baud,
             host_period_s: 1.0 / options.host_rate_hz,
@@ -448,6 +467,29 @@ impl Emulator {
         let partial = with_suffix(&self.bus_file, ".partial");
         std::fs::write(&partial, text).map_err(|e| file_error(&partial, e))?;
         std::fs::rename(&partial, &self.bus_file).map_err(|e| file_error(&self.bus_file, e))
+    }
+
+    /// Plays the otamatone's sound into `out` as well as onto the audio socket: each
+    /// millisecond of it as the physics thread makes it, on the wall clock (so that a rig can
+    /// hear the emulated instrument through a real output and its microphone). Refused in
+    /// lock-step, whose time is not the wall clock's. `[setup]`
+    pub fn play_sound_into(&self, out: SoundOut) -> Result<(), EmulatorError> {
+        if self.shared.lock_step {
+            return Err(EmulatorError::Config(
+                "sound out to a device needs the wall clock: lock-step time is not real time (drop --lock-step)".into(),
+            ));
+        }
+        if !self.shared.lock().world.has_audio() {
+            return Err(EmulatorError::Config(
+                "the emulated world has no instrument, so no sound to play".into(),
+            ));
+        }
+        *self
+            .shared
+            .sound_out
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(out);
+        Ok(())
     }
 
     /// The pseudo-terminal a rig opens (`/dev/pts/N`).
@@ -580,11 +622,32 @@ fn command(shared: &Shared, line: &str) -> Result<String, String> {
             state.servos.servos[i].clear_faults();
             Ok("ok".into())
         }
+        "click" => {
+            let playing = shared
+                .sound_out
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .is_some();
+            if shared.lock_step || !playing {
+                return Err(
+                    "click is for measuring the sound out's round trip: start the emulator with --sound-out (the wall clock)"
+                        .into(),
+                );
+            }
+            // 10 ms ahead of the sound made so far, so that the physics thread has not passed it.
+            let at = shared.sound_index.load(Ordering::Relaxed) + (AUDIO_RATE_HZ / 100.0) as u64;
+            shared.click_at.store(at, Ordering::Relaxed);
+            let made = shared.origin + Duration::from_secs_f64(at as f64 / AUDIO_RATE_HZ);
+            Ok(format!(
+                "click sample={at} at_ns={}",
+                servoscore_capture::clock::monotonic_ns(made)
+            ))
+        }
         "quit" => {
             shared.stop.store(true, Ordering::Relaxed);
             Ok("bye".into())
         }
-        "help" | "" => Ok("commands: status | fault ID KIND [after_s=S] [count=N] [every=N] [delay_ms=MS] | clear ID | quit".into()),
+        "help" | "" => Ok("commands: status | fault ID KIND [after_s=S] [count=N] [every=N] [delay_ms=MS] | clear ID | click | quit".into()),
         other => Err(format!("unknown command {other:?} (try help)")),
     }
 }
@@ -775,9 +838,11 @@ fn run_period(shared: &Shared, sound: &mut Vec<u8>) {
 
 fn run_physics(shared: &Shared) {
     let step = Duration::from_secs_f64(STEP_S);
-    let start = Instant::now();
-    let mut next = start;
+    // Simulated time 0 is the origin on the wall clock, so that sound sample n was made at
+    // origin + n / rate (what `click` tells).
+    let mut next = shared.origin;
     let mut sound = Vec::with_capacity(8192);
+    let mut samples: Vec<f32> = Vec::with_capacity(2048);
     while !shared.stop.load(Ordering::Relaxed) {
         next += step;
         let now = Instant::now();
@@ -792,6 +857,41 @@ fn run_physics(shared: &Shared) {
         // the one the host's control loop keeps (a step takes tens of microseconds).
         sound.clear();
         physics_step(shared, &mut shared.lock(), &mut sound);
+        let first = shared
+            .sound_index
+            .fetch_add((sound.len() / 4) as u64, Ordering::Relaxed);
+        // A click asked for (`click`) goes on top of the instrument, in the sound out and on
+        // the audio socket alike.
+        let click = shared.click_at.load(Ordering::Relaxed);
+        let made = first + (sound.len() / 4) as u64;
+        if click < made && first < click.saturating_add(CLICK_SAMPLES) {
+            for (k, b) in sound.chunks_exact_mut(4).enumerate() {
+                let i = first + k as u64;
+                if i >= click {
+                    let s = f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                        + servoscore_capture::roundtrip::click_sample(
+                            (i - click) as usize,
+                            AUDIO_RATE_HZ as u32,
+                        );
+                    b.copy_from_slice(&s.to_le_bytes());
+                }
+            }
+        }
+        if !sound.is_empty()
+            && let Some(out) = shared
+                .sound_out
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .as_mut()
+        {
+            samples.clear();
+            samples.extend(
+                sound
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            );
+            out(&samples);
+        }
         if !sound.is_empty() {
             let mut listeners = shared
                 .listeners

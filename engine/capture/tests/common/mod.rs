@@ -104,6 +104,10 @@ impl Pulse {
                 "PULSE_SERVER",
                 format!("unix:{}", pulse.dir.path().join("pulse/native").display()),
             );
+            // Every client's buffers (ours through ALSA's plugin, paplay, the servoscore
+            // processes a test starts) at 20 ms: the latencies are then steady from one stream
+            // to the next (docs/microphone.md). 10 ms is too little for the plugin.
+            std::env::set_var("PULSE_LATENCY_MSEC", "20");
         }
         pulse
     }

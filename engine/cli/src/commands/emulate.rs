@@ -70,6 +70,11 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
     let ids: Vec<String> = options.joints.iter().map(|j| j.id.to_string()).collect();
     let (options_rate, baud) = (options.host_rate_hz, options.baud);
     let emulator = Emulator::start(options).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // Kept until the end: dropping it stops the sound.
+    let _playback = match &args.sound_out {
+        Some(device) => Some(sound_out(&emulator, device)?),
+        None => None,
+    };
     if let Err(e) = catch_ctrl_c() {
         eprintln!(
             "warning: Ctrl-C, SIGTERM and SIGHUP will not stop the emulator cleanly (its bus file would be left behind): {e}"
@@ -94,6 +99,15 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
     }
     println!("bus file: {}", emulator.bus_file().display());
     println!("audio socket: {}", emulator.audio_socket().display());
+    if let Some(playback) = &_playback {
+        let f = playback.format();
+        println!(
+            "sound out: '{}' ({} Hz, {} ch)",
+            playback.device(),
+            f.sample_rate,
+            f.channels
+        );
+    }
     println!("control socket: {}", emulator.control_socket().display());
     println!("commands: status | fault ID KIND [key=value …] | clear ID | quit; Ctrl-C stops");
 
@@ -125,10 +139,42 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
             && last_status.elapsed().as_secs_f64() >= every
         {
             println!("{}", emulator.status());
+            if let Some(playback) = &_playback {
+                println!("{}", sound_out_line(playback));
+            }
             last_status = Instant::now();
         }
     }
     println!("{}", emulator.status());
+    if let Some(playback) = &_playback {
+        println!("{}", sound_out_line(playback));
+    }
     emulator.stop();
     Ok(ExitCode::SUCCESS)
+}
+
+/// What the sound out did: a line for people and tests.
+fn sound_out_line(playback: &servoscore_capture::Playback) -> String {
+    let s = playback.stats();
+    let error = playback
+        .error()
+        .map_or(String::new(), |e| format!(" error: {e}"));
+    format!(
+        "sound out: played={} underruns={} dropped={} skipped={} stretched={}{error}",
+        s.played, s.underruns, s.dropped, s.skipped, s.stretched
+    )
+}
+
+/// Opens `device` and has the emulator play its otamatone into it.
+fn sound_out(emulator: &Emulator, device: &str) -> Result<servoscore_capture::Playback> {
+    let config = servoscore_capture::PlaybackConfig {
+        device: device.parse().unwrap_or_default(),
+        input_rate: servoscore_dynamixel_emulator::SOUND_RATE_HZ as u32,
+        ..servoscore_capture::PlaybackConfig::default()
+    };
+    let (playback, mut feed) = servoscore_capture::open_output(&config).context("--sound-out")?;
+    emulator
+        .play_sound_into(Box::new(move |samples| feed.push(samples)))
+        .map_err(|e| anyhow::anyhow!("--sound-out: {e}"))?;
+    Ok(playback)
 }

@@ -13,4 +13,5 @@ pub mod listen;
 pub mod pitch;
 pub mod play;
 pub mod plugins;
+pub mod roundtrip;
 pub mod tune;
