@@ -8,7 +8,8 @@
 //! first cycle are dropped, a late start is padded with silence. After that the samples are
 //! appended as they come, and each chunk's time is checked against its place: a chunk more than
 //! [`REALIGN_TOLERANCE_S`] off (the device's clock running against the monotonic one, the
-//! capture's time estimate refined) is moved back a sample a cycle, one more than [`JUMP_S`] off
+//! capture's time estimate refined) is moved back a sample at a time (one every
+//! [`NUDGE_EVERY`] cycles), one more than [`JUMP_S`] off
 //! (samples lost upstream) at once, by silence or by dropping its first samples; both are
 //! counted.
 //! Nothing here allocates once the buffers are made.
@@ -24,6 +25,11 @@ pub const REALIGN_TOLERANCE_S: f64 = 0.0005;
 /// A stray beyond this is a gap (samples lost), put right at once, s.
 pub const JUMP_S: f64 = 0.020;
 
+/// Cycles between two one-sample corrections of a stray: at 200 Hz 20 samples a second, 450 ppm
+/// (enough for a device clock hundreds of ppm off), and a pitch heard at most 0.8 cent off while
+/// it corrects; a sample every cycle (4500 ppm) read a 0.1 s window 3.5 cents sharp.
+pub const NUDGE_EVERY: u32 = 10;
+
 /// Audio the capture must have delivered before the first cycle (its time estimate needs a
 /// few callbacks), s.
 const SETTLE_S: f64 = 2.0;
@@ -38,8 +44,9 @@ const FIRST_AUDIO_TIMEOUT_S: f64 = 10.0;
 /// How many samples of silence to put in (positive) or of the chunk to drop (negative) before
 /// appending a chunk whose time puts it at `place` to audio that holds `have`: the first chunk
 /// (and a gap beyond [`JUMP_S`]) all at once; a smaller stray beyond
-/// [`REALIGN_TOLERANCE_S`] one sample a cycle, which no pitch estimate notices, where a jump in
-/// one place would smear the window it falls in.
+/// [`REALIGN_TOLERANCE_S`] one sample at a time (at most one every [`NUDGE_EVERY`] cycles),
+/// which no pitch estimate notices, where a jump in one place would smear the window it falls
+/// in.
 pub fn correction(have: i64, place: i64, rate: f64) -> i64 {
     let off = place - have;
     let tolerance = (REALIGN_TOLERANCE_S * rate).ceil() as i64;
@@ -88,6 +95,8 @@ pub struct Microphone {
     first_cycle: Option<Instant>,
     /// When samples last came.
     last_audio: Instant,
+    /// Drains since the last one-sample correction.
+    since_nudge: u32,
     stats: MicrophoneStats,
 }
 
@@ -112,6 +121,7 @@ impl Microphone {
             chunk: Vec::with_capacity((f64::from(rate) * 2.0) as usize),
             first_cycle: None,
             last_audio: Instant::now(),
+            since_nudge: 0,
             stats: MicrophoneStats {
                 device: capture.device().to_string(),
                 device_rate_hz: format.sample_rate,
@@ -184,7 +194,15 @@ impl Microphone {
         };
         let place = (seconds * rate).round() as i64;
         let have = audio.len() as i64;
-        let correction = correction(have, place, rate);
+        let mut correction = correction(have, place, rate);
+        self.since_nudge = self.since_nudge.saturating_add(1);
+        if correction.abs() == 1 && have > 0 {
+            if self.since_nudge < NUDGE_EVERY {
+                correction = 0;
+            } else {
+                self.since_nudge = 0;
+            }
+        }
         let counted = have > 0 && correction != 0;
         if counted && correction.abs() > 1 {
             self.stats.realigned += 1;

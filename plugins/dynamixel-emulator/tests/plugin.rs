@@ -334,16 +334,19 @@ fn corrupted_statuses_are_asked_for_again_within_the_cycle() {
 
 #[test]
 fn a_silent_or_too_slow_servo_fails_the_cycle_and_a_slightly_slow_one_does_not() {
+    // Lock-step: the plugin waits at least 0.5 s for a status (LOCK_STEP_TIMEOUT), so "slightly
+    // slow" and "too slow" are 2 ms and 1.5 s (beyond its two tries) whatever the load; a
+    // 10 ms timeout on the wall clock failed here once at load 4.6 (the emulator's bus thread
+    // was late).
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &[]);
+    let emulator = lock_step_emulator(dir.path(), &[]);
     let mut config = config(&emulator);
-    config.timeout_ms = 10.0;
     config.retries = 1;
     let mut plugin = Dynamixel::new(config).unwrap();
     plugin.open().unwrap();
     emulator.command("fault 14 slow delay_ms=2").unwrap();
     run(&mut plugin, 3).expect("2 ms late is within the timeout");
-    emulator.command("fault 14 slow delay_ms=40").unwrap();
+    emulator.command("fault 14 slow delay_ms=1500").unwrap();
     let err = run(&mut plugin, 1).unwrap_err().to_string();
     assert!(
         err.contains("servo 14 (l_arm_joint5)") && err.contains("after 2 tries (timed out)"),
@@ -351,7 +354,14 @@ fn a_silent_or_too_slow_servo_fails_the_cycle_and_a_slightly_slow_one_does_not()
     );
     emulator.command("clear 14").unwrap();
     // The bus is still busy with the late answers asked for above.
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(3_500));
+    // A cycle that is answered, so that the lock-step timeout applies again (after a failed
+    // one the rig's own short one does).
+    assert!(
+        (0..10).any(|_| run(&mut plugin, 1).is_ok()),
+        "the bus did not come back: {}",
+        emulator.status()
+    );
     emulator.command("fault 16 silent").unwrap();
     let err = run(&mut plugin, 1).unwrap_err().to_string();
     assert!(
@@ -609,4 +619,63 @@ fn in_wall_clock_mode_a_cycle_takes_at_least_its_wire_time() {
         status.cycle_wire_s * 1000.0
     );
     plugin.close().unwrap();
+}
+
+/// `click` (what `servoscore roundtrip --emulator` measures with): refused without a sound out;
+/// with one, the click is in the sound where the answer says (`sample`, the sound's own count)
+/// and its time (`at_ns`, CLOCK_MONOTONIC) is about 10 ms after the command.
+#[test]
+fn a_click_is_made_in_the_sound_out_where_and_when_the_emulator_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = emulator(dir.path(), &[]);
+    let refused = emulator.command("click").unwrap_err();
+    assert!(refused.contains("--sound-out"), "{refused}");
+    let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::<f32>::new()));
+    let sink = heard.clone();
+    emulator
+        .play_sound_into(Box::new(move |s| sink.lock().unwrap().extend_from_slice(s)))
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let asked = servoscore_capture::clock::monotonic_ns(std::time::Instant::now());
+    let answer = emulator.command("click").unwrap();
+    let field = |key: &str| -> i64 {
+        answer
+            .split(&format!("{key}="))
+            .nth(1)
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {key} in {answer:?}"))
+    };
+    let (sample, at_ns) = (field("sample"), field("at_ns"));
+    let ahead_ms = (at_ns - asked) as f64 / 1e6;
+    assert!(
+        (5.0..60.0).contains(&ahead_ms),
+        "the click is made {ahead_ms} ms after it was asked for"
+    );
+    let started = std::time::Instant::now();
+    while heard.lock().unwrap().len() < 44_100 / 2 {
+        assert!(started.elapsed() < Duration::from_secs(30), "no sound came");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let heard = heard.lock().unwrap().clone();
+    // The finger is up: the sound is silence but for the click, which starts at its peak.
+    let first = heard
+        .iter()
+        .position(|s| s.abs() > 1e-6)
+        .expect("the click");
+    let rate = servoscore_dynamixel_emulator::SOUND_RATE_HZ as u32;
+    for (k, s) in heard[first..first + 300].iter().enumerate() {
+        let want = servoscore_capture::roundtrip::click_sample(k, rate);
+        assert!(
+            (s - want).abs() < 1e-6,
+            "sample {k} of the click: {s}, not {want}"
+        );
+    }
+    // Where it starts in the sound's count: the emulator's count when the sink came in is not
+    // known here, but the click is the one sound in the first half second, so the count of
+    // samples before it in the sink and the answer's sample differ by that start only.
+    assert!(
+        sample as usize >= first,
+        "sample {sample} before the sink's {first}"
+    );
 }

@@ -109,7 +109,10 @@ pub fn run(args: EmulateArgs) -> Result<ExitCode> {
         );
     }
     println!("control socket: {}", emulator.control_socket().display());
-    println!("commands: status | fault ID KIND [key=value …] | clear ID | quit; Ctrl-C stops");
+    println!(
+        "commands: status | fault ID KIND [key=value …] | clear ID | {}quit; Ctrl-C stops",
+        if _playback.is_some() { "click | " } else { "" }
+    );
 
     // Commands typed on standard input (a closed input just ends this thread).
     let (tx, rx) = std::sync::mpsc::channel::<String>();
