@@ -87,14 +87,15 @@ fn monotonic_pair() -> (Instant, i64) {
     })
 }
 
-/// How long the lowest bound is remembered: long enough to hold several of a bursty driver's
-/// prompt deliveries, short enough that a device clock a few hundred ppm off the monotonic
-/// one moves the estimate by well under a millisecond before it is forgotten.
-pub const ORIGIN_WINDOW_NS: i64 = 4_000_000_000;
+/// How fast an old bound ages, ppm of the time since its callback: faster than a device
+/// clock is slow against the monotonic one (cards are within ±100 ppm), so that the estimate
+/// follows such a clock; slow enough that a sound server which starts delivering later for
+/// good (its buffer grew: the samples are all there) moves the estimate by a few ms in a
+/// minute only, where a sliding minimum would jump by the whole delay.
+pub const AGEING_PPM: f64 = 300.0;
 
-/// A stretch over which every callback came this much later than the sample count says is a
-/// gap: samples the driver lost (an xrun it recovered from, a sound server's hiccup), not a
-/// late delivery, which the next prompt callback would undo.
+/// A stretch over which every callback came this much later than the sample count says, after
+/// the driver reported an xrun, is samples it lost.
 pub const GAP_NS: i64 = 10_000_000;
 
 /// How long the bounds must all stay above the origin to be a gap, ns.
@@ -108,19 +109,20 @@ pub const GAP_WINDOW_NS: i64 = 250_000_000;
 /// sample 0, and the lowest of them is the estimate: tight as soon as one callback comes
 /// promptly, whatever the others do. The drivers' own delay reports are not used: ALSA's
 /// PulseAudio plugin reports delays that are off by 300–730 ms (docs/microphone.md), while a
-/// late or bursty delivery only loosens some bounds. The minimum is taken over a sliding
-/// window (two halves of [`ORIGIN_WINDOW_NS`]) so that a device clock slower than the
-/// monotonic one is followed too; what is left is the shortest delivery delay (the driver's
-/// hand-over, tens of µs on a card, a few ms through a sound server), which the rig's
-/// `latency_ms` takes out with the rest of the input path.
+/// late or bursty delivery only loosens some bounds. Each bound ages upward at
+/// [`AGEING_PPM`] of the time since its callback, so that a device clock slower than the
+/// monotonic one is followed too (a faster one lowers the bounds, which the minimum follows at
+/// once). What is left is the shortest delivery delay (the driver's hand-over, tens of µs on a
+/// card, a few ms through a sound server), which the rig's `latency_ms` takes out with the rest
+/// of the input path.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StreamOrigin {
     rate_hz: f64,
-    /// The lowest bound of the current half-window, and of the one before.
-    current: Option<i64>,
-    previous: Option<i64>,
-    /// When the current half-window began (a callback's arrival), ns.
-    since_ns: i64,
+    /// The lowest of `bound − AGEING·arrival` so far: the aged minimum at time t is this plus
+    /// `AGEING·t` (all bounds age alike, so the lowest stays the lowest).
+    aged: Option<f64>,
+    /// The last callback's arrival, ns: the time the estimate is for.
+    last_ns: i64,
     /// The lowest bound since `recent_since_ns` (the gap check's window).
     recent: Option<i64>,
     recent_since_ns: i64,
@@ -131,27 +133,28 @@ impl StreamOrigin {
     pub fn new(rate_hz: u32) -> StreamOrigin {
         StreamOrigin {
             rate_hz: f64::from(rate_hz.max(1)),
-            current: None,
-            previous: None,
-            since_ns: 0,
+            aged: None,
+            last_ns: 0,
             recent: None,
             recent_since_ns: 0,
         }
     }
 
-    /// A callback that arrived at `arrival_ns` with the stream's samples up to `end_index`.
-    /// Returns the samples the driver lost before it, when the callbacks of the last
+    /// A callback that arrived at `arrival_ns` with the stream's samples up to `end_index`;
+    /// `xrun`: the driver reported since the last call that it lost samples (an xrun it
+    /// recovered from). Returns the samples it lost, when after such a report the callbacks of
     /// [`GAP_WINDOW_NS`] all came at least [`GAP_NS`] later than the count says: put that much
     /// silence in before this callback's samples (and count it in later indices), and the count
-    /// is the time line again.
-    pub fn observe(&mut self, arrival_ns: i64, end_index: u64) -> Option<u64> {
+    /// is the time line again. Without a report, later callbacks are a driver delivering later
+    /// (nothing is lost), not a gap.
+    pub fn observe(&mut self, arrival_ns: i64, end_index: u64, xrun: bool) -> Option<u64> {
         let bound = arrival_ns - (end_index as f64 * 1e9 / self.rate_hz).round() as i64;
-        let gap = match (self.origin_ns(), self.recent) {
+        let gap = match (self.origin_ns_at(arrival_ns), self.recent) {
             (Some(origin), Some(recent)) if arrival_ns - self.recent_since_ns >= GAP_WINDOW_NS => {
                 self.recent = Some(bound);
                 self.recent_since_ns = arrival_ns;
                 let late = recent.min(bound) - origin;
-                (late >= GAP_NS).then(|| (late as f64 * self.rate_hz / 1e9).round() as u64)
+                (xrun && late >= GAP_NS).then(|| (late as f64 * self.rate_hz / 1e9).round() as u64)
             }
             (_, recent) => {
                 self.recent = Some(recent.map_or(bound, |r| r.min(bound)));
@@ -170,27 +173,20 @@ impl StreamOrigin {
             }
             None => bound,
         };
-        match self.current {
-            None => {
-                self.current = Some(bound);
-                self.since_ns = arrival_ns;
-            }
-            Some(_) if arrival_ns - self.since_ns >= ORIGIN_WINDOW_NS / 2 => {
-                self.previous = self.current;
-                self.current = Some(bound);
-                self.since_ns = arrival_ns;
-            }
-            Some(c) => self.current = Some(c.min(bound)),
-        }
+        let key = bound as f64 - AGEING_PPM * 1e-6 * arrival_ns as f64;
+        self.aged = Some(self.aged.map_or(key, |a| a.min(key)));
+        self.last_ns = self.last_ns.max(arrival_ns);
         gap
     }
 
-    /// The estimated time of sample 0, ns (`None` before the first callback).
+    fn origin_ns_at(&self, t_ns: i64) -> Option<i64> {
+        self.aged
+            .map(|a| (a + AGEING_PPM * 1e-6 * t_ns as f64).round() as i64)
+    }
+
+    /// The estimated time of sample 0, ns, as of the last callback (`None` before the first).
     pub fn origin_ns(&self) -> Option<i64> {
-        match (self.current, self.previous) {
-            (Some(c), Some(p)) => Some(c.min(p)),
-            (c, _) => c,
-        }
+        self.origin_ns_at(self.last_ns)
     }
 
     /// The time of stream position `position` (fractional samples), ns.
@@ -219,11 +215,12 @@ mod tests {
             } else {
                 (3 - k % 4) as i64 * 10_000_000
             };
-            assert_eq!(origin.observe(captured + late, end), None);
+            assert_eq!(origin.observe(captured + late, end, false), None);
         }
-        // Only the prompt deliveries' 40 µs remain.
-        assert_eq!(origin.origin_ns(), Some(true_origin + 40_000));
-        assert_eq!(origin.time_of(48_000.0), Some(true_origin + 1_000_040_000));
+        // Only the prompt deliveries' 40 µs remain, and the ageing of the best bound (at most
+        // 300 ppm of the second since).
+        let off = origin.origin_ns().unwrap() - true_origin;
+        assert!((40_000..=40_000 + 300_000).contains(&off), "{off} ns");
     }
 
     #[test]
@@ -236,7 +233,8 @@ mod tests {
             let end = (k + 1) * 480;
             let lost_ns = if k >= 100 { 60_000_000 } else { 0 };
             let arrival = (end * 1_000_000_000 / 48_000) as i64 + lost_ns + 200_000;
-            if let Some(g) = origin.observe(arrival, end + filled) {
+            // The driver says it lost samples when it did.
+            if let Some(g) = origin.observe(arrival, end + filled, k >= 100) {
                 gaps.push((k, g));
                 filled += g;
             }
@@ -244,7 +242,8 @@ mod tests {
         assert_eq!(gaps.len(), 1, "{gaps:?}");
         let (at, samples) = gaps[0];
         assert!((100..=130).contains(&at), "found at callback {at}");
-        assert_eq!(samples, 2_880, "60 ms at 48 kHz");
+        // 60 ms at 48 kHz, less the best bound's ageing (300 ppm of a second: 14 samples).
+        assert!((2_860..=2_880).contains(&samples), "{samples}");
         // With the silence counted the count is the time line again.
         let end = 300 * 480 + filled;
         let arrival = 300 * 480 * 1_000_000_000i64 / 48_000 + 60_200_000;
@@ -263,8 +262,28 @@ mod tests {
                 0
             };
             let arrival = (end * 1_000_000_000 / 48_000) as i64 + stall;
-            assert_eq!(origin.observe(arrival, end), None, "callback {k}");
+            assert_eq!(origin.observe(arrival, end, false), None, "callback {k}");
         }
+    }
+
+    /// A sound server that delivers 19 ms later for good after the first second (its buffer
+    /// grew; nothing lost, no xrun): no gap, and the estimate moves by the ageing only.
+    #[test]
+    fn a_driver_delivering_later_for_good_is_no_gap_and_barely_moves_the_times() {
+        let mut origin = StreamOrigin::new(48_000);
+        let mut first = None;
+        for k in 0..1_000u64 {
+            let end = (k + 1) * 480;
+            let later = if k >= 100 { 19_000_000 } else { 0 };
+            let arrival = (end * 1_000_000_000 / 48_000) as i64 + 100_000 + later;
+            assert_eq!(origin.observe(arrival, end, false), None, "callback {k}");
+            if k == 99 {
+                first = origin.origin_ns();
+            }
+        }
+        // 9 s later: 300 ppm of it at most.
+        let moved = origin.origin_ns().unwrap() - first.unwrap();
+        assert!((0..=2_800_000).contains(&moved), "{moved} ns");
     }
 
     #[test]
@@ -276,7 +295,7 @@ mod tests {
         for k in 1..=6_000u64 {
             let end = k * 480; // one minute of 10 ms callbacks
             let arrival = (end as f64 / true_rate * 1e9) as i64 + 100_000;
-            assert_eq!(origin.observe(arrival, end), None);
+            assert_eq!(origin.observe(arrival, end, false), None);
             if k > 100 {
                 let error = origin.time_of(end as f64).unwrap() - arrival;
                 worst_ms = worst_ms.max((error as f64 / 1e6).abs());

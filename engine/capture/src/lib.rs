@@ -260,6 +260,9 @@ pub struct Capture {
     latency_ms: f64,
     /// The stream's errors, set by cpal's error callback (not the data callback).
     error: Arc<Mutex<StreamErrors>>,
+    /// The recovered errors seen by `read`, and when the last new one was seen.
+    xruns_seen: u64,
+    xrun_at: Option<std::time::Instant>,
     #[cfg(feature = "cpal")]
     _stream: cpal::Stream,
 }
@@ -329,13 +332,26 @@ impl Capture {
     /// Appends every sample available now (mono, at [`rate`](Self::rate)) to `out`; `None` when
     /// none has arrived since the last read. An error when the stream has failed.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Result<Option<ChunkInfo>, CaptureError> {
-        if let Some(reason) = self.error.lock().ok().and_then(|e| e.fatal.clone()) {
+        let (fatal, recovered) = self
+            .error
+            .lock()
+            .map_or((None, 0), |e| (e.fatal.clone(), e.recovered));
+        if let Some(reason) = fatal {
             return Err(CaptureError::Stream {
                 device: self.device.clone(),
                 reason,
             });
         }
-        Ok(self.reader.read(out))
+        // Within a gap check's window of the driver's last xrun, a lasting lateness is lost
+        // samples.
+        if recovered > self.xruns_seen {
+            self.xruns_seen = recovered;
+            self.xrun_at = Some(std::time::Instant::now());
+        }
+        let xrun = self
+            .xrun_at
+            .is_some_and(|t| t.elapsed().as_nanos() < 2 * clock::GAP_WINDOW_NS as u128);
+        Ok(self.reader.read_after(out, xrun))
     }
 }
 

@@ -224,10 +224,16 @@ impl Reader {
     /// was none. The chunk's time is that of its first sample. Dropped samples come out as
     /// silence, so the output's sample count keeps the stream's time.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Option<ChunkInfo> {
+        self.read_after(out, false)
+    }
+
+    /// As [`read`](Self::read); `xrun`: the driver reported an xrun since the last read (so a
+    /// lasting lateness of the callbacks is samples it lost, filled with silence).
+    pub fn read_after(&mut self, out: &mut Vec<f32>, xrun: bool) -> Option<ChunkInfo> {
         while let Ok(mut m) = self.marks.pop() {
-            if let Some(lost) = self
-                .origin
-                .observe(m.arrival_ns, m.stream_index + m.frames + self.lost)
+            if let Some(lost) =
+                self.origin
+                    .observe(m.arrival_ns, m.stream_index + m.frames + self.lost, xrun)
             {
                 self.lost += lost;
                 self.gaps += 1;
@@ -292,6 +298,11 @@ mod tests {
 
     const MS: i64 = 1_000_000;
 
+    /// `got` is `want`, ns, within the estimate's ageing (300 ppm of the arrivals' 40 ms).
+    fn near(got: i64, want: i64) -> bool {
+        (got - want).abs() <= 15_000
+    }
+
     #[test]
     fn samples_and_times_come_through_in_order() {
         let clock = Clock::new();
@@ -305,15 +316,14 @@ mod tests {
         let mut out = Vec::new();
         let info = r.read(&mut out).unwrap();
         assert_eq!(out, (0..20).map(|i| i as f32).collect::<Vec<_>>());
-        assert_eq!((info.len, info.start_ns, info.first_index), (20, 5 * MS, 0));
+        assert_eq!((info.len, info.first_index), (20, 0));
+        assert!(near(info.start_ns, 5 * MS), "{}", info.start_ns);
         assert!(r.read(&mut out).is_none());
         // A late callback does not move the times: the sample count does.
         w.push(&[1.0f32; 4], 40 * MS, id);
         let info = r.read(&mut out).unwrap();
-        assert_eq!(
-            (info.len, info.start_ns, info.first_index),
-            (2, 25 * MS, 20)
-        );
+        assert_eq!((info.len, info.first_index), (2, 20));
+        assert!(near(info.start_ns, 25 * MS), "{}", info.start_ns);
         assert_eq!(r.overruns(), 0);
     }
 
@@ -329,7 +339,8 @@ mod tests {
         let mut out = Vec::new();
         let info = r.read(&mut out).unwrap();
         // 16 samples, then the 4 dropped before the third callback's mark as silence.
-        assert_eq!((info.len, info.start_ns), (20, 0));
+        assert_eq!(info.len, 20);
+        assert!(near(info.start_ns, 0), "{}", info.start_ns);
         assert_eq!(&out[..16], &[0.5; 16]);
         assert_eq!(&out[16..], &[0.0; 4]);
         assert_eq!(r.received(), 16);
@@ -369,8 +380,9 @@ mod tests {
                 assert_eq!(info.first_index, expected_first);
                 // Output sample n is at n/44100 s after the first input sample.
                 let ideal = 1_000_000_000.0 + info.first_index as f64 * 1e9 / 44_100.0;
+                // Within the ageing: 300 ppm of the half second.
                 assert!(
-                    (info.start_ns as f64 - ideal).abs() <= 1.0,
+                    (info.start_ns as f64 - ideal).abs() <= 160_000.0,
                     "{} vs {ideal}",
                     info.start_ns
                 );
@@ -394,8 +406,10 @@ mod tests {
         );
         let mut out = Vec::new();
         w.push(&[0.0f32; 10], 110 * MS, id);
-        assert_eq!(r.read(&mut out).unwrap().start_ns, 100 * MS - 3_500_000);
+        let t = r.read(&mut out).unwrap().start_ns;
+        assert!(near(t, 100 * MS - 3_500_000), "{t}");
         w.push(&[0.0f32; 10], 120 * MS, id);
-        assert_eq!(r.read(&mut out).unwrap().start_ns, 110 * MS - 3_500_000);
+        let t = r.read(&mut out).unwrap().start_ns;
+        assert!(near(t, 110 * MS - 3_500_000), "{t}");
     }
 }
