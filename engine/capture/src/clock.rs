@@ -94,13 +94,6 @@ fn monotonic_pair() -> (Instant, i64) {
 /// minute only, where a sliding minimum would jump by the whole delay.
 pub const AGEING_PPM: f64 = 300.0;
 
-/// A stretch over which every callback came this much later than the sample count says, after
-/// the driver reported an xrun, is samples it lost.
-pub const GAP_NS: i64 = 10_000_000;
-
-/// How long the bounds must all stay above the origin to be a gap, ns.
-pub const GAP_WINDOW_NS: i64 = 250_000_000;
-
 /// Dates a capture stream's samples from the sample count: sample `n` is at
 /// `origin + n / rate`, and the origin is the lowest bound the callbacks give.
 ///
@@ -123,9 +116,6 @@ pub struct StreamOrigin {
     aged: Option<f64>,
     /// The last callback's arrival, ns: the time the estimate is for.
     last_ns: i64,
-    /// The lowest bound since `recent_since_ns` (the gap check's window).
-    recent: Option<i64>,
-    recent_since_ns: i64,
 }
 
 impl StreamOrigin {
@@ -135,48 +125,20 @@ impl StreamOrigin {
             rate_hz: f64::from(rate_hz.max(1)),
             aged: None,
             last_ns: 0,
-            recent: None,
-            recent_since_ns: 0,
         }
     }
 
-    /// A callback that arrived at `arrival_ns` with the stream's samples up to `end_index`;
-    /// `xrun`: the driver reported since the last call that it lost samples (an xrun it
-    /// recovered from). Returns the samples it lost, when after such a report the callbacks of
-    /// [`GAP_WINDOW_NS`] all came at least [`GAP_NS`] later than the count says: put that much
-    /// silence in before this callback's samples (and count it in later indices), and the count
-    /// is the time line again. Without a report, later callbacks are a driver delivering later
-    /// (nothing is lost), not a gap.
-    pub fn observe(&mut self, arrival_ns: i64, end_index: u64, xrun: bool) -> Option<u64> {
+    /// A callback that arrived at `arrival_ns` with the stream's samples up to `end_index`.
+    ///
+    /// Samples the driver loses (an xrun it recovers from) are not found here: a lasting
+    /// lateness of the callbacks looks the same when a sound server merely starts delivering
+    /// later (nothing lost), and filling such "gaps" with silence put silence into notes; the
+    /// driver's xrun reports are counted instead ([`crate::Capture::recovered_errors`]).
+    pub fn observe(&mut self, arrival_ns: i64, end_index: u64) {
         let bound = arrival_ns - (end_index as f64 * 1e9 / self.rate_hz).round() as i64;
-        let gap = match (self.origin_ns_at(arrival_ns), self.recent) {
-            (Some(origin), Some(recent)) if arrival_ns - self.recent_since_ns >= GAP_WINDOW_NS => {
-                self.recent = Some(bound);
-                self.recent_since_ns = arrival_ns;
-                let late = recent.min(bound) - origin;
-                (xrun && late >= GAP_NS).then(|| (late as f64 * self.rate_hz / 1e9).round() as u64)
-            }
-            (_, recent) => {
-                self.recent = Some(recent.map_or(bound, |r| r.min(bound)));
-                if recent.is_none() {
-                    self.recent_since_ns = arrival_ns;
-                }
-                None
-            }
-        };
-        // After a gap this callback's bound is counted with the silence put in.
-        let bound = match gap {
-            Some(g) => {
-                let bound = bound - (g as f64 * 1e9 / self.rate_hz).round() as i64;
-                self.recent = Some(bound);
-                bound
-            }
-            None => bound,
-        };
         let key = bound as f64 - AGEING_PPM * 1e-6 * arrival_ns as f64;
         self.aged = Some(self.aged.map_or(key, |a| a.min(key)));
         self.last_ns = self.last_ns.max(arrival_ns);
-        gap
     }
 
     fn origin_ns_at(&self, t_ns: i64) -> Option<i64> {
@@ -215,7 +177,7 @@ mod tests {
             } else {
                 (3 - k % 4) as i64 * 10_000_000
             };
-            assert_eq!(origin.observe(captured + late, end, false), None);
+            origin.observe(captured + late, end);
         }
         // Only the prompt deliveries' 40 µs remain, and the ageing of the best bound (at most
         // 300 ppm of the second since).
@@ -224,34 +186,7 @@ mod tests {
     }
 
     #[test]
-    fn samples_lost_by_the_driver_are_found_as_a_gap() {
-        let mut origin = StreamOrigin::new(48_000);
-        let mut gaps = Vec::new();
-        let mut filled = 0u64;
-        // 10 ms callbacks; after one second the driver loses 60 ms (an xrun).
-        for k in 0..300u64 {
-            let end = (k + 1) * 480;
-            let lost_ns = if k >= 100 { 60_000_000 } else { 0 };
-            let arrival = (end * 1_000_000_000 / 48_000) as i64 + lost_ns + 200_000;
-            // The driver says it lost samples when it did.
-            if let Some(g) = origin.observe(arrival, end + filled, k >= 100) {
-                gaps.push((k, g));
-                filled += g;
-            }
-        }
-        assert_eq!(gaps.len(), 1, "{gaps:?}");
-        let (at, samples) = gaps[0];
-        assert!((100..=130).contains(&at), "found at callback {at}");
-        // 60 ms at 48 kHz, less the best bound's ageing (300 ppm of a second: 14 samples).
-        assert!((2_860..=2_880).contains(&samples), "{samples}");
-        // With the silence counted the count is the time line again.
-        let end = 300 * 480 + filled;
-        let arrival = 300 * 480 * 1_000_000_000i64 / 48_000 + 60_200_000;
-        assert!((origin.time_of(end as f64).unwrap() - arrival).abs() < 1_000_000);
-    }
-
-    #[test]
-    fn late_deliveries_that_catch_up_are_no_gap() {
+    fn late_deliveries_that_catch_up_do_not_move_the_times() {
         let mut origin = StreamOrigin::new(48_000);
         for k in 0..1_000u64 {
             let end = (k + 1) * 480;
@@ -262,21 +197,26 @@ mod tests {
                 0
             };
             let arrival = (end * 1_000_000_000 / 48_000) as i64 + stall;
-            assert_eq!(origin.observe(arrival, end, false), None, "callback {k}");
+            origin.observe(arrival, end);
+            if k >= 20 {
+                // The prompt deliveries' bound, aged by at most 300 ppm of 10 s.
+                let off = origin.origin_ns().unwrap();
+                assert!((0..=3_000_000).contains(&off), "callback {k}: {off} ns");
+            }
         }
     }
 
     /// A sound server that delivers 19 ms later for good after the first second (its buffer
-    /// grew; nothing lost, no xrun): no gap, and the estimate moves by the ageing only.
+    /// grew; nothing lost): the estimate moves by the ageing only.
     #[test]
-    fn a_driver_delivering_later_for_good_is_no_gap_and_barely_moves_the_times() {
+    fn a_driver_delivering_later_for_good_barely_moves_the_times() {
         let mut origin = StreamOrigin::new(48_000);
         let mut first = None;
         for k in 0..1_000u64 {
             let end = (k + 1) * 480;
             let later = if k >= 100 { 19_000_000 } else { 0 };
             let arrival = (end * 1_000_000_000 / 48_000) as i64 + 100_000 + later;
-            assert_eq!(origin.observe(arrival, end, false), None, "callback {k}");
+            origin.observe(arrival, end);
             if k == 99 {
                 first = origin.origin_ns();
             }
@@ -295,7 +235,7 @@ mod tests {
         for k in 1..=6_000u64 {
             let end = k * 480; // one minute of 10 ms callbacks
             let arrival = (end as f64 / true_rate * 1e9) as i64 + 100_000;
-            assert_eq!(origin.observe(arrival, end, false), None);
+            origin.observe(arrival, end);
             if k > 100 {
                 let error = origin.time_of(end as f64).unwrap() - arrival;
                 worst_ms = worst_ms.max((error as f64 / 1e6).abs());

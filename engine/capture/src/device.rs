@@ -256,8 +256,6 @@ pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
                     format,
                     latency_ms: config.latency_ms,
                     error,
-                    xruns_seen: 0,
-                    xrun_at: None,
                     _stream: stream,
                 });
             }

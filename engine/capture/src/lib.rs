@@ -260,9 +260,6 @@ pub struct Capture {
     latency_ms: f64,
     /// The stream's errors, set by cpal's error callback (not the data callback).
     error: Arc<Mutex<StreamErrors>>,
-    /// The recovered errors seen by `read`, and when the last new one was seen.
-    xruns_seen: u64,
-    xrun_at: Option<std::time::Instant>,
     #[cfg(feature = "cpal")]
     _stream: cpal::Stream,
 }
@@ -314,12 +311,6 @@ impl Capture {
         self.reader.received()
     }
 
-    /// Samples the driver lost (found as gaps in the callbacks' times and filled with silence,
-    /// so the sample count stays the time line), and in how many gaps.
-    pub fn lost(&self) -> (u64, u64) {
-        self.reader.lost()
-    }
-
     /// The driver errors the stream recovered from so far (xruns and the like: each may have
     /// lost audio), and the last one's words.
     pub fn recovered_errors(&self) -> (u64, Option<String>) {
@@ -332,26 +323,13 @@ impl Capture {
     /// Appends every sample available now (mono, at [`rate`](Self::rate)) to `out`; `None` when
     /// none has arrived since the last read. An error when the stream has failed.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Result<Option<ChunkInfo>, CaptureError> {
-        let (fatal, recovered) = self
-            .error
-            .lock()
-            .map_or((None, 0), |e| (e.fatal.clone(), e.recovered));
-        if let Some(reason) = fatal {
+        if let Some(reason) = self.error.lock().ok().and_then(|e| e.fatal.clone()) {
             return Err(CaptureError::Stream {
                 device: self.device.clone(),
                 reason,
             });
         }
-        // Within a gap check's window of the driver's last xrun, a lasting lateness is lost
-        // samples.
-        if recovered > self.xruns_seen {
-            self.xruns_seen = recovered;
-            self.xrun_at = Some(std::time::Instant::now());
-        }
-        let xrun = self
-            .xrun_at
-            .is_some_and(|t| t.elapsed().as_nanos() < 2 * clock::GAP_WINDOW_NS as u128);
-        Ok(self.reader.read_after(out, xrun))
+        Ok(self.reader.read(out))
     }
 }
 

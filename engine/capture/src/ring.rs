@@ -29,9 +29,6 @@ struct Mark {
     frames: u64,
     /// When the callback ran, ns on the capture's [`Clock`].
     arrival_ns: i64,
-    /// Silence the reader put in for samples the driver lost, up to this callback (set when
-    /// the mark is read).
-    lost_before: u64,
 }
 
 /// What both sides share.
@@ -70,11 +67,8 @@ pub struct Reader {
     resampler: Resampler,
     /// Samples read from the ring so far.
     ring_index: u64,
-    /// Silence put in so far, for samples dropped here or lost by the driver.
+    /// Silence put in so far, for samples dropped here (stream index − ring index).
     filled: u64,
-    /// Samples the driver lost so far (found by [`StreamOrigin::observe`]), and the gaps.
-    lost: u64,
-    gaps: u64,
     /// Marks whose first sample has not been read yet.
     pending_marks: VecDeque<Mark>,
     /// The device-rate samples of the current read.
@@ -129,8 +123,6 @@ pub fn ring(
             resampler: Resampler::new(device_rate, out_rate),
             ring_index: 0,
             filled: 0,
-            lost: 0,
-            gaps: 0,
             pending_marks: VecDeque::with_capacity(MARKS),
             scratch: Vec::with_capacity(capacity),
         },
@@ -161,7 +153,6 @@ impl Writer {
             ring_index: self.ring_index,
             frames: frames as u64,
             arrival_ns,
-            lost_before: 0,
         });
         if n > 0
             && let Ok(chunk) = self.samples.write_chunk_uninit(n)
@@ -214,31 +205,12 @@ impl Reader {
         self.shared.pushed.load(Ordering::Relaxed)
     }
 
-    /// Samples the driver lost (gaps in the callbacks' times), filled with silence, and in how
-    /// many gaps.
-    pub fn lost(&self) -> (u64, u64) {
-        (self.lost, self.gaps)
-    }
-
     /// Appends every sample available now, at the output rate, to `out`; `None` when there
     /// was none. The chunk's time is that of its first sample. Dropped samples come out as
     /// silence, so the output's sample count keeps the stream's time.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Option<ChunkInfo> {
-        self.read_after(out, false)
-    }
-
-    /// As [`read`](Self::read); `xrun`: the driver reported an xrun since the last read (so a
-    /// lasting lateness of the callbacks is samples it lost, filled with silence).
-    pub fn read_after(&mut self, out: &mut Vec<f32>, xrun: bool) -> Option<ChunkInfo> {
-        while let Ok(mut m) = self.marks.pop() {
-            if let Some(lost) =
-                self.origin
-                    .observe(m.arrival_ns, m.stream_index + m.frames + self.lost, xrun)
-            {
-                self.lost += lost;
-                self.gaps += 1;
-            }
-            m.lost_before = self.lost;
+        while let Ok(m) = self.marks.pop() {
+            self.origin.observe(m.arrival_ns, m.stream_index + m.frames);
             self.pending_marks.push_back(m);
         }
         let available = self.samples.slots();
@@ -256,8 +228,7 @@ impl Reader {
                 let to = (m.ring_index - start) as usize;
                 extend_from_two(&mut self.scratch, a, b, at..to);
                 at = to;
-                let gap =
-                    (m.stream_index - m.ring_index + m.lost_before).saturating_sub(self.filled);
+                let gap = (m.stream_index - m.ring_index).saturating_sub(self.filled);
                 self.scratch.resize(self.scratch.len() + gap as usize, 0.0);
                 self.filled += gap;
                 self.pending_marks.pop_front();

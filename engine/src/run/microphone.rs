@@ -73,10 +73,8 @@ pub struct MicrophoneStats {
     pub latency_ms: f64,
     /// Samples the capture dropped because the reader was late (at the device's rate).
     pub overruns: u64,
-    /// Samples the driver lost (gaps in its callbacks' times, heard as silence), and in how
-    /// many gaps; the driver errors the stream recovered from (xruns), and the last one.
-    pub lost_samples: u64,
-    pub gaps: u64,
+    /// The driver errors the stream recovered from (xruns: each may have lost audio, which
+    /// makes the run's timing suspect), and the last one.
     pub driver_errors: u64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub last_driver_error: Option<String>,
@@ -173,7 +171,6 @@ impl Microphone {
         self.chunk.clear();
         let info = self.capture.read(&mut self.chunk)?;
         self.stats.overruns = self.capture.overruns();
-        (self.stats.lost_samples, self.stats.gaps) = self.capture.lost();
         (self.stats.driver_errors, self.stats.last_driver_error) = self.capture.recovered_errors();
         if info.is_some() {
             self.last_audio = Instant::now();
