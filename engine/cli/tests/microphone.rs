@@ -139,6 +139,7 @@ fn points(path: &Path) -> Vec<(f64, f64, f64)> {
 #[test]
 fn the_microphone_path_hears_what_the_audio_socket_hears() {
     let pulse = Pulse::start();
+    pulse.steady_latency();
     let dir = pulse.dir.path().to_path_buf();
 
     // `servoscore listen` on a WAV played into the sink.

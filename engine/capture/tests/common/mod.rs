@@ -104,12 +104,17 @@ impl Pulse {
                 "PULSE_SERVER",
                 format!("unix:{}", pulse.dir.path().join("pulse/native").display()),
             );
-            // Every client's buffers (ours through ALSA's plugin, paplay, the servoscore
-            // processes a test starts) at 20 ms: the latencies are then steady from one stream
-            // to the next (docs/microphone.md). 10 ms is too little for the plugin.
-            std::env::set_var("PULSE_LATENCY_MSEC", "20");
         }
         pulse
+    }
+
+    /// Every client's buffers (ours through ALSA's plugin, the servoscore processes a test
+    /// starts) at 20 ms: the latencies are then steady from one stream to the next
+    /// (docs/microphone.md; 10 ms is too little for the plugin). Only for tests that need it:
+    /// with it `paplay` underran on a busy machine and the sink played silence into the notes.
+    pub fn steady_latency(&self) {
+        // SAFETY: as in `start`: one test per binary, before any audio thread exists.
+        unsafe { std::env::set_var("PULSE_LATENCY_MSEC", "20") };
     }
 
     pub fn pid(&self) -> u32 {
