@@ -47,6 +47,10 @@ fn listen_for_two_seconds_shows_the_played_notes_and_records_them() {
     .unwrap();
     let wall = started.elapsed().as_secs_f64();
     let _ = player.wait();
+    eprintln!(
+        "driver errors recovered from: {:?}",
+        capture.recovered_errors()
+    );
     drop(capture);
     eprintln!("{}", lines.join("\n"));
     eprintln!(
