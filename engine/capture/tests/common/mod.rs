@@ -140,10 +140,12 @@ impl Pulse {
         }
     }
 
-    /// Starts `paplay` of `wav` into the sink.
+    /// Starts `paplay` of `wav` into the sink, with 100 ms of buffer: with 20 ms it underran on a
+    /// busy machine (and sometimes an idle one), and the sink played silence into the file's
+    /// notes, 3–70 ms of it, which the captured notes' spacing then showed.
     pub fn play(&self, wav: &Path) -> Child {
         self.command("paplay")
-            .args(["--device=robot", "--latency-msec=20"])
+            .args(["--device=robot", "--latency-msec=100"])
             .arg(wav)
             .spawn()
             .expect("paplay starts")
