@@ -288,7 +288,7 @@ fn check_the_truth(stopped: &Stopped) {
                     "the finger was lifted but not confirmed: joint {joint} did not answer"
                 ));
             }
-            let after = lifted_within(emulator, Duration::from_secs(30));
+            let after = lifted_within(emulator, Duration::from_secs(10));
             assert!(
                 after.lifted_clear(),
                 "pressing with {:.2} N before the fault; after the stop: {}\n{message}",
@@ -371,15 +371,11 @@ fn bad_crcs_mid_piece_lift_the_finger_clear_and_the_stop_says_it_is_not_confirme
     });
 }
 
-/// A servo slower than the status timeout: as `silent` (docs/hardware.md §7). Ignored: the
-/// emulator answers each request in turn after sleeping its delay, so requests pile up behind
-/// the late servo without end, statuses come back for requests made long before (the stop may
-/// name another servo) and the lift's goals, accepted by the port, reach the servos only once
-/// the pile drains: seconds later on a quiet machine (this passes), but on a machine loaded to
-/// twice its cores the emulated finger was still pressing 30 s after a stop that said "lifted
-/// but not confirmed". Run it with `--ignored` on a quiet machine.
+/// A servo slower than the status timeout: as `silent` (docs/hardware.md §7). The emulator
+/// queues the late statuses and goes on taking the host's packets (as a bus does: the host's
+/// bytes reach the servos whatever one servo is waiting to say), so the lift's goals arrive on
+/// time; the stop may not be able to confirm the lift, and then must say so.
 #[test]
-#[ignore = "the emulator's slow fault piles requests up without end (see the comment)"]
 fn a_servo_that_answers_too_late_still_gets_the_lift_and_the_stop_claims_only_what_was_seen() {
     scenario(Close::Hold, Fault::Inject("12 slow delay_ms=1000"), |s| {
         s.state() != "not_lifted"

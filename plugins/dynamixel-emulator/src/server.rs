@@ -675,8 +675,81 @@ fn wire_len(decoded: &Decoded) -> usize {
     }
 }
 
+/// How long the bus waits for the host's bytes when no status is due sooner.
+const BUS_READ_TIMEOUT: Duration = Duration::from_millis(20);
+
+/// A status due later than this is queued and the bus goes on reading the host's packets;
+/// sooner ones (a Return Delay Time) are slept to, which keeps their timing exact.
+const QUEUE_BEYOND: Duration = Duration::from_millis(2);
+
+/// The most statuses a late servo holds back; more requests than that are not answered (a
+/// real servo's receive buffer is a few packets, not a backlog of seconds).
+const LATE_STATUSES_HELD: usize = 64;
+
+/// Status packets made but not yet sent, in bus order: each goes out once it is `ready` (a
+/// `slow` fault's delay, the Return Delay Time) and the wire is free. A late servo holds back
+/// the statuses after its own (in a Sync Read the next servo answers after it), but the bus
+/// goes on taking the host's packets meanwhile: writes reach the servos on time, and a
+/// backlog of requests cannot pile up behind a slow servo without end.
+#[derive(Default)]
+struct Outgoing {
+    queue: std::collections::VecDeque<(Instant, Vec<u8>)>,
+}
+
+impl Outgoing {
+    /// Queues a status made from a packet whose last byte reached the servos at `arrived`.
+    fn push(&mut self, arrived: Instant, reply: crate::bus::Reply) {
+        if self.queue.len() >= LATE_STATUSES_HELD {
+            return;
+        }
+        let after = self
+            .queue
+            .back()
+            .map_or(arrived, |&(ready, _)| ready.max(arrived));
+        self.queue.push_back((after + reply.delay, reply.bytes));
+    }
+
+    /// How long until the first status is ready (None when none is queued).
+    fn wait(&self, now: Instant) -> Option<Duration> {
+        self.queue
+            .front()
+            .map(|&(ready, _)| ready.saturating_duration_since(now))
+    }
+
+    /// Sends every status ready within [`QUEUE_BEYOND`], in order. In wall-clock mode each
+    /// takes its wire time after the bus is free (`wire_free`, updated); in lock-step wire
+    /// time is simulated time only.
+    fn send_ready(
+        &mut self,
+        shared: &Shared,
+        master: &mut serial2::SerialPort,
+        wire_free: &mut Instant,
+    ) {
+        while self
+            .wait(Instant::now())
+            .is_some_and(|wait| wait <= QUEUE_BEYOND)
+        {
+            let Some((ready, bytes)) = self.queue.pop_front() else {
+                break;
+            };
+            let send_at = if shared.lock_step {
+                ready
+            } else {
+                *wire_free =
+                    (*wire_free).max(ready) + Duration::from_secs_f64(shared.wire_s(bytes.len()));
+                *wire_free
+            };
+            if let Some(wait) = send_at.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            let _ = master.write_all(&bytes);
+        }
+    }
+}
+
 fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
-    let _ = master.set_read_timeout(Duration::from_millis(20));
+    let _ = master.set_read_timeout(BUS_READ_TIMEOUT);
+    let mut outgoing = Outgoing::default();
     let mut decoder = Decoder::new();
     let mut buffer = [0u8; 1024];
     let mut last_byte = Instant::now();
@@ -690,6 +763,13 @@ fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
     let mut pending = false;
     let mut sound = Vec::with_capacity(8192);
     while !shared.stop.load(Ordering::Relaxed) {
+        outgoing.send_ready(shared, &mut master, &mut wire_free);
+        let timeout = outgoing
+            .wait(Instant::now())
+            .map_or(BUS_READ_TIMEOUT, |wait| {
+                wait.clamp(Duration::from_millis(1), BUS_READ_TIMEOUT)
+            });
+        let _ = master.set_read_timeout(timeout);
         match master.read(&mut buffer) {
             Ok(0) => std::thread::sleep(Duration::from_millis(1)),
             Ok(n) => {
@@ -756,24 +836,17 @@ fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
                 state.cycle_bytes += len + replies.iter().map(|r| r.bytes.len()).sum::<usize>();
                 replies
             };
+            // After its Return Delay Time (and a slow fault's delay) a status goes over the
+            // wire; the host has it when its last byte has arrived.
+            let arrived = if shared.lock_step {
+                Instant::now()
+            } else {
+                wire_free.max(Instant::now())
+            };
             for reply in replies {
-                if shared.lock_step {
-                    // Wire time is simulated time only (the cycle's tally above).
-                    if !reply.delay.is_zero() {
-                        std::thread::sleep(reply.delay);
-                    }
-                } else {
-                    // After its Return Delay Time (and a slow fault's delay) the status goes
-                    // over the wire; the host has it when its last byte has arrived.
-                    wire_free = wire_free.max(Instant::now())
-                        + reply.delay
-                        + Duration::from_secs_f64(shared.wire_s(reply.bytes.len()));
-                    if let Some(wait) = wire_free.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
-                }
-                let _ = master.write_all(&reply.bytes);
+                outgoing.push(arrived, reply);
             }
+            outgoing.send_ready(shared, &mut master, &mut wire_free);
         }
     }
 }
