@@ -215,7 +215,7 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
         .display()
         .to_string();
     let emulator = Emulator::start(dir.path(), rig(), &[]);
-    let child = emulator
+    let mut child = emulator
         .servoscore(dir.path())
         .args(["play", &mary, "--rig", &rig(), "--out"])
         .arg(dir.path().join("out"))
@@ -224,11 +224,22 @@ fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
         .spawn()
         .unwrap();
     // Wait for the finger to press a note, then interrupt, as a person at the keyboard would.
+    // A loaded machine only makes the wait longer; a run that ended first says why.
     let started = Instant::now();
     while status_value(&emulator, "finger") != "pressing" {
+        if child.try_wait().unwrap().is_some() {
+            let o = child.wait_with_output().unwrap();
+            panic!(
+                "play ended before the finger pressed ({}):\n{}{}",
+                o.status,
+                text(&o.stdout),
+                text(&o.stderr)
+            );
+        }
         assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "the finger never pressed"
+            started.elapsed() < Duration::from_secs(120),
+            "the finger never pressed within 120 s; the emulator: {}",
+            emulator.command("status")
         );
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -149,29 +149,39 @@ fn find(host: &cpal::Host, spec: &DeviceSpec, side: Side) -> Result<cpal::Device
     }
 }
 
-/// The stream config to open: the default one, at the requested rate when one is asked for.
+/// The stream config to open on `side`: the device's default, at the requested rate when one
+/// is asked for, in `format` when the caller can only take that one.
 fn choose(
     device: &cpal::Device,
     name: &str,
+    side: Side,
     rate: Option<u32>,
+    format: Option<SampleFormat>,
 ) -> Result<cpal::SupportedStreamConfig, CaptureError> {
     let config_error = |reason: String| CaptureError::Config {
         device: name.to_string(),
         reason,
     };
-    let default = device
-        .default_input_config()
-        .map_err(|e| config_error(format!("it has no default input format ({e})")))?;
-    let Some(rate) = rate else {
-        return Ok(default);
+    let (default, what) = match side {
+        Side::Input => (device.default_input_config(), "input"),
+        Side::Output => (device.default_output_config(), "output"),
     };
-    if rate == default.sample_rate() {
+    let default =
+        default.map_err(|e| config_error(format!("it has no default {what} format ({e})")))?;
+    let rate = rate.unwrap_or(default.sample_rate());
+    if rate == default.sample_rate() && format.is_none_or(|f| f == default.sample_format()) {
         return Ok(default);
     }
-    let ranges: Vec<_> = device
-        .supported_input_configs()
-        .map_err(|e| config_error(e.to_string()))?
-        .collect();
+    let ranges: Vec<_> = match side {
+        Side::Input => device
+            .supported_input_configs()
+            .map_err(|e| config_error(e.to_string()))?
+            .collect(),
+        Side::Output => device
+            .supported_output_configs()
+            .map_err(|e| config_error(e.to_string()))?
+            .collect(),
+    };
     // Prefer the default's channels and format, then its channels, then anything at that rate.
     let score = |c: &cpal::SupportedStreamConfigRange| {
         (c.channels() == default.channels()) as u8 * 2
@@ -179,27 +189,66 @@ fn choose(
     };
     ranges
         .iter()
-        .filter(|c| c.contains_rate(rate))
+        .filter(|c| c.contains_rate(rate) && format.is_none_or(|f| f == c.sample_format()))
         .max_by_key(|c| score(c))
         .map(|c| c.with_sample_rate(rate))
         .ok_or_else(|| {
-            config_error(format!(
-                "it does not capture at {rate} Hz (it offers {:?} Hz)",
-                rates_in(
-                    &ranges
-                        .iter()
-                        .map(|c| (c.min_sample_rate(), c.max_sample_rate()))
-                        .collect::<Vec<_>>()
-                )
-            ))
+            let offers = rates_in(
+                &ranges
+                    .iter()
+                    .filter(|c| format.is_none_or(|f| f == c.sample_format()))
+                    .map(|c| (c.min_sample_rate(), c.max_sample_rate()))
+                    .collect::<Vec<_>>(),
+            );
+            config_error(match format {
+                None => format!("it does not capture at {rate} Hz (it offers {offers:?} Hz)"),
+                Some(f) => format!(
+                    "it does not play {f} at {rate} Hz (it offers {f} at {offers:?} Hz; use a PulseAudio/PipeWire output or plughw:)"
+                ),
+            })
         })
+}
+
+/// Builds a stream with a 10 ms period where the device allows (fresh audio for the tuner's
+/// updates, a short backlog for playback), else the driver's default period; the last error
+/// when neither can be built.
+fn build_with_period<T>(
+    supported: &cpal::SupportedStreamConfig,
+    name: &str,
+    mut build: impl FnMut(cpal::StreamConfig) -> Result<(cpal::Stream, T), String>,
+) -> Result<(cpal::Stream, T), CaptureError> {
+    let mut last_error = String::new();
+    for buffer_size in [period_of(supported), Some(cpal::BufferSize::Default)]
+        .into_iter()
+        .flatten()
+    {
+        let config = cpal::StreamConfig {
+            channels: supported.channels(),
+            sample_rate: supported.sample_rate(),
+            buffer_size,
+        };
+        match build(config) {
+            Ok((stream, made)) => {
+                stream.play().map_err(|e| CaptureError::Open {
+                    device: name.to_string(),
+                    reason: e.to_string(),
+                })?;
+                return Ok((stream, made));
+            }
+            Err(e) => last_error = e,
+        }
+    }
+    Err(CaptureError::Open {
+        device: name.to_string(),
+        reason: last_error,
+    })
 }
 
 pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
     let host = cpal::default_host();
     let device = find(&host, &config.device, Side::Input)?;
     let name = name_of(&device);
-    let supported = choose(&device, &name, config.sample_rate)?;
+    let supported = choose(&device, &name, Side::Input, config.sample_rate, None)?;
     let (rate, channels) = (supported.sample_rate(), supported.channels());
     let pick = ChannelPick::from_option(config.channel);
     pick.check(channels)
@@ -210,24 +259,8 @@ pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
     let out_rate = config.output_rate.unwrap_or(rate);
     let clock = Clock::new();
     let capacity = ((config.buffer_s.max(0.05)) * f64::from(rate)).ceil() as usize;
-    let format = StreamFormat {
-        sample_rate: rate,
-        channels,
-        sample_format: supported.sample_format().to_string(),
-    };
     let error = Arc::new(Mutex::new(StreamErrors::default()));
-    // 10 ms periods where the device allows (the tuner's updates then see fresh audio).
-    let fixed = period_of(&supported);
-    let mut last_error = String::new();
-    for buffer_size in [fixed, Some(cpal::BufferSize::Default)]
-        .into_iter()
-        .flatten()
-    {
-        let stream_config = cpal::StreamConfig {
-            channels,
-            sample_rate: rate,
-            buffer_size,
-        };
+    let (stream, reader) = build_with_period(&supported, &name, |stream_config| {
         let (writer, reader) = ring(
             capacity,
             channels,
@@ -237,34 +270,27 @@ pub fn open(config: &CaptureConfig) -> Result<Capture, CaptureError> {
             clock,
             config.latency_ms,
         );
-        match build(
+        let stream = build(
             &device,
             &stream_config,
             supported.sample_format(),
             writer,
             clock,
             error.clone(),
-        ) {
-            Ok(stream) => {
-                stream.play().map_err(|e| CaptureError::Open {
-                    device: name.clone(),
-                    reason: e.to_string(),
-                })?;
-                return Ok(Capture {
-                    reader,
-                    device: name,
-                    format,
-                    latency_ms: config.latency_ms,
-                    error,
-                    _stream: stream,
-                });
-            }
-            Err(e) => last_error = e,
-        }
-    }
-    Err(CaptureError::Open {
+        )?;
+        Ok((stream, reader))
+    })?;
+    Ok(Capture {
+        reader,
         device: name,
-        reason: last_error,
+        format: StreamFormat {
+            sample_rate: rate,
+            channels,
+            sample_format: supported.sample_format().to_string(),
+        },
+        latency_ms: config.latency_ms,
+        error,
+        _stream: stream,
     })
 }
 
@@ -328,81 +354,46 @@ pub fn open_output(config: &PlaybackConfig) -> Result<(Playback, Feed), CaptureE
     let host = cpal::default_host();
     let device = find(&host, &config.device, Side::Output)?;
     let name = name_of(&device);
-    let config_error = |reason: String| CaptureError::Config {
-        device: name.clone(),
-        reason,
-    };
-    let default = device
-        .default_output_config()
-        .map_err(|e| config_error(format!("it has no default output format ({e})")))?;
-    let supported = match config.sample_rate {
-        Some(rate) if rate != default.sample_rate() => device
-            .supported_output_configs()
-            .map_err(|e| config_error(e.to_string()))?
-            .filter(|c| c.contains_rate(rate) && c.sample_format() == SampleFormat::F32)
-            .max_by_key(|c| c.channels() == default.channels())
-            .map(|c| c.with_sample_rate(rate))
-            .ok_or_else(|| config_error(format!("it does not play f32 at {rate} Hz")))?,
-        _ => default,
-    };
-    if supported.sample_format() != SampleFormat::F32 {
-        return Err(config_error(format!(
-            "it plays {} by default; servoscore plays f32 (use a PulseAudio/PipeWire output or plughw:)",
-            supported.sample_format()
-        )));
-    }
+    let supported = choose(
+        &device,
+        &name,
+        Side::Output,
+        config.sample_rate,
+        Some(SampleFormat::F32),
+    )?;
     let (rate, channels) = (supported.sample_rate(), supported.channels());
-    let mut last_error = String::new();
-    for buffer_size in [period_of(&supported), Some(cpal::BufferSize::Default)]
-        .into_iter()
-        .flatten()
-    {
-        let stream_config = cpal::StreamConfig {
-            channels,
-            sample_rate: rate,
-            buffer_size,
-        };
+    let error = Arc::new(Mutex::new(StreamErrors::default()));
+    let (stream, (feed, counters)) = build_with_period(&supported, &name, |stream_config| {
         let (feed, mut source, counters) = playback::channel(config, rate);
-        let error = Arc::new(Mutex::new(StreamErrors::default()));
         let (callback_counters, error_slot) = (counters.clone(), error.clone());
-        let built = device.build_output_stream::<f32, _, _>(
-            stream_config,
-            move |data: &mut [f32], info: &cpal::OutputCallbackInfo| {
-                let ts = info.timestamp();
-                callback_counters.report_delay(
-                    ts.playback
-                        .checked_duration_since(ts.callback)
-                        .map(|d| d.as_nanos() as u64),
-                );
-                source.fill(data, usize::from(channels));
-            },
-            move |e| record(&error_slot, &e),
-            Some(Duration::from_secs(5)),
-        );
-        match built {
-            Ok(stream) => {
-                stream.play().map_err(|e| CaptureError::Open {
-                    device: name.clone(),
-                    reason: e.to_string(),
-                })?;
-                let playback = Playback {
-                    device: name,
-                    format: StreamFormat {
-                        sample_rate: rate,
-                        channels,
-                        sample_format: "f32".into(),
-                    },
-                    counters,
-                    error,
-                    _stream: stream,
-                };
-                return Ok((playback, feed));
-            }
-            Err(e) => last_error = e.to_string(),
-        }
-    }
-    Err(CaptureError::Open {
+        let stream = device
+            .build_output_stream::<f32, _, _>(
+                stream_config,
+                move |data: &mut [f32], info: &cpal::OutputCallbackInfo| {
+                    let ts = info.timestamp();
+                    callback_counters.report_delay(
+                        ts.playback
+                            .checked_duration_since(ts.callback)
+                            .map(|d| d.as_nanos() as u64),
+                    );
+                    source.fill(data, usize::from(channels));
+                },
+                move |e| record(&error_slot, &e),
+                Some(Duration::from_secs(5)),
+            )
+            .map_err(|e| e.to_string())?;
+        Ok((stream, (feed, counters)))
+    })?;
+    let playback = Playback {
         device: name,
-        reason: last_error,
-    })
+        format: StreamFormat {
+            sample_rate: rate,
+            channels,
+            sample_format: "f32".into(),
+        },
+        counters,
+        error,
+        _stream: stream,
+    };
+    Ok((playback, feed))
 }
