@@ -312,7 +312,13 @@ impl Capture {
     }
 
     /// The driver errors the stream recovered from so far (xruns and the like: each may have
-    /// lost audio), and the last one's words.
+    /// lost audio). Cheap enough for every control cycle.
+    pub fn recovered_error_count(&self) -> u64 {
+        self.error.lock().map_or(0, |e| e.recovered().0)
+    }
+
+    /// The count of [`recovered_error_count`](Self::recovered_error_count) and the last
+    /// error's text (a copy: for reports, not for every control cycle).
     pub fn recovered_errors(&self) -> (u64, Option<String>) {
         self.error.lock().map_or((0, None), |e| {
             let (n, last) = e.recovered();

@@ -116,7 +116,10 @@ impl Microphone {
         let format = capture.format().clone();
         let rate = capture.rate();
         let mut microphone = Microphone {
-            chunk: Vec::with_capacity((f64::from(rate) * 2.0) as usize),
+            // A read returns at most what the capture's ring holds: no growth in the loop.
+            chunk: Vec::with_capacity(
+                (f64::from(rate) * config.buffer_s.max(0.05)).ceil() as usize + 1,
+            ),
             first_cycle: None,
             last_audio: Instant::now(),
             since_nudge: 0,
@@ -171,7 +174,8 @@ impl Microphone {
         self.chunk.clear();
         let info = self.capture.read(&mut self.chunk)?;
         self.stats.overruns = self.capture.overruns();
-        (self.stats.driver_errors, self.stats.last_driver_error) = self.capture.recovered_errors();
+        // The count only: the last error's text is copied when the stats are asked for.
+        self.stats.driver_errors = self.capture.recovered_error_count();
         if info.is_some() {
             self.last_audio = Instant::now();
         } else if self.last_audio.elapsed().as_secs_f64() > SILENT_TIMEOUT_S {
@@ -225,7 +229,12 @@ impl Microphone {
 
     /// What it did so far.
     pub fn stats(&self) -> MicrophoneStats {
-        self.stats.clone()
+        let (driver_errors, last_driver_error) = self.capture.recovered_errors();
+        MicrophoneStats {
+            driver_errors,
+            last_driver_error,
+            ..self.stats.clone()
+        }
     }
 }
 

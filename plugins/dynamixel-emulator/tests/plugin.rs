@@ -87,6 +87,16 @@ fn config(emulator: &Emulator) -> DynamixelConfig {
     config
 }
 
+/// A wall-clock test's configuration: the rig's 20 ms status timeout is for a real bus; on a
+/// machine loaded to twice its cores the emulator's bus thread has been seen to wait longer
+/// than its four tries for the CPU, and these tests are about what the emulator does with time,
+/// not about how soon a loaded machine schedules it.
+fn wall_clock_config(emulator: &Emulator) -> DynamixelConfig {
+    let mut config = config(emulator);
+    config.timeout_ms = 1000.0;
+    config
+}
+
 fn hold_goals(states: &[JointState]) -> Vec<JointGoal> {
     states
         .iter()
@@ -268,7 +278,8 @@ fn open_configures_every_servo_and_gains_are_written_to_the_control_table() {
 #[test]
 fn a_wrong_model_or_a_missing_servo_is_refused_naming_the_id_and_joint() {
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &[]);
+    // Lock-step: not about timing, so a busy machine must not change what it sees.
+    let emulator = lock_step_emulator(dir.path(), &[]);
     let mut wrong = config(&emulator);
     wrong.joints[2].model = servoscore_dynamixel::Model::Xm540W270;
     let err = Dynamixel::new(wrong)
@@ -314,7 +325,8 @@ fn a_wrong_model_or_a_missing_servo_is_refused_naming_the_id_and_joint() {
 #[test]
 fn corrupted_statuses_are_asked_for_again_within_the_cycle() {
     let dir = tempfile::tempdir().unwrap();
-    let emulator = emulator(dir.path(), &[]);
+    // Lock-step: not about timing, so a busy machine must not change what it sees.
+    let emulator = lock_step_emulator(dir.path(), &[]);
     let mut plugin = Dynamixel::new(config(&emulator)).unwrap();
     plugin.open().unwrap();
     // Three bad CRCs in a row, then good ones: retries 3 absorb them in one cycle.
@@ -369,6 +381,14 @@ fn a_silent_or_too_slow_servo_fails_the_cycle_and_a_slightly_slow_one_does_not()
         "{err}"
     );
     assert!(err.contains("check its id, the bus's baud rate, its cable and its power"));
+    // Two servos gone: the error names both (the safe stop reports every joint it names).
+    emulator.command("fault 13 silent").unwrap();
+    let err = run(&mut plugin, 1).unwrap_err().to_string();
+    assert!(
+        err.contains("servo 13 (l_arm_joint4) did not answer")
+            && err.contains("; nor did servo 16 (l_arm_joint7);"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -473,7 +493,7 @@ fn effort_goals_run_the_joint_in_current_mode_and_back() {
 fn the_emulated_otamatone_is_heard_through_the_audio_socket() {
     let dir = tempfile::tempdir().unwrap();
     let emulator = emulator(dir.path(), &[]);
-    let mut config = config(&emulator);
+    let mut config = wall_clock_config(&emulator);
     config.audio_socket = Some(emulator.audio_socket().display().to_string());
     let mut plugin = Dynamixel::new(config).unwrap();
     assert!(plugin.describe().has_audio);
@@ -575,7 +595,7 @@ fn in_wall_clock_mode_a_cycle_takes_at_least_its_wire_time() {
         o.baud = 57_600;
         o.host_rate_hz = 20.0;
     });
-    let mut config = config(&emulator);
+    let mut config = wall_clock_config(&emulator);
     config.baud = 57_600;
     config.rate_hz = 20.0;
     let mut plugin = Dynamixel::new(config).unwrap();

@@ -63,7 +63,7 @@ pub enum DynamixelError {
     #[error("{0}")]
     Emulator(String),
     #[error(
-        "servo {id} ({joint}) did not answer {what} on {port} at {baud} baud after {tries} tries ({reason}); check its id, the bus's baud rate, its cable and its power"
+        "servo {id} ({joint}) did not answer {what} on {port} at {baud} baud after {tries} tries ({reason}){others}; check its id, the bus's baud rate, its cable and its power"
     )]
     NoAnswer {
         id: u8,
@@ -73,6 +73,9 @@ pub enum DynamixelError {
         baud: u32,
         tries: u32,
         reason: String,
+        /// The other servos of the same read that did not answer either (`"; nor did servo
+        /// 13 (l_arm_joint4)"`), empty when it was the only one: the safe stop names them all.
+        others: String,
     },
     #[error(
         "servo {id} ({joint}) on {port} is model number {number} ({found}), but the rig says {expected} ({expected_number}); fix the rig's model or the servo's id"
@@ -337,6 +340,7 @@ impl Dynamixel {
             baud: self.config.baud,
             tries,
             reason,
+            others: String::new(),
         }
     }
 
@@ -617,14 +621,33 @@ impl Dynamixel {
             }
         }
         link.failed_last = link.raw.iter().any(Option::is_none);
-        if let Some(j) = link.raw.iter().position(Option::is_none) {
+        let silent: Vec<usize> = (0..link.raw.len())
+            .filter(|&j| link.raw[j].is_none())
+            .collect();
+        if let [j, ref rest @ ..] = silent[..] {
             // A corrupted status is the likelier story than the timeout that followed it.
             let reason = if bad_crcs > 0 {
                 format!("{bad_crcs} status packet(s) with a bad CRC, then {last}")
             } else {
                 last
             };
-            return Err(self.no_answer(j, "the Sync Read of its present state", tries, reason));
+            let mut error = self.no_answer(j, "the Sync Read of its present state", tries, reason);
+            if let DynamixelError::NoAnswer { others, .. } = &mut error
+                && !rest.is_empty()
+            {
+                let names: Vec<String> = rest
+                    .iter()
+                    .map(|&k| {
+                        format!(
+                            "servo {} ({})",
+                            self.joints[k].config.id,
+                            self.joint_name(k)
+                        )
+                    })
+                    .collect();
+                *others = format!("; nor did {}", names.join(", "));
+            }
+            return Err(error);
         }
         Ok(())
     }
