@@ -303,7 +303,8 @@ fn a_wrong_model_or_a_missing_servo_is_refused_naming_the_id_and_joint() {
         .to_string();
     assert!(
         err.contains("servo 24 (l_arm_joint5) did not answer a ping")
-            && err.contains("after 4 tries (timed out)")
+            // In lock-step a transfer is tried at least 10 times (docs/hardware.md §6a).
+            && err.contains("after 10 tries (timed out)")
             && err.contains(&emulator.port().display().to_string()),
         "{err}"
     );
@@ -311,6 +312,7 @@ fn a_wrong_model_or_a_missing_servo_is_refused_naming_the_id_and_joint() {
     assert_eq!(emulator.item(10, 64), Some(0));
     let mut bad_port = config(&emulator);
     bad_port.port = "/dev/no-such-adapter".into();
+    bad_port.lock_step = false;
     let err = Dynamixel::new(bad_port)
         .unwrap()
         .open()
