@@ -747,7 +747,32 @@ impl Outgoing {
     }
 }
 
+/// The SCHED_FIFO priority of the lock-step bus thread: below the engine's control loop (50),
+/// above everything at normal priority.
+const LOCK_STEP_BUS_PRIORITY: i32 = 40;
+
+/// Lock-step: the bus thread asks for real-time priority where the system allows (as root). A
+/// servo answers within microseconds whatever the host computer is doing; an emulator thread at
+/// normal priority on a machine loaded to twice its cores was seen to miss the 34 ms status
+/// timeout of ROBOTIS's SDK (`tests/sdk.rs`). It only ever blocks on the pty, so it cannot
+/// starve the machine. Wall-clock mode keeps the normal scheduler: its timing is what the load
+/// benchmark measures. Silent when refused (the tests then only wait longer).
+fn promote_lock_step_bus_thread() {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param {
+            sched_priority: LOCK_STEP_BUS_PRIORITY,
+        };
+        // SAFETY: a plain system call on the calling thread with valid arguments.
+        let _ =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    }
+}
+
 fn serve_bus(shared: &Shared, mut master: serial2::SerialPort) {
+    if shared.lock_step {
+        promote_lock_step_bus_thread();
+    }
     let _ = master.set_read_timeout(BUS_READ_TIMEOUT);
     let mut outgoing = Outgoing::default();
     let mut decoder = Decoder::new();
