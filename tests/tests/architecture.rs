@@ -51,6 +51,7 @@ const PLUGIN_CRATES: &[&str] = &[
     "servoscore-sim",
     "servoscore-dynamixel",
     "servoscore-dynamixel-emulator",
+    "servoscore-ros2",
 ];
 
 /// Only the binary's crate may use these.

@@ -87,6 +87,10 @@ pub enum Command {
         after_help = "Examples:\n  servoscore roundtrip\n  servoscore roundtrip --rig my-rig.toml --output \"USB Audio\"\n  servoscore roundtrip --device 2 --output 3 --clicks 20\n  servoscore roundtrip --emulator /tmp/bus.toml --rig rig-with-audio.toml\n\nPlays a click every half second through --output, a millisecond at a time as the emulator\nplays its instrument, and finds each in the input's audio: heard (its capture time) less made.\nWith --rig the input is the rig's [audio] with its latency_ms already taken off, so the result\nis what is left to correct (near 0 once it is right). With --emulator the running emulator\nclicks in its own sound out (`servoscore emulate --sound-out`), and latency_ms is the round\ntrip; for a real instrument, click through a loop-back cable or a speaker by the instrument and\ntake the output's own latency off (see docs/microphone.md). Needs --features microphone."
     )]
     Roundtrip(RoundtripArgs),
+    /// Serve the simulated arm as a ROS 2 robot: a JointTrajectoryController, /joint_states
+    /// and its otamatone's sound, for a rig with the `ros2` hardware plugin.
+    #[command(name = "ros2-sim")]
+    Ros2Sim(Ros2SimArgs),
     /// List the built-in plugins and the plugins a rig uses.
     #[command(
         after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
@@ -394,6 +398,39 @@ pub struct EmulateArgs {
     /// instrument through a real audio path (needs --features microphone).
     #[arg(long, value_name = "DEVICE", num_args = 0..=1, default_missing_value = "default")]
     pub sound_out: Option<String>,
+}
+
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  servoscore ros2-sim &\n  servoscore play scores/mary.score --rig rigs/sim-ros2.toml\n  servoscore ros2-sim --lock-step --loopback   (deterministic, for tests: rigs/sim-ros2-lockstep.toml)\n  ROS_DOMAIN_ID=7 servoscore ros2-sim --namespace /sciurus17\n\nBehaves towards a client as RT's Sciurus17 bringup does: /<controller>/joint_trajectory\n(trajectory_msgs/JointTrajectory, followed as ros2_control's JointTrajectoryController\nfollows it: interpolated, replaced by a newer one), /joint_states (sensor_msgs/JointState) at\nthe world's rate, the otamatone's sound on /audio_stamped (audio_common_msgs/AudioDataStamped,\nF32LE mono 44.1 kHz, with /audio_info). Runs until Ctrl-C or SIGTERM. Needs a build with\n--features ros2. See docs/ros2.md."
+)]
+pub struct Ros2SimArgs {
+    /// The simulated world: a `sim` rig whose [hardware.config] to serve (default: the built-in
+    /// simulated rig).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// One simulated period per trajectory received, on a simulated clock from 0 (a client
+    /// with lock_step = true), instead of the wall clock.
+    #[arg(long)]
+    pub lock_step: bool,
+    /// The DDS domain (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long, value_name = "N")]
+    pub domain: Option<u16>,
+    /// The robot's namespace.
+    #[arg(long, value_name = "NS", default_value = "/")]
+    pub namespace: String,
+    /// The JointTrajectoryController's name.
+    #[arg(long, value_name = "NAME", default_value = "left_arm_controller")]
+    pub controller: String,
+    /// DDS on the loopback interface only (127.0.0.1): nothing leaves this machine.
+    #[arg(long)]
+    pub loopback: bool,
+    /// Also publish /clock (the simulated time with --lock-step).
+    #[arg(long)]
+    pub clock: bool,
+    /// The simulator's noise seed (overrides the world's).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
 }
 
 #[derive(clap::Args)]

@@ -15,12 +15,17 @@ mod midi;
 use args::{Cli, Command};
 
 /// The engine's log on standard error; `SERVOSCORE_LOG=error|warn|info|debug|trace` sets how
-/// much (default `warn`). Plugins' log lines arrive here too, under `plugin`.
+/// much (default `warn`). Plugins' log lines arrive here too, under `plugin`. The DDS stack's
+/// own lines (RustDDS, ros2-client: discovery chatter, shutdown noise) only at `debug` and
+/// beyond: what goes wrong with ROS 2 reaches the user as the plugin's own errors.
 struct StderrLog;
 
 impl log::Log for StderrLog {
     fn enabled(&self, metadata: &log::Metadata<'_>) -> bool {
+        let dds = metadata.target().starts_with("rustdds")
+            || metadata.target().starts_with("ros2_client");
         metadata.level() <= log::max_level()
+            && (!dds || log::max_level() >= log::LevelFilter::Debug)
     }
 
     fn log(&self, record: &log::Record<'_>) {
@@ -82,5 +87,6 @@ fn run(command: Command) -> Result<ExitCode> {
         Command::Devices => devices::run(),
         Command::Listen(args) => listen::run(args),
         Command::Roundtrip(args) => roundtrip::run(args),
+        Command::Ros2Sim(args) => ros2_sim::run(args),
     }
 }

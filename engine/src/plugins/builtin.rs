@@ -33,6 +33,12 @@ pub fn builtin_plugins() -> Vec<PluginMeta> {
         meta(PluginKind::Tuner, Pmm::NAME, Pmm::VERSION),
         meta(PluginKind::Hardware, Sim::NAME, Sim::VERSION),
         meta(PluginKind::Hardware, Dynamixel::NAME, Dynamixel::VERSION),
+        #[cfg(feature = "ros2")]
+        meta(
+            PluginKind::Hardware,
+            <servoscore_ros2::Ros2 as HardwarePlugin>::NAME,
+            <servoscore_ros2::Ros2 as HardwarePlugin>::VERSION,
+        ),
     ]
 }
 
@@ -109,6 +115,19 @@ pub(super) fn hardware(name: &str, config: &str) -> Result<Box<dyn Hardware>, Pl
                 <Dynamixel as HardwarePlugin>::new(config).map_err(|e| create_error(name, e.0))?,
             ))
         }
+        #[cfg(feature = "ros2")]
+        servoscore_ros2::Ros2::NAME => {
+            let config = guest::parse_config(config).map_err(|e| create_error(name, e.0))?;
+            Ok(Box::new(
+                <servoscore_ros2::Ros2 as HardwarePlugin>::new(config)
+                    .map_err(|e| create_error(name, e.0))?,
+            ))
+        }
+        #[cfg(not(feature = "ros2"))]
+        "ros2" => Err(create_error(
+            name,
+            "this servoscore was built without ROS 2: build it with `cargo build --release --features ros2` (docs/ros2.md)".into(),
+        )),
         _ => Err(PluginError::UnknownBuiltin {
             kind: PluginKind::Hardware,
             name: name.to_string(),

@@ -13,5 +13,6 @@ pub mod listen;
 pub mod pitch;
 pub mod play;
 pub mod plugins;
+pub mod ros2_sim;
 pub mod roundtrip;
 pub mod tune;

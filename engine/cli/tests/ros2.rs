@@ -1,0 +1,400 @@
+//! Playing through ROS 2: `servoscore ros2-sim` serves the simulated arm as a ROS 2 robot and
+//! `servoscore play --rig rigs/sim-ros2*.toml` plays through the `ros2` hardware plugin, two
+//! processes talking DDS (docs/ros2.md). Built with `--features ros2`.
+//!
+//! Every test runs its processes inside a network namespace of its own (`unshare --net`, its
+//! loopback brought up with a multicast route), so no DDS packet can leave the machine and two
+//! tests never see each other's robots. That needs root (CI runs as root).
+#![cfg(feature = "ros2")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn servoscore() -> &'static str {
+    env!("CARGO_BIN_EXE_servoscore")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// A robot (`servoscore ros2-sim ARGS`) in a network namespace of its own; dropped: killed.
+struct Robot {
+    child: Child,
+}
+
+impl Robot {
+    fn start(args: &[&str]) -> Robot {
+        let script = format!(
+            "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec {} ros2-sim {}",
+            servoscore(),
+            args.join(" ")
+        );
+        let child = Command::new("unshare")
+            .args(["--net", "--", "sh", "-c", &script])
+            .current_dir(workspace())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("unshare runs (util-linux)");
+        let mut robot = Robot { child };
+        // Ready once its network namespace is not this process's any more and it has printed
+        // its line (it serves from then on).
+        let started = Instant::now();
+        loop {
+            if let Ok(Some(status)) = robot.child.try_wait() {
+                let o = robot.child.wait_with_output_ref();
+                panic!(
+                    "`servoscore ros2-sim` ended at once ({status}); it needs root for `unshare --net`:\n{o}"
+                );
+            }
+            if robot.in_own_namespace() {
+                break;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(60),
+                "ros2-sim did not start"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        robot
+    }
+
+    fn in_own_namespace(&self) -> bool {
+        let ns = |pid: String| std::fs::read_link(format!("/proc/{pid}/ns/net")).ok();
+        let exe = std::fs::read_link(format!("/proc/{}/exe", self.child.id())).ok();
+        exe.is_some_and(|e| e.ends_with("servoscore"))
+            && ns(self.child.id().to_string()) != ns("self".into())
+    }
+
+    /// `servoscore ARGS` in the robot's network namespace.
+    fn servoscore(&self) -> Command {
+        let mut c = Command::new("nsenter");
+        c.arg(format!("--net=/proc/{}/ns/net", self.child.id()))
+            .arg("--")
+            .arg(servoscore())
+            .current_dir(workspace());
+        c
+    }
+
+    fn signal(&self, signal: &str) {
+        let sent = Command::new("kill")
+            .args([&format!("-{signal}"), &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+    }
+
+    /// Stops it with Ctrl-C's signal; what it printed.
+    fn stop(mut self) -> String {
+        self.signal("INT");
+        self.child.wait_with_output_ref()
+    }
+}
+
+trait OutputText {
+    fn wait_with_output_ref(&mut self) -> String;
+}
+
+impl OutputText for Child {
+    fn wait_with_output_ref(&mut self) -> String {
+        use std::io::Read;
+        let _ = self.wait();
+        let mut out = String::new();
+        if let Some(s) = self.stdout.as_mut() {
+            let _ = s.read_to_string(&mut out);
+        }
+        if let Some(s) = self.stderr.as_mut() {
+            let _ = s.read_to_string(&mut out);
+        }
+        out
+    }
+}
+
+impl Drop for Robot {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The wall-clock tests run one at a time: each is about a robot keeping its rate, and two at
+/// once on two cores starve each other's DDS threads.
+static WALL_CLOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn wall_clock_alone() -> std::sync::MutexGuard<'static, ()> {
+    WALL_CLOCK
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn report(out: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+fn play(command: &mut Command, rig: &Path, out: &Path) -> Output {
+    command
+        .args(["play", "scores/mary.score", "--rig"])
+        .arg(rig)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// A copy of a shipped ROS 2 rig with some lines changed (`key = value` replaced).
+fn rig_with(dir: &Path, rig: &str, changes: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(workspace().join("rigs").join(rig)).unwrap();
+    for (key, value) in changes {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} =")))
+            .unwrap_or_else(|| panic!("{rig} has no {key}"))
+            .to_string();
+        text = text.replace(&line, &format!("{key} = {value}"));
+    }
+    let path = dir.join(rig);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The done-when of docs/ros2.md: Mary through ROS 2 on the simulated clock plays 26 of 26
+/// and judges every note as the in-process simulator does (cents within 1, onsets within one
+/// controller period; measured: identical).
+#[test]
+fn mary_through_ros2_in_lock_step_matches_the_in_process_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&["--lock-step", "--loopback"]);
+    let o = play(
+        &mut robot.servoscore(),
+        &workspace().join("rigs/sim-ros2-lockstep.toml"),
+        &dir.path().join("ros2"),
+    );
+    let said = robot.stop();
+    assert!(
+        o.status.success(),
+        "{}{}\nros2-sim: {said}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    assert!(
+        text(&o.stdout).contains("26 notes: 26 heard"),
+        "{}",
+        text(&o.stdout)
+    );
+    assert!(
+        said.contains("5149 trajectories followed, 0 refused"),
+        "{said}"
+    );
+    let o = Command::new(servoscore())
+        .current_dir(workspace())
+        .args(["play", "scores/mary.score", "--out"])
+        .arg(dir.path().join("sim"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (ros2, sim) = (
+        report(&dir.path().join("ros2")),
+        report(&dir.path().join("sim")),
+    );
+    let (mut cents, mut onset) = (0.0f64, 0.0f64);
+    for (a, b) in ros2["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(sim["notes"].as_array().unwrap())
+    {
+        cents = cents
+            .max((a["cents_error"].as_f64().unwrap() - b["cents_error"].as_f64().unwrap()).abs());
+        onset = onset.max(
+            (a["onset_error_ms"].as_f64().unwrap() - b["onset_error_ms"].as_f64().unwrap()).abs(),
+        );
+    }
+    println!(
+        "ROS 2 (lock-step) against in-process: cents within {cents:.4}, onsets within {onset:.3} ms"
+    );
+    assert!(
+        cents < 1.0 && onset < 5.0,
+        "cents {cents}, onsets {onset} ms"
+    );
+}
+
+/// No robot on the graph: `play` says what it waited for and what to check.
+#[test]
+fn without_a_robot_play_says_it_heard_no_joint_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig_with(
+        dir.path(),
+        "sim-ros2-lockstep.toml",
+        &[("timeout_ms", "1500")],
+    );
+    // A network namespace with nobody else in it.
+    let script = format!(
+        "ip link set lo up && exec {} play scores/mary.score --rig {} --out {}",
+        servoscore(),
+        rig.display(),
+        dir.path().join("out").display()
+    );
+    let o = Command::new("unshare")
+        .args(["--net", "--", "sh", "-c", &script])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("no joint states on /joint_states within 1.5 s")
+            && stderr.contains("is the robot's bringup running"),
+        "{stderr}"
+    );
+}
+
+/// A robot in another namespace is another robot: its topics are not this rig's.
+#[test]
+fn a_robot_in_another_namespace_is_not_heard() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&["--lock-step", "--loopback", "--namespace", "/other"]);
+    let rig = rig_with(
+        dir.path(),
+        "sim-ros2-lockstep.toml",
+        &[("timeout_ms", "1500")],
+    );
+    let o = play(&mut robot.servoscore(), &rig, &dir.path().join("out"));
+    assert_eq!(o.status.code(), Some(1));
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("no joint states on /joint_states within 1.5 s"),
+        "{stderr}"
+    );
+    // In its own namespace it is heard.
+    let rig = rig_with(
+        dir.path(),
+        "sim-ros2-lockstep.toml",
+        &[("namespace", "\"/other\"")],
+    );
+    let o = play(&mut robot.servoscore(), &rig, &dir.path().join("other"));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+}
+
+/// The robot is there but not the controller the rig names: the error says which topics do
+/// have readers.
+#[test]
+fn a_missing_controller_is_named_with_the_topics_that_are_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&[
+        "--lock-step",
+        "--loopback",
+        "--controller",
+        "right_arm_controller",
+    ]);
+    let rig = rig_with(
+        dir.path(),
+        "sim-ros2-lockstep.toml",
+        &[("timeout_ms", "1500")],
+    );
+    let o = play(&mut robot.servoscore(), &rig, &dir.path().join("out"));
+    assert_eq!(o.status.code(), Some(1));
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("no controller listens on /left_arm_controller/joint_trajectory")
+            && stderr.contains("rt/right_arm_controller/joint_trajectory"),
+        "{stderr}"
+    );
+}
+
+/// The robot stops publishing mid-piece (its process stopped): the states go stale, and the
+/// run stops safely saying the lift could not be confirmed, on the wall clock as a real robot.
+#[test]
+fn stale_joint_states_mid_piece_stop_the_run_safely() {
+    let _alone = wall_clock_alone();
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&["--loopback"]);
+    let rig = rig_with(
+        dir.path(),
+        "sim-ros2.toml",
+        &[("interfaces", "[\"127.0.0.1\"]")],
+    );
+    let child = robot
+        .servoscore()
+        .args(["play", "scores/mary.score", "--rig"])
+        .arg(&rig)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Well into the piece (the lead-in and a few notes), then the robot freezes.
+    std::thread::sleep(Duration::from_secs(6));
+    robot.signal("STOP");
+    let o = child.wait_with_output().unwrap();
+    robot.signal("CONT");
+    let stderr = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("stopped safely")
+            && stderr.contains("the joint states on /joint_states are")
+            && stderr.contains("the finger was lifted but not confirmed"),
+        "{stderr}"
+    );
+    let stop = &report(&dir.path().join("out"))["stop"];
+    assert_eq!(stop["finger"]["state"], "lifted_not_confirmed", "{stop}");
+}
+
+/// Ctrl-C mid-piece through ROS 2: the lift goes over DDS and is confirmed from the robot's
+/// joint states. On the wall clock: a machine loaded to twice its cores has starved the
+/// robot's DDS threads for 300 ms, which stops the run first (stale states, also a safe
+/// stop); such a run is tried again, at most three times.
+#[test]
+fn ctrl_c_mid_piece_lifts_the_finger_through_ros2_and_confirms_it() {
+    let _alone = wall_clock_alone();
+    let mut seen = Vec::new();
+    for _ in 0..3 {
+        let dir = tempfile::tempdir().unwrap();
+        let robot = Robot::start(&["--loopback"]);
+        let rig = rig_with(
+            dir.path(),
+            "sim-ros2.toml",
+            &[("interfaces", "[\"127.0.0.1\"]")],
+        );
+        let child = robot
+            .servoscore()
+            .args(["play", "scores/mary.score", "--rig"])
+            .arg(&rig)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_secs(6));
+        // nsenter execs servoscore: the child is the player itself.
+        let _ = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status();
+        let o = child.wait_with_output().unwrap();
+        let stderr = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{stderr}");
+        assert!(stderr.contains("stopped safely"), "{stderr}");
+        if stderr.contains("interrupted") {
+            assert!(
+                stderr.contains("the finger was lifted (confirmed:"),
+                "{stderr}"
+            );
+            let stop = &report(&dir.path().join("out"))["stop"];
+            assert_eq!(stop["finger"]["state"], "lifted_confirmed", "{stop}");
+            return;
+        }
+        eprintln!("not the interrupt's stop: {stderr}");
+        seen.push(stderr);
+    }
+    panic!("no run was stopped by the interrupt:\n{}", seen.join("\n"));
+}
