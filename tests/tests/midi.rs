@@ -750,3 +750,338 @@ fn play_takes_a_midi_file_and_plays_every_note_of_it() {
     let report = std::fs::read_to_string(dir.path().join("played/report.json")).unwrap();
     assert!(report.contains("\"onset_error_ms\""), "{report}");
 }
+
+// ---------------------------------------------------------------- issue 17: real files
+
+/// A file cut right after its first note-on: nothing is left to play.
+fn cut_file() -> Vec<u8> {
+    let mut t = TrackBuilder::new();
+    t.note_on(0, 60, 90)
+        .at(480)
+        .note_off(0, 60)
+        .note_on(0, 62, 90);
+    let mut bytes = FileBuilder::new(0, 480).track(t).build();
+    bytes.truncate(14 + 8 + 4);
+    bytes
+}
+
+/// Item 3: when the import fails, the reading's warnings come with the error, and the error
+/// says the file is damaged rather than only that it has no notes.
+#[test]
+fn a_failed_import_keeps_the_warnings_that_say_why() {
+    let failure = servoscore_score::midi::import_reporting(&cut_file(), &ImportOptions::default())
+        .expect_err("nothing to play");
+    let message = failure.error.to_string();
+    assert!(message.contains("the file is damaged"), "{message}");
+    assert!(message.contains("cut short at byte 0x1a (26)"), "{message}");
+    assert!(
+        failure
+            .warnings
+            .iter()
+            .any(|w| w.kind == WarningKind::TrackLength && w.message.contains("cut short")),
+        "{:?}",
+        failure.warnings
+    );
+    // `import` gives the same error.
+    assert_eq!(
+        import(&cut_file(), &ImportOptions::default())
+            .unwrap_err()
+            .to_string(),
+        message
+    );
+}
+
+/// Item 5: a tempo with no short decimal (550 000 µs a quarter, 109.0909… a minute) must not
+/// drift over a long piece: 27.5 minutes of notated notes end within 1 ms.
+#[test]
+fn a_long_piece_at_a_tempo_with_no_short_decimal_does_not_drift() {
+    let q = 480u64;
+    let mut conductor = TrackBuilder::new();
+    conductor.tempo(550_000);
+    let mut melody = TrackBuilder::new();
+    // 3000 quarter notes (27.5 minutes): 375 notes of two bars each.
+    for i in 0..375u64 {
+        let key = 60 + (i % 12) as u8;
+        melody
+            .at(i * 8 * q)
+            .note_on(0, key, 80)
+            .at((i + 1) * 8 * q)
+            .note_off(0, key);
+    }
+    let imported = import_ok(
+        &FileBuilder::new(1, q as u16)
+            .track(conductor)
+            .track(melody)
+            .build(),
+    );
+    assert!(
+        !imported.score.contains("tempo = \"4=109.091\""),
+        "the short decimal drifts 1.4 ms:\n{}",
+        &imported.score[..400]
+    );
+    assert!(!imported.score.contains("ms"), "all note values");
+    let performance = compiled(&imported);
+    let want = melody_notes(&imported);
+    let last = performance.notes.last().unwrap();
+    assert!((want.last().unwrap().1 - 1650.0 + 4.4).abs() < 1e-6);
+    assert!(
+        (last.start_s - want.last().unwrap().1).abs() < 0.000_2,
+        "the last onset is {} s, not {} s",
+        last.start_s,
+        want.last().unwrap().1
+    );
+    assert_same_notes(&performance.notes, &want, "(long)");
+
+    // A short piece keeps its short tempo (4=90 for 666 667 µs).
+    let imported = import_ok(&notated_file());
+    assert!(
+        imported.score.contains("tempo = \"4=90\""),
+        "{}",
+        imported.score
+    );
+}
+
+/// Item 6: a rest over more than 16 bars that starts in the middle of a bar is written in ms
+/// only from its first to its last bar line: the bars around it are complete, so the score
+/// passes `check --strict` and every later bar line stays where it was.
+#[test]
+fn a_long_rest_from_the_middle_of_a_bar_keeps_the_bar_lines() {
+    let q = 480u64;
+    let bar = 3 * q;
+    let mut conductor = TrackBuilder::new();
+    conductor.time_signature(3, 2);
+    let mut melody = TrackBuilder::new();
+    // C on beat 1, then a rest of 20 bars and a beat, then D E on beats 2 and 3 and F a bar.
+    let notes = [
+        (60u8, 0, q),
+        (62, 20 * bar + q, q),
+        (64, 20 * bar + 2 * q, q),
+        (65, 21 * bar, bar),
+        (67, 22 * bar, 17 * bar + q), // a note over 17 bar lines, then a rest
+        (69, 39 * bar + 2 * q, q),
+    ];
+    for &(key, start, len) in &notes {
+        melody
+            .at(start)
+            .note_on(0, key, 80)
+            .at(start + len)
+            .note_off(0, key);
+    }
+    let imported = import_ok(
+        &FileBuilder::new(1, q as u16)
+            .track(conductor)
+            .track(melody)
+            .build(),
+    );
+    // `compiled` refuses any diagnostic, the bar check's warnings included.
+    let performance = compiled(&imported);
+    assert_same_notes(
+        &performance.notes,
+        &melody_notes(&imported),
+        &imported.score,
+    );
+    // The first bar is completed by the rest's first piece, the ms lie between bar lines,
+    // and the bar the rest ends in starts at its bar line (before: `c r28750ms |` then a bar of
+    // two beats, `d e |`, and every bar line after it a beat early).
+    assert!(
+        imported
+            .score
+            .contains("c r2 |\nr28500ms |\nr4 d e |\nf2. |\ng~ |\ng24000ms~ |\ng4 r a |]"),
+        "{}",
+        imported.score
+    );
+    let strict = servoscore_score::compile(
+        &SourceFile::new("imported.score", imported.score.clone()),
+        &mut servoscore_otamatone::Otamatone::nominal(),
+        servoscore_score::CompileOptions {
+            strict: true,
+            ..Default::default()
+        },
+    );
+    assert!(!strict.has_errors(), "{}", imported.score);
+}
+
+/// Item 10: zero-length drum hits are not warned about unless the drums are played.
+#[test]
+fn zero_length_drum_hits_are_not_warned_about_when_the_drums_are_not_played() {
+    let mut lead = TrackBuilder::new();
+    lead.track_name("Lead");
+    let mut drums = TrackBuilder::new();
+    for i in 0..8u64 {
+        lead.at(i * 480)
+            .note_on(0, 72 + i as u8, 90)
+            .at(i * 480 + 480)
+            .note_off(0, 72 + i as u8);
+        drums.at(i * 480).note_on(9, 36, 100).note_off(9, 36);
+    }
+    drums.at(3840).note_on(9, 38, 100).at(3900).note_off(9, 38);
+    let bytes = FileBuilder::new(1, 480).track(lead).track(drums).build();
+    let imported = import_ok(&bytes);
+    assert!(
+        imported
+            .warnings
+            .iter()
+            .all(|w| w.kind != WarningKind::ZeroLengthNote),
+        "{:?}",
+        imported.warnings
+    );
+    let mut options = ImportOptions::default();
+    options.reduce.channel = Some(10);
+    let drummed = import_with(&bytes, options);
+    assert!(
+        drummed
+            .warnings
+            .iter()
+            .any(|w| w.kind == WarningKind::ZeroLengthNote),
+        "{:?}",
+        drummed.warnings
+    );
+}
+
+/// Item 10: a tempo of 0 plays at the tempo before it (with a warning), and a melody whose
+/// every note is too short to time is an error, not an empty score.
+#[test]
+fn a_tempo_of_0_and_notes_too_short_for_any_time_are_not_an_empty_score() {
+    let mut t = TrackBuilder::new();
+    t.tempo(0);
+    for i in 0..4u64 {
+        t.at(i * 480)
+            .note_on(0, 60 + i as u8, 90)
+            .at(i * 480 + 480)
+            .note_off(0, 60 + i as u8);
+    }
+    let imported = import_ok(&FileBuilder::new(0, 480).track_ref(&t).build());
+    assert_eq!(compiled(&imported).notes.len(), 4);
+    assert!(
+        imported
+            .warnings
+            .iter()
+            .any(|w| w.kind == WarningKind::BadTempo),
+        "{:?}",
+        imported.warnings
+    );
+
+    let mut fast = TrackBuilder::new();
+    fast.tempo(1);
+    for i in 0..4u64 {
+        fast.at(i * 480)
+            .note_on(0, 60 + i as u8, 90)
+            .at(i * 480 + 480)
+            .note_off(0, 60 + i as u8);
+    }
+    let err = import(
+        &FileBuilder::new(0, 480).track(fast).build(),
+        &ImportOptions::default(),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("shorter than the 1 ms"), "{err}");
+}
+
+/// Items 3, 8, 9 and 10 on the command line.
+#[test]
+fn cli_midi_is_told_by_its_bytes_takes_the_midi_options_everywhere_and_explains_failures() {
+    let dir = scratch();
+    // Item 3: the warnings that explain a failure are printed before it.
+    std::fs::write(dir.path().join("cut.mid"), cut_file()).unwrap();
+    let o = run_in(dir.path(), &["import", "cut.mid"]);
+    assert_exit(&o, 1);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("warning: cut.mid: track 1, byte 0xe (14): the track chunk declares"),
+        "{err}"
+    );
+    assert!(err.contains("cut short at byte 0x1a (26)"), "{err}");
+    assert!(err.contains("'cut.mid' cannot be imported"), "{err}");
+
+    // Item 8: a karaoke file is a MIDI file, whatever it is called.
+    std::fs::write(dir.path().join("song.kar"), notated_file()).unwrap();
+    std::fs::write(dir.path().join("song.bin"), notated_file()).unwrap();
+    for name in ["song.kar", "song.bin"] {
+        let o = run_in(dir.path(), &["check", name]);
+        assert_exit(&o, 0);
+        let o = run_in(dir.path(), &["compile", name, "--format", "table"]);
+        assert_exit(&o, 0);
+        assert!(text(&o.stdout).contains("press"), "{}", text(&o.stdout));
+    }
+
+    // Item 9: --track and --channel on compile, check and play.
+    let mut low = TrackBuilder::new();
+    low.track_name("Low");
+    let mut high = TrackBuilder::new();
+    high.track_name("Lead");
+    for i in 0..3u64 {
+        low.at(i * 480)
+            .note_on(1, 31 + i as u8, 90)
+            .at(i * 480 + 480)
+            .note_off(1, 31 + i as u8);
+        high.at(i * 480)
+            .note_on(0, 72 + i as u8, 90)
+            .at(i * 480 + 480)
+            .note_off(0, 72 + i as u8);
+    }
+    std::fs::write(
+        dir.path().join("two.mid"),
+        FileBuilder::new(1, 480).track(high).track(low).build(),
+    )
+    .unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "compile",
+            "two.mid",
+            "--track",
+            "2",
+            "--channel",
+            "2",
+            "--transpose",
+            "auto",
+        ],
+    );
+    assert_exit(&o, 0);
+    let out = text(&o.stdout);
+    assert!(
+        out.contains("\"midi\": 55") || out.contains("\"midi\":55"),
+        "{out}"
+    );
+    // Item 10: --transpose auto on a MIDI file: no warnings about notes it then moves.
+    assert!(
+        !text(&o.stderr).contains("outside the instrument's range"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run_in(dir.path(), &["check", "two.mid", "--track", "3"]);
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("there is no track 3"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run_in(
+        dir.path(),
+        &[
+            "play",
+            "two.mid",
+            "--track",
+            "1",
+            "--priority",
+            "lowest",
+            "--out",
+            "played",
+        ],
+    );
+    assert_exit(&o, 0);
+    assert!(text(&o.stdout).contains("3 notes"), "{}", text(&o.stdout));
+    let o = run_in(
+        dir.path(),
+        &["export", "two.mid", "--track", "1", "-o", "one.mid"],
+    );
+    assert_exit(&o, 0);
+    std::fs::write(dir.path().join("plain.score"), "c4 d e").unwrap();
+    let o = run_in(dir.path(), &["check", "plain.score", "--track", "2"]);
+    assert_exit(&o, 0);
+    assert!(
+        text(&o.stderr).contains("--track apply only to MIDI files"),
+        "{}",
+        text(&o.stderr)
+    );
+}

@@ -440,14 +440,16 @@ fn an_input_voltage_error_mid_piece_keeps_the_torque_on_and_the_lift_is_confirme
 }
 
 /// A servo slower than usual but within the status timeout makes cycles late, not a stop:
-/// the piece ends and the finger is off the instrument at its end, as always.
+/// the piece ends and the finger is off the instrument at its end, as always. Lock-step: on
+/// the wall clock a machine loaded to twice its cores could make a cycle late for other reasons
+/// (and once failed `play` at its start), which is not what this test is about.
 #[test]
 fn a_servo_that_answers_late_within_the_timeout_does_not_stop_the_piece() {
     let _turn = my_turn();
     let dir = tempfile::tempdir().unwrap();
     let rig = rig(dir.path(), Close::Hold);
     std::fs::write(dir.path().join("held.score"), HELD).unwrap();
-    let emulator = Emulator::start(dir.path(), &rig, &[]);
+    let emulator = Emulator::start(dir.path(), &rig, &["--lock-step"]);
     assert_eq!(emulator.command("fault 12 slow delay_ms=2"), "ok");
     let o = Command::new(servoscore_bin())
         .current_dir(dir.path())
@@ -456,25 +458,6 @@ fn a_servo_that_answers_late_within_the_timeout_does_not_stop_the_piece() {
         .arg(&rig)
         .output()
         .unwrap();
-    if o.status.code() == Some(1) {
-        // A loaded machine may still stop it (a late cycle): then the stop tells the truth.
-        let report: Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.path().join("out/report.json")).unwrap(),
-        )
-        .unwrap();
-        let stopped = Stopped {
-            message: stop_message(&o),
-            stop: report["stop"].clone(),
-            before: status(&emulator),
-            emulator,
-            close: Close::Hold,
-            killed: false,
-            _dir: None,
-        };
-        eprintln!("stopped on a loaded machine: {}", stopped.message);
-        check_the_truth(&stopped);
-        return;
-    }
     assert_exit(&o, 0);
     let report = std::fs::read_to_string(dir.path().join("out/report.json")).unwrap();
     assert!(!report.contains("\"stop\""), "a complete run has no stop");

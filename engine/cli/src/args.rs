@@ -114,6 +114,59 @@ pub struct Common {
     /// Treat warnings as errors.
     #[arg(long)]
     pub strict: bool,
+    #[command(flatten)]
+    pub midi: MidiArgs,
+}
+
+/// How a MIDI file is read and its melody chosen: `import`, and every command that takes a
+/// score and is given a MIDI file (`check`, `compile`, `play`, `compare`, `export`).
+#[derive(clap::Args, Clone, Default)]
+#[command(next_help_heading = "MIDI files")]
+pub struct MidiArgs {
+    /// Take the melody from this track (counting from 1; all its channels unless --channel).
+    #[arg(long, value_name = "N")]
+    pub track: Option<usize>,
+    /// Take the melody from this channel (1–16; channel 10 is drums).
+    #[arg(long, value_name = "N")]
+    pub channel: Option<u8>,
+    /// Format 2 files: which sequence to read (counting from 1); default the first with notes.
+    #[arg(long, value_name = "N")]
+    pub sequence: Option<usize>,
+    /// Which note plays when several sound at once.
+    #[arg(long, value_enum, default_value_t = PriorityArg::Highest)]
+    pub priority: PriorityArg,
+    /// Let the automatic choice take channel 10 (drums) too.
+    #[arg(long)]
+    pub drums: bool,
+    /// Ignore the sustain pedal (controller 64): notes end at their note-off.
+    #[arg(long)]
+    pub no_sustain: bool,
+}
+
+impl MidiArgs {
+    /// The MIDI options given (for saying that they do not apply to a score file).
+    pub fn given(&self) -> Vec<&'static str> {
+        let mut out = Vec::new();
+        if self.track.is_some() {
+            out.push("--track");
+        }
+        if self.channel.is_some() {
+            out.push("--channel");
+        }
+        if self.sequence.is_some() {
+            out.push("--sequence");
+        }
+        if !matches!(self.priority, PriorityArg::Highest) {
+            out.push("--priority");
+        }
+        if self.drums {
+            out.push("--drums");
+        }
+        if self.no_sustain {
+            out.push("--no-sustain");
+        }
+        out
+    }
 }
 
 #[derive(clap::Args)]
@@ -438,24 +491,15 @@ pub struct Ros2SimArgs {
     after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md."
 )]
 pub struct ImportArgs {
-    /// The MIDI file (.mid, .midi, or RIFF .rmi).
+    /// The MIDI file (a Standard MIDI File, .mid, .midi, .kar, or RIFF .rmi; told by its first
+    /// bytes).
     #[arg(value_name = "MIDI")]
     pub file: PathBuf,
     /// Write the score here (atomically) instead of to standard output.
     #[arg(short = 'o', long = "output", value_name = "OUT")]
     pub output: Option<PathBuf>,
-    /// Take the melody from this track (counting from 1; all its channels unless --channel).
-    #[arg(long, value_name = "N")]
-    pub track: Option<usize>,
-    /// Take the melody from this channel (1–16; channel 10 is drums).
-    #[arg(long, value_name = "N")]
-    pub channel: Option<u8>,
-    /// Format 2 files: which sequence to read (counting from 1); default the first with notes.
-    #[arg(long, value_name = "N")]
-    pub sequence: Option<usize>,
-    /// Which note plays when several sound at once.
-    #[arg(long, value_enum, default_value_t = PriorityArg::Highest)]
-    pub priority: PriorityArg,
+    #[command(flatten)]
+    pub midi: MidiArgs,
     /// Move the melody: `auto` (by octaves into the instrument's range) or a number of semitones.
     #[arg(long, value_name = "auto|N", allow_hyphen_values = true, value_parser = parse_transpose)]
     pub transpose: Option<Transpose>,
@@ -463,17 +507,12 @@ pub struct ImportArgs {
     /// otamatone).
     #[arg(long, value_name = "RIG")]
     pub rig: Option<PathBuf>,
-    /// Let the automatic choice take channel 10 (drums) too.
-    #[arg(long)]
-    pub drums: bool,
-    /// Ignore the sustain pedal (controller 64): notes end at their note-off.
-    #[arg(long)]
-    pub no_sustain: bool,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, Default, ValueEnum)]
 pub enum PriorityArg {
     /// The highest note (the melody on top).
+    #[default]
     Highest,
     /// The lowest note (a bass line).
     Lowest,
@@ -492,6 +531,8 @@ pub struct ExportArgs {
     /// Where to write the MIDI file (atomically); default the score's path with .mid.
     #[arg(short = 'o', long = "output", value_name = "OUT.mid")]
     pub output: Option<PathBuf>,
+    #[command(flatten)]
+    pub midi: MidiArgs,
 }
 
 /// `--feedforward on|off`.

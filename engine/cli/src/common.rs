@@ -13,7 +13,7 @@ use servoscore::{Diagnostic, SourceFile};
 use servoscore_plugin_sdk::{Gains, Instrument};
 use servoscore_score::CompileOptions;
 
-use crate::args::Common;
+use crate::args::{Common, MidiArgs};
 use crate::midi;
 
 /// The compile options `--transpose` and `--strict` give.
@@ -27,10 +27,42 @@ pub fn compile_options(common: &Common) -> CompileOptions {
 /// A score file as text (a MIDI file is imported first, as `servoscore import` would, into the
 /// range of the instrument of `rig_path`'s rig, the built-in one without).
 pub fn read_source(path: &Path, rig_path: Option<&Path>) -> Result<SourceFile> {
-    if midi::is_midi(path) {
-        return midi::read_midi_source(path, instrument_range(rig_path)?);
-    }
+    read_score(path, rig_path, &MidiArgs::default(), false)
+}
+
+/// [`read_source`] with the MIDI options of the command line. A file is MIDI when it starts
+/// as one (`MThd`, RIFF `RMID`) or is named so (`.mid`, `.midi`, `.kar`, `.rmi`): it is
+/// imported with `midi`; with `transposing` (the compiler transposes the notes, `--transpose`)
+/// the import leaves the range check to the compiler, which checks the transposed notes.
+pub fn read_score(
+    path: &Path,
+    rig_path: Option<&Path>,
+    midi_args: &MidiArgs,
+    transposing: bool,
+) -> Result<SourceFile> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read '{}'", path.display()))?;
+    if midi::is_midi_bytes(&bytes) || midi::is_midi(path) {
+        let range = if transposing {
+            None
+        } else {
+            Some(instrument_range(rig_path)?)
+        };
+        let options = midi::import_options(
+            midi_args,
+            midi::display_name(path),
+            range,
+            servoscore_score::Transpose::None,
+        );
+        return midi::midi_source(path, &bytes, options);
+    }
+    let given = midi_args.given();
+    if !given.is_empty() {
+        eprintln!(
+            "warning: {} is not a MIDI file: {} apply only to MIDI files",
+            path.display(),
+            given.join(", ")
+        );
+    }
     let text = String::from_utf8(bytes).map_err(|e| {
         anyhow::anyhow!(
             "'{}' is not UTF-8 text (invalid byte at offset {}); save it as UTF-8",

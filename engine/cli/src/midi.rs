@@ -1,30 +1,87 @@
-//! MIDI files wherever a score is accepted (`read_midi_source`, which `read_source` calls for
-//! `.mid`, `.midi` and `.rmi` paths), and the reading `servoscore import` shares with it.
+//! MIDI files wherever a score is accepted (`midi_source`, which `read_score` calls for a file
+//! that starts as a MIDI file does, or is named `.mid`, `.midi`, `.kar` or `.rmi`), and the
+//! reading `servoscore import` shares with it.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use servoscore::SourceFile;
+use servoscore_score::Transpose;
 use servoscore_score::midi::{self, ImportOptions, smf};
 
-/// True when `path` names a MIDI file (by extension).
+use crate::args::{MidiArgs, PriorityArg};
+
+/// True when `path` names a MIDI file by its extension.
 pub fn is_midi(path: &Path) -> bool {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "mid" | "midi" | "rmi"))
+    path.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+        matches!(
+            e.to_ascii_lowercase().as_str(),
+            "mid" | "midi" | "rmi" | "kar" | "smf"
+        )
+    })
+}
+
+/// True when `bytes` start as a MIDI file does: `MThd`, or RIFF with the form type `RMID`
+/// (whatever the file is called: karaoke `.kar` files are Standard MIDI Files).
+pub fn is_midi_bytes(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"MThd") || (bytes.starts_with(b"RIFF") && bytes.get(8..12) == Some(b"RMID"))
+}
+
+/// The import options of `args`, for a file called `file_name` and an instrument of `range`
+/// (`None`: do not check the range, the compiler transposes and checks it).
+pub fn import_options(
+    args: &MidiArgs,
+    file_name: String,
+    range: Option<(f64, f64)>,
+    transpose: Transpose,
+) -> ImportOptions {
+    ImportOptions {
+        read: smf::ReadOptions {
+            sequence: args.sequence,
+            sustain: !args.no_sustain,
+        },
+        reduce: smf::ReduceOptions {
+            track: args.track,
+            channel: args.channel,
+            include_drums: args.drums,
+            priority: match args.priority {
+                PriorityArg::Highest => smf::Priority::Highest,
+                PriorityArg::Lowest => smf::Priority::Lowest,
+                PriorityArg::Last => smf::Priority::Last,
+            },
+            transpose: match transpose {
+                Transpose::None => smf::Transpose::None,
+                Transpose::Auto => smf::Transpose::Auto,
+                Transpose::Semitones(n) => smf::Transpose::Semitones(n),
+            },
+            range,
+        },
+        file_name,
+    }
 }
 
 /// Reads and imports `path`, printing every warning to standard error.
 pub fn import_file(path: &Path, options: ImportOptions) -> Result<midi::Imported> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read '{}'", path.display()))?;
-    let imported = midi::import(&bytes, &options).map_err(|e| {
+    import_bytes(path, &bytes, options)
+}
+
+/// Imports `bytes`, read from `path`, printing every warning to standard error (also those of
+/// a file that then cannot be imported: they say what was wrong with it).
+pub fn import_bytes(path: &Path, bytes: &[u8], options: ImportOptions) -> Result<midi::Imported> {
+    let imported = midi::import_reporting(bytes, &options).map_err(|failure| {
+        for w in &failure.warnings {
+            eprintln!("warning: {}: {w}", path.display());
+        }
+        let e = failure.error;
         anyhow::anyhow!(
             "'{}' cannot be imported: {e}{}",
             path.display(),
             match e {
                 smf::MidiError::NotMidi { .. } | smf::MidiError::BadRiff { .. } =>
-                    "\n  help: servoscore reads Standard MIDI Files (.mid, .midi) and RIFF .rmi",
+                    "\n  help: servoscore reads Standard MIDI Files (.mid, .midi, .kar) and RIFF .rmi",
                 smf::MidiError::ZeroDivision
+                | smf::MidiError::ZeroTicksPerFrame { .. }
                 | smf::MidiError::ShortHeader { .. }
                 | smf::MidiError::BadFps { .. }
                 | smf::MidiError::BadFormat { .. }
@@ -40,18 +97,10 @@ pub fn import_file(path: &Path, options: ImportOptions) -> Result<midi::Imported
     Ok(imported)
 }
 
-/// A MIDI file read as a score: the score text `import` would write (default options) for an
-/// instrument of `range` (MIDI numbers).
-pub fn read_midi_source(path: &Path, range: (f64, f64)) -> Result<SourceFile> {
-    let options = ImportOptions {
-        reduce: smf::ReduceOptions {
-            range: Some(range),
-            ..smf::ReduceOptions::default()
-        },
-        file_name: display_name(path),
-        ..ImportOptions::default()
-    };
-    let imported = import_file(path, options)?;
+/// A MIDI file (`bytes`, read from `path`) as a score: the score text `import` would write
+/// with `options`.
+pub fn midi_source(path: &Path, bytes: &[u8], options: ImportOptions) -> Result<SourceFile> {
+    let imported = import_bytes(path, bytes, options)?;
     Ok(SourceFile::new(
         format!("{} (as imported)", path.display()),
         imported.score,

@@ -289,3 +289,42 @@ fn write_varlen(out: &mut Vec<u8>, mut value: u64) {
     }
     out.extend(stack.iter().rev());
 }
+
+/// The benchmark file of issue 17 (6 MB, 17 tracks): a conductor track with a tempo change
+/// every 64 notes (976 of them) and `tracks` tracks of `notes_per_track` notes each (16 and
+/// 62,500: a million notes), on channels 1–16 less 10, with running status, velocity-0
+/// note-offs and two notes always sounding in each track.
+pub fn benchmark_file(tracks: u64, notes_per_track: u64) -> Vec<u8> {
+    let mut conductor = TrackBuilder::new();
+    for i in 0..notes_per_track / 64 {
+        conductor
+            .at(i * 64 * 120)
+            .tempo(400_000 + (i as u32 % 9) * 25_000);
+    }
+    let mut file = FileBuilder::new(1, 480).track(conductor);
+    for t in 0..tracks {
+        let channel = [0u8, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 12, 13, 14, 15, 0][t as usize % 16];
+        let mut track = TrackBuilder::new();
+        track.running_status(true);
+        // Each note lasts 180 ticks and starts every 120: always two sounding.
+        let mut offs: std::collections::VecDeque<(u64, u8)> = Default::default();
+        for i in 0..notes_per_track {
+            let at = i * 120;
+            while let Some(&(end, key)) = offs.front() {
+                if end > at {
+                    break;
+                }
+                track.at(end).note_on(channel, key, 0);
+                offs.pop_front();
+            }
+            let key = 40 + ((i * 7 + t * 3) % 48) as u8;
+            track.at(at).note_on(channel, key, 64 + (i % 60) as u8);
+            offs.push_back((at + 180, key));
+        }
+        for (end, key) in offs {
+            track.at(end).note_on(channel, key, 0);
+        }
+        file = file.track(track);
+    }
+    file.build()
+}

@@ -116,13 +116,33 @@ pub fn read(bytes: &[u8]) -> Result<Container<'_>, MidiError> {
             let data_start = pos + 8;
             let declared_end = data_start.saturating_add(len);
             let mut end = declared_end.min(smf.len());
-            if declared_end > smf.len() {
+            if declared_end > smf.len()
+                && let Some(inner) = find(&smf[data_start..], END_OF_TRACK_THEN_CHUNK)
+            {
+                // The length runs past the end of the file, but the file goes on with the
+                // next track: the length is wrong, not the file. End after the End of Track.
+                end = data_start + inner + 3;
                 warnings.push(
                     Warning::new(
                         WarningKind::TrackLength,
                         format!(
-                            "the track chunk declares {len} bytes but the file ends after {}: the file is cut short; reading what is there",
-                            smf.len() - data_start
+                            "the track chunk declares {len} bytes, past the end of the file (which ends {} bytes after the chunk header), but its End of Track is followed by the next chunk at byte {:#x}; the track ends there",
+                            smf.len() - data_start,
+                            base + end
+                        ),
+                    )
+                    .track(index)
+                    .offset(base + pos),
+                );
+            } else if declared_end > smf.len() {
+                warnings.push(
+                    Warning::new(
+                        WarningKind::TrackLength,
+                        format!(
+                            "the track chunk declares {len} bytes but the file ends after {}: the file is cut short at byte {:#x} ({}); reading what is there",
+                            smf.len() - data_start,
+                            base + smf.len(),
+                            base + smf.len()
                         ),
                     )
                     .track(index)
@@ -229,7 +249,14 @@ fn division(hi: u8, lo: u8) -> Result<Division, MidiError> {
             other => return Err(MidiError::BadFps { fps: other }),
         };
         if lo == 0 {
-            return Err(MidiError::ZeroDivision);
+            return Err(MidiError::ZeroTicksPerFrame {
+                fps: match fps {
+                    Fps::Fps24 => "24",
+                    Fps::Fps25 => "25",
+                    Fps::Fps29_97 => "29.97",
+                    Fps::Fps30 => "30",
+                },
+            });
         }
         Ok(Division::Smpte { fps, subframes: lo })
     } else {
@@ -281,27 +308,13 @@ fn be_u32(bytes: &[u8], at: usize) -> Option<u32> {
     Some(u32::from_be_bytes([b[0], b[1], b[2], b[3]]))
 }
 
-/// The first position of `needle` in `haystack`.
+/// The first position of `needle` in `haystack` (SIMD: every track's bytes are searched for
+/// an End of Track followed by the next chunk).
 pub(crate) fn find(haystack: &[u8], needle: &[u8]) -> Option<usize> {
-    if needle.is_empty() || haystack.len() < needle.len() {
+    if needle.is_empty() {
         return None;
     }
-    let first = needle[0];
-    let mut from = 0;
-    while let Some(i) = haystack[from..=haystack.len() - needle.len()]
-        .iter()
-        .position(|&b| b == first)
-    {
-        let at = from + i;
-        if &haystack[at..at + needle.len()] == needle {
-            return Some(at);
-        }
-        from = at + 1;
-        if from > haystack.len() - needle.len() {
-            break;
-        }
-    }
-    None
+    memchr::memmem::find(haystack, needle)
 }
 
 fn describe_start(bytes: &[u8]) -> String {
@@ -330,7 +343,10 @@ mod tests {
     #[test]
     fn division_zero_is_refused() {
         assert_eq!(division(0, 0), Err(MidiError::ZeroDivision));
-        assert_eq!(division(0xE7, 0), Err(MidiError::ZeroDivision));
+        assert_eq!(
+            division(0xE7, 0),
+            Err(MidiError::ZeroTicksPerFrame { fps: "25" })
+        );
         assert_eq!(division(0, 96), Ok(Division::Ppq(96)));
         assert_eq!(
             division(0xE3, 4),

@@ -8,13 +8,15 @@
 //!
 //! 1. [`container`]: the bytes → the header and the track chunks with their byte offsets
 //!    (RIFF unwrapped, chunk lengths checked against the file, lengths that lie repaired);
-//! 2. [`track`]: one chunk → timed events, through midly; where midly stops early (it does so
-//!    silently in its lenient mode) a tolerant parser of our own reads on, and says where;
+//! 2. [`track`]: one chunk → timed events: a clean track directly (a fast path that reads
+//!    what midly would), else through midly; where midly stops early (it does so silently in
+//!    its lenient mode) a tolerant parser of our own reads on, and says where;
 //! 3. [`timing`]: the time division and one tempo map merged from all tracks, integrated
 //!    exactly in integer ticks and microseconds;
-//! 4. [`song`]: events → paired [`Note`]s (note-off before note-on at one tick, FIFO per
-//!    channel and key, sustain pedal, pitch bend curves with their RPN 0 range), time and key
-//!    signatures: a [`Song`];
+//! 4. [`song`]: events → paired [`Note`]s, one track at a time (note-off before note-on at
+//!    one tick, FIFO per channel and key, a re-struck key's leftover note ended at the next
+//!    note-off where note-ons outnumber note-offs, sustain pedal, pitch bend curves with their
+//!    RPN 0 range), time and key signatures: a [`Song`];
 //! 5. [`reduce`]: a [`Song`] → one [`Melody`]: the melody part chosen (or the one asked for),
 //!    a skyline with a note priority, transposition into a range, and counts of what was lost;
 //! 6. [`bend`]: a bent note → pitch segments joined by slides (what an otamatone can play);
@@ -54,6 +56,10 @@ pub enum MidiError {
         "the MIDI header gives a time division of 0 ticks per quarter note, so no event has a time; the file is damaged"
     )]
     ZeroDivision,
+    #[error(
+        "the MIDI header gives SMPTE time at {fps} frames per second with 0 ticks per frame, so no event has a time; the file is damaged"
+    )]
+    ZeroTicksPerFrame { fps: &'static str },
     #[error(
         "the MIDI header gives SMPTE time at {fps} frames per second, which is none of 24, 25, 29.97 (-29) or 30"
     )]
@@ -101,6 +107,13 @@ pub enum WarningKind {
     UnmatchedNoteOff,
     /// A note that starts and ends at the same tick.
     ZeroLengthNote,
+    /// A key struck again before its note-off, in a track whose note-ons of that key
+    /// outnumber its note-offs: the leftover note ends at the next note-off of the key.
+    RestruckNote,
+    /// A meta or sysex event whose length runs past the end of its track.
+    EventLength,
+    /// A tempo of 0 µs per quarter note (no time at all): ignored.
+    BadTempo,
     /// Tempo changes in a track other than the first of a format 1 file.
     TempoOutsideFirstTrack,
     /// A time or key signature that cannot be used.
@@ -122,6 +135,8 @@ pub struct Warning {
     pub offset: Option<usize>,
     /// Tick of the event concerned.
     pub tick: Option<u64>,
+    /// The 0-based channel of the notes concerned (9 is the drum channel), where there is one.
+    pub channel: Option<u8>,
     /// Seconds from the start, when the tempo map is known.
     pub time_s: Option<f64>,
     pub message: String,
@@ -134,6 +149,7 @@ impl Warning {
             track: None,
             offset: None,
             tick: None,
+            channel: None,
             time_s: None,
             message: message.into(),
         }
@@ -151,6 +167,11 @@ impl Warning {
 
     pub(crate) fn tick(mut self, tick: u64) -> Warning {
         self.tick = Some(tick);
+        self
+    }
+
+    pub(crate) fn channel(mut self, channel: u8) -> Warning {
+        self.channel = Some(channel);
         self
     }
 }

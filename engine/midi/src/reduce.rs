@@ -124,24 +124,39 @@ const ACCOMPANIMENT_WORDS: [&str; 9] = [
 ];
 
 /// The parts of `song` with notes, best melody first.
+///
+/// One pass over the notes (in order of start, so each part's notes come in order too): per
+/// part its count, key sum and a sweep of its sounding time.
 pub fn parts(song: &Song) -> Vec<Part> {
-    let mut by_part: std::collections::BTreeMap<(usize, u8), Vec<&Note>> = Default::default();
+    let tracks = song
+        .notes
+        .iter()
+        .map(|n| n.track as usize + 1)
+        .max()
+        .unwrap_or(0)
+        .max(song.tracks.len());
+    let mut sweeps: Vec<Option<Sweep>> = (0..tracks * 16).map(|_| None).collect();
     for n in &song.notes {
-        by_part.entry((n.track, n.channel)).or_default().push(n);
+        sweeps[n.track as usize * 16 + n.channel as usize]
+            .get_or_insert_with(Sweep::default)
+            .add(n);
     }
-    let mut parts: Vec<Part> = by_part
+    let mut parts: Vec<Part> = sweeps
         .into_iter()
-        .map(|((track, channel), notes)| {
+        .enumerate()
+        .filter_map(|(i, sweep)| sweep.map(|s| (i / 16, (i % 16) as u8, s)))
+        .map(|(track, channel, sweep)| {
+            let count = sweep.count;
+            let key_sum = sweep.key_sum;
+            let polyphony = sweep.finish();
             let name = song.track_name(track).map(str::to_string);
             let program = song
                 .tracks
                 .get(track)
                 .and_then(|t| t.programs[channel as usize]);
-            let mean_key = notes.iter().map(|n| f64::from(n.key)).sum::<f64>() / notes.len() as f64;
-            let polyphony = polyphony(&notes);
+            let mean_key = key_sum as f64 / count as f64;
             let lower = name.as_deref().unwrap_or("").to_lowercase();
-            let mut score =
-                (mean_key - 60.0) / 12.0 - 3.0 * polyphony + (notes.len() as f64).log10();
+            let mut score = (mean_key - 60.0) / 12.0 - 3.0 * polyphony + (count as f64).log10();
             if MELODY_WORDS.iter().any(|w| lower.contains(w)) {
                 score += 3.0;
             }
@@ -156,7 +171,7 @@ pub fn parts(song: &Song) -> Vec<Part> {
                 channel,
                 name,
                 program,
-                notes: notes.len(),
+                notes: count,
                 mean_key,
                 polyphony,
                 score,
@@ -171,32 +186,70 @@ pub fn parts(song: &Song) -> Vec<Part> {
     parts
 }
 
-/// The fraction of the time with at least one note sounding that has more than one.
-fn polyphony(notes: &[&Note]) -> f64 {
-    let mut edges: Vec<(u64, i32)> = Vec::with_capacity(notes.len() * 2);
-    for n in notes {
-        edges.push((n.start, 1));
-        edges.push((n.end, -1));
+/// One part's notes swept in order of start: how long something sounds, and how long more
+/// than one note does (ends before starts at one tick: touching notes do not overlap).
+#[derive(Default)]
+struct Sweep {
+    /// The ends of the notes sounding, latest first (a part seldom has more than a few).
+    ends: Vec<u64>,
+    last: u64,
+    sounding: u64,
+    poly: u64,
+    count: usize,
+    key_sum: u64,
+}
+
+impl Sweep {
+    fn add(&mut self, n: &Note) {
+        self.count += 1;
+        self.key_sum += u64::from(n.key);
+        while let Some(&end) = self.ends.last()
+            && end <= n.start
+        {
+            self.advance(end);
+            self.ends.pop();
+        }
+        self.advance(n.start);
+        let at = self.ends.partition_point(|&e| e > n.end);
+        self.ends.insert(at, n.end);
     }
-    // Ends before starts at one tick: touching notes do not overlap.
-    edges.sort_unstable();
-    let (mut sounding, mut poly, mut depth, mut last) = (0u64, 0u64, 0i32, 0u64);
-    for (tick, d) in edges {
-        let span = tick - last;
+
+    /// Time passes to `tick` with the notes in `ends` sounding.
+    fn advance(&mut self, tick: u64) {
+        let span = tick.saturating_sub(self.last);
+        let depth = self.ends.len();
         if depth >= 1 {
-            sounding += span;
+            self.sounding += span;
         }
         if depth >= 2 {
-            poly += span;
+            self.poly += span;
         }
-        depth += d;
-        last = tick;
+        self.last = self.last.max(tick);
     }
-    if sounding == 0 {
-        0.0
-    } else {
-        poly as f64 / sounding as f64
+
+    /// The fraction of the time with at least one note sounding that has more than one.
+    fn finish(mut self) -> f64 {
+        while let Some(&end) = self.ends.last() {
+            self.advance(end);
+            self.ends.pop();
+        }
+        if self.sounding == 0 {
+            0.0
+        } else {
+            self.poly as f64 / self.sounding as f64
+        }
     }
+}
+
+/// The fraction of the time with at least one note sounding that has more than one (`notes`
+/// in order of start).
+#[cfg(test)]
+fn polyphony(notes: &[&Note]) -> f64 {
+    let mut sweep = Sweep::default();
+    for n in notes {
+        sweep.add(n);
+    }
+    sweep.finish()
 }
 
 /// Chooses the melody of `song` and reduces it to one note at a time.
@@ -240,7 +293,27 @@ pub fn reduce(song: &Song, options: &ReduceOptions) -> Result<Melody, MidiError>
             (None, None) => "the file has no notes outside channel 10 (drums)".to_string(),
         };
         let hint = if listing.is_empty() {
-            "it holds no notes at all".to_string()
+            // A damaged file: say what the reader found (the file cut short, a track that
+            // could not be read) rather than only that there are no notes.
+            let damage = song
+                .warnings
+                .iter()
+                .find(|w| w.message.contains("cut short"))
+                .or_else(|| {
+                    song.warnings.iter().find(|w| {
+                        matches!(
+                            w.kind,
+                            WarningKind::TrackLength
+                                | WarningKind::Unreadable
+                                | WarningKind::EventLength
+                                | WarningKind::Salvaged
+                        )
+                    })
+                });
+            match damage {
+                Some(w) => format!("it holds no notes at all; the file is damaged ({w})"),
+                None => "it holds no notes at all".to_string(),
+            }
         } else {
             format!(
                 "parts with notes: {}; choose one with --track N --channel N",
@@ -249,10 +322,21 @@ pub fn reduce(song: &Song, options: &ReduceOptions) -> Result<Melody, MidiError>
         };
         return Err(MidiError::NothingToPlay(format!("{what}; {hint}")));
     }
+    let mut wanted = vec![false; (song.tracks.len() + 1) * 16];
+    for &(t, c) in &chosen {
+        if let Some(w) = wanted.get_mut(t * 16 + c as usize) {
+            *w = true;
+        }
+    }
     let source: Vec<&Note> = song
         .notes
         .iter()
-        .filter(|n| chosen.contains(&(n.track, n.channel)))
+        .filter(|n| {
+            wanted
+                .get(n.track as usize * 16 + n.channel as usize)
+                .copied()
+                .unwrap_or(false)
+        })
         .collect();
     let source_notes = source.len();
     let (mut notes, dropped, shortened) = skyline(&source, options.priority);
@@ -398,11 +482,18 @@ fn skyline(notes: &[&Note], priority: Priority) -> (Vec<MelodyNote>, usize, usiz
             j += 1;
         }
         let group = &notes[i..j];
-        let pick = match priority {
-            Priority::Lowest => group.iter().min_by_key(|n| n.key),
-            Priority::Highest | Priority::Last => group.iter().max_by_key(|n| n.key),
+        // The highest (lowest) key; of identical keys starting together (a unison of two
+        // voices) the longer note, then the first (track, channel).
+        let mut pick = group[0];
+        for &n in &group[1..] {
+            let better_key = match priority {
+                Priority::Lowest => n.key < pick.key,
+                Priority::Highest | Priority::Last => n.key > pick.key,
+            };
+            if better_key || (n.key == pick.key && n.end > pick.end) {
+                pick = n;
+            }
         }
-        .expect("a group has a note");
         dropped += group.len() - 1;
         i = j;
         if let Some(cur) = out.last_mut()
@@ -426,8 +517,8 @@ fn skyline(notes: &[&Note], priority: Priority) -> (Vec<MelodyNote>, usize, usiz
             velocity: pick.velocity,
             start: pick.start,
             end: pick.end,
-            bend: pick.bend.clone(),
-            track: pick.track,
+            bend: pick.bend.to_vec(),
+            track: pick.track as usize,
             channel: pick.channel,
         });
     }
@@ -446,7 +537,7 @@ mod tests {
             velocity: 64,
             start,
             end,
-            bend: Vec::new(),
+            bend: Default::default(),
         }
     }
 

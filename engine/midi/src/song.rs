@@ -6,7 +6,10 @@
 //!
 //! * a note-on with velocity 0 is a note-off;
 //! * notes pair first-in-first-out per track, channel and key (two overlapping C4s: the first
-//!   off ends the first C4);
+//!   off ends the first C4); where a track has more note-ons than note-offs of a key (a
+//!   re-struck string with one note-off), a note-off also ends the other notes of that key
+//!   still sounding, as many as the surplus, instead of leaving one to hang to the end of the
+//!   track;
 //! * at one tick, note-offs are handled before note-ons, so a re-struck note ends and starts
 //!   again instead of swallowing the new one; an off that finds nothing sounding before that
 //!   tick may still end a note that started at the same tick (a zero-length note, dropped with
@@ -52,11 +55,37 @@ pub struct BendPoint {
     pub semitones: f64,
 }
 
+/// The bend under a note: nothing (no allocation, the usual case) or its points. Reads as a
+/// slice of [`BendPoint`]s. One pointer wide, so that a [`Note`] is 32 bytes: a million notes
+/// take 32 MB.
+#[derive(Debug, Clone, PartialEq, Default)]
+// A Box of a Vec on purpose: one pointer, where a Vec would be three.
+#[allow(clippy::box_collection)]
+pub struct Bend(Option<Box<Vec<BendPoint>>>);
+
+impl std::ops::Deref for Bend {
+    type Target = [BendPoint];
+
+    fn deref(&self) -> &[BendPoint] {
+        self.0.as_deref().map_or(&[], Vec::as_slice)
+    }
+}
+
+impl From<Vec<BendPoint>> for Bend {
+    fn from(points: Vec<BendPoint>) -> Bend {
+        if points.is_empty() {
+            Bend(None)
+        } else {
+            Bend(Some(Box::new(points)))
+        }
+    }
+}
+
 /// One paired note.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Note {
     /// 0-based index of the track chunk.
-    pub track: usize,
+    pub track: u32,
     /// 0-based channel (9 is General MIDI's drum channel 10).
     pub channel: u8,
     pub key: u8,
@@ -66,7 +95,7 @@ pub struct Note {
     pub end: u64,
     /// The bend under the note: empty when there is none; otherwise the value at `start`
     /// first (at tick `start`), then each change before `end`.
-    pub bend: Vec<BendPoint>,
+    pub bend: Bend,
 }
 
 /// A track as found, for choosing and naming parts.
@@ -131,154 +160,112 @@ impl Song {
 const LISTED_PER_TRACK: usize = 8;
 
 /// Reads a Standard MIDI File (or RIFF `.rmi`).
+///
+/// One track at a time: its events are read into one reused buffer, its notes paired, and
+/// only the notes, the tempo map and the signatures are kept (the events of a 6 MB file
+/// would take 50 MB).
 pub fn read(bytes: &[u8], options: &ReadOptions) -> Result<Song, MidiError> {
     let container = container::read(bytes)?;
     let header = container.header;
     let mut warnings = container.warnings.clone();
-    let tracks: Vec<track::Track> = container
-        .tracks
-        .iter()
-        .enumerate()
-        .map(|(i, chunk)| track::read(chunk, i))
-        .collect();
-
-    let sequences = if header.format == 2 { tracks.len() } else { 1 };
-    let chosen: Option<usize> = if header.format == 2 {
-        let has_notes = |t: &track::Track| {
-            t.events
-                .iter()
-                .any(|e| matches!(e.kind, EventKind::NoteOn { velocity, .. } if velocity > 0))
-        };
-        let index = match options.sequence {
-            Some(n) if n >= 1 && n <= tracks.len() => n - 1,
-            Some(n) => {
-                return Err(MidiError::NoSuchSequence {
-                    requested: n,
-                    count: tracks.len(),
-                });
-            }
-            None => tracks.iter().position(has_notes).unwrap_or(0),
-        };
-        if tracks.len() > 1 {
-            warnings.push(Warning::new(
-                WarningKind::OtherSequences,
-                format!(
-                    "this format 2 file holds {} independent sequences; reading sequence {} (choose another with --sequence N)",
-                    tracks.len(),
-                    index + 1
-                ),
-            ));
+    let count = container.tracks.len();
+    let sequences = if header.format == 2 { count } else { 1 };
+    // Format 2: the sequence asked for, or (decided while reading) the first with notes.
+    let mut chosen: Option<usize> = match (header.format, options.sequence) {
+        (2, Some(n)) if n >= 1 && n <= count => Some(n - 1),
+        (2, Some(n)) => {
+            return Err(MidiError::NoSuchSequence {
+                requested: n,
+                count,
+            });
         }
-        Some(index)
-    } else {
-        None
+        _ => None,
     };
-    let in_sequence = |i: usize| chosen.is_none_or(|c| c == i);
 
-    let mut infos = Vec::with_capacity(tracks.len());
-    let mut tempo_changes = Vec::new();
-    let mut time_signatures = Vec::new();
-    let mut key_signatures = Vec::new();
-    let mut notes = Vec::new();
-    let mut end_tick = 0u64;
-    for (i, (t, chunk)) in tracks.iter().zip(&container.tracks).enumerate() {
+    let mut reader = Reader {
+        format: header.format,
+        smpte: header.division.is_smpte(),
+        sustain: options.sustain,
+        tempo_changes: Vec::new(),
+        time_signatures: Vec::new(),
+        key_signatures: Vec::new(),
+        runs: Vec::new(),
+        end_tick: 0,
+        warnings,
+        pairing: Pairing::default(),
+    };
+    let mut infos = Vec::with_capacity(count);
+    let mut track = track::Track::default();
+    for (i, chunk) in container.tracks.iter().enumerate() {
+        track::read_into(chunk, i, &mut track);
         let mut info = TrackInfo {
             index: i,
-            name: None,
+            name: track.name.take(),
             programs: [None; 16],
             offset: chunk.offset,
         };
-        for e in &t.events {
-            match &e.kind {
-                EventKind::TrackName(name) if info.name.is_none() && !name.is_empty() => {
-                    info.name = Some(name.clone())
-                }
+        let mut has_notes = false;
+        for e in &track.events {
+            match e.kind {
                 EventKind::Program { channel, program } => {
-                    info.programs[*channel as usize].get_or_insert(*program);
+                    info.programs[channel as usize].get_or_insert(program);
                 }
+                EventKind::NoteOn { velocity, .. } if velocity > 0 => has_notes = true,
                 _ => {}
             }
         }
         infos.push(info);
-        if !in_sequence(i) {
-            continue;
-        }
-        warnings.extend(t.warnings.iter().cloned());
-        end_tick = end_tick.max(t.end_tick);
-        let mut tempo_here = false;
-        for e in &t.events {
-            match e.kind {
-                EventKind::Tempo { micros_per_quarter } => {
-                    tempo_here = true;
-                    tempo_changes.push(TempoChange {
-                        tick: e.tick,
-                        micros_per_quarter,
-                    });
-                }
-                EventKind::TimeSignature {
-                    numerator,
-                    denominator_power,
-                } => {
-                    if numerator == 0 || numerator > 64 || denominator_power > 6 {
-                        warnings.push(
-                            Warning::new(
-                                WarningKind::BadSignature,
-                                format!(
-                                    "time signature {numerator}/2^{denominator_power} cannot be written (1–64 beats of a 1/1 … 1/64 note); ignored"
-                                ),
-                            )
-                            .track(i)
-                            .offset(e.offset)
-                            .tick(e.tick),
-                        );
-                    } else {
-                        time_signatures.push(TimeSignature {
-                            tick: e.tick,
-                            numerator: u32::from(numerator),
-                            denominator: 1 << denominator_power,
-                        });
-                    }
-                }
-                EventKind::KeySignature { sharps, minor } => {
-                    if (-7..=7).contains(&sharps) {
-                        key_signatures.push(KeySignature {
-                            tick: e.tick,
-                            sharps,
-                            minor,
-                        });
-                    } else {
-                        warnings.push(
-                            Warning::new(
-                                WarningKind::BadSignature,
-                                format!("key signature with {sharps} sharps does not exist (−7 to 7); ignored"),
-                            )
-                            .track(i)
-                            .offset(e.offset)
-                            .tick(e.tick),
-                        );
-                    }
-                }
-                _ => {}
+        if header.format == 2 {
+            if chosen.is_none() && has_notes {
+                chosen = Some(i);
+            }
+            if chosen != Some(i) {
+                continue;
             }
         }
-        if tempo_here && header.format == 1 && i > 0 && !header.division.is_smpte() {
-            warnings.push(
+        reader.track(i, chunk, &track);
+    }
+    if header.format == 2 {
+        // No sequence has notes: the first is read (for its tempo, signatures and warnings).
+        let index = match chosen {
+            Some(index) => index,
+            None => {
+                track::read_into(&container.tracks[0], 0, &mut track);
+                reader.track(0, &container.tracks[0], &track);
+                0
+            }
+        };
+        if count > 1 {
+            reader.warnings.insert(
+                container.warnings.len(),
                 Warning::new(
-                    WarningKind::TempoOutsideFirstTrack,
-                    "tempo changes in a track other than the first (the conductor track by convention); they are part of the one tempo map",
-                )
-                .track(i)
-                .offset(chunk.offset),
+                    WarningKind::OtherSequences,
+                    format!(
+                        "this format 2 file holds {count} independent sequences; reading sequence {} (choose another with --sequence N)",
+                        index + 1
+                    ),
+                ),
             );
         }
-        pair_track(i, t, options.sustain, &mut notes, &mut warnings);
+        chosen = Some(index);
     }
+    drop(track);
+    let Reader {
+        tempo_changes,
+        mut time_signatures,
+        mut key_signatures,
+        runs,
+        end_tick,
+        warnings: reader_warnings,
+        ..
+    } = reader;
+    warnings = reader_warnings;
     let tempo = TempoMap::new(header.division, &tempo_changes);
     time_signatures.sort_by_key(|s| s.tick);
     dedup_last_at_tick(&mut time_signatures, |s| s.tick);
     key_signatures.sort_by_key(|s| s.tick);
     dedup_last_at_tick(&mut key_signatures, |s| s.tick);
-    notes.sort_by_key(|n| (n.start, n.track, n.channel, n.key));
+    let notes = merge_runs(runs);
     for w in &mut warnings {
         if let Some(t) = w.tick {
             w.time_s = Some(tempo.seconds(t));
@@ -300,6 +287,151 @@ pub fn read(bytes: &[u8], options: &ReadOptions) -> Result<Song, MidiError> {
     })
 }
 
+/// What [`read`] gathers from the tracks of the sequence.
+struct Reader {
+    format: u16,
+    smpte: bool,
+    sustain: bool,
+    tempo_changes: Vec<TempoChange>,
+    time_signatures: Vec<TimeSignature>,
+    key_signatures: Vec<KeySignature>,
+    /// Each track's notes, in order of start, channel and key.
+    runs: Vec<Vec<Note>>,
+    end_tick: u64,
+    warnings: Vec<Warning>,
+    pairing: Pairing,
+}
+
+/// The tracks' notes (each in order of start, channel and key) as one list in order of start,
+/// track, channel and key: a merge of the runs (a sort would move 32 MB four or five times
+/// over for a million notes).
+fn merge_runs(mut runs: Vec<Vec<Note>>) -> Vec<Note> {
+    runs.retain(|r| !r.is_empty());
+    match runs.len() {
+        0 => return Vec::new(),
+        1 => return runs.pop().unwrap_or_default(),
+        _ => {}
+    }
+    let total = runs.iter().map(Vec::len).sum();
+    let mut out = Vec::with_capacity(total);
+    if runs.len() > 64 {
+        // Many tracks (a scan of every run per tick would cost too much): a stable sort.
+        for run in runs {
+            out.extend(run);
+        }
+        out.sort_by_key(|n| (n.start, n.track));
+        return out;
+    }
+    let mut iters: Vec<std::iter::Peekable<std::vec::IntoIter<Note>>> =
+        runs.into_iter().map(|r| r.into_iter().peekable()).collect();
+    // Tick by tick: the earliest start among the runs' next notes, then from each run in track
+    // order its notes that start there (the tracks of a file mostly play at the same ticks).
+    while let Some(tick) = iters
+        .iter_mut()
+        .filter_map(|it| it.peek().map(|n| n.start))
+        .min()
+    {
+        for it in &mut iters {
+            while let Some(n) = it.next_if(|n| n.start == tick) {
+                out.push(n);
+            }
+        }
+        iters.retain_mut(|it| it.peek().is_some());
+    }
+    out
+}
+
+impl Reader {
+    /// Track `i` of the sequence: its warnings, tempo changes, signatures and notes.
+    fn track(&mut self, i: usize, chunk: &container::TrackChunk<'_>, t: &track::Track) {
+        let warnings = &mut self.warnings;
+        warnings.extend(t.warnings.iter().cloned());
+        self.end_tick = self.end_tick.max(t.end_tick);
+        let mut tempo_here = false;
+        for e in &t.events {
+            match e.kind {
+                EventKind::Tempo { micros_per_quarter } => {
+                    if micros_per_quarter == 0 {
+                        warnings.push(
+                            Warning::new(
+                                WarningKind::BadTempo,
+                                "a tempo of 0 µs per quarter note (no time at all) cannot be played; ignored, the tempo before it goes on",
+                            )
+                            .track(i)
+                            .offset(e.offset)
+                            .tick(e.tick),
+                        );
+                        continue;
+                    }
+                    tempo_here = true;
+                    self.tempo_changes.push(TempoChange {
+                        tick: e.tick,
+                        micros_per_quarter,
+                    });
+                }
+                EventKind::TimeSignature {
+                    numerator,
+                    denominator_power,
+                } => {
+                    if numerator == 0 || numerator > 64 || denominator_power > 6 {
+                        warnings.push(
+                            Warning::new(
+                                WarningKind::BadSignature,
+                                format!(
+                                    "time signature {numerator}/2^{denominator_power} cannot be written (1–64 beats of a 1/1 … 1/64 note); ignored"
+                                ),
+                            )
+                            .track(i)
+                            .offset(e.offset)
+                            .tick(e.tick),
+                        );
+                    } else {
+                        self.time_signatures.push(TimeSignature {
+                            tick: e.tick,
+                            numerator: u32::from(numerator),
+                            denominator: 1 << denominator_power,
+                        });
+                    }
+                }
+                EventKind::KeySignature { sharps, minor } => {
+                    if (-7..=7).contains(&sharps) {
+                        self.key_signatures.push(KeySignature {
+                            tick: e.tick,
+                            sharps,
+                            minor,
+                        });
+                    } else {
+                        warnings.push(
+                            Warning::new(
+                                WarningKind::BadSignature,
+                                format!("key signature with {sharps} sharps does not exist (−7 to 7); ignored"),
+                            )
+                            .track(i)
+                            .offset(e.offset)
+                            .tick(e.tick),
+                        );
+                    }
+                }
+                _ => {}
+            }
+        }
+        if tempo_here && self.format == 1 && i > 0 && !self.smpte {
+            warnings.push(
+                Warning::new(
+                    WarningKind::TempoOutsideFirstTrack,
+                    "tempo changes in a track other than the first (the conductor track by convention); they are part of the one tempo map",
+                )
+                .track(i)
+                .offset(chunk.offset),
+            );
+        }
+        let run = self
+            .pairing
+            .pair_track(i, t, self.sustain, &mut self.warnings);
+        self.runs.push(run);
+    }
+}
+
 /// Keeps, of several entries at one tick, the last.
 fn dedup_last_at_tick<T: Copy>(items: &mut Vec<T>, tick: impl Fn(&T) -> u64) {
     let mut out: Vec<T> = Vec::with_capacity(items.len());
@@ -316,7 +448,8 @@ fn dedup_last_at_tick<T: Copy>(items: &mut Vec<T>, tick: impl Fn(&T) -> u64) {
 #[derive(Debug, Clone, Copy)]
 struct Open {
     start: u64,
-    velocity: u8,
+    /// The note's place in the track's notes (filled in when it ends).
+    slot: usize,
     offset: usize,
 }
 
@@ -348,6 +481,8 @@ impl Default for ChannelState {
 struct Capped {
     kind: WarningKind,
     track: usize,
+    /// The channel of every warning counted here, where they share one.
+    channel: Option<u8>,
     listed: usize,
     more: usize,
 }
@@ -357,14 +492,21 @@ impl Capped {
         Capped {
             kind,
             track,
+            channel: None,
             listed: 0,
             more: 0,
         }
     }
 
+    fn on_channel(mut self, channel: u8) -> Capped {
+        self.channel = Some(channel);
+        self
+    }
+
     fn push(
         &mut self,
         warnings: &mut Vec<Warning>,
+        channel: u8,
         offset: usize,
         tick: u64,
         message: impl FnOnce() -> String,
@@ -374,6 +516,7 @@ impl Capped {
             warnings.push(
                 Warning::new(self.kind, message())
                     .track(self.track)
+                    .channel(channel)
                     .offset(offset)
                     .tick(tick),
             );
@@ -384,196 +527,314 @@ impl Capped {
 
     fn finish(self, warnings: &mut Vec<Warning>, what: &str) {
         if self.more > 0 {
-            warnings.push(
-                Warning::new(self.kind, format!("and {} more {what}", self.more)).track(self.track),
-            );
+            let mut w =
+                Warning::new(self.kind, format!("and {} more {what}", self.more)).track(self.track);
+            w.channel = self.channel;
+            warnings.push(w);
         }
     }
 }
 
-/// Pairs the notes of one track (see the module documentation for the rules).
-fn pair_track(
-    index: usize,
-    track: &track::Track,
-    sustain: bool,
-    out: &mut Vec<Note>,
-    warnings: &mut Vec<Warning>,
-) {
-    let mut notes: Vec<Note> = Vec::new();
-    let mut open: Vec<VecDeque<Open>> = vec![VecDeque::new(); 16 * 128];
-    let mut channels: Vec<ChannelState> = vec![ChannelState::default(); 16];
-    let mut hanging = Capped::new(WarningKind::HangingNote, index);
-    let mut unmatched = Capped::new(WarningKind::UnmatchedNoteOff, index);
-    let mut zero = Capped::new(WarningKind::ZeroLengthNote, index);
-    let events = &track.events;
-    let mut deferred: Vec<(u8, u8, usize)> = Vec::new();
+/// The channel of General MIDI's drums (channel 10), 0-based.
+const DRUM_CHANNEL: u8 = 9;
 
-    let close = |notes: &mut Vec<Note>,
-                 channels: &mut [ChannelState],
-                 channel: u8,
-                 key: u8,
-                 o: Open,
-                 tick: u64| {
-        let idx = notes.len();
-        notes.push(Note {
-            track: index,
-            channel,
-            key,
-            velocity: o.velocity,
-            start: o.start,
-            end: tick,
-            bend: Vec::new(),
-        });
-        let ch = &mut channels[channel as usize];
-        if sustain && ch.pedal {
-            ch.held.push(idx);
-        }
-    };
+/// The buffers of note pairing, reused from track to track.
+struct Pairing {
+    /// Per channel and key: the notes sounding, oldest first.
+    open: Vec<VecDeque<Open>>,
+    /// Per channel and key: note-ons less note-offs in the whole track.
+    balance: Vec<i32>,
+    channels: Vec<ChannelState>,
+    deferred: Vec<(u8, u8, usize)>,
+    /// The note-ons of one tick: (channel, key, velocity, offset).
+    ons: Vec<(u8, u8, u8, usize)>,
+}
 
-    let mut i = 0;
-    while i < events.len() {
-        let tick = events[i].tick;
-        let mut j = i;
-        while j < events.len() && events[j].tick == tick {
-            j += 1;
+impl Default for Pairing {
+    fn default() -> Pairing {
+        Pairing {
+            open: vec![VecDeque::new(); 16 * 128],
+            balance: vec![0; 16 * 128],
+            channels: vec![ChannelState::default(); 16],
+            deferred: Vec::new(),
+            ons: Vec::new(),
         }
-        let group = &events[i..j];
-        // Pass 1: controllers, bends and note-offs, in file order.
-        for e in group {
+    }
+}
+
+impl Pairing {
+    /// Pairs the notes of one track (see the module documentation for the rules): its notes
+    /// in order of start, channel and key.
+    ///
+    /// Each note takes its place in the list at its note-on (so the list is in order of
+    /// start without a sort) and gets its end at its note-off; a note dropped (zero length)
+    /// leaves a gap, closed at the end.
+    fn pair_track(
+        &mut self,
+        index: usize,
+        track: &track::Track,
+        sustain: bool,
+        warnings: &mut Vec<Warning>,
+    ) -> Vec<Note> {
+        let Pairing {
+            open,
+            balance,
+            channels,
+            deferred,
+            ons,
+        } = self;
+        for ch in channels.iter_mut() {
+            *ch = ChannelState::default();
+        }
+        balance.fill(0);
+        let events = &track.events;
+        let mut note_ons = 0usize;
+        for e in events {
             match e.kind {
-                EventKind::NoteOff { channel, key }
-                | EventKind::NoteOn {
+                EventKind::NoteOn {
                     channel,
                     key,
-                    velocity: 0,
+                    velocity,
                 } => {
-                    let slot = &mut open[channel as usize * 128 + key as usize];
-                    if let Some(o) = slot.front().copied().filter(|o| o.start < tick) {
-                        slot.pop_front();
-                        close(&mut notes, &mut channels, channel, key, o, tick);
+                    let slot = &mut balance[channel as usize * 128 + key as usize];
+                    if velocity > 0 {
+                        *slot += 1;
+                        note_ons += 1;
                     } else {
-                        deferred.push((channel, key, e.offset));
+                        *slot -= 1;
                     }
                 }
-                EventKind::Controller {
-                    channel,
-                    controller,
-                    value,
-                } => {
-                    let ch = &mut channels[channel as usize];
-                    match controller {
-                        64 => {
-                            let down = value >= 64;
-                            if ch.pedal && !down {
-                                for idx in ch.held.drain(..) {
-                                    notes[idx].end = notes[idx].end.max(tick);
-                                }
-                            }
-                            ch.pedal = down;
-                        }
-                        101 => ch.rpn.0 = Some(value),
-                        100 => ch.rpn.1 = Some(value),
-                        6 if ch.rpn == (Some(0), Some(0)) => {
-                            ch.bend_range = f64::from(value) + ch.bend_range.fract();
-                        }
-                        38 if ch.rpn == (Some(0), Some(0)) => {
-                            ch.bend_range = ch.bend_range.trunc() + f64::from(value) / 100.0;
-                        }
-                        _ => {}
-                    }
-                }
-                EventKind::PitchBend { channel, value } => {
-                    let ch = &mut channels[channel as usize];
-                    let semitones = (f64::from(value) - 8192.0) / 8192.0 * ch.bend_range;
-                    ch.bends.push(BendPoint { tick, semitones });
+                EventKind::NoteOff { channel, key } => {
+                    balance[channel as usize * 128 + key as usize] -= 1;
                 }
                 _ => {}
             }
         }
-        // Pass 2: note-ons; a re-struck key ends the note the pedal holds.
-        for e in group {
-            if let EventKind::NoteOn {
-                channel,
-                key,
-                velocity,
-            } = e.kind
-                && velocity > 0
-            {
-                let ch = &mut channels[channel as usize];
-                ch.held.retain(|&idx| {
-                    let n = &mut notes[idx];
-                    if n.key == key {
-                        n.end = n.end.max(tick);
-                        false
-                    } else {
-                        true
+        let mut out: Vec<Note> = Vec::with_capacity(note_ons);
+        let mut gaps = 0usize;
+        let track_number = index as u32;
+        let mut hanging = Capped::new(WarningKind::HangingNote, index);
+        let mut unmatched = Capped::new(WarningKind::UnmatchedNoteOff, index);
+        let mut restruck = Capped::new(WarningKind::RestruckNote, index);
+        let mut zero = Capped::new(WarningKind::ZeroLengthNote, index);
+        // Drums are mostly struck with the off at the note-on's tick: counted apart, so that
+        // a program can leave them out with the drums.
+        let mut zero_drums =
+            Capped::new(WarningKind::ZeroLengthNote, index).on_channel(DRUM_CHANNEL);
+
+        let close = |out: &mut [Note], channels: &mut [ChannelState], o: Open, tick: u64| {
+            let n = &mut out[o.slot];
+            n.end = tick;
+            let ch = &mut channels[n.channel as usize];
+            if sustain && ch.pedal {
+                ch.held.push(o.slot);
+            }
+        };
+
+        let mut i = 0;
+        while i < events.len() {
+            let tick = events[i].tick;
+            let mut j = i + 1;
+            while j < events.len() && events[j].tick == tick {
+                j += 1;
+            }
+            let group = &events[i..j];
+            // Pass 1: controllers, bends and note-offs, in file order.
+            for e in group {
+                match e.kind {
+                    EventKind::NoteOff { channel, key }
+                    | EventKind::NoteOn {
+                        channel,
+                        key,
+                        velocity: 0,
+                    } => {
+                        let k = channel as usize * 128 + key as usize;
+                        let slot = &mut open[k];
+                        if let Some(o) = slot.front().copied().filter(|o| o.start < tick) {
+                            slot.pop_front();
+                            close(&mut out, channels, o, tick);
+                            // More note-ons than note-offs of this key: a note struck again
+                            // without its off ends here too, instead of at the end of the
+                            // track (where FIFO would leave it, swallowing every later note).
+                            while balance[k] > 0
+                                && let Some(o) = slot.front().copied().filter(|o| o.start < tick)
+                            {
+                                slot.pop_front();
+                                balance[k] -= 1;
+                                restruck.push(warnings, channel, o.offset, o.start, || {
+                                    format!(
+                                        "note {} on channel {} sounds again before its note-off, and the track has more note-ons than note-offs of it: it ends with the one before it, at the next note-off (tick {tick})",
+                                        crate::pitch_name(f64::from(key)),
+                                        channel + 1
+                                    )
+                                });
+                                close(&mut out, channels, o, tick);
+                            }
+                        } else {
+                            deferred.push((channel, key, e.offset));
+                        }
                     }
-                });
+                    EventKind::Controller {
+                        channel,
+                        controller,
+                        value,
+                    } => {
+                        let ch = &mut channels[channel as usize];
+                        match controller {
+                            64 => {
+                                let down = value >= 64;
+                                if ch.pedal && !down {
+                                    for idx in ch.held.drain(..) {
+                                        out[idx].end = out[idx].end.max(tick);
+                                    }
+                                }
+                                ch.pedal = down;
+                            }
+                            101 => ch.rpn.0 = Some(value),
+                            100 => ch.rpn.1 = Some(value),
+                            6 if ch.rpn == (Some(0), Some(0)) => {
+                                ch.bend_range = f64::from(value) + ch.bend_range.fract();
+                            }
+                            38 if ch.rpn == (Some(0), Some(0)) => {
+                                ch.bend_range = ch.bend_range.trunc() + f64::from(value) / 100.0;
+                            }
+                            _ => {}
+                        }
+                    }
+                    EventKind::PitchBend { channel, value } => {
+                        let ch = &mut channels[channel as usize];
+                        let semitones = (f64::from(value) - 8192.0) / 8192.0 * ch.bend_range;
+                        ch.bends.push(BendPoint { tick, semitones });
+                    }
+                    EventKind::NoteOn {
+                        channel,
+                        key,
+                        velocity,
+                    } => ons.push((channel, key, velocity, e.offset)),
+                    _ => {}
+                }
+            }
+            // Pass 2: note-ons, by channel and key; a re-struck key ends the note the pedal
+            // holds.
+            if ons.len() > 1 {
+                ons.sort_by_key(|&(channel, key, _, _)| (channel, key));
+            }
+            for (channel, key, velocity, offset) in ons.drain(..) {
+                let ch = &mut channels[channel as usize];
+                if !ch.held.is_empty() {
+                    ch.held.retain(|&idx| {
+                        let n = &mut out[idx];
+                        if n.key == key {
+                            n.end = n.end.max(tick);
+                            false
+                        } else {
+                            true
+                        }
+                    });
+                }
                 open[channel as usize * 128 + key as usize].push_back(Open {
                     start: tick,
+                    slot: out.len(),
+                    offset,
+                });
+                out.push(Note {
+                    track: track_number,
+                    channel,
+                    key,
                     velocity,
-                    offset: e.offset,
+                    start: tick,
+                    // Until it ends: a note whose end is not after its start is a gap.
+                    end: 0,
+                    bend: Bend::default(),
                 });
             }
+            // Pass 3: offs that found nothing before this tick.
+            for (channel, key, offset) in deferred.drain(..) {
+                let slot = &mut open[channel as usize * 128 + key as usize];
+                if slot.pop_front().is_some() {
+                    gaps += 1;
+                    let zero = if channel == DRUM_CHANNEL {
+                        &mut zero_drums
+                    } else {
+                        &mut zero
+                    };
+                    zero.push(warnings, channel, offset, tick, || {
+                        format!(
+                            "note {} on channel {} starts and ends at the same tick; dropped",
+                            crate::pitch_name(f64::from(key)),
+                            channel + 1
+                        )
+                    });
+                } else {
+                    unmatched.push(warnings, channel, offset, tick, || {
+                        format!(
+                            "note-off for {} on channel {} with no such note sounding; ignored",
+                            crate::pitch_name(f64::from(key)),
+                            channel + 1
+                        )
+                    });
+                }
+            }
+            i = j;
         }
-        // Pass 3: offs that found nothing before this tick.
-        for (channel, key, offset) in deferred.drain(..) {
-            let slot = &mut open[channel as usize * 128 + key as usize];
-            if slot.pop_front().is_some() {
-                zero.push(warnings, offset, tick, || {
-                    format!(
-                        "note {} on channel {} starts and ends at the same tick; dropped",
-                        crate::pitch_name(f64::from(key)),
-                        channel + 1
-                    )
-                });
-            } else {
-                unmatched.push(warnings, offset, tick, || {
-                    format!(
-                        "note-off for {} on channel {} with no such note sounding; ignored",
-                        crate::pitch_name(f64::from(key)),
-                        channel + 1
-                    )
-                });
+        let end = track.end_tick;
+        for (slot_index, slot) in open.iter_mut().enumerate() {
+            if slot.is_empty() {
+                continue;
+            }
+            let channel = (slot_index / 128) as u8;
+            let key = (slot_index % 128) as u8;
+            for o in slot.drain(..) {
+                if o.start < end {
+                    hanging.push(warnings, channel, o.offset, o.start, || {
+                        format!(
+                            "note {} on channel {} is never released; closed at the end of the track",
+                            crate::pitch_name(f64::from(key)),
+                            channel + 1
+                        )
+                    });
+                    close(&mut out, channels, o, end);
+                } else {
+                    gaps += 1;
+                    let zero = if channel == DRUM_CHANNEL {
+                        &mut zero_drums
+                    } else {
+                        &mut zero
+                    };
+                    zero.push(warnings, channel, o.offset, o.start, || {
+                        format!(
+                            "note {} on channel {} starts at the very end of the track; dropped",
+                            crate::pitch_name(f64::from(key)),
+                            channel + 1
+                        )
+                    });
+                }
             }
         }
-        i = j;
-    }
-    let end = track.end_tick;
-    for (slot_index, slot) in open.iter_mut().enumerate() {
-        let channel = (slot_index / 128) as u8;
-        let key = (slot_index % 128) as u8;
-        for o in slot.drain(..) {
-            if o.start < end {
-                hanging.push(warnings, o.offset, o.start, || {
-                    format!(
-                        "note {} on channel {} is never released; closed at the end of the track",
-                        crate::pitch_name(f64::from(key)),
-                        channel + 1
-                    )
-                });
-                close(&mut notes, &mut channels, channel, key, o, end);
-            } else {
-                zero.push(warnings, o.offset, o.start, || {
-                    format!(
-                        "note {} on channel {} starts at the very end of the track; dropped",
-                        crate::pitch_name(f64::from(key)),
-                        channel + 1
-                    )
-                });
+        for ch in channels.iter_mut() {
+            for idx in ch.held.drain(..) {
+                out[idx].end = out[idx].end.max(end);
             }
         }
-    }
-    for ch in &mut channels {
-        for idx in ch.held.drain(..) {
-            notes[idx].end = notes[idx].end.max(end);
-        }
-    }
-    hanging.finish(warnings, "notes never released");
-    unmatched.finish(warnings, "note-offs with no note sounding");
-    zero.finish(warnings, "zero-length notes");
+        hanging.finish(warnings, "notes never released");
+        unmatched.finish(warnings, "note-offs with no note sounding");
+        restruck.finish(warnings, "notes struck again before their note-off");
+        zero.finish(warnings, "zero-length notes");
+        zero_drums.finish(warnings, "zero-length notes on channel 10 (drums)");
 
-    for n in &mut notes {
+        if gaps > 0 {
+            out.retain(|n| n.end > n.start);
+        }
+        if channels.iter().any(|c| !c.bends.is_empty()) {
+            attach_bends(&mut out, channels);
+        }
+        out
+    }
+}
+
+/// Gives each note the part of its channel's bend curve it sounds under.
+fn attach_bends(notes: &mut [Note], channels: &[ChannelState]) {
+    for n in notes.iter_mut() {
         let bends = &channels[n.channel as usize].bends;
         if bends.is_empty() {
             continue;
@@ -592,8 +853,7 @@ fn pair_track(
             }
         }
         if curve.len() > 1 || at_start != 0.0 {
-            n.bend = curve;
+            n.bend = Bend::from(curve);
         }
     }
-    out.append(&mut notes);
 }

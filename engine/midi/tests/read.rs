@@ -515,3 +515,234 @@ fn hundreds_of_tempo_changes_do_not_drift() {
         "the time of tick 5000 is the exact sum, rounded once"
     );
 }
+
+// ---------------------------------------------------------------- issue 17: real files
+
+/// Item 1: a re-struck note with a single note-off (a strummed guitar) must not hang to the end
+/// of the track and swallow the notes after it; FIFO stays where ons and offs balance.
+#[test]
+fn a_restruck_note_with_one_note_off_ends_at_the_next_off_of_its_key() {
+    let mut t = TrackBuilder::new();
+    t.note_on(0, 60, 90)
+        .at(240)
+        .note_on(0, 60, 91) // struck again, no off for the first
+        .at(480)
+        .note_off(0, 60)
+        .at(960)
+        .note_on(0, 60, 92)
+        .at(1200)
+        .note_off(0, 60)
+        .note_on(0, 62, 90)
+        .at(1440)
+        .note_off(0, 62)
+        .at(4000)
+        .end_of_track();
+    let s = song(&FileBuilder::new(0, 480).track(t).build());
+    // FIFO alone gave 0–480, 240–1200 and 960–4000 (hanging to the end).
+    assert_eq!(
+        spans(&s),
+        vec![
+            (60, 0, 480),
+            (60, 240, 480),
+            (60, 960, 1200),
+            (62, 1200, 1440)
+        ]
+    );
+    assert_eq!(kinds(&s), vec![WarningKind::RestruckNote]);
+    let w = &s.warnings[0];
+    assert_eq!((w.track, w.tick, w.channel), (Some(0), Some(240), Some(0)));
+    // MThd 14 + MTrk 8 + the first on (4): the second on's delta time.
+    assert_eq!(w.offset, Some(14 + 8 + 4));
+    assert!(
+        w.to_string().contains("C4") && w.to_string().contains("0.250 s"),
+        "{w}"
+    );
+
+    // Balanced ons and offs: first in, first out as before, without a warning.
+    let mut t = TrackBuilder::new();
+    t.note_on(0, 60, 90)
+        .at(240)
+        .note_on(0, 60, 91)
+        .at(480)
+        .note_off(0, 60)
+        .at(960)
+        .note_off(0, 60);
+    let s = song(&FileBuilder::new(0, 480).track(t).build());
+    assert_eq!(spans(&s), vec![(60, 0, 480), (60, 240, 960)]);
+    assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+}
+
+/// Item 2: a conductor track whose length runs past the end of the file must not swallow
+/// the tracks after it.
+#[test]
+fn a_track_length_past_the_end_of_the_file_does_not_swallow_the_next_tracks() {
+    let mut conductor = TrackBuilder::new();
+    conductor
+        .track_name("Conductor")
+        .tempo(600_000)
+        .declared_length(DeclaredLength::Off(1000));
+    let mut melody = TrackBuilder::new();
+    melody.track_name("Melody");
+    scale(&mut melody);
+    let mut bass = TrackBuilder::new();
+    bass.note_on(1, 40, 90).at(480).note_off(1, 40);
+    let s = song(
+        &FileBuilder::new(1, 480)
+            .track(conductor)
+            .track(melody)
+            .track(bass)
+            .build(),
+    );
+    let mut expected = scale_spans();
+    expected.insert(1, (40, 0, 480));
+    assert_eq!(spans(&s), expected);
+    assert_eq!(s.tracks.len(), 3);
+    assert_eq!(s.track_name(1), Some("Melody"));
+    assert_eq!(s.tempo.micros(480), 600_000);
+    assert_eq!(kinds(&s), vec![WarningKind::TrackLength]);
+    let w = &s.warnings[0];
+    assert_eq!((w.track, w.offset), (Some(0), Some(14)));
+    assert!(w.message.contains("past the end of the file"), "{w}");
+    assert!(w.message.contains("next chunk"), "{w}");
+}
+
+/// Item 3 (the reader's half): a cut file says where it is cut.
+#[test]
+fn a_file_cut_short_says_at_which_byte() {
+    let mut t = TrackBuilder::new();
+    scale(&mut t);
+    let mut bytes = FileBuilder::new(0, 480).track(t).build();
+    bytes.truncate(30);
+    let s = song(&bytes);
+    let w = s
+        .warnings
+        .iter()
+        .find(|w| w.kind == WarningKind::TrackLength)
+        .expect("a track length warning");
+    assert!(w.message.contains("cut short at byte 0x1e (30)"), "{w}");
+}
+
+/// Item 4: a meta or sysex event whose length runs past the end of the track must not take
+/// the rest of the track with it silently.
+#[test]
+fn a_meta_or_sysex_length_past_the_end_of_the_track_loses_only_that_event() {
+    for (what, event) in [
+        // A text event "hello" declaring 200 bytes.
+        ("meta", b"\x00\xFF\x01\x81\x48hello".to_vec()),
+        // A sysex declaring 300 bytes, with 4 bytes and its F7.
+        ("sysex", b"\x00\xF0\x82\x2C\x7E\x7F\x09\x01\xF7".to_vec()),
+    ] {
+        let mut t = TrackBuilder::new();
+        for (i, key) in [60u8, 62, 64, 65, 67].iter().enumerate() {
+            let at = i as u64 * 480;
+            t.at(at).note_on(0, *key, 90).at(at + 480).note_off(0, *key);
+            if i == 1 {
+                t.raw(&event);
+            }
+        }
+        let bytes = FileBuilder::new(0, 480).track(t).build();
+        let s = song(&bytes);
+        // Before: 2 of the 5 notes, and no word of the rest.
+        assert_eq!(spans(&s), scale_spans()[..5].to_vec(), "{what}");
+        let w = s
+            .warnings
+            .iter()
+            .find(|w| w.kind == WarningKind::EventLength)
+            .unwrap_or_else(|| panic!("{what}: no EventLength warning in {:?}", s.warnings));
+        assert_eq!(w.track, Some(0), "{what}");
+        let at = bytes
+            .windows(event.len())
+            .position(|win| win == event.as_slice())
+            .unwrap();
+        assert_eq!(w.offset, Some(at), "{what}: {w}");
+        assert!(w.message.contains("read on"), "{what}: {w}");
+    }
+
+    // Nothing after it reads as events (the file is cut inside it): the rest is lost, said.
+    let mut t = TrackBuilder::new();
+    t.note_on(0, 60, 90).at(480).note_off(0, 60);
+    t.raw(b"\x00\xFF\x01\x81\x48hello").without_end_of_track();
+    let s = song(&FileBuilder::new(0, 480).track(t).build());
+    assert_eq!(spans(&s), vec![(60, 0, 480)]);
+    let w = s
+        .warnings
+        .iter()
+        .find(|w| w.kind == WarningKind::EventLength)
+        .expect("an EventLength warning");
+    assert!(w.message.contains("the rest of the track is lost"), "{w}");
+}
+
+/// Item 10: a tempo of 0 is ignored with a warning, not played as 1 µs a quarter note.
+#[test]
+fn a_tempo_of_0_is_ignored_with_a_warning() {
+    let mut conductor = TrackBuilder::new();
+    conductor.tempo(0).at(960).tempo(0);
+    let mut t = TrackBuilder::new();
+    scale(&mut t);
+    let s = song(&FileBuilder::new(1, 480).track(conductor).track(t).build());
+    assert_eq!(spans(&s), scale_spans());
+    assert_eq!(s.tempo.micros(480), 500_000);
+    assert_eq!(s.tempo.micros(1920), 2_000_000);
+    assert_eq!(
+        kinds(&s),
+        vec![WarningKind::BadTempo, WarningKind::BadTempo]
+    );
+    assert_eq!(s.warnings[0].offset, Some(14 + 8));
+    assert_eq!(s.warnings[1].tick, Some(960));
+    assert!(s.warnings[0].message.contains("tempo of 0"));
+}
+
+/// Item 10: SMPTE with 0 ticks per frame names frames, not quarter notes.
+#[test]
+fn smpte_with_0_ticks_per_frame_says_so() {
+    let mut t = TrackBuilder::new();
+    t.note_on(0, 60, 90).at(10).note_off(0, 60);
+    let err = read(
+        &FileBuilder::smpte(0, 25, 0).track(t).build(),
+        &ReadOptions::default(),
+    )
+    .unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("25 frames per second with 0 ticks per frame"),
+        "{text}"
+    );
+    assert!(!text.contains("quarter note"), "{text}");
+}
+
+/// Item 10: zero-length drum hits are counted apart and carry their channel, so that an import
+/// that leaves the drums out can leave their warnings out too.
+#[test]
+fn zero_length_notes_carry_their_channel_and_drums_are_counted_apart() {
+    let mut t = TrackBuilder::new();
+    for i in 0..12u64 {
+        t.at(i * 120).note_on(9, 36, 100).note_off(9, 36);
+        match i {
+            0 => {
+                t.note_on(0, 60, 90).note_off(0, 60);
+            }
+            4 => {
+                t.note_on(0, 62, 90);
+            }
+            8 => {
+                t.note_off(0, 62);
+            }
+            _ => {}
+        }
+    }
+    let s = song(&FileBuilder::new(0, 480).track(t).build());
+    assert_eq!(spans(&s), vec![(62, 480, 960)]);
+    let zero: Vec<_> = s
+        .warnings
+        .iter()
+        .filter(|w| w.kind == WarningKind::ZeroLengthNote)
+        .collect();
+    // The melody's one, 8 drum hits listed and "and 4 more … (drums)".
+    assert_eq!(zero.len(), 10, "{zero:?}");
+    assert_eq!(zero.iter().filter(|w| w.channel == Some(9)).count(), 9);
+    assert!(
+        zero.iter()
+            .any(|w| w.channel == Some(9) && w.message.contains("4 more"))
+    );
+    assert_eq!(zero.iter().filter(|w| w.channel == Some(0)).count(), 1);
+}

@@ -262,3 +262,71 @@ fn written_files_read_back_as_written() {
     assert!((bend[1].semitones - 7.0).abs() < 0.001, "{bend:?}");
     assert!(s.notes[2].bend.iter().all(|b| b.semitones == 0.0));
 }
+
+/// Item 7 of issue 17: four voices merged into one track (a chorale), soprano and alto on a
+/// unison: the skyline keeps the longer note (the soprano's), whatever its channel or track.
+#[test]
+fn a_unison_starting_together_goes_to_the_longer_note() {
+    for (soprano, alto) in [(1u8, 0u8), (0, 1)] {
+        let mut t = TrackBuilder::new();
+        // Soprano E4 held for a half note; the alto's short E4, then its C4 under it.
+        t.note_on(alto, 64, 70)
+            .note_on(soprano, 64, 90)
+            .at(480)
+            .note_off(alto, 64)
+            .note_on(alto, 60, 70)
+            .at(960)
+            .note_off(soprano, 64)
+            .note_off(alto, 60)
+            .note_on(soprano, 65, 90)
+            .at(1440)
+            .note_off(soprano, 65);
+        let s = song(&FileBuilder::new(0, 480).track(t).build());
+        let m = reduce::reduce(
+            &s,
+            &ReduceOptions {
+                track: Some(1),
+                ..ReduceOptions::default()
+            },
+        )
+        .unwrap();
+        let got: Vec<(i32, u64, u64, u8)> = m
+            .notes
+            .iter()
+            .map(|n| (n.key, n.start, n.end, n.channel))
+            .collect();
+        assert_eq!(
+            got,
+            vec![(64, 0, 960, soprano), (65, 960, 1440, soprano)],
+            "soprano on channel {}",
+            soprano + 1
+        );
+        assert_eq!((m.dropped, m.shortened), (2, 0));
+    }
+    // Across tracks: the soprano in the earlier track wins the unison (the later track's
+    // note did).
+    let mut alto = TrackBuilder::new();
+    alto.note_on(0, 64, 70)
+        .at(480)
+        .note_off(0, 64)
+        .note_on(0, 60, 70)
+        .at(960)
+        .note_off(0, 60);
+    let mut soprano = TrackBuilder::new();
+    soprano.note_on(0, 64, 90).at(960).note_off(0, 64);
+    let s = song(&FileBuilder::new(1, 480).track(soprano).track(alto).build());
+    let m = reduce::reduce(
+        &s,
+        &ReduceOptions {
+            channel: Some(1),
+            ..ReduceOptions::default()
+        },
+    )
+    .unwrap();
+    let got: Vec<(i32, u64, u64, usize)> = m
+        .notes
+        .iter()
+        .map(|n| (n.key, n.start, n.end, n.track))
+        .collect();
+    assert_eq!(got, vec![(64, 0, 960, 0)]);
+}

@@ -86,21 +86,68 @@ pub struct Imported {
     pub warnings: Vec<Warning>,
 }
 
+/// Why [`import_reporting`] failed, and what was repaired or lost before it did (a damaged
+/// file's repairs say why nothing is left to play: print them before the error).
+#[derive(Debug, Clone)]
+pub struct ImportFailure {
+    pub error: MidiError,
+    pub warnings: Vec<Warning>,
+}
+
+impl std::fmt::Display for ImportFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
 /// Reads MIDI `bytes` and writes the melody as a score.
 pub fn import(bytes: &[u8], options: &ImportOptions) -> Result<Imported, MidiError> {
-    let song = smf::read(bytes, &options.read)?;
-    let melody = smf::reduce::reduce(&song, &options.reduce)?;
+    import_reporting(bytes, options).map_err(|f| f.error)
+}
+
+/// [`import`], with the reading's warnings also when the import fails.
+pub fn import_reporting(bytes: &[u8], options: &ImportOptions) -> Result<Imported, ImportFailure> {
+    let song = smf::read(bytes, &options.read).map_err(|error| ImportFailure {
+        error,
+        warnings: Vec::new(),
+    })?;
+    let fail = |error: MidiError, song: &Song| ImportFailure {
+        error,
+        warnings: song.warnings.clone(),
+    };
+    let melody = smf::reduce::reduce(&song, &options.reduce).map_err(|e| fail(e, &song))?;
     if let Some(last) = melody.notes.last() {
         let seconds = song.tempo.seconds(last.end);
         if seconds > MAX_IMPORT_S {
-            return Err(MidiError::TooLong { seconds });
+            return Err(fail(MidiError::TooLong { seconds }, &song));
         }
     }
-    let mut warnings = song.warnings.clone();
+    // Drum hits are mostly struck with their note-off at the same tick: not worth a word
+    // unless the drums are played.
+    let drums_played = melody.chosen.iter().any(|&(_, c)| c == 9);
+    let mut warnings: Vec<Warning> = song
+        .warnings
+        .iter()
+        .filter(|w| {
+            drums_played || !(w.kind == WarningKind::ZeroLengthNote && w.channel == Some(9))
+        })
+        .cloned()
+        .collect();
     warnings.extend(melody.warnings.iter().cloned());
     let mut timeline = timeline(&song, &melody);
     let mut folded = fold_short(&mut timeline, &song.tempo);
     warnings.append(&mut folded);
+    if !melody.notes.is_empty()
+        && !timeline
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::Note { .. }))
+    {
+        let error = MidiError::NothingToPlay(format!(
+            "every one of the melody's {} notes is shorter than the 1 ms the compiler can time (a damaged tempo or time division?); choose another part with --track N --channel N",
+            melody.notes.len()
+        ));
+        return Err(ImportFailure { error, warnings });
+    }
     let notes = played_notes(&timeline, &song.tempo);
     let title = song
         .track_name(0)
@@ -242,6 +289,7 @@ fn fold_short(events: &mut Vec<Event>, tempo: &TempoMap) -> Vec<Warning> {
         track: None,
         offset: None,
         tick: Some(tick),
+        channel: None,
         time_s: Some(tempo.seconds(tick)),
         message: format!(
             "{} note(s) shorter than 1 ms (the first {}) cannot be timed; dropped",
@@ -397,6 +445,8 @@ struct ScoreWriter<'a> {
     metric: bool,
     /// Some length was written in ms.
     used_ms: bool,
+    /// The largest error of a quarter note a written tempo may have (µs).
+    tempo_error_us: f64,
 }
 
 impl<'a> ScoreWriter<'a> {
@@ -417,6 +467,7 @@ impl<'a> ScoreWriter<'a> {
             tuplet: None,
             metric: true,
             used_ms: false,
+            tempo_error_us: 0.5,
         }
     }
 
@@ -441,7 +492,10 @@ impl<'a> ScoreWriter<'a> {
         if let Some(t) = title {
             let _ = writeln!(self.out, "title = {}", toml_string(&one_line(&t)));
         }
-        let tempo_text = tempo_mark(first_tempo);
+        // Every quarter note of the piece may carry the error of its tempo's decimal.
+        let quarters = (end.div_ceil(self.tpq.max(1))).max(1) as f64;
+        self.tempo_error_us = MAX_TEMPO_DRIFT_US / quarters;
+        let tempo_text = tempo_mark(first_tempo, self.tempo_error_us);
         self.metric = tempo_text.is_some();
         let _ = writeln!(
             self.out,
@@ -510,6 +564,8 @@ impl<'a> ScoreWriter<'a> {
                         last: i + 2 == cuts.len(),
                     });
                 }
+            } else if let Some(long) = self.long_pieces(e, &inside) {
+                ops.extend(long);
             } else {
                 ops.push(Op::Piece {
                     event: e.clone(),
@@ -657,7 +713,7 @@ impl<'a> ScoreWriter<'a> {
         }
         if let Some(us) = m.tempo {
             self.close_tuplet();
-            match tempo_mark(us) {
+            match tempo_mark(us, self.tempo_error_us) {
                 Some(text) => {
                     self.metric = true;
                     self.word(&format!("\\tempo {text}"));
@@ -665,6 +721,85 @@ impl<'a> ScoreWriter<'a> {
                 None => self.metric = false,
             }
         }
+    }
+
+    /// A rest or note over many bar lines (`inside`: the marks strictly inside it, in order)
+    /// as one length in ms between its first and its last bar line, and as note values (as
+    /// any other piece) before the first and after the last: so the bar it starts in is
+    /// complete and the bar it ends in starts where the file's does, and every later bar
+    /// line stays where it is (one length in ms from its start would move them all, and fail
+    /// the bar check). `None` when that leaves a piece too short to time.
+    fn long_pieces(&self, e: &Event, inside: &[(u64, Marks)]) -> Option<Vec<Op>> {
+        let first_bar = inside.iter().position(|(_, m)| m.bar)?;
+        let last_bar = inside.iter().rposition(|(_, m)| m.bar)?;
+        if first_bar == last_bar {
+            return None;
+        }
+        let head: Vec<u64> = std::iter::once(e.start)
+            .chain(inside[..=first_bar].iter().map(|(t, _)| *t))
+            .collect();
+        let tail: Vec<u64> = inside[last_bar..]
+            .iter()
+            .map(|(t, _)| *t)
+            .chain(std::iter::once(e.end))
+            .collect();
+        let middle = (inside[first_bar].0, inside[last_bar].0);
+        let long_enough = |a: u64, b: u64| self.tempo.span_seconds(a, b) >= MIN_PIECE_S;
+        if !head.windows(2).all(|w| long_enough(w[0], w[1]))
+            || !tail.windows(2).all(|w| long_enough(w[0], w[1]))
+            || !long_enough(middle.0, middle.1)
+        {
+            return None;
+        }
+        let piece = |(a, b): (u64, u64), length: Length, first: bool, last: bool| Op::Piece {
+            event: e.clone(),
+            ticks: (a, b),
+            length,
+            first,
+            last,
+        };
+        let mut ops = Vec::new();
+        for (i, w) in head.windows(2).enumerate() {
+            if i > 0 {
+                ops.push(Op::Marks(inside[i - 1].1));
+            }
+            ops.push(piece(
+                (w[0], w[1]),
+                self.length_of(w[0], w[1]),
+                i == 0,
+                false,
+            ));
+        }
+        ops.push(Op::Marks(inside[first_bar].1));
+        ops.push(piece(
+            middle,
+            self.micros_of(middle.0, middle.1),
+            false,
+            false,
+        ));
+        // What the ms passed over, once: a bar line, the last meter, key and tempo.
+        ops.push(Op::Marks(inside[first_bar + 1..=last_bar].iter().fold(
+            Marks::default(),
+            |acc, (_, m)| Marks {
+                bar: acc.bar || m.bar,
+                meter: m.meter.or(acc.meter),
+                key: m.key.or(acc.key),
+                tempo: m.tempo.or(acc.tempo),
+            },
+        )));
+        let count = tail.len() - 1;
+        for (j, w) in tail.windows(2).enumerate() {
+            if j > 0 {
+                ops.push(Op::Marks(inside[last_bar + j].1));
+            }
+            ops.push(piece(
+                (w[0], w[1]),
+                self.length_of(w[0], w[1]),
+                false,
+                j + 1 == count,
+            ));
+        }
+        Some(ops)
     }
 
     fn set_key(&mut self, text: &str) {
@@ -904,23 +1039,39 @@ fn format_cents(cents: f64) -> String {
 /// whole microseconds per quarter round back to (a file says 714286 µs for 84 a minute: `4=84`,
 /// not `4=83.999966`; the difference, under a microsecond a beat, is far inside the 1 ms the
 /// round trip keeps).
-fn tempo_mark(micros_per_quarter: u32) -> Option<String> {
+///
+/// `max_error_us` bounds the error of a quarter note (written tempo against the file's): the
+/// writer passes the drift it allows ([`MAX_TEMPO_DRIFT_US`]) over the quarter notes the
+/// piece lasts, so that a short decimal is written only where it cannot add up to a
+/// noticeable drift (`4=109.091` for 550 000 µs is 0.46 µs a quarter short: 1.4 ms after 27
+/// minutes; a long piece gets `4=109.0909091`).
+fn tempo_mark(micros_per_quarter: u32, max_error_us: f64) -> Option<String> {
     let micros = f64::from(micros_per_quarter.max(1));
     let bpm = 60_000_000.0 / micros;
     [(4u32, 1.0), (2, 0.5), (1, 0.25)]
         .iter()
         .find(|(_, f)| (1.0..=1000.0).contains(&(bpm * f)))
         .map(|(beat, f)| {
-            let text = (0..=6)
+            let text = (0..=MAX_TEMPO_DECIMALS)
                 .map(|decimals| trim_number(bpm * f, decimals))
                 .find(|text| {
-                    text.parse::<f64>()
-                        .is_ok_and(|v| (60_000_000.0 * f / v).round() == micros)
+                    text.parse::<f64>().is_ok_and(|v| {
+                        let written = 60_000_000.0 * f / v;
+                        written.round() == micros && (written - micros).abs() <= max_error_us
+                    })
                 })
-                .unwrap_or_else(|| trim_number(bpm * f, 6));
+                .unwrap_or_else(|| trim_number(bpm * f, MAX_TEMPO_DECIMALS));
             format!("{beat}={text}")
         })
 }
+
+/// The most decimals a tempo is written with: at 4=1 the error of a quarter is then under
+/// 0.03 µs, at 4=100 under 0.00003 µs.
+const MAX_TEMPO_DECIMALS: usize = 9;
+
+/// How far the notes of an imported score may drift from the file's times through tempos
+/// written as decimals, over the whole piece (µs); the promise is 1 ms.
+const MAX_TEMPO_DRIFT_US: f64 = 100.0;
 
 fn trim_number(x: f64, decimals: usize) -> String {
     let mut text = format!("{x:.decimals$}");
@@ -1010,26 +1161,32 @@ fn note_values(mut num: u64, den: u64) -> Option<Vec<String>> {
     }
     // In 256ths of a whole note.
     num *= 256 / den;
-    let mut values: Vec<(u64, String)> = Vec::new();
-    for base in [1u64, 2, 4, 8, 16, 32, 64] {
-        let plain = 256 / base;
-        values.push((plain, base.to_string()));
-        if plain >= 2 {
-            values.push((plain + plain / 2, format!("{base}.")));
+    // Every value (plain, dotted, double-dotted) in 256ths, longest first; made once (the
+    // writer asks for every piece of a million-note import).
+    static VALUES: std::sync::OnceLock<Vec<(u64, String)>> = std::sync::OnceLock::new();
+    let values = VALUES.get_or_init(|| {
+        let mut values: Vec<(u64, String)> = Vec::new();
+        for base in [1u64, 2, 4, 8, 16, 32, 64] {
+            let plain = 256 / base;
+            values.push((plain, base.to_string()));
+            if plain >= 2 {
+                values.push((plain + plain / 2, format!("{base}.")));
+            }
+            if plain >= 4 {
+                values.push((plain + plain / 2 + plain / 4, format!("{base}..")));
+            }
         }
-        if plain >= 4 {
-            values.push((plain + plain / 2 + plain / 4, format!("{base}..")));
-        }
-    }
-    values.sort_by_key(|v| std::cmp::Reverse(v.0));
+        values.sort_by_key(|v| std::cmp::Reverse(v.0));
+        values
+    });
     let mut out = Vec::new();
     while num > 0 {
         let (v, text) = values.iter().find(|(v, _)| *v <= num)?;
         num -= v;
-        out.push(text.clone());
-        if out.len() > 16 {
+        if out.len() == 16 {
             return None;
         }
+        out.push(text.clone());
     }
     Some(out)
 }

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use anyhow::Result;
 
 use crate::args::CheckArgs;
-use crate::common::{compile_options, exit_status, instrument, read_source, report};
+use crate::common::{compile_options, exit_status, instrument, read_score, report};
 
 pub fn run(args: CheckArgs) -> Result<ExitCode> {
     let CheckArgs { files, common } = args;
@@ -13,7 +13,12 @@ pub fn run(args: CheckArgs) -> Result<ExitCode> {
     let mut failed = false;
     let mut warnings = 0;
     for file in &files {
-        let source = read_source(file, common.rig.as_deref())?;
+        let source = read_score(
+            file,
+            common.rig.as_deref(),
+            &common.midi,
+            common.transpose.is_some(),
+        )?;
         let outcome =
             servoscore_score::compile(&source, &mut *instrument, compile_options(&common));
         report(&source, &outcome.diagnostics);

@@ -10,12 +10,17 @@ use servoscore::studies::identify::{IdentifyOptions, identify};
 
 use crate::args::CompareArgs;
 use crate::common::{
-    compile_options, interrupt_flag, print_gains, read_model, read_source, report, rig, score_name,
+    compile_options, interrupt_flag, print_gains, read_model, read_score, report, rig, score_name,
     write_file,
 };
 
 pub fn run(args: CompareArgs) -> Result<ExitCode> {
-    let source = read_source(&args.file, args.common.rig.as_deref())?;
+    let source = read_score(
+        &args.file,
+        args.common.rig.as_deref(),
+        &args.common.midi,
+        args.common.transpose.is_some(),
+    )?;
     let rig = rig(args.common.rig.as_deref())?;
     let name = score_name(&args.file);
     let dir = args

@@ -6,11 +6,16 @@ use anyhow::Result;
 use servoscore_score::output;
 
 use crate::args::{CompileArgs, Format};
-use crate::common::{compile_options, instrument, print_stdout, read_source, report, write_file};
+use crate::common::{compile_options, instrument, print_stdout, read_score, report, write_file};
 
 pub fn run(args: CompileArgs) -> Result<ExitCode> {
     let mut instrument = instrument(&args.common)?;
-    let source = read_source(&args.file, args.common.rig.as_deref())?;
+    let source = read_score(
+        &args.file,
+        args.common.rig.as_deref(),
+        &args.common.midi,
+        args.common.transpose.is_some(),
+    )?;
     let outcome =
         servoscore_score::compile(&source, &mut *instrument, compile_options(&args.common));
     report(&source, &outcome.diagnostics);

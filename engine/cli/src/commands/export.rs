@@ -6,10 +6,10 @@ use anyhow::Result;
 use servoscore_score::midi;
 
 use crate::args::ExportArgs;
-use crate::common::{read_source, report, write_file};
+use crate::common::{read_score, report, write_file};
 
 pub fn run(args: ExportArgs) -> Result<ExitCode> {
-    let source = read_source(&args.file, None)?;
+    let source = read_score(&args.file, None, &args.midi, false)?;
     let out = args
         .output
         .clone()

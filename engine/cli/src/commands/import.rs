@@ -3,38 +3,19 @@
 use std::process::ExitCode;
 
 use anyhow::Result;
-use servoscore_score::Transpose;
-use servoscore_score::midi::{ImportOptions, smf};
 
-use crate::args::{ImportArgs, PriorityArg};
+use crate::args::ImportArgs;
 use crate::common::instrument_range;
 use crate::common::{print_stdout, write_file};
-use crate::midi::{display_name, import_file};
+use crate::midi::{display_name, import_file, import_options};
 
 pub fn run(args: ImportArgs) -> Result<ExitCode> {
-    let options = ImportOptions {
-        read: smf::ReadOptions {
-            sequence: args.sequence,
-            sustain: !args.no_sustain,
-        },
-        reduce: smf::ReduceOptions {
-            track: args.track,
-            channel: args.channel,
-            include_drums: args.drums,
-            priority: match args.priority {
-                PriorityArg::Highest => smf::Priority::Highest,
-                PriorityArg::Lowest => smf::Priority::Lowest,
-                PriorityArg::Last => smf::Priority::Last,
-            },
-            transpose: match args.transpose.unwrap_or_default() {
-                Transpose::None => smf::Transpose::None,
-                Transpose::Auto => smf::Transpose::Auto,
-                Transpose::Semitones(n) => smf::Transpose::Semitones(n),
-            },
-            range: Some(instrument_range(args.rig.as_deref())?),
-        },
-        file_name: display_name(&args.file),
-    };
+    let options = import_options(
+        &args.midi,
+        display_name(&args.file),
+        Some(instrument_range(args.rig.as_deref())?),
+        args.transpose.unwrap_or_default(),
+    );
     let imported = import_file(&args.file, options)?;
     let m = &imported.melody;
     let parts: Vec<String> = m

@@ -8,11 +8,16 @@ use servoscore::perform::{PerformError, PerformOptions, perform};
 
 use crate::args::PlayArgs;
 use crate::common::{
-    compile_options, interrupt_flag, read_gains, read_source, report, rig, score_name,
+    compile_options, interrupt_flag, read_gains, read_score, report, rig, score_name,
 };
 
 pub fn run(args: PlayArgs) -> Result<ExitCode> {
-    let source = read_source(&args.file, args.common.rig.as_deref())?;
+    let source = read_score(
+        &args.file,
+        args.common.rig.as_deref(),
+        &args.common.midi,
+        args.common.transpose.is_some(),
+    )?;
     let rig = rig(args.common.rig.as_deref())?;
     let gains = args.gains.as_deref().map(read_gains).transpose()?;
     let options = PerformOptions {
