@@ -310,6 +310,32 @@ fn a_missing_controller_is_named_with_the_topics_that_are_there() {
     );
 }
 
+/// A robot whose joints are not the rig's arm (here the right arm served, the rig's the left):
+/// refused at the start, naming the joint and what the robot has.
+#[test]
+fn a_robot_with_other_joints_is_refused_naming_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&[
+        "--lock-step",
+        "--loopback",
+        "--rig",
+        "rigs/sciurus17-right-arm.toml",
+    ]);
+    let o = play(
+        &mut robot.servoscore(),
+        &workspace().join("rigs/sim-ros2-lockstep.toml"),
+        &dir.path().join("out"),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains(
+            "the robot's joint states have no joint l_arm_joint1 (they name r_arm_joint1,"
+        ) && stderr.contains("the rig's [robot] must be the robot's arm"),
+        "{stderr}"
+    );
+}
+
 /// The robot stops publishing mid-piece (its process stopped): the states go stale, and the
 /// run stops safely saying the lift could not be confirmed, on the wall clock as a real robot.
 #[test]
