@@ -23,15 +23,10 @@ use servoscore_tests::{Emulator, assert_exit, servoscore_bin, text, workspace_ro
 const SHORT: &str =
     "+++\ntitle = \"short\"\ntempo = \"4=120\"\nmeter = \"4/4\"\n+++\no4 e4 d c d |]\n";
 
-/// The wall-clock test runs alone: lock-step runs go flat out and would starve its real-time
-/// loop (and so its emulator's physics) on a small machine; lock-step tests share.
+/// Every test here runs its emulator in lock-step and they share the machine; a wall-clock test
+/// added here would take this lock for writing, to run alone (lock-step runs go flat out and
+/// would starve its real-time loop on a small machine).
 static CLOCKS: std::sync::RwLock<()> = std::sync::RwLock::new(());
-
-fn wall_clock_alone() -> std::sync::RwLockWriteGuard<'static, ()> {
-    CLOCKS
-        .write()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-}
 
 fn lock_step_together() -> std::sync::RwLockReadGuard<'static, ()> {
     CLOCKS
@@ -206,15 +201,17 @@ fn mary_plays_all_26_notes_on_the_emulated_sciurus17_like_the_simulator() {
     println!("{table}");
 }
 
+/// Lock-step: the test is about what Ctrl-C does, not about time; on the wall clock a machine
+/// loaded to twice its cores once kept the emulator from answering `play`'s opening writes.
 #[test]
 fn ctrl_c_stops_safely_and_leaves_the_emulated_finger_lifted() {
-    let _alone = wall_clock_alone();
+    let _turn = lock_step_together();
     let dir = tempfile::tempdir().unwrap();
     let mary = workspace_root()
         .join("scores/mary.score")
         .display()
         .to_string();
-    let emulator = Emulator::start(dir.path(), rig(), &[]);
+    let emulator = Emulator::start(dir.path(), rig(), &["--lock-step"]);
     let mut child = emulator
         .servoscore(dir.path())
         .args(["play", &mary, "--rig", &rig(), "--out"])
