@@ -94,6 +94,7 @@ fn servoscore_plays_a_cyclone_dds_robot() {
         rig = dir.path().join("rig.toml").display(),
         out = dir.path().join("out").display(),
     ));
+    assert!(summary.exists(), "the robot wrote no summary:\n{out}");
     let robot = json(&summary);
     let report = json(&dir.path().join("out/report.json"));
     let cycles = report["timing"]["cycles"].as_u64().unwrap();
@@ -113,8 +114,9 @@ fn servoscore_plays_a_cyclone_dds_robot() {
 }
 
 /// A Cyclone DDS client drives `servoscore ros2-sim`: it hears the joint states (the seven
-/// joints by name), sends one trajectory moving joint 1 by 0.3 rad over 1 s, and the arm
-/// follows it (under way at half time, there at the end).
+/// joints by name); a trajectory naming a joint the controller does not have is refused
+/// (InvalidJoints); one moving joint 1 by 0.3 rad over 1 s is followed (under way at half
+/// time, there at the end).
 #[test]
 fn a_cyclone_dds_client_drives_servoscore_ros2_sim() {
     let python = python();
@@ -149,5 +151,11 @@ fn a_cyclone_dds_client_drives_servoscore_ros2_sim() {
     let end = client["end"].as_f64().unwrap();
     assert!(midway > start + 0.03 && midway < goal - 0.03, "{client}");
     assert!((end - goal).abs() < 0.01, "{client}");
-    assert!(out.contains("1 trajectories followed, 0 refused"), "{out}");
+    // The bad one was refused with the controller's code, and did not move the arm.
+    assert!(
+        out.contains("left_arm_controller: refused a trajectory: joint \"r_arm_joint7\" is not one of the controller's")
+            && out.contains("(InvalidJoints)")
+            && out.contains("1 trajectories followed, 1 refused"),
+        "{out}"
+    );
 }

@@ -1,6 +1,7 @@
 """A "controller client" written with Cyclone DDS, driving `servoscore ros2-sim`: it waits for
-the robot's joint states, sends one JointTrajectory that moves l_arm_joint1 by +0.3 rad in 1 s
-(the others held), watches the joint states follow, and writes a summary as JSON."""
+the robot's joint states, sends a JointTrajectory the controller must refuse (a joint it does
+not have), then one that moves l_arm_joint1 by +0.3 rad in 1 s (the others held), watches the
+joint states follow, and writes a summary as JSON."""
 
 import argparse
 import json
@@ -38,7 +39,8 @@ def latest(timeout):
     newest = None
     while time.monotonic() < end:
         for s in states.take(N=100):
-            newest = s
+            if isinstance(s, JointState):
+                newest = s
         if newest is not None:
             return newest
         time.sleep(0.005)
@@ -57,6 +59,22 @@ goal[0] += 0.3
 deadline = time.monotonic() + 30.0
 while commands.get_matched_subscriptions() == [] and time.monotonic() < deadline:
     time.sleep(0.01)
+# First one the controller must refuse (a joint it does not have), then the real one.
+commands.write(
+    JointTrajectory(
+        header=Header(stamp=Time(sec=0, nanosec=0), frame_id=""),
+        joint_names=JOINTS[:6] + ["r_arm_joint7"],
+        points=[
+            JointTrajectoryPoint(
+                positions=goal,
+                velocities=[],
+                accelerations=[],
+                effort=[],
+                time_from_start=Duration(sec=1, nanosec=0),
+            )
+        ],
+    )
+)
 commands.write(
     JointTrajectory(
         header=Header(stamp=Time(sec=0, nanosec=0), frame_id=""),

@@ -25,7 +25,9 @@ args = parser.parse_args()
 participant = DomainParticipant(0)
 states = DataWriter(participant, Topic(participant, "rt/joint_states", JointState), qos=qos())
 commands = DataReader(
-    participant, Topic(participant, "rt/left_arm_controller/joint_trajectory", JointTrajectory), qos=qos()
+    participant,
+    Topic(participant, "rt/left_arm_controller/joint_trajectory", JointTrajectory),
+    qos=qos(keep_all=True),
 )
 print("robot: publishing rt/joint_states, listening on rt/left_arm_controller/joint_trajectory", flush=True)
 
@@ -39,6 +41,9 @@ lowest = [math.inf] * 7
 highest = [-math.inf] * 7
 while True:
     for msg in commands.take(N=100):
+        if not isinstance(msg, JointTrajectory):
+            # An invalid sample: the writer went away (servoscore's run ended).
+            continue
         received += 1
         now = time.monotonic()
         first = first or now

@@ -56,14 +56,16 @@ JOINTS = [f"l_arm_joint{i}" for i in range(1, 8)]
 REST = [0.0, 1.5707, 0.0, -2.7262, 0.0, 2.09439, 0.0]
 
 
-def qos():
+def qos(keep_all=False):
+    """Reliable and volatile, as ROS 2's default; `keep_all` for a reader that must not lose a
+    sample when Python is slow to take them (a busy machine)."""
     from cyclonedds.core import Policy, Qos
     from cyclonedds.util import duration
 
     return Qos(
         Policy.Reliability.Reliable(duration(seconds=1)),
         Policy.Durability.Volatile,
-        Policy.History.KeepLast(64),
+        Policy.History.KeepAll if keep_all else Policy.History.KeepLast(64),
     )
 
 
