@@ -76,6 +76,12 @@ pub struct Ros2Config {
     /// controllers that refuse a first point at 0: docs/ros2.md).
     #[serde(default)]
     pub horizon_ms: f64,
+    /// Send each goal's velocity with its position (the controller then interpolates cubic
+    /// splines). A one-point trajectory ends with that velocity: Jazzy's controller refuses
+    /// that unless its `allow_nonzero_velocity_at_trajectory_end` is true; false sends
+    /// positions only.
+    #[serde(default = "default_true")]
+    pub velocities: bool,
     /// The simulated robot's clock (`servoscore ros2-sim --lock-step`).
     #[serde(default)]
     pub lock_step: bool,
@@ -102,6 +108,9 @@ fn default_namespace() -> String {
 fn default_rate() -> f64 {
     200.0
 }
+fn default_true() -> bool {
+    true
+}
 fn default_timeout() -> f64 {
     5000.0
 }
@@ -126,6 +135,10 @@ struct Link {
     /// The simulated clock: the stamp of the state before the first cycle, ns.
     first_stamp_ns: Option<i64>,
     cycles: u64,
+    /// The joint names of the last message on the topic that was not this arm's.
+    foreign: Option<Vec<String>>,
+    /// Sound received before its AudioInfo: decoded once the format is known.
+    undecoded: Vec<AudioDataStamped>,
     /// Sound received and not yet read, and its format.
     sound: VecDeque<f32>,
     decoded: Vec<f32>,
@@ -162,6 +175,12 @@ impl Ros2 {
                     "{key} = {value} must be above 0"
                 )));
             }
+        }
+        if config.domain_id > 232 {
+            return Err(Ros2Error::Config(format!(
+                "domain_id = {} must be 0–232 (the ROS_DOMAIN_ID the robot uses)",
+                config.domain_id
+            )));
         }
         if !(config.resolution_rad.is_finite() && (0.0..0.1).contains(&config.resolution_rad)) {
             return Err(Ros2Error::Config(format!(
@@ -216,6 +235,10 @@ impl Ros2 {
         format!("DDS domain {}", self.config.domain_id)
     }
 
+    fn joints_states_name(&self) -> String {
+        self.joint_states_topic()
+    }
+
     fn joint_states_topic(&self) -> String {
         dds::resolve(&self.config.namespace, &self.config.joint_states)
     }
@@ -228,13 +251,20 @@ impl Ros2 {
     }
 
     /// Takes every joint state that has arrived; the newest is kept.
-    fn take_states(link: &mut Link) {
+    fn take_states(joints: &[JointInfo], link: &mut Link) {
         while let Ok(Some((state, _))) = link.states.take() {
-            link.latest = Some((state, Instant::now()));
+            // Another publisher on the topic (a gripper, a second arm) is not this arm.
+            if covers(joints, &state) {
+                link.latest = Some((state, Instant::now()));
+            } else {
+                link.foreign = Some(state.name);
+            }
         }
     }
 
-    /// Takes the sound that has arrived (lock-step: waits for it up to `until_ns`).
+    /// Takes the sound that has arrived. Nothing is decoded before the capture node's
+    /// AudioInfo says the format (its defaults differ between nodes: guessing would turn
+    /// S16LE into noise).
     fn take_audio(link: &mut Link) -> Result<(), HardwareError> {
         if let Some(info) = &link.info {
             while let Ok(Some((info, _))) = info.take() {
@@ -244,6 +274,17 @@ impl Ros2 {
                         info.channels
                     )));
                 }
+                if info.coding_format != "wave" {
+                    return Err(HardwareError::Other(format!(
+                        "the robot's audio is coded as {:?}; servoscore reads raw PCM (set the capture node's format to wave)",
+                        info.coding_format
+                    )));
+                }
+                if info.sample_rate == 0 {
+                    return Err(HardwareError::Other(
+                        "the robot's AudioInfo gives a sample rate of 0".into(),
+                    ));
+                }
                 link.audio_format = info.sample_format;
                 link.audio_rate_hz = f64::from(info.sample_rate);
             }
@@ -252,10 +293,12 @@ impl Ros2 {
             return Ok(());
         };
         while let Ok(Some((chunk, _))) = audio.take() {
-            if link.audio_rate_hz <= 0.0 {
-                // No AudioInfo yet: the capture node's default.
-                link.audio_rate_hz = 44_100.0;
-            }
+            link.undecoded.push(chunk);
+        }
+        if link.audio_rate_hz <= 0.0 {
+            return Ok(());
+        }
+        for chunk in std::mem::take(&mut link.undecoded) {
             link.decoded.clear();
             msgs::decode_audio(&link.audio_format, &chunk.audio.data, &mut link.decoded)
                 .map_err(HardwareError::Other)?;
@@ -265,7 +308,8 @@ impl Ros2 {
             let Some(from) = link.audio_from_ns else {
                 continue;
             };
-            // Sound from before the first cycle is not the run's: cut it off.
+            // Sound from before the first cycle is not the run's: cut it off. After that the
+            // chunks follow each other in order (a lost chunk would shift the later sound).
             let skip = if start < from {
                 (((from - start) as f64) * link.audio_rate_hz / 1e9).round() as usize
             } else {
@@ -286,9 +330,13 @@ impl Ros2 {
                 self.domain()
             )));
         };
-        if link.index.len() != self.joints.len()
-            || state.name.len() <= *link.index.iter().max().unwrap_or(&0)
-        {
+        let holds = link.index.len() == self.joints.len()
+            && self
+                .joints
+                .iter()
+                .zip(&link.index)
+                .all(|(j, &k)| state.name.get(k) == Some(&j.name) && k < state.position.len());
+        if !holds {
             link.index = index_of(&self.joints, state).map_err(HardwareError::Other)?;
         }
         let age = arrived.elapsed().as_secs_f64() * 1000.0;
@@ -338,6 +386,17 @@ fn index_of(joints: &[JointInfo], state: &msgs::JointState) -> Result<Vec<usize>
         .collect()
 }
 
+/// Whether a joint-state message holds every joint of the arm, with a position for each.
+fn covers(joints: &[JointInfo], state: &msgs::JointState) -> bool {
+    joints.iter().all(|j| {
+        state
+            .name
+            .iter()
+            .position(|n| *n == j.name)
+            .is_some_and(|k| k < state.position.len())
+    })
+}
+
 fn fail(e: impl std::fmt::Display) -> HardwareError {
     HardwareError::Other(e.to_string())
 }
@@ -377,7 +436,7 @@ impl Hardware for Ros2 {
         let s = topic(&node, &c.joint_states, msgs::joint_state_type())?;
         let states = node
             .create_subscription::<msgs::JointState>(&s, None)
-            .map_err(|e| fail(format!("{}: {e:?}", c.joint_states)))?;
+            .map_err(|e| fail(format!("{}: {e:?}", self.joints_states_name())))?;
         let (audio, info) = match &c.audio_topic {
             Some(name) => {
                 let a = topic(&node, name, msgs::audio_stamped_type())?;
@@ -385,7 +444,13 @@ impl Hardware for Ros2 {
                     Some((ns, _)) => format!("{ns}/audio_info"),
                     None => "audio_info".to_string(),
                 };
-                let i = topic(&node, &info_name, msgs::audio_info_type())?;
+                let i = node
+                    .create_topic(
+                        &dds::name(&dds::resolve(&namespace, &info_name)).map_err(fail)?,
+                        msgs::audio_info_type(),
+                        &dds::latched(),
+                    )
+                    .map_err(|e| fail(format!("topic {info_name}: {e:?}")))?;
                 (
                     Some(
                         node.create_subscription::<AudioDataStamped>(&a, None)
@@ -410,19 +475,25 @@ impl Hardware for Ros2 {
                 joint_names: self.joints.iter().map(|j| j.name.clone()).collect(),
                 points: vec![JointTrajectoryPoint {
                     positions: vec![0.0; self.joints.len()],
-                    velocities: vec![0.0; self.joints.len()],
+                    velocities: if c.velocities {
+                        vec![0.0; self.joints.len()]
+                    } else {
+                        Vec::new()
+                    },
                     time_from_start: Duration::from_secs_f64(c.horizon_ms / 1000.0),
                     ..Default::default()
                 }],
                 ..Default::default()
             },
             latest: None,
+            foreign: None,
+            undecoded: Vec::new(),
             index: Vec::new(),
             first_stamp_ns: None,
             cycles: 0,
             sound: VecDeque::new(),
             decoded: Vec::new(),
-            audio_format: "F32LE".into(),
+            audio_format: String::new(),
             audio_rate_hz: 0.0,
             audio_from_ns: None,
             audio_until_ns: i64::MIN,
@@ -431,6 +502,17 @@ impl Hardware for Ros2 {
         let began = Instant::now();
         while link.latest.is_none() {
             if began.elapsed() > self.timeout() {
+                if let Some(names) = &link.foreign {
+                    let heard = msgs::JointState {
+                        name: names.clone(),
+                        ..Default::default()
+                    };
+                    return Err(fail(
+                        index_of(&self.joints, &heard)
+                            .err()
+                            .unwrap_or_else(|| "joint states without positions".into()),
+                    ));
+                }
                 return Err(fail(format!(
                     "no joint states on {} within {:.1} s ({}, namespace {}): is the robot's bringup running with its joint_state_broadcaster, on the same ROS_DOMAIN_ID?",
                     self.joint_states_topic(),
@@ -440,7 +522,7 @@ impl Hardware for Ros2 {
                 )));
             }
             std::thread::sleep(StdDuration::from_millis(5));
-            Self::take_states(&mut link);
+            Self::take_states(&self.joints, &mut link);
         }
         let (state, _) = link.latest.as_ref().expect("waited for above");
         link.index = index_of(&self.joints, state).map_err(fail)?;
@@ -462,7 +544,7 @@ impl Hardware for Ros2 {
             }
             std::thread::sleep(StdDuration::from_millis(5));
         }
-        Self::take_states(&mut link);
+        Self::take_states(&self.joints, &mut link);
         Self::take_audio(&mut link)?;
         link.first_stamp_ns = link.latest.as_ref().map(|(s, _)| s.header.stamp.nanos());
         self.link = Some(link);
@@ -520,7 +602,9 @@ impl Hardware for Ros2 {
                 ));
             }
             point.positions[j] = goal.position.clamp(info.min_position, info.max_position);
-            point.velocities[j] = goal.velocity;
+            if let Some(v) = point.velocities.get_mut(j) {
+                *v = goal.velocity;
+            }
         }
         // The cycle's ROS time: the simulated clock's in lock-step.
         let now = if lock_step {
@@ -550,6 +634,12 @@ impl Hardware for Ros2 {
         let period = self.period_ns();
         let lock_step = self.config.lock_step;
         let has_audio = self.config.audio_topic.is_some();
+        let audio_topic = self
+            .config
+            .audio_topic
+            .as_deref()
+            .map(|a| dds::resolve(&self.config.namespace, a))
+            .unwrap_or_default();
         let mut link = self
             .link
             .take()
@@ -560,7 +650,7 @@ impl Hardware for Ros2 {
                 let due = link.first_stamp_ns.unwrap_or(0) + link.cycles as i64 * period;
                 let began = Instant::now();
                 loop {
-                    Self::take_states(&mut link);
+                    Self::take_states(&self.joints, &mut link);
                     if has_audio {
                         Self::take_audio(&mut link)?;
                     }
@@ -575,18 +665,34 @@ impl Hardware for Ros2 {
                         break;
                     }
                     if began.elapsed() > timeout {
+                        let missing = if stamp >= due {
+                            format!(
+                                "its joint states came, but not its sound on {}{}",
+                                audio_topic,
+                                if link.audio_rate_hz <= 0.0 {
+                                    " (no AudioInfo heard: does its world have an instrument?)"
+                                } else {
+                                    ""
+                                }
+                            )
+                        } else {
+                            format!(
+                                "its last joint state is at {:.3} s, this cycle's is due at {:.3} s",
+                                stamp as f64 * 1e-9,
+                                due as f64 * 1e-9
+                            )
+                        };
                         return Err(fail(format!(
-                            "the simulated robot did not answer cycle {} within {:.1} s (its last joint state is at {:.3} s, this cycle's is due at {:.3} s): is `servoscore ros2-sim --lock-step` still running?",
+                            "the simulated robot did not answer cycle {} within {:.1} s ({missing}): is `servoscore ros2-sim --lock-step` still running, at this rig's rate_hz ({} Hz)?",
                             link.cycles,
                             timeout.as_secs_f64(),
-                            stamp as f64 * 1e-9,
-                            due as f64 * 1e-9
+                            1e9 / period as f64
                         )));
                     }
                     std::thread::sleep(StdDuration::from_micros(50));
                 }
             } else {
-                Self::take_states(&mut link);
+                Self::take_states(&self.joints, &mut link);
             }
             self.fill(&mut link, states)
         })();
@@ -608,6 +714,7 @@ impl Hardware for Ros2 {
         for (out, s) in samples.iter_mut().zip(link.sound.drain(..n)) {
             *out = s;
         }
+        // Before the AudioInfo nothing was decoded (n is 0): any rate will do.
         let rate = if link.audio_rate_hz > 0.0 {
             link.audio_rate_hz
         } else {

@@ -100,3 +100,9 @@ pub fn reliable(depth: usize) -> QosProfile {
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth })
 }
+
+/// Reliable, transient-local, the last one kept: a "latched" topic such as `audio_info`, which
+/// a capture node publishes once for readers that join later.
+pub fn latched() -> QosProfile {
+    reliable(1).durability(Durability::TransientLocal)
+}

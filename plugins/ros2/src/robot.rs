@@ -132,7 +132,13 @@ impl SimRobot {
         let t = topic(&node, &trajectory_name, msgs::joint_trajectory_type())?;
         let trajectories = node
             .create_subscription::<JointTrajectory>(&t, None)
-            .map_err(|e| dds_error(&options, &trajectory_name, e))?;
+            .map_err(|e| {
+                dds_error(
+                    &options,
+                    &dds::resolve(&options.namespace, &trajectory_name),
+                    e,
+                )
+            })?;
         let s = topic(&node, &options.joint_states, msgs::joint_state_type())?;
         let states = node
             .create_publisher::<msgs::JointState>(&s, None)
@@ -144,7 +150,14 @@ impl SimRobot {
                     Some((ns, _)) => format!("{ns}/audio_info"),
                     None => "audio_info".to_string(),
                 };
-                let i = topic(&node, &info_name, msgs::audio_info_type())?;
+                let info_name = dds::resolve(&options.namespace, &info_name);
+                let i = node
+                    .create_topic(
+                        &dds::name(&info_name)?,
+                        msgs::audio_info_type(),
+                        &dds::latched(),
+                    )
+                    .map_err(|e| dds_error(&options, &info_name, e))?;
                 Some((
                     node.create_publisher::<AudioDataStamped>(&a, None)
                         .map_err(|e| dds_error(&options, name, e))?,
@@ -259,7 +272,8 @@ impl SimRobot {
                 last_info = Instant::now();
             }
             if self.options.lock_step {
-                let got = self.take_trajectories(&mut on_event);
+                // One update per trajectory: two that arrive together are two cycles.
+                let got = self.take_trajectories(&mut on_event, Some(1));
                 if got == 0 {
                     // Idle: say where the arm is now and then, for a client that is starting.
                     if last_heard.elapsed() > StdDuration::from_millis(100) {
@@ -284,17 +298,20 @@ impl SimRobot {
                 }
                 next += period;
                 self.now_ns = ros_now_ns();
-                self.take_trajectories(&mut on_event);
+                self.take_trajectories(&mut on_event, None);
                 self.update()?;
             }
         }
         Ok(self.stats.clone())
     }
 
-    /// Takes the trajectories that arrived; the newest valid one is followed. How many came.
-    fn take_trajectories(&mut self, on_event: &mut impl FnMut(&str)) -> usize {
+    /// Takes the trajectories that arrived (at most `most`); the newest valid one is followed.
+    /// How many came.
+    fn take_trajectories(&mut self, on_event: &mut impl FnMut(&str), most: Option<usize>) -> usize {
         let mut count = 0;
-        while let Ok(Some((msg, _))) = self.trajectories.take() {
+        while most.is_none_or(|m| count < m)
+            && let Ok(Some((msg, _))) = self.trajectories.take()
+        {
             count += 1;
             let current = (&self.desired.0[..], &self.desired.1[..]);
             match Trajectory::accept(&msg, &self.joints, self.now_ns, current) {
@@ -415,7 +432,7 @@ impl SimRobot {
                     data: msgs::f32le_bytes(&self.sound),
                 },
             })
-            .map_err(|e| dds_error(&self.options, "the audio topic", e))
+            .map_err(|e| dds_error(&self.options, "the sound's topic", e))
     }
 
     fn publish_info(&mut self) -> Result<(), Ros2Error> {

@@ -71,6 +71,12 @@ pub fn run(args: Ros2SimArgs) -> Result<ExitCode> {
             _ => 0,
         },
     };
+    if options.domain_id > 232 {
+        bail!(
+            "domain {} is not a ROS 2 domain id: give 0–232",
+            options.domain_id
+        );
+    }
     if args.loopback {
         options.interfaces = vec![std::net::Ipv4Addr::LOCALHOST.into()];
     }
