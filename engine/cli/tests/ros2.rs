@@ -336,6 +336,22 @@ fn a_robot_with_other_joints_is_refused_naming_them() {
     );
 }
 
+/// `play` of Mary on the shipped wall-clock rig (DDS on loopback) against `robot`, its output
+/// piped, into `dir`/out.
+fn play_on_the_wall_clock(robot: &Robot, dir: &Path) -> Child {
+    let rig = rig_with(dir, "sim-ros2.toml", &[("interfaces", "[\"127.0.0.1\"]")]);
+    robot
+        .servoscore()
+        .args(["play", "scores/mary.score", "--rig"])
+        .arg(&rig)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 /// The robot stops publishing mid-piece (its process stopped): the states go stale, and the
 /// run stops safely saying the lift could not be confirmed, on the wall clock as a real robot.
 #[test]
@@ -343,21 +359,7 @@ fn stale_joint_states_mid_piece_stop_the_run_safely() {
     let _alone = wall_clock_alone();
     let dir = tempfile::tempdir().unwrap();
     let robot = Robot::start(&["--loopback"]);
-    let rig = rig_with(
-        dir.path(),
-        "sim-ros2.toml",
-        &[("interfaces", "[\"127.0.0.1\"]")],
-    );
-    let child = robot
-        .servoscore()
-        .args(["play", "scores/mary.score", "--rig"])
-        .arg(&rig)
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = play_on_the_wall_clock(&robot, dir.path());
     // Well into the piece (the lead-in and a few notes), then the robot freezes.
     std::thread::sleep(Duration::from_secs(6));
     robot.signal("STOP");
@@ -386,21 +388,7 @@ fn ctrl_c_mid_piece_lifts_the_finger_through_ros2_and_confirms_it() {
     for _ in 0..3 {
         let dir = tempfile::tempdir().unwrap();
         let robot = Robot::start(&["--loopback"]);
-        let rig = rig_with(
-            dir.path(),
-            "sim-ros2.toml",
-            &[("interfaces", "[\"127.0.0.1\"]")],
-        );
-        let child = robot
-            .servoscore()
-            .args(["play", "scores/mary.score", "--rig"])
-            .arg(&rig)
-            .arg("--out")
-            .arg(dir.path().join("out"))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let child = play_on_the_wall_clock(&robot, dir.path());
         std::thread::sleep(Duration::from_secs(6));
         // nsenter execs servoscore: the child is the player itself.
         let _ = Command::new("kill")

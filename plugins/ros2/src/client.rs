@@ -206,14 +206,7 @@ impl Ros2 {
             .model
             .joints
             .iter()
-            .map(|j| JointInfo {
-                name: j.name.clone(),
-                min_position: j.lower,
-                max_position: j.upper,
-                max_velocity: j.velocity,
-                max_effort: j.effort,
-                resolution_rad: config.resolution_rad,
-            })
+            .map(|j| servoscore_sim::joint_info(j, config.resolution_rad))
             .collect();
         Ok(Ros2 {
             config,
@@ -233,10 +226,6 @@ impl Ros2 {
 
     fn domain(&self) -> String {
         format!("DDS domain {}", self.config.domain_id)
-    }
-
-    fn joints_states_name(&self) -> String {
-        self.joint_states_topic()
     }
 
     fn joint_states_topic(&self) -> String {
@@ -436,7 +425,7 @@ impl Hardware for Ros2 {
         let s = topic(&node, &c.joint_states, msgs::joint_state_type())?;
         let states = node
             .create_subscription::<msgs::JointState>(&s, None)
-            .map_err(|e| fail(format!("{}: {e:?}", self.joints_states_name())))?;
+            .map_err(|e| fail(format!("{}: {e:?}", self.joint_states_topic())))?;
         let (audio, info) = match &c.audio_topic {
             Some(name) => {
                 let a = topic(&node, name, msgs::audio_stamped_type())?;

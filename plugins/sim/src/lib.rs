@@ -552,6 +552,20 @@ impl Sim {
     }
 }
 
+/// What a hardware plugin says of a robot model's joint: its name and limits, goals on a grid
+/// of `resolution_rad` (0: continuous). The simulator's, and any plugin driving a robot model's
+/// arm (the `ros2` plugin).
+pub fn joint_info(joint: &Joint, resolution_rad: f64) -> JointInfo {
+    JointInfo {
+        name: joint.name.clone(),
+        min_position: joint.lower,
+        max_position: joint.upper,
+        max_velocity: joint.velocity,
+        max_effort: joint.effort,
+        resolution_rad,
+    }
+}
+
 impl Hardware for Sim {
     fn describe(&self) -> HardwareInfo {
         HardwareInfo {
@@ -560,14 +574,7 @@ impl Hardware for Sim {
                 .model
                 .joints
                 .iter()
-                .map(|j| JointInfo {
-                    name: j.name.clone(),
-                    min_position: j.lower,
-                    max_position: j.upper,
-                    max_velocity: j.velocity,
-                    max_effort: j.effort,
-                    resolution_rad: to_angle(1.0),
-                })
+                .map(|j| joint_info(j, to_angle(1.0)))
                 .collect(),
             max_rate_hz: MAX_RATE_HZ,
             supports_effort: true,

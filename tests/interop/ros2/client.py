@@ -59,37 +59,28 @@ goal[0] += 0.3
 deadline = time.monotonic() + 30.0
 while commands.get_matched_subscriptions() == [] and time.monotonic() < deadline:
     time.sleep(0.01)
+
+
+def trajectory(names):
+    """One point: `goal` for `names`, reached in 1 s from when it arrives (stamp zero)."""
+    return JointTrajectory(
+        header=Header(stamp=Time(sec=0, nanosec=0), frame_id=""),
+        joint_names=names,
+        points=[
+            JointTrajectoryPoint(
+                positions=goal,
+                velocities=[],
+                accelerations=[],
+                effort=[],
+                time_from_start=Duration(sec=1, nanosec=0),
+            )
+        ],
+    )
+
+
 # First one the controller must refuse (a joint it does not have), then the real one.
-commands.write(
-    JointTrajectory(
-        header=Header(stamp=Time(sec=0, nanosec=0), frame_id=""),
-        joint_names=JOINTS[:6] + ["r_arm_joint7"],
-        points=[
-            JointTrajectoryPoint(
-                positions=goal,
-                velocities=[],
-                accelerations=[],
-                effort=[],
-                time_from_start=Duration(sec=1, nanosec=0),
-            )
-        ],
-    )
-)
-commands.write(
-    JointTrajectory(
-        header=Header(stamp=Time(sec=0, nanosec=0), frame_id=""),
-        joint_names=JOINTS,
-        points=[
-            JointTrajectoryPoint(
-                positions=goal,
-                velocities=[],
-                accelerations=[],
-                effort=[],
-                time_from_start=Duration(sec=1, nanosec=0),
-            )
-        ],
-    )
-)
+commands.write(trajectory(JOINTS[:6] + ["r_arm_joint7"]))
+commands.write(trajectory(JOINTS))
 track = []
 t0 = time.monotonic()
 while time.monotonic() - t0 < 3.0:
