@@ -484,6 +484,14 @@ pub struct Ros2SimArgs {
     /// The simulator's noise seed (overrides the world's).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// Serve the controller loaded but not active: it rejects goals and ignores its topic (as
+    /// `ros2 control set_controller_state left_arm_controller inactive` leaves it).
+    #[arg(long)]
+    pub inactive: bool,
+    /// Deactivate the controller this many seconds after its first command: the running goal
+    /// is aborted and nothing is taken afterwards (someone switched it off mid-piece).
+    #[arg(long, value_name = "S")]
+    pub deactivate_after: Option<f64>,
 }
 
 #[derive(clap::Args)]

@@ -412,3 +412,177 @@ fn ctrl_c_mid_piece_lifts_the_finger_through_ros2_and_confirms_it() {
     }
     panic!("no run was stopped by the interrupt:\n{}", seen.join("\n"));
 }
+
+/// Per note, the largest difference between two reports' cents and onset errors.
+fn largest_differences(a: &Value, b: &Value) -> (f64, f64) {
+    let (mut cents, mut onset) = (0.0f64, 0.0f64);
+    for (a, b) in a["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(b["notes"].as_array().unwrap())
+    {
+        cents = cents
+            .max((a["cents_error"].as_f64().unwrap() - b["cents_error"].as_f64().unwrap()).abs());
+        onset = onset.max(
+            (a["onset_error_ms"].as_f64().unwrap() - b["onset_error_ms"].as_f64().unwrap()).abs(),
+        );
+    }
+    (cents, onset)
+}
+
+/// The done-when on the wall clock: `servoscore ros2-sim` and `play --rig rigs/sim-ros2.toml`
+/// (the piece as one FollowJointTrajectory goal) play 26 of 26 and judge every note as the
+/// in-process simulator does (cents within 1, onsets within one controller period, 5 ms). A
+/// machine loaded to twice its cores can starve the robot's DDS threads for a stale-state
+/// stop: such a run is tried again, at most three times.
+#[test]
+fn mary_as_one_follow_joint_trajectory_goal_plays_like_the_in_process_simulator() {
+    let _alone = wall_clock_alone();
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(servoscore())
+        .current_dir(workspace())
+        .args(["play", "scores/mary.score", "--out"])
+        .arg(dir.path().join("sim"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let sim = report(&dir.path().join("sim"));
+    let mut seen = Vec::new();
+    for attempt in 0..3 {
+        let run = dir.path().join(format!("run{attempt}"));
+        std::fs::create_dir_all(&run).unwrap();
+        let robot = Robot::start(&["--loopback"]);
+        let o = play_on_the_wall_clock(&robot, &run)
+            .wait_with_output()
+            .unwrap();
+        let said = robot.stop();
+        let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+        if !o.status.success() || !stdout.contains("26 notes: 26 heard") {
+            eprintln!("attempt {attempt} did not play through: {stdout}{stderr}\nros2-sim: {said}");
+            seen.push(format!("{stdout}{stderr}"));
+            continue;
+        }
+        // One goal for the piece, nothing refused.
+        assert!(said.contains("accepted a goal of"), "{said}");
+        assert!(said.contains("a goal succeeded"), "{said}");
+        assert!(said.contains(", 0 refused"), "{said}");
+        let (cents, onset) = largest_differences(&report(&run.join("out")), &sim);
+        println!(
+            "ROS 2 (one FollowJointTrajectory goal, wall clock) against in-process: cents within {cents:.4}, onsets within {onset:.3} ms"
+        );
+        assert!(
+            cents < 1.0 && onset <= 5.0,
+            "cents {cents}, onsets {onset} ms"
+        );
+        return;
+    }
+    panic!("no run played through:\n{}", seen.join("\n"));
+}
+
+/// A controller loaded but not active rejects the piece's goal: `play` says so before
+/// anything moved, and what to check.
+#[test]
+fn an_inactive_controller_rejects_the_goal_before_anything_moves() {
+    let _alone = wall_clock_alone();
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&["--loopback", "--inactive"]);
+    let o = play_on_the_wall_clock(&robot, dir.path())
+        .wait_with_output()
+        .unwrap();
+    let said = robot.stop();
+    let stderr = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("left_arm_controller rejected the piece's goal")
+            && stderr.contains("ros2 control list_controllers")
+            && !stderr.contains("stopped safely"),
+        "{stderr}"
+    );
+    assert!(
+        said.contains("rejected a goal: the controller is not active"),
+        "{said}"
+    );
+}
+
+/// The controller is switched off mid-piece: its goal ends aborted, and the run stops safely
+/// naming the controller's words. (What the stop says of the finger is what the joint states
+/// show: the controller ignores the lift and holds where it stopped, on the stem or between
+/// notes.)
+#[test]
+fn a_controller_deactivated_mid_piece_aborts_the_goal_and_the_run_stops_safely() {
+    let _alone = wall_clock_alone();
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&["--loopback", "--deactivate-after", "5"]);
+    let o = play_on_the_wall_clock(&robot, dir.path())
+        .wait_with_output()
+        .unwrap();
+    let said = robot.stop();
+    let stderr = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("stopped safely")
+            && stderr.contains("left_arm_controller ended the piece's goal")
+            && stderr.contains("aborted")
+            && stderr.contains("the controller was deactivated"),
+        "{stderr}\nros2-sim: {said}"
+    );
+    assert!(
+        said.contains("aborted its goal: the controller was deactivated"),
+        "{said}"
+    );
+    let stop = &report(&dir.path().join("out"))["stop"];
+    assert!(stop["finger"]["state"].is_string(), "{stop}");
+}
+
+/// `calibrate` through ROS 2 (the scale search decides each goal from what it heard, so its
+/// goals stream on the topic): on the simulated clock it finds every point where the
+/// in-process simulator does.
+#[test]
+fn calibrate_through_ros2_in_lock_step_finds_the_in_process_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Robot::start(&["--lock-step", "--loopback"]);
+    let calibrate = |command: &mut Command, rig: &[&str], out: &Path| {
+        let o = command
+            .args(["calibrate", "--notes", "c4,e4,g4", "-o"])
+            .arg(out)
+            .args(rig)
+            .output()
+            .unwrap();
+        let said = format!("{}{}", text(&o.stdout), text(&o.stderr));
+        assert!(o.status.success(), "{said}");
+        said
+    };
+    let through_ros2 = calibrate(
+        &mut robot.servoscore(),
+        &["--rig", "rigs/sim-ros2-lockstep.toml"],
+        &dir.path().join("ros2.toml"),
+    );
+    drop(robot);
+    let mut in_process = Command::new(servoscore());
+    in_process.current_dir(workspace());
+    let in_process = calibrate(&mut in_process, &[], &dir.path().join("sim.toml"));
+    // The lines that say where each pitch was found and how the map checks.
+    let found = |out: &str| -> Vec<String> {
+        out.lines()
+            .filter(|l| l.contains(" found at ") || l.contains(" at ") && l.contains("cents"))
+            .map(str::to_string)
+            .collect()
+    };
+    assert_eq!(found(&through_ros2).len(), 6, "{through_ros2}");
+    assert_eq!(found(&through_ros2), found(&in_process));
+    let points = |file: &str| -> String {
+        std::fs::read_to_string(dir.path().join(file))
+            .unwrap()
+            .lines()
+            .filter(|l| {
+                ["hz =", "position_mm =", "measured_hz ="]
+                    .iter()
+                    .any(|key| l.starts_with(key))
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert!(!points("ros2.toml").is_empty());
+    assert_eq!(points("ros2.toml"), points("sim.toml"));
+}

@@ -69,7 +69,9 @@ fn servoscore_plays_a_cyclone_dds_robot() {
     let python = python();
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("short.score"), SHORT).unwrap();
-    // The shipped wall-clock rig, without sound (the Cyclone robot has none) and on loopback.
+    // The shipped wall-clock rig, without sound (the Cyclone robot has none), on loopback, and
+    // streaming on the topic: the Python robot has no action server (Cyclone's Python binding
+    // cannot answer Fast DDS's request-reply mapping, which the plugin speaks).
     let rig: String = std::fs::read_to_string(workspace().join("rigs/sim-ros2.toml"))
         .unwrap()
         .lines()
@@ -77,6 +79,8 @@ fn servoscore_plays_a_cyclone_dds_robot() {
         .map(|l| {
             if l.starts_with("interfaces =") {
                 "interfaces = [\"127.0.0.1\"]".to_string()
+            } else if l.starts_with("interface =") {
+                "interface = \"topic\"".to_string()
             } else {
                 l.to_string()
             }

@@ -463,4 +463,37 @@ impl Hardware for DynHardware {
         })?;
         Ok((count.min(capacity), rate))
     }
+
+    fn follow_plan(
+        &mut self,
+        goals: &[JointGoal],
+        joints: usize,
+        rate_hz: f64,
+    ) -> Result<bool, HardwareError> {
+        // A library built before the function was appended has a shorter vtable: it takes
+        // the goals cycle by cycle.
+        let offset = std::mem::offset_of!(abi::HardwareVTable, follow_plan);
+        if (self.vtable.struct_size as usize) < offset + size_of::<usize>() {
+            return Ok(false);
+        }
+        let mut accepted = 0u8;
+        let instance = self.handle.instance;
+        // SAFETY: the plugin's vtable is long enough to hold the field (checked above); read
+        // through a raw pointer, as a field past an older vtable's end must never be touched.
+        let follow_plan =
+            unsafe { std::ptr::addr_of!((*std::ptr::from_ref(self.vtable)).follow_plan).read() };
+        // SAFETY: a live instance; `goals` is valid for the call; the vtable holds the function.
+        self.call("follow_plan", |e| unsafe {
+            follow_plan(
+                instance,
+                goals.as_ptr(),
+                goals.len(),
+                joints,
+                rate_hz,
+                &mut accepted,
+                e,
+            )
+        })?;
+        Ok(accepted != 0)
+    }
 }

@@ -201,7 +201,8 @@ fn open(path: &Path) -> Result<Library, PluginError> {
     let needed = match kind {
         PluginKind::Instrument => size_of::<abi::InstrumentVTable>(),
         PluginKind::Tuner => size_of::<abi::TunerVTable>(),
-        PluginKind::Hardware => size_of::<abi::HardwareVTable>(),
+        // Functions appended later are optional: the adapter checks for each.
+        PluginKind::Hardware => abi::HARDWARE_VTABLE_V1_SIZE,
     };
     if vtable_size < needed {
         return Err(PluginError::Descriptor {

@@ -87,6 +87,9 @@ pub enum ExecError {
     Gains(HardwareError),
     #[error("the rig's microphone ([audio]): {0}")]
     Microphone(String),
+    /// Before any motion: the hardware would not take the whole planned trajectory.
+    #[error("the hardware refused the planned trajectory: {0}")]
+    Plan(HardwareError),
     #[error("safe stop at cycle {cycle} ({time_s:.3} s): {reason}; {finger}")]
     SafeStop {
         cycle: usize,
@@ -624,6 +627,31 @@ impl<'h, 's> Session<'h, 's> {
         }
     }
 
+    /// Hands the whole trajectory to hardware that executes one itself
+    /// ([`Hardware::follow_plan`]: a ROS 2 `FollowJointTrajectory` goal); the steps must then
+    /// send the same goals, cycle by cycle. Whether the hardware follows it. `[control]`: on
+    /// the thread that runs the loop, after [`listen`](Session::listen), before the first step.
+    pub fn follow_plan(&mut self, trajectory: &JointTrajectory) -> Result<bool, ExecError> {
+        let joints = self.goals.len();
+        let mut plan = vec![JointGoal::default(); trajectory.joints.len() * joints];
+        let mut q = Vec::new();
+        for (k, cycle) in plan.chunks_exact_mut(joints.max(1)).enumerate() {
+            trajectory.goal_into(k, &mut q);
+            goals_from(&q, cycle);
+        }
+        match self.hardware.follow_plan(&plan, joints, self.log.rate_hz) {
+            Ok(followed) => {
+                // The wait for the hardware is no lateness of the loop: its deadlines start now.
+                self.deadlines = Deadlines::new();
+                Ok(followed)
+            }
+            Err(e) => {
+                let _ = self.hardware.close();
+                Err(ExecError::Plan(e))
+            }
+        }
+    }
+
     /// Makes room in the log for `cycles` more cycles (so that a long run does not reallocate).
     pub fn reserve(&mut self, cycles: usize) {
         self.log.commanded.reserve(cycles);
@@ -905,6 +933,7 @@ fn run_trajectory(
     )?;
     session.log.priority = priority;
     session.listen(audio)?;
+    session.follow_plan(trajectory)?;
     session.reserve(trajectory.joints.len());
     let mut q = Vec::new();
     for k in 0..trajectory.joints.len() {

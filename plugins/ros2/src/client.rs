@@ -19,15 +19,23 @@ use servoscore_plugin_sdk::{
 };
 use servoscore_robot::RobotSpec;
 
+use crate::action::FollowClient;
 use crate::msgs::{self, AudioDataStamped, Duration, JointTrajectory, JointTrajectoryPoint};
 use crate::{Ros2Error, dds};
+use ros2_client::RmwRequestId;
+use ros2_client::action::{GoalId, GoalStatusEnum};
 
 /// How goals reach the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Interface {
-    /// Each cycle a one-point trajectory on `/<controller>/joint_trajectory`.
+    /// A piece (`play`) is one `FollowJointTrajectory` goal, on
+    /// `/<controller>/follow_joint_trajectory`, stamped to start when the run's first cycle
+    /// does; closed-loop studies, which decide each goal as they go, and the safe stop's lift
+    /// stream on the topic as with `topic`.
     #[default]
+    Action,
+    /// Each cycle a one-point trajectory on `/<controller>/joint_trajectory`.
     Topic,
 }
 
@@ -82,9 +90,18 @@ pub struct Ros2Config {
     /// positions only.
     #[serde(default = "default_true")]
     pub velocities: bool,
-    /// The simulated robot's clock (`servoscore ros2-sim --lock-step`).
+    /// The simulated robot's clock (`servoscore ros2-sim --lock-step`; with `interface =
+    /// "topic"`).
     #[serde(default)]
     pub lock_step: bool,
+    /// `interface = "action"`: how far ahead of now the goal is stamped to start, ms — time for
+    /// the whole trajectory to cross DDS and be accepted before its first point is due.
+    #[serde(default = "default_start_lead")]
+    pub start_lead_ms: f64,
+    /// `interface = "action"`: the goal's points at this rate (thinned from the rig's, every
+    /// n-th cycle and the last), for controllers that take fewer points; none: every cycle.
+    #[serde(default)]
+    pub goal_rate_hz: Option<f64>,
     /// Only these network interfaces for DDS (e.g. `["127.0.0.1"]`); empty: all, as ROS 2.
     #[serde(default)]
     pub interfaces: Vec<IpAddr>,
@@ -117,12 +134,31 @@ fn default_timeout() -> f64 {
 fn default_stale() -> f64 {
     100.0
 }
+fn default_start_lead() -> f64 {
+    300.0
+}
+
+/// The piece as one goal, while the run follows it.
+struct Plan {
+    /// The run's goals, cycle-major, `joints` per cycle.
+    goals: Vec<JointGoal>,
+    goal_id: GoalId,
+    result_request: RmwRequestId,
+    /// The cycle whose goal first differed from the plan (the safe stop): from then on the
+    /// goals stream on the topic.
+    abandoned_at: Option<u64>,
+    /// The controller's verdict, once the goal ended.
+    ended: Option<(GoalStatusEnum, msgs::FollowJointTrajectoryResult)>,
+}
 
 /// The live connection, made by `open`.
 struct Link {
     context: Context,
     _node: Node,
     trajectory: Publisher<JointTrajectory>,
+    /// `interface = "action"`: the controller's action, and the piece being followed.
+    action: Option<FollowClient>,
+    plan: Option<Plan>,
     states: Subscription<msgs::JointState>,
     audio: Option<Subscription<AudioDataStamped>>,
     info: Option<Subscription<msgs::AudioInfo>>,
@@ -192,6 +228,25 @@ impl Ros2 {
             return Err(Ros2Error::Config(format!(
                 "horizon_ms = {} must be 0–1000",
                 config.horizon_ms
+            )));
+        }
+        if config.lock_step && config.interface == Interface::Action {
+            return Err(Ros2Error::Config(
+                "lock_step = true runs one period per topic message: set interface = \"topic\" with it".into(),
+            ));
+        }
+        if !(config.start_lead_ms.is_finite() && (0.0..=10_000.0).contains(&config.start_lead_ms)) {
+            return Err(Ros2Error::Config(format!(
+                "start_lead_ms = {} must be 0–10000",
+                config.start_lead_ms
+            )));
+        }
+        if let Some(rate) = config.goal_rate_hz
+            && !(rate.is_finite() && rate > 0.0 && rate <= config.rate_hz)
+        {
+            return Err(Ros2Error::Config(format!(
+                "goal_rate_hz = {rate} must be above 0 and at most rate_hz ({})",
+                config.rate_hz
             )));
         }
         dds::name(&format!("{}/joint_trajectory", config.controller))?;
@@ -453,10 +508,18 @@ impl Hardware for Ros2 {
             }
             None => (None, None),
         };
+        let action = match c.interface {
+            Interface::Action => {
+                Some(crate::action::client(&mut node, &c.namespace, &c.controller).map_err(fail)?)
+            }
+            Interface::Topic => None,
+        };
         let mut link = Link {
             context,
             _node: node,
             trajectory,
+            action,
+            plan: None,
             states,
             audio,
             info,
@@ -533,6 +596,28 @@ impl Hardware for Ros2 {
             }
             std::thread::sleep(StdDuration::from_millis(5));
         }
+        if link.action.is_some() {
+            // The action's server: its goal requests read, its answers written (a request
+            // sent before both are matched is lost).
+            let (asks, answers) = (
+                crate::action::goal_request_topic(&c.namespace, &c.controller),
+                crate::action::goal_reply_topic(&c.namespace, &c.controller),
+            );
+            while dds::readers_on(&link.context, &asks) == 0
+                || dds::writers_on(&link.context, &answers) == 0
+            {
+                if began.elapsed() > self.timeout() {
+                    return Err(fail(format!(
+                        "no FollowJointTrajectory action on {} within {:.1} s ({}), though {} listens on its topic: set interface = \"topic\" for a controller without the action",
+                        crate::action::action_name(&c.namespace, &c.controller),
+                        self.timeout().as_secs_f64(),
+                        self.domain(),
+                        c.controller
+                    )));
+                }
+                std::thread::sleep(StdDuration::from_millis(5));
+            }
+        }
         Self::take_states(&self.joints, &mut link);
         Self::take_audio(&mut link)?;
         link.first_stamp_ns = link.latest.as_ref().map(|(s, _)| s.header.stamp.nanos());
@@ -582,6 +667,61 @@ impl Hardware for Ros2 {
                 self.joints.len()
             )));
         }
+        // The cycle's ROS time: the simulated clock's in lock-step.
+        let now = if lock_step {
+            link.first_stamp_ns.unwrap_or(0) + link.cycles as i64 * period_ns
+        } else {
+            ros_now_ns()
+        };
+        if link.cycles == 0 {
+            // The run's sound starts with its first cycle.
+            link.audio_from_ns = Some(now);
+            link.sound.clear();
+        }
+        if let Some(plan) = &mut link.plan
+            && plan.abandoned_at.is_none()
+        {
+            let k = link.cycles as usize;
+            let n = goals.len();
+            let planned = plan.goals.get(k * n..(k + 1) * n);
+            let same = planned.is_some_and(|p| {
+                p.iter()
+                    .zip(goals)
+                    .all(|(a, b)| a.position == b.position && a.mode == b.mode)
+            });
+            let action = link
+                .action
+                .as_ref()
+                .expect("a plan is sent through the action");
+            if plan.ended.is_none()
+                && let Ok(Some(ended)) = action.receive_result(plan.result_request)
+            {
+                plan.ended = Some(ended);
+            }
+            if same {
+                if let Some((status, result)) = &plan.ended
+                    && *status != GoalStatusEnum::Succeeded
+                {
+                    // The piece is not over but the controller stopped following it.
+                    return Err(fail(format!(
+                        "{controller} ended the piece's goal at cycle {k} ({:.3} s in): {} — {}",
+                        k as f64 * period_ns as f64 * 1e-9,
+                        status_words(*status),
+                        result_words(result)
+                    )));
+                }
+                link.cycles += 1;
+                return Ok(());
+            }
+            // Another goal than the plan's (the safe stop's lift, or the plan ran out): stop
+            // the goal, then stream from here.
+            plan.abandoned_at = Some(link.cycles);
+            if plan.ended.is_none() {
+                action
+                    .cancel_goal(plan.goal_id)
+                    .map_err(|e| fail(format!("canceling {controller}'s goal: {e:?}")))?;
+            }
+        }
         let point = &mut link.message.points[0];
         for (j, (goal, info)) in goals.iter().zip(&self.joints).enumerate() {
             if goal.mode != GOAL_POSITION {
@@ -595,17 +735,6 @@ impl Hardware for Ros2 {
                 *v = goal.velocity;
             }
         }
-        // The cycle's ROS time: the simulated clock's in lock-step.
-        let now = if lock_step {
-            link.first_stamp_ns.unwrap_or(0) + link.cycles as i64 * period_ns
-        } else {
-            ros_now_ns()
-        };
-        if link.cycles == 0 {
-            // The run's sound starts with its first cycle.
-            link.audio_from_ns = Some(now);
-            link.sound.clear();
-        }
         link.message.header.stamp = if horizon {
             msgs::Time::from_nanos(now)
         } else {
@@ -616,6 +745,97 @@ impl Hardware for Ros2 {
             .map_err(|e| fail(format!("{controller}'s joint_trajectory topic: {e:?}")))?;
         link.cycles += 1;
         Ok(())
+    }
+
+    fn follow_plan(
+        &mut self,
+        goals: &[JointGoal],
+        joints: usize,
+        rate_hz: f64,
+    ) -> Result<bool, HardwareError> {
+        let (timeout, domain) = (self.timeout(), self.domain());
+        let Some(link) = self.link.as_mut() else {
+            return Err(fail("the ROS 2 link is not open"));
+        };
+        let Some(action) = &link.action else {
+            return Ok(false);
+        };
+        if joints != self.joints.len() || goals.is_empty() || goals.len() % joints != 0 {
+            return Err(fail(format!(
+                "a plan of {} goals for {joints} joints ({} here)",
+                goals.len(),
+                self.joints.len()
+            )));
+        }
+        if goals.iter().any(|g| g.mode != GOAL_POSITION) {
+            return Err(HardwareError::Unsupported(
+                "effort goals over ROS 2 (the JointTrajectoryController takes positions)".into(),
+            ));
+        }
+        let c = &self.config;
+        let controller = &c.controller;
+        let stamp_ns = ros_now_ns() + (c.start_lead_ms * 1e6) as i64;
+        let goal = msgs::FollowJointTrajectoryGoal {
+            trajectory: plan_trajectory(
+                goals,
+                &self.joints,
+                rate_hz,
+                c.goal_rate_hz,
+                c.velocities,
+                stamp_ns,
+            ),
+            ..Default::default()
+        };
+        let (points, seconds) = (
+            goal.trajectory.points.len(),
+            goal.trajectory
+                .points
+                .last()
+                .map_or(0.0, |p| p.time_from_start.secs_f64()),
+        );
+        let (request, goal_id) = action
+            .send_goal(goal)
+            .map_err(|e| fail(format!("sending {controller} the piece's goal: {e:?}")))?;
+        let began = Instant::now();
+        let accepted = loop {
+            match action.receive_goal_response(request) {
+                Ok(Some(response)) => break response.accepted,
+                Ok(None) => {}
+                Err(e) => {
+                    return Err(fail(format!("{controller}'s answer to the goal: {e:?}")));
+                }
+            }
+            if began.elapsed() > timeout {
+                // It may still come and be taken: cancel it before giving up.
+                let _ = action.cancel_goal(goal_id);
+                return Err(fail(format!(
+                    "{controller} did not answer the piece's goal ({points} points, {seconds:.1} s) within {:.1} s ({domain})",
+                    timeout.as_secs_f64(),
+                )));
+            }
+            std::thread::sleep(StdDuration::from_micros(200));
+        };
+        if !accepted {
+            return Err(fail(format!(
+                "{controller} rejected the piece's goal ({points} points over {seconds:.1} s): a JointTrajectoryController rejects goals while it is not active (`ros2 control list_controllers`) and goals whose joints or points it cannot follow; its log says which"
+            )));
+        }
+        let result_request = action
+            .request_result(goal_id)
+            .map_err(|e| fail(format!("asking {controller} for the goal's result: {e:?}")))?;
+        link.plan = Some(Plan {
+            goals: goals.to_vec(),
+            goal_id,
+            result_request,
+            abandoned_at: None,
+            ended: None,
+        });
+        // The first cycle is the goal's start: wait for it.
+        let wait_ns = stamp_ns - ros_now_ns();
+        if wait_ns > 0 {
+            std::thread::sleep(StdDuration::from_nanos(wait_ns as u64));
+        }
+        Ok(true)
     }
 
     fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError> {
@@ -713,6 +933,103 @@ impl Hardware for Ros2 {
     }
 }
 
+/// The piece as a `JointTrajectory` stamped to start at `stamp_ns`: cycle k's positions at
+/// `time_from_start` k / `rate_hz` (every n-th cycle at `goal_rate_hz`, and the last), from
+/// cycle 1 (the controller moves from where it is to the first point; a first point at 0 is
+/// refused by some controllers), clamped to the joint limits; with `velocities`, the
+/// velocity of each point from its neighbours (0 at the end, where the piece rests).
+fn plan_trajectory(
+    goals: &[JointGoal],
+    joints: &[JointInfo],
+    rate_hz: f64,
+    goal_rate_hz: Option<f64>,
+    velocities: bool,
+    stamp_ns: i64,
+) -> JointTrajectory {
+    let n = joints.len();
+    let cycles = goals.len() / n;
+    let step = goal_rate_hz.map_or(1, |r| ((rate_hz / r).round() as usize).max(1));
+    let position = |k: usize, j: usize| {
+        goals[k * n + j]
+            .position
+            .clamp(joints[j].min_position, joints[j].max_position)
+    };
+    let mut picked: Vec<usize> = (1..cycles).step_by(step).collect();
+    if cycles > 1 && picked.last() != Some(&(cycles - 1)) {
+        picked.push(cycles - 1);
+    }
+    if picked.is_empty() {
+        picked.push(0);
+    }
+    let points = picked
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| {
+            let velocities = if velocities {
+                (0..n)
+                    .map(|j| {
+                        if i + 1 == picked.len() {
+                            return 0.0;
+                        }
+                        let before = if i == 0 { 0 } else { picked[i - 1] };
+                        let after = picked[i + 1];
+                        (position(after, j) - position(before, j)) * rate_hz
+                            / (after - before) as f64
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            JointTrajectoryPoint {
+                positions: (0..n).map(|j| position(k, j)).collect(),
+                velocities,
+                time_from_start: Duration::from_secs_f64(k as f64 / rate_hz),
+                ..Default::default()
+            }
+        })
+        .collect();
+    JointTrajectory {
+        header: msgs::Header {
+            stamp: msgs::Time::from_nanos(stamp_ns),
+            frame_id: String::new(),
+        },
+        joint_names: joints.iter().map(|j| j.name.clone()).collect(),
+        points,
+    }
+}
+
+fn status_words(status: GoalStatusEnum) -> &'static str {
+    match status {
+        GoalStatusEnum::Aborted => "aborted",
+        GoalStatusEnum::Canceled => "canceled (by another client, or preempted by a new goal)",
+        GoalStatusEnum::Succeeded => "succeeded early",
+        GoalStatusEnum::Unknown => "unknown to the controller",
+        GoalStatusEnum::Accepted | GoalStatusEnum::Executing | GoalStatusEnum::Canceling => {
+            "still running"
+        }
+    }
+}
+
+fn result_words(result: &msgs::FollowJointTrajectoryResult) -> String {
+    let code = match result.error_code {
+        0 => "SUCCESSFUL",
+        -1 => "INVALID_GOAL",
+        -2 => "INVALID_JOINTS",
+        -3 => "OLD_HEADER_TIMESTAMP",
+        -4 => "PATH_TOLERANCE_VIOLATED",
+        -5 => "GOAL_TOLERANCE_VIOLATED",
+        _ => "an unknown error code",
+    };
+    if result.error_string.is_empty() {
+        format!("error_code {} ({code})", result.error_code)
+    } else {
+        format!(
+            "error_code {} ({code}): {}",
+            result.error_code, result.error_string
+        )
+    }
+}
+
 /// ROS time now (the system clock), ns.
 pub fn ros_now_ns() -> i64 {
     std::time::SystemTime::now()
@@ -727,5 +1044,77 @@ impl HardwarePlugin for Ros2 {
 
     fn new(config: Ros2Config) -> Result<Self, PluginError> {
         Ros2::new(config).map_err(|e| PluginError(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn joints(n: usize) -> Vec<JointInfo> {
+        (0..n)
+            .map(|j| JointInfo {
+                name: format!("j{j}"),
+                min_position: -1.0,
+                max_position: 1.0,
+                max_velocity: 5.0,
+                max_effort: 1.0,
+                resolution_rad: 0.0,
+            })
+            .collect()
+    }
+
+    fn goals(positions: &[[f64; 2]]) -> Vec<JointGoal> {
+        positions
+            .iter()
+            .flat_map(|cycle| {
+                cycle.iter().map(|&position| JointGoal {
+                    position,
+                    ..JointGoal::default()
+                })
+            })
+            .collect()
+    }
+
+    /// Cycle k at k / rate from cycle 1, clamped into the limits, velocities from the
+    /// neighbours and 0 at the end, stamped as asked.
+    #[test]
+    fn the_plan_becomes_one_trajectory_from_its_second_cycle_inside_the_limits() {
+        let plan = goals(&[[0.0, 0.0], [0.1, -0.2], [0.3, -0.4], [2.0, -0.4]]);
+        let t = plan_trajectory(&plan, &joints(2), 100.0, None, true, 7_000_000_123);
+        assert_eq!(t.header.stamp.nanos(), 7_000_000_123);
+        assert_eq!(t.joint_names, ["j0", "j1"]);
+        let times: Vec<f64> = t
+            .points
+            .iter()
+            .map(|p| (p.time_from_start.secs_f64() * 1000.0).round())
+            .collect();
+        assert_eq!(times, [10.0, 20.0, 30.0]);
+        assert_eq!(t.points[0].positions, [0.1, -0.2]);
+        // 2.0 is beyond the joint's 1.0.
+        assert_eq!(t.points[2].positions, [1.0, -0.4]);
+        // (0.3 - 0.0) / 0.02 s and (-0.4 - 0.0) / 0.02 s.
+        let v = &t.points[0].velocities;
+        assert!(
+            (v[0] - 15.0).abs() < 1e-9 && (v[1] + 20.0).abs() < 1e-9,
+            "{v:?}"
+        );
+        assert_eq!(t.points[2].velocities, [0.0, 0.0]);
+    }
+
+    /// At a lower goal rate every n-th cycle is kept, and always the last; without velocities
+    /// the points carry positions only.
+    #[test]
+    fn a_lower_goal_rate_thins_the_points_and_keeps_the_last() {
+        let plan: Vec<[f64; 2]> = (0..10).map(|k| [k as f64 * 0.01, 0.0]).collect();
+        let t = plan_trajectory(&goals(&plan), &joints(2), 200.0, Some(50.0), false, 0);
+        let times: Vec<f64> = t
+            .points
+            .iter()
+            .map(|p| (p.time_from_start.secs_f64() * 1000.0).round())
+            .collect();
+        assert_eq!(times, [5.0, 25.0, 45.0]);
+        assert!(t.points.iter().all(|p| p.velocities.is_empty()));
+        assert_eq!(t.points[2].positions, [0.09, 0.0]);
     }
 }

@@ -51,6 +51,16 @@ pub fn readers_on(context: &Context, dds_topic: &str) -> usize {
         .count()
 }
 
+/// How many writers DDS discovery has seen on a topic (its DDS name), from any participant.
+pub fn writers_on(context: &Context, dds_topic: &str) -> usize {
+    context
+        .domain_participant()
+        .discovered_writers()
+        .iter()
+        .filter(|w| w.publication_topic_data.topic_name == dds_topic)
+        .count()
+}
+
 /// The topics DDS discovery has seen readers on (for messages: what is there instead).
 pub fn reader_topics(context: &Context) -> Vec<String> {
     let mut topics: Vec<String> = context

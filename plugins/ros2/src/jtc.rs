@@ -217,7 +217,9 @@ impl Trajectory {
         if t <= first.t {
             return at_knot(first, positions, velocities);
         }
-        let Some(k) = self.knots.windows(2).position(|w| t <= w[1].t) else {
+        // The first segment that ends at or after t (a whole piece is thousands of knots).
+        let k = self.knots[1..].partition_point(|knot| knot.t < t);
+        let Some(k) = (k + 1 < self.knots.len()).then_some(k) else {
             // Past the end: held at the last point, at rest.
             let last = &self.knots[self.knots.len() - 1];
             positions.copy_from_slice(&last.positions);

@@ -18,6 +18,7 @@
 //! clock: the robot advances one period per trajectory it receives and answers with that
 //! period's joint states and sound, so a test through DDS is deterministic on a busy machine.
 
+pub mod action;
 pub mod client;
 pub mod dds;
 pub mod jtc;

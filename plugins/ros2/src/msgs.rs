@@ -134,6 +134,117 @@ pub struct Float64 {
 }
 impl Message for Float64 {}
 
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Quaternion`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+/// `geometry_msgs/msg/Transform`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/Twist`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+
+/// `trajectory_msgs/msg/MultiDOFJointTrajectoryPoint`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiDofJointTrajectoryPoint {
+    pub transforms: Vec<Transform>,
+    pub velocities: Vec<Twist>,
+    pub accelerations: Vec<Twist>,
+    pub time_from_start: Duration,
+}
+
+/// `trajectory_msgs/msg/MultiDOFJointTrajectory` (planar and floating joints: an arm has
+/// none, so servoscore sends it empty and refuses a goal that holds one).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiDofJointTrajectory {
+    pub header: Header,
+    pub joint_names: Vec<String>,
+    pub points: Vec<MultiDofJointTrajectoryPoint>,
+}
+
+/// `control_msgs/msg/JointTolerance`: 0 means the server's default, negative no limit.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointTolerance {
+    pub name: String,
+    pub position: f64,
+    pub velocity: f64,
+    pub acceleration: f64,
+}
+
+/// `control_msgs/msg/JointComponentTolerance` (for multi-DOF joints).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointComponentTolerance {
+    pub joint_name: String,
+    pub component: u16,
+    pub position: f64,
+    pub velocity: f64,
+    pub acceleration: f64,
+}
+
+/// The goal of `control_msgs/action/FollowJointTrajectory`, as control_msgs 4.x (Humble)
+/// declares it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FollowJointTrajectoryGoal {
+    pub trajectory: JointTrajectory,
+    pub multi_dof_trajectory: MultiDofJointTrajectory,
+    pub path_tolerance: Vec<JointTolerance>,
+    pub component_path_tolerance: Vec<JointComponentTolerance>,
+    pub goal_tolerance: Vec<JointTolerance>,
+    pub component_goal_tolerance: Vec<JointComponentTolerance>,
+    pub goal_time_tolerance: Duration,
+}
+impl Message for FollowJointTrajectoryGoal {}
+
+/// Its result: `error_code` is one of [`crate::jtc::ErrorCode`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FollowJointTrajectoryResult {
+    pub error_code: i32,
+    pub error_string: String,
+}
+impl Message for FollowJointTrajectoryResult {}
+
+/// Its feedback, published as the controller follows the goal.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FollowJointTrajectoryFeedback {
+    pub header: Header,
+    pub joint_names: Vec<String>,
+    pub desired: JointTrajectoryPoint,
+    pub actual: JointTrajectoryPoint,
+    pub error: JointTrajectoryPoint,
+    pub multi_dof_joint_names: Vec<String>,
+    pub multi_dof_desired: MultiDofJointTrajectoryPoint,
+    pub multi_dof_actual: MultiDofJointTrajectoryPoint,
+    pub multi_dof_error: MultiDofJointTrajectoryPoint,
+}
+impl Message for FollowJointTrajectoryFeedback {}
+
+/// `control_msgs/action/FollowJointTrajectory`: its services and topics live under
+/// `<controller>/follow_joint_trajectory/_action/`.
+pub fn follow_joint_trajectory_type() -> ros2_client::ActionTypeName {
+    ros2_client::ActionTypeName::new("control_msgs", "FollowJointTrajectory")
+}
+
 pub fn joint_state_type() -> MessageTypeName {
     MessageTypeName::new("sensor_msgs", "JointState")
 }

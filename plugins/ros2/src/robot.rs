@@ -22,8 +22,9 @@ use servoscore_plugin_sdk::abi::GOAL_POSITION;
 use servoscore_plugin_sdk::{Hardware, JointGoal, JointState};
 use servoscore_sim::{Sim, SimConfig};
 
+use crate::action::{GoalEvent, GoalServer};
 use crate::client::ros_now_ns;
-use crate::jtc::Trajectory;
+use crate::jtc::{ErrorCode, Trajectory};
 use crate::msgs::{
     self, AudioData, AudioDataStamped, AudioInfo, Clock, Header, JointTrajectory, Time,
 };
@@ -44,6 +45,13 @@ pub struct RobotOptions {
     pub lock_step: bool,
     /// Publish `/clock` (the simulated time in lock-step, ROS time otherwise).
     pub clock: bool,
+    /// The controller is loaded but not active (`ros2 control set_controller_state … inactive`):
+    /// it refuses goals and ignores its topic.
+    pub inactive: bool,
+    /// The controller is deactivated this long after its first command (a goal or a
+    /// trajectory on its topic), s: the running goal is aborted, the arm held where it is,
+    /// and nothing is taken afterwards (as when someone switches the controller off mid-piece).
+    pub deactivate_after_s: Option<f64>,
 }
 
 impl RobotOptions {
@@ -61,6 +69,8 @@ impl RobotOptions {
             interfaces: Vec::new(),
             lock_step: false,
             clock: false,
+            inactive: false,
+            deactivate_after_s: None,
         }
     }
 }
@@ -85,12 +95,18 @@ pub struct SimRobot {
     sim: Sim,
     joints: Vec<String>,
     trajectories: Subscription<JointTrajectory>,
+    /// The FollowJointTrajectory action (wall clock only: lock-step advances per topic message).
+    goals: Option<GoalServer>,
+    /// Whether the controller takes commands, and when it took its first (ROS time, ns).
+    active: bool,
+    first_command_ns: Option<i64>,
+    events: Vec<GoalEvent>,
     states: Publisher<msgs::JointState>,
     audio: Option<(Publisher<AudioDataStamped>, Publisher<AudioInfo>)>,
     clock: Option<Publisher<Clock>>,
     following: Trajectory,
     desired: (Vec<f64>, Vec<f64>),
-    goals: Vec<JointGoal>,
+    servo_goals: Vec<JointGoal>,
     measured: Vec<JointState>,
     sound: Vec<f32>,
     period_ns: i64,
@@ -139,6 +155,15 @@ impl SimRobot {
                     e,
                 )
             })?;
+        let goals = if options.lock_step {
+            None
+        } else {
+            let server = crate::action::server(&mut node, &options.namespace, &options.controller)
+                .map_err(|e| dds_error(&options, "FollowJointTrajectory", e))?;
+            let mut goals = GoalServer::new(server, joints.clone());
+            goals.active_controller = !options.inactive;
+            Some(goals)
+        };
         let s = topic(&node, &options.joint_states, msgs::joint_state_type())?;
         let states = node
             .create_publisher::<msgs::JointState>(&s, None)
@@ -183,7 +208,7 @@ impl SimRobot {
         Ok(SimRobot {
             following: Trajectory::hold(&angles, now_ns),
             desired: (angles, vec![0.0; n]),
-            goals: vec![JointGoal::default(); n],
+            servo_goals: vec![JointGoal::default(); n],
             measured: vec![JointState::default(); n],
             sound: Vec::with_capacity(8192),
             period_ns,
@@ -194,6 +219,10 @@ impl SimRobot {
             sim,
             joints,
             trajectories,
+            goals,
+            active: !options.inactive,
+            first_command_ns: None,
+            events: Vec::new(),
             states,
             audio,
             clock,
@@ -209,6 +238,15 @@ impl SimRobot {
             dds::resolve(&o.namespace, &format!("{}/joint_trajectory", o.controller)),
             dds::resolve(&o.namespace, &o.joint_states),
         ];
+        if self.goals.is_some() {
+            topics.insert(
+                1,
+                format!(
+                    "{} (FollowJointTrajectory action)",
+                    crate::action::action_name(&o.namespace, &o.controller)
+                ),
+            );
+        }
         if self.audio.is_some()
             && let Some(a) = &o.audio_topic
         {
@@ -218,7 +256,7 @@ impl SimRobot {
             topics.push("/clock".into());
         }
         format!(
-            "the simulated arm as a ROS 2 robot on DDS domain {} ({}, {} Hz, {}): {}",
+            "the simulated arm as a ROS 2 robot on DDS domain {} ({}, {} Hz, {}{}): {}",
             o.domain_id,
             if o.interfaces.is_empty() {
                 "all interfaces".to_string()
@@ -237,6 +275,11 @@ impl SimRobot {
                 "lock-step: one period per trajectory"
             } else {
                 "wall clock"
+            },
+            if o.inactive {
+                ", its controller inactive"
+            } else {
+                ""
             },
             topics.join(", ")
         )
@@ -299,7 +342,17 @@ impl SimRobot {
                 next += period;
                 self.now_ns = ros_now_ns();
                 self.take_trajectories(&mut on_event, None);
+                self.take_goals()?;
+                self.deactivate_when_due()?;
                 self.update()?;
+                self.after_update()?;
+                for event in self.events.drain(..) {
+                    on_event(&format!(
+                        "{}: {}",
+                        self.options.controller,
+                        event_text(&event)
+                    ));
+                }
             }
         }
         Ok(self.stats.clone())
@@ -313,6 +366,20 @@ impl SimRobot {
             && let Ok(Some((msg, _))) = self.trajectories.take()
         {
             count += 1;
+            if !self.active {
+                // Said once (a client streams 200 a second): the rest are counted.
+                let text = format!(
+                    "{}: ignores the trajectories on its topic: the controller is not active",
+                    self.options.controller
+                );
+                if self.stats.last_refusal.as_ref() != Some(&text) {
+                    on_event(&text);
+                    self.stats.last_refusal = Some(text);
+                }
+                self.stats.refused += 1;
+                continue;
+            }
+            self.first_command_ns.get_or_insert(self.now_ns);
             let current = (&self.desired.0[..], &self.desired.1[..]);
             match Trajectory::accept(&msg, &self.joints, self.now_ns, current) {
                 Ok(t) => {
@@ -333,11 +400,99 @@ impl SimRobot {
         count
     }
 
+    /// Takes the action's requests: an accepted goal is followed from now on, a canceled one
+    /// leaves the arm held where it is commanded.
+    fn take_goals(&mut self) -> Result<(), Ros2Error> {
+        let Some(goals) = &mut self.goals else {
+            return Ok(());
+        };
+        let mut hold = false;
+        let current = (&self.desired.0[..], &self.desired.1[..]);
+        if let Some(t) = goals.poll(self.now_ns, current, &mut hold, &mut self.events)? {
+            self.following = t;
+            self.stats.trajectories += 1;
+            self.first_command_ns.get_or_insert(self.now_ns);
+        } else if hold {
+            self.following = Trajectory::hold(&self.desired.0, self.now_ns);
+        }
+        for event in &self.events {
+            if let GoalEvent::Rejected(why) = event {
+                self.stats.refused += 1;
+                self.stats.last_refusal = Some(format!(
+                    "{}: rejected a goal: {why}",
+                    self.options.controller
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// `deactivate_after_s` after the first command: the controller stops taking any.
+    fn deactivate_when_due(&mut self) -> Result<(), Ros2Error> {
+        let (Some(after), Some(first)) = (self.options.deactivate_after_s, self.first_command_ns)
+        else {
+            return Ok(());
+        };
+        if !self.active || self.now_ns < first + (after * 1e9) as i64 {
+            return Ok(());
+        }
+        self.active = false;
+        self.following = Trajectory::hold(&self.desired.0, self.now_ns);
+        if let Some(goals) = &mut self.goals {
+            goals.active_controller = false;
+            goals.abort(
+                self.now_ns,
+                ErrorCode::InvalidGoal,
+                "the controller was deactivated",
+                &mut self.events,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The action's feedback after an update, and the goal's end once its last point is due.
+    fn after_update(&mut self) -> Result<(), Ros2Error> {
+        let Some(goals) = &mut self.goals else {
+            return Ok(());
+        };
+        if !goals.following() {
+            return Ok(());
+        }
+        let point = |positions: Vec<f64>, velocities: Vec<f64>| msgs::JointTrajectoryPoint {
+            positions,
+            velocities,
+            ..Default::default()
+        };
+        let actual: Vec<f64> = self.measured.iter().map(|s| s.position).collect();
+        let feedback = msgs::FollowJointTrajectoryFeedback {
+            header: Header {
+                stamp: Time::from_nanos(self.now_ns),
+                frame_id: String::new(),
+            },
+            joint_names: self.joints.clone(),
+            error: point(
+                self.desired
+                    .0
+                    .iter()
+                    .zip(&actual)
+                    .map(|(d, a)| d - a)
+                    .collect(),
+                Vec::new(),
+            ),
+            desired: point(self.desired.0.clone(), self.desired.1.clone()),
+            actual: point(actual, self.measured.iter().map(|s| s.velocity).collect()),
+            ..Default::default()
+        };
+        // Feedback every fourth update (20 ms at 200 Hz): enough to watch, little traffic.
+        let publish = self.stats.updates % 4 == 0;
+        goals.after_update(self.now_ns, &feedback, publish, &mut self.events)
+    }
+
     /// One controller update at `now_ns`, one simulated period, and what it measured.
     fn update(&mut self) -> Result<(), Ros2Error> {
         let (p, v) = &mut self.desired;
         self.following.sample(self.now_ns, p, v);
-        for (goal, (&p, &v)) in self.goals.iter_mut().zip(p.iter().zip(v.iter())) {
+        for (goal, (&p, &v)) in self.servo_goals.iter_mut().zip(p.iter().zip(v.iter())) {
             *goal = JointGoal {
                 position: p,
                 velocity: v,
@@ -347,7 +502,7 @@ impl SimRobot {
             };
         }
         let robot = |e: servoscore_plugin_sdk::HardwareError| Ros2Error::Robot(e.to_string());
-        self.sim.write_goals(&self.goals).map_err(robot)?;
+        self.sim.write_goals(&self.servo_goals).map_err(robot)?;
         self.sim.read_states(&mut self.measured).map_err(robot)?;
         self.sound.clear();
         if self.audio.is_some() {
@@ -448,6 +603,19 @@ impl SimRobot {
             coding_format: "wave".into(),
         })
         .map_err(|e| dds_error(&self.options, "audio_info", e))
+    }
+}
+
+/// What an action event says in the robot's log.
+fn event_text(event: &GoalEvent) -> String {
+    match event {
+        GoalEvent::Accepted { points, seconds } => {
+            format!("accepted a goal of {points} points ({seconds:.2} s)")
+        }
+        GoalEvent::Rejected(why) => format!("rejected a goal: {why}"),
+        GoalEvent::Canceled => "a goal was canceled".into(),
+        GoalEvent::Succeeded => "a goal succeeded".into(),
+        GoalEvent::Aborted(why) => format!("aborted its goal: {why}"),
     }
 }
 

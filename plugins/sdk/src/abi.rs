@@ -320,7 +320,23 @@ pub struct HardwareVTable {
         sample_rate_hz: *mut f64,
         err: StrSink,
     ) -> Status,
+    /// Appended (a vtable of [`HARDWARE_VTABLE_V1_SIZE`] bytes has none: the host then takes
+    /// the goals cycle by cycle). [`crate::Hardware::follow_plan`]: `count` goals, `joints`
+    /// per cycle, cycle-major; sets `*accepted` to 1 when the hardware follows the plan itself.
+    pub follow_plan: unsafe extern "C" fn(
+        instance: Instance,
+        goals: *const JointGoal,
+        count: usize,
+        joints: usize,
+        rate_hz: f64,
+        accepted: *mut u8,
+        err: StrSink,
+    ) -> Status,
 }
+
+/// The size of the hardware vtable as ABI 1 first froze it (up to `read_audio`): the least a
+/// hardware plugin may have; functions after it are called only when its vtable holds them.
+pub const HARDWARE_VTABLE_V1_SIZE: usize = 80;
 
 // ---------------------------------------------------------------- layout, frozen
 
@@ -352,9 +368,10 @@ mod layout {
     assert_layout!(JointGoal, size = 32, position @ 0, velocity @ 8, effort @ 16, mode @ 24, reserved @ 28);
     assert_layout!(JointState, size = 40,
         position @ 0, velocity @ 8, effort @ 16, stamp_ns @ 24, flags @ 32, reserved @ 36);
-    assert_layout!(HardwareVTable, size = 80,
+    assert_layout!(HardwareVTable, size = 88,
         struct_size @ 0, create @ 8, destroy @ 16, describe @ 24, open @ 32, close @ 40,
-        set_gains @ 48, write_goals @ 56, read_states @ 64, read_audio @ 72);
+        set_gains @ 48, write_goals @ 56, read_states @ 64, read_audio @ 72, follow_plan @ 80);
+    const _: () = assert!(HARDWARE_VTABLE_V1_SIZE == offset_of!(HardwareVTable, follow_plan));
 }
 
 #[cfg(test)]

@@ -546,6 +546,27 @@ mod hardware_shims {
         })
     }
 
+    pub unsafe extern "C" fn follow_plan<T: HardwarePlugin>(
+        this: Instance,
+        goals: *const JointGoal,
+        count: usize,
+        joints: usize,
+        rate_hz: f64,
+        accepted: *mut u8,
+        err: StrSink,
+    ) -> Status {
+        guard(err, || {
+            // SAFETY: the host passes `count` goals in a host-owned buffer.
+            let goals = unsafe { slice_or_empty(goals, count) };
+            let followed = unsafe { instance::<T>(this) }
+                .follow_plan(goals, joints, rate_hz)
+                .map_err(hardware_error)?;
+            // SAFETY: the host passes a valid out pointer.
+            unsafe { *accepted = u8::from(followed) };
+            Ok(())
+        })
+    }
+
     /// # Safety
     /// A non-null `ptr` must point to `len` valid elements.
     unsafe fn slice_or_empty<'a, E>(ptr: *const E, len: usize) -> &'a [E] {
@@ -582,6 +603,7 @@ pub const fn hardware_vtable<T: HardwarePlugin>() -> HardwareVTable {
         write_goals: hardware_shims::write_goals::<T>,
         read_states: hardware_shims::read_states::<T>,
         read_audio: hardware_shims::read_audio::<T>,
+        follow_plan: hardware_shims::follow_plan::<T>,
     }
 }
 

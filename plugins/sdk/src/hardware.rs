@@ -3,6 +3,7 @@
 //!
 //! Thread rules: `describe` is `[any]` and cheap; `open`, `close`, `set_gains` are `[setup]` and
 //! may block;
+//! `follow_plan` is `[setup]` too (before the first cycle; it may block);
 //! `write_goals`, `read_states` and `read_audio` are `[control]`: called from the control thread
 //! at the control rate, into host-owned buffers, and must not allocate or block for long.
 //! A hardware plugin that panics or reports a device fault sends the engine to a safe stop.
@@ -82,6 +83,24 @@ pub trait Hardware: Send {
     fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError>;
     /// Fills `states` (one per joint) and returns how many were written. `[control]`
     fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError>;
+    /// The whole run's goals, before its first cycle: `goals` holds one goal per joint for
+    /// each cycle (cycle-major: cycle k is `goals[k * joints..(k + 1) * joints]`), cycle k due
+    /// k / `rate_hz` after the first. Hardware that executes a whole trajectory itself (a ROS 2
+    /// `FollowJointTrajectory` action) sends it now, may wait until it is accepted and due, and
+    /// answers true; `write_goals` then still comes every cycle, with that cycle's goals, and a
+    /// goal that differs from the plan's (the safe stop's lift) means the plan is abandoned:
+    /// stop following it and take the goals as they come. Only `play`-like runs send a plan;
+    /// closed-loop studies (`calibrate`, `identify`) never do. The default answers false: the
+    /// goals are taken cycle by cycle. `[setup]`
+    fn follow_plan(
+        &mut self,
+        goals: &[JointGoal],
+        joints: usize,
+        rate_hz: f64,
+    ) -> Result<bool, HardwareError> {
+        let _ = (goals, joints, rate_hz);
+        Ok(false)
+    }
     /// Audio captured since the last call: (samples written, sample rate in Hz). `[control]`
     fn read_audio(&mut self, samples: &mut [f32]) -> Result<(usize, f64), HardwareError> {
         let _ = samples;

@@ -61,6 +61,16 @@ pub fn run(args: Ros2SimArgs) -> Result<ExitCode> {
     options.namespace = args.namespace;
     options.lock_step = args.lock_step;
     options.clock = args.clock;
+    options.inactive = args.inactive;
+    if let Some(s) = args.deactivate_after {
+        if !(s.is_finite() && s >= 0.0) {
+            anyhow::bail!("--deactivate-after {s}: give a time in seconds, 0 or more");
+        }
+        if args.lock_step {
+            anyhow::bail!("--deactivate-after runs on the wall clock: leave out --lock-step");
+        }
+        options.deactivate_after_s = Some(s);
+    }
     options.domain_id = match args.domain {
         Some(d) => d,
         None => match std::env::var("ROS_DOMAIN_ID") {
