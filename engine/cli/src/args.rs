@@ -91,6 +91,9 @@ pub enum Command {
     /// and its otamatone's sound, for a rig with the `ros2` hardware plugin.
     #[command(name = "ros2-sim")]
     Ros2Sim(Ros2SimArgs),
+    /// Listen to a ROS 2 robot's sound on another machine and publish the pitch track as a topic
+    #[command(name = "ros2-listen")]
+    Ros2Listen(Ros2ListenArgs),
     /// List the built-in plugins and the plugins a rig uses.
     #[command(
         after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
@@ -451,6 +454,40 @@ pub struct EmulateArgs {
     /// instrument through a real audio path (needs --features microphone).
     #[arg(long, value_name = "DEVICE", num_args = 0..=1, default_missing_value = "default")]
     pub sound_out: Option<String>,
+}
+
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  servoscore ros2-listen --out track.csv          (on the listening computer)\n  ros2 topic echo /pitch                          (a ROS 2 node hears the track)\n\nThe study's two-computer set-up: the robot's computer plays (servoscore play --rig\nrigs/sim-ros2.toml, or a real robot with an audio_common capture node), this one listens. Each\nestimate is stamped with the ROS time of its frame's centre sample. Needs a build with\n--features ros2. See docs/ros2.md."
+)]
+pub struct Ros2ListenArgs {
+    /// Listen over the range of this rig's instrument (default: the built-in rig's otamatone).
+    #[arg(long, value_name = "RIG")]
+    pub rig: Option<PathBuf>,
+    /// The DDS domain (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long, value_name = "N")]
+    pub domain: Option<u16>,
+    /// The robot's namespace (relative topics resolve in it).
+    #[arg(long, value_name = "NS", default_value = "/")]
+    pub namespace: String,
+    /// The sound: audio_common_msgs/msg/AudioDataStamped, with audio_info beside it.
+    #[arg(long, value_name = "TOPIC", default_value = "audio_stamped")]
+    pub audio_topic: String,
+    /// Where the pitch track goes (servoscore_msgs/msg/PitchEstimate).
+    #[arg(long, value_name = "TOPIC", default_value = "pitch")]
+    pub pitch_topic: String,
+    /// One estimate every this many milliseconds.
+    #[arg(long, value_name = "MS", default_value_t = 10.0)]
+    pub hop_ms: f64,
+    /// DDS on the loopback interface only (127.0.0.1).
+    #[arg(long)]
+    pub loopback: bool,
+    /// Stop this many seconds after the first sound (default: at Ctrl-C).
+    #[arg(long, value_name = "S")]
+    pub seconds: Option<f64>,
+    /// Also write the track as CSV (ROS time s, Hz, confidence), atomically, when it stops.
+    #[arg(long, value_name = "track.csv")]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

@@ -88,5 +88,6 @@ fn run(command: Command) -> Result<ExitCode> {
         Command::Listen(args) => listen::run(args),
         Command::Roundtrip(args) => roundtrip::run(args),
         Command::Ros2Sim(args) => ros2_sim::run(args),
+        Command::Ros2Listen(args) => ros2_sim::listen(args),
     }
 }

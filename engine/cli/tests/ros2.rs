@@ -586,3 +586,159 @@ fn calibrate_through_ros2_in_lock_step_finds_the_in_process_points() {
     assert!(!points("ros2.toml").is_empty());
     assert_eq!(points("ros2.toml"), points("sim.toml"));
 }
+
+/// Two computers, as in the study: two network namespaces joined by a veth pair (10.77.0.1 and
+/// .2, multicast routed over it), nothing else in them. The robot and the player run on the
+/// first; `servoscore ros2-listen` on the second hears the robot's sound over DDS and
+/// publishes the pitch track. Its track, cut into the runs of steady voiced frames, has the
+/// 26 notes of the player's own report, each within 3 cents of what the player measured.
+#[test]
+fn a_second_computer_listens_over_ros2_and_hears_the_notes_the_player_measured() {
+    let _alone = wall_clock_alone();
+    let dir = tempfile::tempdir().unwrap();
+    // The two computers: a namespace each, held by a sleeping process.
+    let hold = || {
+        Command::new("unshare")
+            .args(["--net", "--", "sleep", "600"])
+            .spawn()
+            .expect("unshare runs (util-linux)")
+    };
+    let (mut first, mut second) = (hold(), hold());
+    let net = |c: &Child| format!("/proc/{}/ns/net", c.id());
+    // Wait until both are in namespaces of their own.
+    let own =
+        |c: &Child| std::fs::read_link(net(c)).ok() != std::fs::read_link("/proc/self/ns/net").ok();
+    let started = Instant::now();
+    while !(own(&first) && own(&second)) {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "unshare did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let (a, b) = (
+        format!("ssa{}", std::process::id() % 10000),
+        format!("ssb{}", std::process::id() % 10000),
+    );
+    let sh = |script: &str| {
+        let o = Command::new("sh").args(["-c", script]).output().unwrap();
+        assert!(o.status.success(), "{script}: {}", text(&o.stderr));
+    };
+    sh(&format!(
+        "ip link add {a} type veth peer name {b} && ip link set {a} netns {} && ip link set {b} netns {}",
+        first.id(),
+        second.id()
+    ));
+    for (c, dev, ip) in [(&first, &a, "10.77.0.1"), (&second, &b, "10.77.0.2")] {
+        sh(&format!(
+            "nsenter --net={} sh -c 'ip link set lo up && ip addr add {ip}/24 dev {dev} && ip link set {dev} up && ip link set {dev} multicast on && ip route add 224.0.0.0/4 dev {dev}'",
+            net(c)
+        ));
+    }
+    let on = |c: &Child, args: &[&str]| {
+        let mut command = Command::new("nsenter");
+        command
+            .arg(format!("--net={}", net(c)))
+            .arg("--")
+            .arg(servoscore())
+            .args(args)
+            .current_dir(workspace())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        command
+    };
+    let track = dir.path().join("track.csv");
+    let listener = on(&second, &["ros2-listen", "--out", track.to_str().unwrap()])
+        .spawn()
+        .unwrap();
+    let mut robot = on(&first, &["ros2-sim"]).spawn().unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    let rig = dir.path().join("sim-ros2.toml");
+    std::fs::copy(workspace().join("rigs/sim-ros2.toml"), &rig).unwrap();
+    let played = on(&first, &["play", "scores/mary.score", "--rig"])
+        .arg(&rig)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    // The last sound has crossed the network well within a second: then Ctrl-C (nsenter
+    // execs servoscore, so the child is the listener itself).
+    std::thread::sleep(Duration::from_secs(1));
+    let _ = Command::new("kill")
+        .args(["-INT", &listener.id().to_string()])
+        .status();
+    let heard = listener.wait_with_output().unwrap();
+    let _ = Command::new("kill")
+        .args(["-INT", &robot.id().to_string()])
+        .status();
+    let _ = robot.wait();
+    for c in [&mut first, &mut second] {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    assert!(
+        played.status.success() && text(&played.stdout).contains("26 notes: 26 heard"),
+        "{}{}",
+        text(&played.stdout),
+        text(&played.stderr)
+    );
+    assert!(
+        heard.status.success(),
+        "{}{}",
+        text(&heard.stdout),
+        text(&heard.stderr)
+    );
+    // The runs of steady voiced frames (each within 20 cents of the run's first, 8 or more).
+    let cents = |a: f64, b: f64| 1200.0 * (a / b).log2();
+    let frames: Vec<f64> = std::fs::read_to_string(&track)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let mut runs: Vec<Vec<f64>> = Vec::new();
+    let mut run: Vec<f64> = Vec::new();
+    for hz in frames.iter().copied().chain([0.0]) {
+        if hz > 0.0 && run.first().is_none_or(|&f| cents(hz, f).abs() < 20.0) {
+            run.push(hz);
+            continue;
+        }
+        if run.len() >= 8 {
+            runs.push(std::mem::take(&mut run));
+        }
+        run.clear();
+        if hz > 0.0 {
+            run.push(hz);
+        }
+    }
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let notes: Vec<f64> = report(&dir.path().join("out"))["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["measured_hz"].as_f64().unwrap())
+        .collect();
+    let listened: Vec<f64> = runs.iter().map(|r| median(r)).collect();
+    println!(
+        "the second computer heard {} runs in {} frames: {}",
+        listened.len(),
+        frames.len(),
+        text(&heard.stdout).trim()
+    );
+    assert_eq!(
+        listened.len(),
+        notes.len(),
+        "heard {listened:?}\nmeasured {notes:?}"
+    );
+    let worst = listened
+        .iter()
+        .zip(&notes)
+        .map(|(&l, &n)| cents(l, n).abs())
+        .fold(0.0f64, f64::max);
+    println!("each within {worst:.3} cents of the player's measurement");
+    assert!(worst < 3.0, "worst {worst} cents");
+}

@@ -22,6 +22,7 @@ pub mod action;
 pub mod client;
 pub mod dds;
 pub mod jtc;
+pub mod listener;
 pub mod msgs;
 pub mod robot;
 

@@ -1,17 +1,117 @@
 //! `servoscore ros2-sim`: the simulated arm of a `sim` rig served as a ROS 2 robot
-//! (`servoscore_ros2::robot`), until Ctrl-C, SIGTERM or SIGHUP.
+//! (`servoscore_ros2::robot`), until Ctrl-C, SIGTERM or SIGHUP; and `servoscore ros2-listen`,
+//! the listening computer (`servoscore_ros2::listener`).
 
 use std::process::ExitCode;
 
 use anyhow::Result;
 
-use crate::args::Ros2SimArgs;
+use crate::args::{Ros2ListenArgs, Ros2SimArgs};
+
+#[cfg(not(feature = "ros2"))]
+const WITHOUT_ROS2: &str = "this servoscore was built without ROS 2: build it with `cargo build --release --features ros2` (docs/ros2.md)";
 
 #[cfg(not(feature = "ros2"))]
 pub fn run(_args: Ros2SimArgs) -> Result<ExitCode> {
-    anyhow::bail!(
-        "this servoscore was built without ROS 2: build it with `cargo build --release --features ros2` (docs/ros2.md)"
-    )
+    anyhow::bail!(WITHOUT_ROS2)
+}
+
+#[cfg(not(feature = "ros2"))]
+pub fn listen(_args: Ros2ListenArgs) -> Result<ExitCode> {
+    anyhow::bail!(WITHOUT_ROS2)
+}
+
+/// `--domain`, else `$ROS_DOMAIN_ID`, else 0; checked to be a ROS 2 domain id.
+#[cfg(feature = "ros2")]
+fn domain_id(given: Option<u16>) -> Result<u16> {
+    use anyhow::{Context, bail};
+    let id = match given {
+        Some(d) => d,
+        None => match std::env::var("ROS_DOMAIN_ID") {
+            Ok(v) if !v.trim().is_empty() => v
+                .trim()
+                .parse()
+                .with_context(|| format!("ROS_DOMAIN_ID={v:?} is not a domain id (0–232)"))?,
+            _ => 0,
+        },
+    };
+    if id > 232 {
+        bail!("domain {id} is not a ROS 2 domain id: give 0–232");
+    }
+    Ok(id)
+}
+
+#[cfg(feature = "ros2")]
+pub fn listen(args: Ros2ListenArgs) -> Result<ExitCode> {
+    use std::fmt::Write as _;
+    use std::io::Write;
+
+    use anyhow::Context;
+    use servoscore_ros2::listener::{ListenerOptions, PitchListener};
+
+    use crate::common::{catch_ctrl_c, instrument_of, interrupt_flag};
+
+    if let Some(s) = args.seconds {
+        anyhow::ensure!(
+            s > 0.0 && s.is_finite(),
+            "--seconds must be a positive number of seconds, got {s}"
+        );
+    }
+    let info = instrument_of(args.rig.as_deref())?.describe();
+    let options = ListenerOptions {
+        domain_id: domain_id(args.domain)?,
+        interfaces: if args.loopback {
+            vec![std::net::Ipv4Addr::LOCALHOST.into()]
+        } else {
+            Vec::new()
+        },
+        namespace: args.namespace,
+        audio_topic: args.audio_topic,
+        pitch_topic: args.pitch_topic,
+        min_hz: info.min_hz,
+        max_hz: info.max_hz,
+        hop_ms: args.hop_ms,
+    };
+    if let Err(e) = catch_ctrl_c() {
+        eprintln!("warning: Ctrl-C and SIGTERM will not stop ros2-listen cleanly: {e}");
+    }
+    let mut listener = PitchListener::new(options).map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!(
+        "ros2-listen: listening to {}; Ctrl-C stops",
+        listener.describe()
+    );
+    let _ = std::io::stdout().flush();
+    let mut csv = String::from("ros_time_s,hz,confidence\n");
+    let stats = listener
+        .serve(interrupt_flag(), args.seconds, |e| {
+            let _ = writeln!(
+                csv,
+                "{:.6},{:.4},{:.4}",
+                e.header.stamp.nanos() as f64 * 1e-9,
+                e.hz,
+                e.confidence
+            );
+        })
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!(
+        "ros2-listen: {} chunks, {:.2} s of sound, {} estimates ({} voiced), {} gap(s) in the stamps{}",
+        stats.chunks,
+        stats.seconds,
+        stats.estimates,
+        stats.voiced,
+        stats.discontinuities,
+        if stats.discontinuities > 0 {
+            format!(" (largest {:.1} ms)", stats.largest_jump_ms)
+        } else {
+            String::new()
+        }
+    );
+    if let Some(path) = &args.out {
+        servoscore::files::write_atomic(path, csv.as_bytes())
+            .with_context(|| format!("cannot write the track '{}'", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 #[cfg(feature = "ros2")]
@@ -71,22 +171,7 @@ pub fn run(args: Ros2SimArgs) -> Result<ExitCode> {
         }
         options.deactivate_after_s = Some(s);
     }
-    options.domain_id = match args.domain {
-        Some(d) => d,
-        None => match std::env::var("ROS_DOMAIN_ID") {
-            Ok(v) if !v.trim().is_empty() => v
-                .trim()
-                .parse()
-                .with_context(|| format!("ROS_DOMAIN_ID={v:?} is not a domain id (0–232)"))?,
-            _ => 0,
-        },
-    };
-    if options.domain_id > 232 {
-        bail!(
-            "domain {} is not a ROS 2 domain id: give 0–232",
-            options.domain_id
-        );
-    }
+    options.domain_id = domain_id(args.domain)?;
     if args.loopback {
         options.interfaces = vec![std::net::Ipv4Addr::LOCALHOST.into()];
     }
