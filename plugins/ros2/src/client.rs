@@ -760,7 +760,7 @@ impl Hardware for Ros2 {
         let Some(action) = &link.action else {
             return Ok(false);
         };
-        if joints != self.joints.len() || goals.is_empty() || goals.len() % joints != 0 {
+        if joints != self.joints.len() || goals.is_empty() || !goals.len().is_multiple_of(joints) {
             return Err(fail(format!(
                 "a plan of {} goals for {joints} joints ({} here)",
                 goals.len(),

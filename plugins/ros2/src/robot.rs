@@ -484,7 +484,7 @@ impl SimRobot {
             ..Default::default()
         };
         // Feedback every fourth update (20 ms at 200 Hz): enough to watch, little traffic.
-        let publish = self.stats.updates % 4 == 0;
+        let publish = self.stats.updates.is_multiple_of(4);
         goals.after_update(self.now_ns, &feedback, publish, &mut self.events)
     }
 
