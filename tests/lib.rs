@@ -1,6 +1,7 @@
 //! End-to-end tests live in `tests/*.rs`; this library holds shared helpers that need nothing
-//! but the standard library: where the workspace, the example scores and the `servoscore`
-//! binary are, and the reader of the `%!` annotations of the diagnostics suite.
+//! but the standard library (and serde_json, to read cargo's messages): where the workspace, the
+//! example scores and the `servoscore` binary are, building the plugin libraries, and the reader
+//! of the `%!` annotations of the diagnostics suite.
 
 use std::path::{Path, PathBuf};
 
@@ -232,6 +233,17 @@ fn test_target_dir() -> (PathBuf, String) {
     (target, profile)
 }
 
+/// A folder of this test build's target folder (`target/<name>`), created if need be: for
+/// builds the tests make themselves (a plugin crate outside the workspace), kept between runs so
+/// that their dependencies are compiled once.
+pub fn target_subdir(name: &str) -> PathBuf {
+    let (target, _) = test_target_dir();
+    let dir = target.join(name);
+    std::fs::create_dir_all(&dir)
+        .unwrap_or_else(|e| panic!("cannot create {}: {e}", dir.display()));
+    dir
+}
+
 /// The arguments made safe for a file name: runs of characters other than ASCII letters and digits
 /// become one `-` (`-C panic=abort` → `C-panic-abort`).
 fn file_name_tag(args: &[&str]) -> String {
@@ -299,6 +311,9 @@ pub fn build_plugin(package: &str, extra_rustc_args: &[&str]) -> PathBuf {
     } else {
         command.args(["rustc", "-p", package, "--lib"]);
     }
+    // The messages name the library file: a package's lib name need not be its own name
+    // (the example xylophone's library is libxylophone.so).
+    command.arg("--message-format=json-render-diagnostics");
     command.arg("--target-dir").arg(&target);
     match profile.as_str() {
         "debug" => {}
@@ -322,27 +337,31 @@ pub fn build_plugin(package: &str, extra_rustc_args: &[&str]) -> PathBuf {
         String::from_utf8_lossy(&output.stderr)
     );
 
-    let crate_name = package.replace('-', "_");
-    let file_name = |tag: &str| {
-        format!(
-            "{}{crate_name}{tag}{}",
-            std::env::consts::DLL_PREFIX,
-            std::env::consts::DLL_SUFFIX
+    let library = built_library(&output.stdout).unwrap_or_else(|| {
+        panic!(
+            "cargo built {package} but named no library file: is it a cdylib?\n{}",
+            String::from_utf8_lossy(&output.stdout)
         )
-    };
-    let library = target.join(&profile).join(file_name(""));
+    });
     assert!(
         library.is_file(),
-        "cargo built {package} but {} is missing: is it a cdylib?",
+        "cargo built {package} but {} is missing",
         library.display()
     );
     let library = if extra_rustc_args.is_empty() {
         library
     } else {
         let (normal_target, _) = test_target_dir();
-        let copy = normal_target
-            .join(&profile)
-            .join(file_name(&format!("-{}", file_name_tag(extra_rustc_args))));
+        let stem = library
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_suffix(std::env::consts::DLL_SUFFIX))
+            .expect("a library file name");
+        let copy = normal_target.join(&profile).join(format!(
+            "{stem}-{}{}",
+            file_name_tag(extra_rustc_args),
+            std::env::consts::DLL_SUFFIX
+        ));
         let partial = copy.with_extension(format!("partial-{}", std::process::id()));
         std::fs::copy(&library, &partial).unwrap_or_else(|e| {
             panic!(
@@ -362,6 +381,29 @@ pub fn build_plugin(package: &str, extra_rustc_args: &[&str]) -> PathBuf {
     };
     built.push((key, library.clone()));
     library
+}
+
+/// The dynamic library cargo's JSON messages (`--message-format=json`) say it built: the last
+/// `cdylib` artifact's file with the platform's library suffix (the package asked for is built
+/// after its dependencies).
+fn built_library(messages: &[u8]) -> Option<PathBuf> {
+    String::from_utf8_lossy(messages)
+        .lines()
+        .filter_map(|line| serde_json::from_str::<serde_json::Value>(line).ok())
+        .filter(|m| m["reason"] == "compiler-artifact")
+        .filter(|m| {
+            m["target"]["kind"]
+                .as_array()
+                .is_some_and(|kinds| kinds.iter().any(|k| k == "cdylib"))
+        })
+        .filter_map(|m| {
+            m["filenames"].as_array()?.iter().find_map(|f| {
+                f.as_str()
+                    .filter(|f| f.ends_with(std::env::consts::DLL_SUFFIX))
+                    .map(PathBuf::from)
+            })
+        })
+        .last()
 }
 
 /// A running `servoscore emulate` (the tests of the emulated bus start their own, on a bus file

@@ -91,11 +91,19 @@ pub enum Command {
     /// and its otamatone's sound, for a rig with the `ros2` hardware plugin.
     #[command(name = "ros2-sim")]
     Ros2Sim(Ros2SimArgs),
-    /// List the built-in plugins and the plugins a rig uses.
+    /// List the built-in plugins, the plugin search path and the plugins a rig uses; check or
+    /// install a plugin library.
     #[command(
-        after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml"
+        after_help = "Examples:\n  servoscore plugins\n  servoscore plugins --rig rigs/xylophone.toml\n  servoscore plugins check target/release/libmarimba.so\n  servoscore plugins check sim --config sim-config.toml\n  servoscore plugins install target/release/libmarimba.so\n\nA rig's plugin = \"NAME\" is a built-in plugin, else lib<NAME>.so (or <NAME>.so) found in the\nfolders of $SERVOSCORE_PLUGIN_PATH, then $XDG_DATA_HOME/servoscore/plugins (default\n~/.local/share/servoscore/plugins), then beside the servoscore binary. See docs/plugins.md."
     )]
     Plugins(PluginsArgs),
+    /// Write a new plugin crate (instrument, tuner or hardware) that builds outside this
+    /// repository: Cargo.toml, a skeleton of every trait method, a test, a README and a rig.
+    #[command(
+        name = "new-plugin",
+        after_help = "Examples:\n  servoscore new-plugin marimba --kind instrument\n  servoscore new-plugin my-tuner --kind tuner --dir ~/src\n  servoscore new-plugin my-arm --kind hardware --sdk ~/servoscore/plugins/sdk\n\nWrites DIR/NAME/ (DIR default: the current folder) and refuses to touch an existing folder. The\nSDK dependency is a path: --sdk, else this servoscore's own plugins/sdk when it still exists;\nthe README says how to use git instead. Then: cd NAME && cargo build --release &&\nservoscore plugins install target/release/libNAME.so (docs/plugins.md, from zero to a played note)."
+    )]
+    NewPlugin(NewPluginArgs),
 }
 
 // The options every score-compiling command shares.
@@ -411,9 +419,75 @@ pub struct PitchArgs {
 
 #[derive(clap::Args)]
 pub struct PluginsArgs {
+    #[command(subcommand)]
+    pub action: Option<PluginsAction>,
     /// The rig file; default: the built-in simulated rig.
     #[arg(long, value_name = "RIG")]
     pub rig: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+pub enum PluginsAction {
+    /// Load a plugin and run a short conformance pass for its kind; exit status 1 on a failure.
+    #[command(
+        after_help = "Examples:\n  servoscore plugins check target/release/libmarimba.so\n  servoscore plugins check xylophone\n  servoscore plugins check sim --config sim-config.toml\n\nPrints its kind, name, versions, ABI, panic strategy and the configuration keys it declares,\nthen each check: an instrument maps its whole range monotonically and answers every command it\ndeclares; a tuner gives finite, non-negative gains for the study's models; a hardware plugin\ndescribes joints with limits, opens, reports states, holds goals where it is, and closes."
+    )]
+    Check(PluginCheckArgs),
+    /// Check a plugin library, then copy it (atomically) into the per-user plugin folder as
+    /// lib<NAME>.so, where a rig's plugin = "NAME" finds it.
+    #[command(
+        after_help = "Examples:\n  servoscore plugins install target/release/libmarimba.so\n  servoscore plugins install libmarimba.so --dir /opt/servoscore/plugins\n\nThe folder is --dir, else $XDG_DATA_HOME/servoscore/plugins (default\n~/.local/share/servoscore/plugins); SERVOSCORE_PLUGIN_PATH is searched, never installed into\n(add --dir's folder to it). A library that fails its check is not installed."
+    )]
+    Install(PluginInstallArgs),
+}
+
+#[derive(clap::Args)]
+pub struct PluginCheckArgs {
+    /// A plugin library file, or a plugin's name (built in, or found in the search path).
+    #[arg(value_name = "LIB")]
+    pub plugin: String,
+    /// A TOML file holding the plugin's configuration table (what a rig's [….config] holds).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct PluginInstallArgs {
+    /// The plugin library file to install.
+    #[arg(value_name = "LIB")]
+    pub library: PathBuf,
+    /// The configuration to check it with (as for `plugins check`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The folder to install into; default: the per-user plugin folder.
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
+}
+
+/// The kinds `new-plugin` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum NewPluginKind {
+    Instrument,
+    Tuner,
+    Hardware,
+}
+
+#[derive(clap::Args)]
+pub struct NewPluginArgs {
+    /// The plugin's name: what a rig's plugin = "NAME" says, and the crate's name (letters,
+    /// digits, `-` and `_`, starting with a letter).
+    #[arg(value_name = "NAME")]
+    pub name: String,
+    /// What kind of plugin.
+    #[arg(long, value_enum)]
+    pub kind: NewPluginKind,
+    /// The folder to write the crate's folder into; default: the current folder.
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
+    /// The SDK crate's folder (`plugins/sdk` of a servoscore checkout); default: the one this
+    /// servoscore was built from.
+    #[arg(long, value_name = "PATH")]
+    pub sdk: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

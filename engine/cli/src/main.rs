@@ -84,6 +84,7 @@ fn run(command: Command) -> Result<ExitCode> {
         Command::Tune(args) => tune::run(args),
         Command::Pitch(args) => pitch::run(args),
         Command::Plugins(args) => plugins::run(args),
+        Command::NewPlugin(args) => new_plugin::run(args),
         Command::Devices => devices::run(),
         Command::Listen(args) => listen::run(args),
         Command::Roundtrip(args) => roundtrip::run(args),

@@ -172,6 +172,35 @@ fn describe_json<T: serde::de::DeserializeOwned>(
         .map_err(|e| format!("{} described itself in unreadable JSON: {e}", handle.name()))
 }
 
+/// The configuration keys a library declares: `Ok(None)` when it declares none (or was built
+/// before the descriptor had `config_schema`).
+pub(super) fn config_schema(
+    library: &'static Library,
+) -> Result<Option<Vec<servoscore_plugin_sdk::ConfigKey>>, LoadError> {
+    let Some(schema) = library.config_schema else {
+        return Ok(None);
+    };
+    let (mut out, mut err) = (String::new(), String::new());
+    // SAFETY: valid sinks for the call; the function needs no instance.
+    let status = catch_unwind(AssertUnwindSafe(|| unsafe {
+        schema(sink(&mut out), sink(&mut err))
+    }))
+    .unwrap_or(abi::STATUS_PANICKED);
+    let problem = match status {
+        abi::STATUS_OK => match serde_json::from_str(&out) {
+            Ok(keys) => return Ok(Some(keys)),
+            Err(e) => format!("its configuration schema is unreadable JSON: {e}"),
+        },
+        abi::STATUS_UNSUPPORTED => return Ok(None),
+        abi::STATUS_PANICKED => format!("it panicked writing its configuration schema: {err}"),
+        _ => format!("it could not write its configuration schema: {err}"),
+    };
+    Err(LoadError::Descriptor {
+        path: library.path.clone(),
+        problem,
+    })
+}
+
 // ---------------------------------------------------------------- instrument
 
 pub(crate) struct DynInstrument {

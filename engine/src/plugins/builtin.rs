@@ -42,7 +42,36 @@ pub fn builtin_plugins() -> Vec<PluginMeta> {
     ]
 }
 
-fn available(kind: PluginKind) -> String {
+/// The configuration keys built-in plugin `name` of `kind` declares.
+pub(super) fn config_schema(
+    kind: PluginKind,
+    name: &str,
+) -> Option<Vec<servoscore_plugin_sdk::ConfigKey>> {
+    match (kind, name) {
+        (PluginKind::Instrument, Otamatone::NAME) => Otamatone::config_schema(),
+        (PluginKind::Tuner, FactoryGains::NAME) => FactoryGains::config_schema(),
+        (PluginKind::Tuner, Pmm::NAME) => Pmm::config_schema(),
+        (PluginKind::Hardware, Sim::NAME) => Sim::config_schema(),
+        (PluginKind::Hardware, Dynamixel::NAME) => Dynamixel::config_schema(),
+        #[cfg(feature = "ros2")]
+        (PluginKind::Hardware, "ros2") => {
+            <servoscore_ros2::Ros2 as HardwarePlugin>::config_schema()
+        }
+        _ => None,
+    }
+}
+
+/// Whether a built-in plugin of `kind` is called `name` in this build, or in a build with
+/// more features (`ros2`): a rig's `plugin = "<name>"` then means the built-in, never a library
+/// of that name on the search path.
+pub(super) fn is_builtin(kind: PluginKind, name: &str) -> bool {
+    builtin_plugins()
+        .iter()
+        .any(|m| m.kind == kind && m.name == name)
+        || (kind == PluginKind::Hardware && name == "ros2")
+}
+
+pub(super) fn available(kind: PluginKind) -> String {
     let names: Vec<String> = builtin_plugins()
         .into_iter()
         .filter(|m| m.kind == kind)

@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use servoscore_plugin_sdk::abi::{self, FfiStr, HostApi, PluginDescriptor};
+use servoscore_plugin_sdk::abi::{self, FfiStr, HostApi, PluginDescriptor, Status};
 
 use super::{PluginError, PluginKind, PluginMeta};
 
@@ -13,7 +13,11 @@ use super::{PluginError, PluginKind, PluginMeta};
 pub(crate) struct Library {
     pub path: PathBuf,
     pub meta: PluginMeta,
-    pub descriptor: &'static PluginDescriptor,
+    /// The kind's function table (checked to be long enough for this ABI).
+    vtable: *const std::ffi::c_void,
+    /// The descriptor's `config_schema`, when the library's descriptor is long enough to have
+    /// one (libraries built before it was appended are not).
+    pub config_schema: Option<abi::ConfigSchemaFn>,
 }
 
 // SAFETY: the descriptor is immutable 'static data of a library that is never unloaded.
@@ -28,7 +32,7 @@ impl Library {
     /// `T` must be the vtable type of `self.meta.kind`.
     pub unsafe fn vtable<T>(&self) -> &'static T {
         // SAFETY: the loader checked the kind; the vtable is 'static data of the library.
-        unsafe { &*(self.descriptor.vtable as *const T) }
+        unsafe { &*(self.vtable as *const T) }
     }
 }
 
@@ -137,6 +141,14 @@ fn open(path: &Path) -> Result<Library, PluginError> {
         path: path.to_path_buf(),
         problem: "its entry point panicked".into(),
     })?;
+    from_descriptor(path, descriptor)
+}
+
+/// Checks the descriptor a library's entry point returned and initialises the library.
+fn from_descriptor(
+    path: &Path,
+    descriptor: *const PluginDescriptor,
+) -> Result<Library, PluginError> {
     if descriptor.is_null() {
         return Err(PluginError::Descriptor {
             path: path.to_path_buf(),
@@ -152,18 +164,32 @@ fn open(path: &Path) -> Result<Library, PluginError> {
             found: abi_version,
         });
     }
-    // SAFETY: the version matches, so the descriptor has (at least) this layout.
-    let d: &'static PluginDescriptor = unsafe { &*descriptor };
-    if (d.struct_size as usize) < size_of::<PluginDescriptor>() {
+    // SAFETY: the version matches, so the descriptor starts with ABI 1's fields; only its first
+    // DESCRIPTOR_BASE_SIZE bytes are known to exist until `struct_size` says more, so fields
+    // are read one at a time through the raw pointer, never through a `&PluginDescriptor`.
+    let struct_size = unsafe { std::ptr::addr_of!((*descriptor).struct_size).read() };
+    if (struct_size as usize) < abi::DESCRIPTOR_BASE_SIZE {
         return Err(PluginError::Descriptor {
             path: path.to_path_buf(),
             problem: format!(
                 "its descriptor is {} bytes, shorter than ABI {} requires",
-                d.struct_size,
+                struct_size,
                 abi::ABI_VERSION
             ),
         });
     }
+    // SAFETY: within the base size checked above.
+    let d = unsafe { BaseDescriptor::read(descriptor) };
+    // Appended fields: present only when the plugin's descriptor is long enough (docs/plugins.md
+    // §7, "growth is append-only").
+    let schema_end = std::mem::offset_of!(PluginDescriptor, config_schema)
+        + size_of::<Option<abi::ConfigSchemaFn>>();
+    let config_schema = if struct_size as usize >= schema_end {
+        // SAFETY: `struct_size` says the field is there.
+        unsafe { std::ptr::addr_of!((*descriptor).config_schema).read() }
+    } else {
+        None
+    };
     let kind = PluginKind::from_abi(d.kind).ok_or_else(|| PluginError::Descriptor {
         path: path.to_path_buf(),
         problem: format!("it declares an unknown plugin kind {}", d.kind),
@@ -227,6 +253,96 @@ fn open(path: &Path) -> Result<Library, PluginError> {
     Ok(Library {
         path: path.to_path_buf(),
         meta,
-        descriptor: d,
+        vtable: d.vtable,
+        config_schema,
     })
+}
+
+/// The fields of ABI 1's first descriptor, copied out of a plugin's descriptor.
+struct BaseDescriptor {
+    kind: u32,
+    panic_unwind: u32,
+    name: FfiStr,
+    plugin_version: FfiStr,
+    sdk_version: FfiStr,
+    init: unsafe extern "C" fn(host: *const HostApi) -> Status,
+    vtable: *const std::ffi::c_void,
+}
+
+impl BaseDescriptor {
+    /// # Safety
+    /// `d` must point to at least [`abi::DESCRIPTOR_BASE_SIZE`] bytes of an ABI 1 descriptor.
+    unsafe fn read(d: *const PluginDescriptor) -> BaseDescriptor {
+        use std::ptr::addr_of;
+        // SAFETY: every field read lies within the base size (asserted in the SDK's layout).
+        unsafe {
+            BaseDescriptor {
+                kind: addr_of!((*d).kind).read(),
+                panic_unwind: addr_of!((*d).panic_unwind).read(),
+                name: addr_of!((*d).name).read(),
+                plugin_version: addr_of!((*d).plugin_version).read(),
+                sdk_version: addr_of!((*d).sdk_version).read(),
+                init: addr_of!((*d).init).read(),
+                vtable: addr_of!((*d).vtable).read(),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use servoscore_otamatone::Otamatone;
+    use servoscore_plugin_sdk::guest;
+
+    static VTABLE: abi::InstrumentVTable = guest::instrument_vtable::<Otamatone>();
+
+    unsafe extern "C" fn init_ok(_host: *const HostApi) -> Status {
+        abi::STATUS_OK
+    }
+
+    /// Must never be called: it stands where an older descriptor ends.
+    unsafe extern "C" fn schema_past_the_end(_out: abi::StrSink, _err: abi::StrSink) -> Status {
+        std::process::abort()
+    }
+
+    const fn descriptor(struct_size: u32) -> PluginDescriptor {
+        PluginDescriptor {
+            struct_size,
+            // In-process the SDK's own `init` would install its logger and panic hook in the
+            // test binary; the loader only needs a successful one.
+            init: init_ok,
+            config_schema: Some(schema_past_the_end),
+            ..guest::descriptor(
+                abi::KIND_INSTRUMENT,
+                "old",
+                "0.0.1",
+                true,
+                &VTABLE as *const abi::InstrumentVTable as *const std::ffi::c_void,
+            )
+        }
+    }
+
+    /// A library built before `config_schema` was appended has an 80-byte descriptor: it
+    /// loads, and the bytes past its end are never read as the field.
+    #[test]
+    fn a_descriptor_from_before_config_schema_loads_without_it() {
+        static OLD: PluginDescriptor = descriptor(abi::DESCRIPTOR_BASE_SIZE as u32);
+        let library = from_descriptor(Path::new("old.so"), &OLD).unwrap();
+        assert_eq!(library.meta.name, "old");
+        assert!(library.config_schema.is_none());
+
+        static NEW: PluginDescriptor = descriptor(size_of::<PluginDescriptor>() as u32);
+        let library = from_descriptor(Path::new("new.so"), &NEW).unwrap();
+        assert!(library.config_schema.is_some());
+
+        static SHORT: PluginDescriptor = descriptor(abi::DESCRIPTOR_BASE_SIZE as u32 - 8);
+        let Err(err) = from_descriptor(Path::new("short.so"), &SHORT) else {
+            panic!("a descriptor shorter than ABI 1's is refused")
+        };
+        assert!(
+            err.to_string().contains("shorter than ABI 1 requires"),
+            "{err}"
+        );
+    }
 }

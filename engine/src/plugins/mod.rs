@@ -7,7 +7,9 @@
 
 mod adapters;
 mod builtin;
+pub mod check;
 mod loader;
+pub mod search;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -114,11 +116,90 @@ pub enum PluginError {
         plugin: PluginSource,
         message: String,
     },
+    #[error("{message}")]
+    NotFound { name: String, message: String },
+}
+
+/// What a rig's `plugin = "<name>"` in a table of `kind` means: the built-in plugin of that
+/// kind and name, else the library of that name in the search path ([`search`]), else — when a
+/// built-in of another kind has the name — that built-in, so that the error is the kind's.
+/// `Err` says where it looked and what to do.
+pub fn resolve_name(
+    kind: PluginKind,
+    name: &str,
+) -> Result<(PluginSource, Option<search::SearchOrigin>), String> {
+    if builtin::is_builtin(kind, name) {
+        return Ok((PluginSource::Builtin(name.to_string()), None));
+    }
+    if !search::is_bare_name(name) {
+        return Err(format!(
+            "plugin = {name:?} is a path: `plugin` takes a plugin's name; write path = {name:?} for a library file"
+        ));
+    }
+    let dirs = search::search_path();
+    if let Some(found) = search::find_in(name, &dirs) {
+        return Ok((PluginSource::Path(found.path), Some(found.origin)));
+    }
+    let other_kind = [
+        PluginKind::Instrument,
+        PluginKind::Tuner,
+        PluginKind::Hardware,
+    ]
+    .into_iter()
+    .any(|k| builtin::is_builtin(k, name));
+    if other_kind {
+        return Ok((PluginSource::Builtin(name.to_string()), None));
+    }
+    Err(format!(
+        "there is no built-in {kind} plugin '{name}' (built in: {}), and {}",
+        builtin::available(kind),
+        search::not_found_message(name, &dirs)
+    ))
+}
+
+/// What `servoscore plugins check ARG` checks: the library file `arg` when there is one, else
+/// the built-in plugin of that name, else the library of that name in the search path.
+pub fn locate(arg: &str) -> Result<(PluginMeta, PluginSource), PluginError> {
+    let path = Path::new(arg);
+    if path.is_file() || !search::is_bare_name(arg) {
+        let meta = load_library(path)?;
+        return Ok((meta, PluginSource::Path(path.to_path_buf())));
+    }
+    if let Some(meta) = builtin_plugins().into_iter().find(|m| m.name == arg) {
+        return Ok((meta, PluginSource::Builtin(arg.to_string())));
+    }
+    let dirs = search::search_path();
+    match search::find_in(arg, &dirs) {
+        Some(found) => {
+            let mut meta = load_library(&found.path)?;
+            meta.origin = format!("{} ({})", found.path.display(), found.origin);
+            Ok((meta, PluginSource::Path(found.path)))
+        }
+        None => Err(PluginError::NotFound {
+            name: arg.to_string(),
+            message: format!(
+                "'{arg}' is no library file and no built-in plugin, and {}",
+                search::not_found_message(arg, &dirs)
+            ),
+        }),
+    }
 }
 
 /// Loads the library at `path` (once per path) and returns what it is.
 pub fn load_library(path: &Path) -> Result<PluginMeta, PluginError> {
     loader::load(path).map(|library| library.meta.clone())
+}
+
+/// The configuration keys a plugin declares (`None`: it declares none). For a library, this
+/// loads it.
+pub fn config_schema(
+    kind: PluginKind,
+    source: &PluginSource,
+) -> Result<Option<Vec<servoscore_plugin_sdk::ConfigKey>>, PluginError> {
+    match source {
+        PluginSource::Builtin(name) => Ok(builtin::config_schema(kind, name)),
+        PluginSource::Path(path) => adapters::config_schema(dynamic(path, kind)?),
+    }
 }
 
 fn dynamic(path: &Path, wanted: PluginKind) -> Result<&'static loader::Library, PluginError> {

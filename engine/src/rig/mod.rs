@@ -36,7 +36,7 @@ use toml::Spanned;
 use servoscore_plugin_sdk::{Calibration, Instrument};
 use servoscore_robot::{Arm, RobotSpec};
 
-use crate::plugins::{PluginError, PluginSource};
+use crate::plugins::{PluginError, PluginKind, PluginSource};
 use servoscore_score::diagnostic::{Diagnostic, SourceFile};
 
 /// The built-in simulated rig.
@@ -52,6 +52,8 @@ pub struct PluginRef {
     pub calibration: Option<PathBuf>,
     /// Where the instrument lies in the robot's frame (`[instrument.placement]`).
     pub placement: Option<crate::plan::stem::StemPlacement>,
+    /// For `plugin = "<name>"` found as a library: which folder of the search path it came from.
+    pub found_in: Option<crate::plugins::search::SearchOrigin>,
 }
 
 /// A rig: what plays.
@@ -415,9 +417,26 @@ fn plugin_ref(
     base: &Path,
     diags: &mut Vec<Diagnostic>,
 ) -> Option<PluginRef> {
-    let source = match (raw.plugin, raw.path) {
-        (Some(name), None) => PluginSource::Builtin(name.into_inner()),
-        (None, Some(path)) => PluginSource::Path(base.join(path.into_inner())),
+    let kind = match table {
+        "instrument" => PluginKind::Instrument,
+        "tuning" => PluginKind::Tuner,
+        _ => PluginKind::Hardware,
+    };
+    let (source, found_in) = match (raw.plugin, raw.path) {
+        (Some(name), None) => {
+            let span = name.span();
+            match crate::plugins::resolve_name(kind, name.get_ref()) {
+                Ok(resolved) => resolved,
+                Err(message) => {
+                    diags.push(
+                        Diagnostic::error(span, format!("[{table}] {message}"))
+                            .with_help(crate::plugins::search::NOT_FOUND_HELP),
+                    );
+                    return None;
+                }
+            }
+        }
+        (None, Some(path)) => (PluginSource::Path(base.join(path.into_inner())), None),
         (Some(name), Some(_)) => {
             diags.push(Diagnostic::error(
                 name.span(),
@@ -429,7 +448,7 @@ fn plugin_ref(
             diags.push(
                 Diagnostic::error(
                     0..0,
-                    format!("[{table}] needs plugin = \"<built-in name>\" or path = \"<library>\""),
+                    format!("[{table}] needs plugin = \"<name>\" (built in, or a library in the plugin search path) or path = \"<library>\""),
                 )
                 .with_help("servoscore plugins lists the built-in plugins"),
             );
@@ -445,6 +464,7 @@ fn plugin_ref(
         config_toml,
         calibration: raw.calibration.map(|c| base.join(c.into_inner())),
         placement: raw.placement,
+        found_in,
     })
 }
 

@@ -142,7 +142,20 @@ pub struct PluginDescriptor {
     pub init: unsafe extern "C" fn(host: *const HostApi) -> Status,
     /// Points to an [`InstrumentVTable`], [`TunerVTable`] or [`HardwareVTable`] per `kind`.
     pub vtable: *const c_void,
+    /// Appended after ABI 1's first release (a descriptor of [`DESCRIPTOR_BASE_SIZE`] bytes
+    /// lacks it, and the host reads it only when `struct_size` covers it): writes the
+    /// configuration keys the plugin declares, JSON of `Vec<`[`crate::ConfigKey`]`>`, into `out`.
+    /// `None`, or [`STATUS_UNSUPPORTED`], when the plugin declares none. Needs no instance.
+    /// Thread rule: `[setup]`.
+    pub config_schema: Option<ConfigSchemaFn>,
 }
+
+/// The descriptor's size in the first release of ABI 1, before `config_schema`: the smallest
+/// descriptor the host accepts. Fields after it are optional and probed by `struct_size`.
+pub const DESCRIPTOR_BASE_SIZE: usize = 80;
+
+/// [`PluginDescriptor::config_schema`].
+pub type ConfigSchemaFn = unsafe extern "C" fn(out: StrSink, err: StrSink) -> Status;
 
 // SAFETY: the descriptor is immutable static data; its pointers refer to 'static data.
 unsafe impl Sync for PluginDescriptor {}
@@ -338,9 +351,14 @@ mod layout {
     assert_layout!(FfiStr, size = 16, ptr @ 0, len @ 8);
     assert_layout!(StrSink, size = 16, ctx @ 0, write @ 8);
     assert_layout!(HostApi, size = 24, abi_version @ 0, struct_size @ 4, max_log_level @ 8, log @ 16);
-    assert_layout!(PluginDescriptor, size = 80,
+    assert_layout!(PluginDescriptor, size = 88,
         abi_version @ 0, struct_size @ 4, kind @ 8, panic_unwind @ 12,
-        name @ 16, plugin_version @ 32, sdk_version @ 48, init @ 64, vtable @ 72);
+        name @ 16, plugin_version @ 32, sdk_version @ 48, init @ 64, vtable @ 72,
+        config_schema @ 80);
+    // The base descriptor ends where the first appended field starts.
+    const _: () = assert!(offset_of!(PluginDescriptor, config_schema) == DESCRIPTOR_BASE_SIZE);
+    // `Option` of a function pointer is one nullable pointer.
+    const _: () = assert!(size_of::<Option<ConfigSchemaFn>>() == 8);
     assert_layout!(NoteRequestC, size = 24, hz @ 0, midi @ 8, velocity @ 16, articulation @ 20);
     assert_layout!(PressTargetC, size = 16, position_mm @ 0, depth_mm @ 8);
     assert_layout!(TimingC, size = 24, approach_s @ 0, min_lift_s @ 8, legato_glide_s @ 16);

@@ -14,7 +14,7 @@ use serde::de::DeserializeOwned;
 
 use crate::abi::*;
 use crate::{
-    Gains, Hardware, HardwareError, IdentifiedModel, Instrument, InstrumentCommand,
+    ConfigKey, Gains, Hardware, HardwareError, IdentifiedModel, Instrument, InstrumentCommand,
     InstrumentError, NoteRequest, PluginError, Tuner,
 };
 
@@ -27,6 +27,11 @@ pub trait InstrumentPlugin: Instrument + Sized + 'static {
     /// Its configuration table; use `#[serde(deny_unknown_fields)]`.
     type Config: DeserializeOwned;
     fn new(config: Self::Config) -> Result<Self, PluginError>;
+    /// The keys `Config` accepts, for `servoscore plugins check` (docs/plugins.md §3); `None`
+    /// (the default) when not declared.
+    fn config_schema() -> Option<Vec<ConfigKey>> {
+        None
+    }
 }
 
 /// A controller tuner that can be built from its rig configuration.
@@ -35,6 +40,11 @@ pub trait TunerPlugin: Tuner + Sized + 'static {
     const VERSION: &'static str;
     type Config: DeserializeOwned;
     fn new(config: Self::Config) -> Result<Self, PluginError>;
+    /// The keys `Config` accepts, for `servoscore plugins check` (docs/plugins.md §3); `None`
+    /// (the default) when not declared.
+    fn config_schema() -> Option<Vec<ConfigKey>> {
+        None
+    }
 }
 
 /// A hardware driver that can be built from its rig configuration.
@@ -43,6 +53,11 @@ pub trait HardwarePlugin: Hardware + Sized + 'static {
     const VERSION: &'static str;
     type Config: DeserializeOwned;
     fn new(config: Self::Config) -> Result<Self, PluginError>;
+    /// The keys `Config` accepts, for `servoscore plugins check` (docs/plugins.md §3); `None`
+    /// (the default) when not declared.
+    fn config_schema() -> Option<Vec<ConfigKey>> {
+        None
+    }
 }
 
 /// This SDK's version, reported by every plugin built with it (informational only).
@@ -585,6 +600,43 @@ pub const fn hardware_vtable<T: HardwarePlugin>() -> HardwareVTable {
     }
 }
 
+/// The descriptor's `config_schema` for a plugin whose schema is `schema` (the construction
+/// trait's `config_schema`, passed as a function so that one shim serves the three kinds).
+pub fn write_config_schema(
+    out: StrSink,
+    err: StrSink,
+    schema: impl FnOnce() -> Option<Vec<ConfigKey>>,
+) -> Status {
+    guard(err, || match schema() {
+        Some(keys) => describe_into(out, &keys),
+        None => Err((
+            STATUS_UNSUPPORTED,
+            "no configuration schema declared".into(),
+        )),
+    })
+}
+
+/// The `config_schema` shim of instrument `T`.
+pub unsafe extern "C" fn instrument_config_schema<T: InstrumentPlugin>(
+    out: StrSink,
+    err: StrSink,
+) -> Status {
+    write_config_schema(out, err, T::config_schema)
+}
+
+/// The `config_schema` shim of tuner `T`.
+pub unsafe extern "C" fn tuner_config_schema<T: TunerPlugin>(out: StrSink, err: StrSink) -> Status {
+    write_config_schema(out, err, T::config_schema)
+}
+
+/// The `config_schema` shim of hardware `T`.
+pub unsafe extern "C" fn hardware_config_schema<T: HardwarePlugin>(
+    out: StrSink,
+    err: StrSink,
+) -> Status {
+    write_config_schema(out, err, T::config_schema)
+}
+
 /// A [`PluginDescriptor`] for a kind and vtable, with this crate's SDK version. Used by
 /// [`export_plugin!`](crate::export_plugin); `panic_unwind` is passed in because it must be
 /// evaluated in the plugin's crate, not here.
@@ -614,6 +666,19 @@ pub const fn descriptor(
         },
         init,
         vtable,
+        config_schema: None,
+    }
+}
+
+/// `descriptor` with its `config_schema` function (what [`export_plugin!`](crate::export_plugin)
+/// exports).
+pub const fn with_config_schema(
+    descriptor: PluginDescriptor,
+    schema: ConfigSchemaFn,
+) -> PluginDescriptor {
+    PluginDescriptor {
+        config_schema: Some(schema),
+        ..descriptor
     }
 }
 
@@ -632,30 +697,33 @@ macro_rules! export_plugin {
     (instrument: $t:ty) => {
         $crate::export_plugin!(@export $crate::abi::KIND_INSTRUMENT, $t,
             $crate::abi::InstrumentVTable, $crate::guest::instrument_vtable::<$t>(),
-            $crate::guest::InstrumentPlugin);
+            $crate::guest::InstrumentPlugin, $crate::guest::instrument_config_schema::<$t>);
     };
     (tuner: $t:ty) => {
         $crate::export_plugin!(@export $crate::abi::KIND_TUNER, $t,
             $crate::abi::TunerVTable, $crate::guest::tuner_vtable::<$t>(),
-            $crate::guest::TunerPlugin);
+            $crate::guest::TunerPlugin, $crate::guest::tuner_config_schema::<$t>);
     };
     (hardware: $t:ty) => {
         $crate::export_plugin!(@export $crate::abi::KIND_HARDWARE, $t,
             $crate::abi::HardwareVTable, $crate::guest::hardware_vtable::<$t>(),
-            $crate::guest::HardwarePlugin);
+            $crate::guest::HardwarePlugin, $crate::guest::hardware_config_schema::<$t>);
     };
-    (@export $kind:expr, $t:ty, $vt:ty, $vtable:expr, $plugin:path) => {
+    (@export $kind:expr, $t:ty, $vt:ty, $vtable:expr, $plugin:path, $schema:expr) => {
         /// The servoscore plugin entry point.
         #[unsafe(no_mangle)]
         pub extern "C" fn servoscore_plugin_entry() -> *const $crate::abi::PluginDescriptor {
             $crate::guest::remember_name(<$t as $plugin>::NAME);
             static VTABLE: $vt = $vtable;
-            static DESCRIPTOR: $crate::abi::PluginDescriptor = $crate::guest::descriptor(
-                $kind,
-                <$t as $plugin>::NAME,
-                <$t as $plugin>::VERSION,
-                cfg!(panic = "unwind"),
-                &VTABLE as *const $vt as *const ::std::ffi::c_void,
+            static DESCRIPTOR: $crate::abi::PluginDescriptor = $crate::guest::with_config_schema(
+                $crate::guest::descriptor(
+                    $kind,
+                    <$t as $plugin>::NAME,
+                    <$t as $plugin>::VERSION,
+                    cfg!(panic = "unwind"),
+                    &VTABLE as *const $vt as *const ::std::ffi::c_void,
+                ),
+                $schema,
             );
             &DESCRIPTOR
         }
@@ -750,6 +818,42 @@ mod tests {
                 keys: config.keys,
             })
         }
+
+        fn config_schema() -> Option<Vec<ConfigKey>> {
+            Some(vec![
+                ConfigKey::new("keys", "integer", "how many keys").with_default("12"),
+            ])
+        }
+    }
+
+    /// The same keyboard without a declared schema.
+    struct Undeclared(Keys);
+
+    impl Instrument for Undeclared {
+        fn describe(&self) -> InstrumentInfo {
+            self.0.describe()
+        }
+        fn press_target(&self, note: &NoteRequest) -> Result<PressTarget, InstrumentError> {
+            self.0.press_target(note)
+        }
+        fn pitch_at(&self, position_mm: f64) -> Option<f64> {
+            self.0.pitch_at(position_mm)
+        }
+        fn timing(&self) -> Timing {
+            self.0.timing()
+        }
+        fn apply_command(&mut self, command: &InstrumentCommand) -> Result<(), InstrumentError> {
+            self.0.apply_command(command)
+        }
+    }
+
+    impl InstrumentPlugin for Undeclared {
+        const NAME: &'static str = "undeclared";
+        const VERSION: &'static str = "1.0.0";
+        type Config = KeysConfig;
+        fn new(config: KeysConfig) -> Result<Self, PluginError> {
+            Keys::new(config).map(Undeclared)
+        }
     }
 
     unsafe extern "C" fn append(ctx: *mut c_void, text: FfiStr) {
@@ -832,6 +936,37 @@ mod tests {
         assert!(err.contains("deliberate panic in apply_command"), "{err}");
         // SAFETY: as above.
         unsafe { (VT.destroy)(instance) };
+    }
+
+    #[test]
+    fn the_schema_shim_writes_the_declared_keys_or_says_unsupported() {
+        let (mut out, mut err) = (String::new(), String::new());
+        // SAFETY: valid sinks.
+        let status = unsafe { instrument_config_schema::<Keys>(sink(&mut out), sink(&mut err)) };
+        assert_eq!(status, STATUS_OK, "{err}");
+        let keys: Vec<ConfigKey> = serde_json::from_str(&out).unwrap();
+        assert_eq!(keys, Keys::config_schema().unwrap());
+        assert_eq!(keys[0].default.as_deref(), Some("12"));
+        let (mut out, mut err) = (String::new(), String::new());
+        // SAFETY: valid sinks.
+        let status =
+            unsafe { instrument_config_schema::<Undeclared>(sink(&mut out), sink(&mut err)) };
+        assert_eq!(status, STATUS_UNSUPPORTED);
+        assert!(out.is_empty());
+        // What export_plugin! exports: the schema after the base descriptor.
+        static VT: InstrumentVTable = instrument_vtable::<Keys>();
+        let d = with_config_schema(
+            descriptor(
+                KIND_INSTRUMENT,
+                "keys",
+                "1.0.0",
+                true,
+                &VT as *const _ as *const c_void,
+            ),
+            instrument_config_schema::<Keys>,
+        );
+        assert!(d.config_schema.is_some());
+        assert!(d.struct_size as usize > DESCRIPTOR_BASE_SIZE);
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! * [`calibration`]: the calibration file format a [`PitchMap`] is loaded from.
 //! * [`pitch`]: note names, MIDI numbers and Hz.
 //! * [`tuner`] and [`hardware`]: the controller-tuning and hardware plugin kinds.
+//! * [`schema`]: [`ConfigKey`], the configuration keys a plugin declares.
 //! * [`abi`]: the frozen C ABI that dynamic plugins are loaded through.
 
 pub mod abi;
@@ -20,6 +21,7 @@ pub mod hardware;
 pub mod instrument;
 pub mod pitch;
 pub mod pitch_map;
+pub mod schema;
 pub mod tuner;
 
 /// A plugin's own error, in its words.
@@ -36,6 +38,7 @@ pub use instrument::{
     InstrumentError, InstrumentInfo, NoteRequest, ParamKind, ParamSpec, PressTarget, Timing,
 };
 pub use pitch_map::{CalibrationPoint, PitchMap, PitchMapError};
+pub use schema::ConfigKey;
 pub use tuner::{
     ActuatorLimits, Gains, IdentifiedModel, JointGains, JointModel, MotorParams, Tuner, TunerInfo,
     XSeriesGains, x_series,

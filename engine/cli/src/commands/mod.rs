@@ -10,6 +10,7 @@ pub mod export;
 pub mod identify;
 pub mod import;
 pub mod listen;
+pub mod new_plugin;
 pub mod pitch;
 pub mod play;
 pub mod plugins;

@@ -4,8 +4,8 @@
 //! [`Instrument`] trait (what the engine asks an instrument) and
 //! [`InstrumentPlugin`] (how the engine builds one from its rig configuration), and exports it as
 //! a dynamic library in one line with [`export_plugin!`](servoscore_plugin_sdk::export_plugin).
-//! Build it with `cargo build -p servoscore-example-xylophone` and point a rig file at the
-//! library (`rigs/xylophone.toml`); see this folder's `README.md`.
+//! Build it with `cargo build` (it is a default member of the workspace) and name it in a rig
+//! file (`rigs/xylophone.toml`: `plugin = "xylophone"`); see this folder's `README.md`.
 //!
 //! ## The instrument
 //!
@@ -54,7 +54,7 @@ use serde::de::{self, Deserializer, Visitor};
 use servoscore_plugin_sdk::guest::InstrumentPlugin;
 use servoscore_plugin_sdk::pitch::{hz_to_midi, midi_to_hz, note_name};
 use servoscore_plugin_sdk::{
-    ArgValue, Articulation, CommandSpec, Instrument, InstrumentCommand, InstrumentError,
+    ArgValue, Articulation, CommandSpec, ConfigKey, Instrument, InstrumentCommand, InstrumentError,
     InstrumentInfo, NoteRequest, ParamKind, ParamSpec, PluginError, PressTarget, Timing,
 };
 
@@ -388,6 +388,40 @@ impl InstrumentPlugin for Xylophone {
             strike_depth_mm,
             hardness: DEFAULT_HARDNESS,
         })
+    }
+
+    /// The keys of [`XylophoneConfig`], for `servoscore plugins check` (which also creates the
+    /// xylophone with each default, so that this list cannot drift from the struct unnoticed).
+    fn config_schema() -> Option<Vec<ConfigKey>> {
+        Some(vec![
+            ConfigKey::new(
+                "lowest",
+                "string or integer",
+                "the lowest bar: a note name (\"c5\", \"f#4\") or a MIDI number",
+            )
+            .with_default(format!(
+                "\"{}\"",
+                note_name(f64::from(DEFAULT_LOWEST_MIDI)).to_lowercase()
+            )),
+            ConfigKey::new(
+                "bars",
+                "integer",
+                "how many chromatic bars (up to MIDI 127)",
+            )
+            .with_default(DEFAULT_BARS.to_string()),
+            ConfigKey::new(
+                "bar_pitch_mm",
+                "number",
+                "centre-to-centre spacing of the bars, mm",
+            )
+            .with_default(format!("{DEFAULT_BAR_PITCH_MM:?}")),
+            ConfigKey::new(
+                "strike_depth_mm",
+                "number",
+                "strike depth of a full-velocity note, mm (more than 0, at most 20)",
+            )
+            .with_default(format!("{DEFAULT_STRIKE_DEPTH_MM:?}")),
+        ])
     }
 }
 

@@ -440,12 +440,11 @@ fn the_rig_file_configures_this_plugin() {
     let text = std::fs::read_to_string(path).expect("rigs/xylophone.toml");
     let rig: toml::Table = toml::from_str(&text).expect("the rig file is TOML");
     let instrument = rig["instrument"].as_table().expect("an [instrument] table");
-    assert_eq!(
-        instrument["path"].as_str(),
-        Some("../target/debug/libservoscore_example_xylophone.so")
-    );
+    // By name: the library is found in the plugin search path (beside the binary after a
+    // plain `cargo build` or `cargo build --release`).
+    assert_eq!(instrument["plugin"].as_str(), Some(NAME));
     assert!(
-        instrument.get("plugin").is_none(),
+        instrument.get("path").is_none(),
         "path and plugin exclude each other"
     );
     // The engine passes the [instrument.config] table as TOML text, as here.
@@ -456,7 +455,15 @@ fn the_rig_file_configures_this_plugin() {
     )
     .unwrap();
     let x = configured(&config).unwrap();
-    assert_eq!(x, Xylophone::default());
+    // An octave below the default, so that Mary (C4–G4) plays without --transpose.
+    assert_eq!(
+        x,
+        configured("lowest = 60").unwrap(),
+        "the rig is the defaults but for lowest = c4"
+    );
+    for midi in [60.0, 67.0] {
+        assert!(x.press_target(&note(midi)).is_ok(), "MIDI {midi}");
+    }
 }
 
 #[test]

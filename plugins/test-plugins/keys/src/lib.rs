@@ -91,6 +91,12 @@ pub trait KeysBehaviour: Sized + Send + 'static {
     /// Runs first in every `press_target`, before the note is looked up (nothing by default).
     fn before_press(&self, _note: &NoteRequest) {}
 
+    /// Where key `key` (counted from 0) is pressed, given where the row puts it (there, by
+    /// default): a plugin that misplaces keys overrides it.
+    fn place(&self, _key: f64, position_mm: f64) -> f64 {
+        position_mm
+    }
+
     /// Sees every command; the instrument then refuses it as unknown (nothing by default).
     fn on_command(&mut self, _command: &InstrumentCommand) {}
 }
@@ -132,7 +138,7 @@ impl<B: KeysBehaviour> Instrument for Keys<B> {
             });
         }
         Ok(PressTarget {
-            position_mm: row.spacing_mm * key,
+            position_mm: self.0.place(key, row.spacing_mm * key),
             depth_mm: row.depth_mm,
         })
     }
