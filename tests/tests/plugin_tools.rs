@@ -36,8 +36,10 @@ fn assert_status(o: &Output, code: i32) {
         text(&o.stdout),
         text(&o.stderr)
     );
+    // The engine itself never panics; a plugin's caught panic is logged ("panicky/panic:
+    // panicked at …") and expected of the broken test plugins.
     assert!(
-        !text(&o.stderr).contains("panicked at"),
+        !text(&o.stderr).contains("thread 'main'"),
         "{}",
         text(&o.stderr)
     );
@@ -553,4 +555,75 @@ fn from_zero_to_a_played_note() {
             assert_eq!(presses, 26, "Mary's 26 notes");
         }
     }
+}
+
+// ---------------------------------------------------------------- the second example: a tuner
+
+/// The example IMC tuner (plugins/examples/tuner-imc), loaded by path through the engine's
+/// loader: its gains on the study's models are the IMC rule's, and its check passes.
+#[test]
+fn the_imc_example_tuner_loads_by_path_and_passes_its_check() {
+    use servoscore::plugins::{self, PluginSource};
+    let library = build_plugin("servoscore-example-tuner-imc", &[]);
+    let tuner = plugins::tuner(&PluginSource::Path(library.clone()), "lambda_s = 0.1").unwrap();
+    assert_eq!(tuner.describe().name, "imc");
+    let model =
+        servoscore::rig::setup::published_joint_models(&servoscore::rig::Rig::builtin().arm.model);
+    assert!(!model.joints.is_empty());
+    let gains = tuner.compute_gains(&model).unwrap();
+    assert_eq!(gains.joints.len(), model.joints.len());
+    for (j, g) in model.joints.iter().zip(&gains.joints) {
+        assert_eq!(g.joint, j.joint);
+        let scale = 1.0 / (2.0 * j.a * 0.1);
+        for (got, want) in [(g.kp, j.b * scale), (g.ki, j.c * scale), (g.kd, scale)] {
+            assert!(
+                (got - want).abs() <= 1e-12 * want.abs(),
+                "{}: {got} vs {want}",
+                j.joint
+            );
+        }
+        assert!((g.lag_s - 0.2).abs() < 1e-15);
+    }
+    let Err(err) = plugins::tuner(&PluginSource::Path(library.clone()), "lambda_s = -1") else {
+        panic!("a negative λ is refused")
+    };
+    assert!(err.to_string().contains("lambda_s = -1"), "{err}");
+
+    let o = check(&library.display().to_string(), &[]);
+    assert_status(&o, 0);
+    let out = text(&o.stdout);
+    assert!(out.contains("kind           controller-tuning"), "{out}");
+    assert!(out.contains("lambda_s"), "{out}");
+    assert!(out.contains("all passed"), "{out}");
+}
+
+/// The `dynamixel` plugin needs a bus to open: on the emulated one (`servoscore emulate`), with
+/// the configuration of rigs/sciurus17-dynamixel.toml, it passes too.
+#[test]
+fn the_dynamixel_plugin_passes_its_check_on_the_emulated_bus() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig_file = workspace_root().join("rigs/sciurus17-dynamixel.toml");
+    let rig = servoscore::rig::Rig::load(&rig_file).unwrap();
+    let config = dir.path().join("dynamixel.toml");
+    std::fs::write(&config, &rig.hardware.as_ref().unwrap().config_toml).unwrap();
+    let emulator = servoscore_tests::Emulator::start(dir.path(), &rig_file, &[]);
+    let o = emulator
+        .servoscore(&workspace_root())
+        .args([
+            "plugins",
+            "check",
+            "dynamixel",
+            "--config",
+            config.to_str().unwrap(),
+        ])
+        .env("XDG_DATA_HOME", dir.path())
+        .output()
+        .unwrap();
+    assert_status(&o, 0);
+    let out = text(&o.stdout);
+    assert!(out.contains("ok    opens"), "{out}");
+    assert!(
+        out.contains("ok    accepts position goals inside its limits"),
+        "{out}"
+    );
 }

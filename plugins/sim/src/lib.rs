@@ -689,6 +689,39 @@ impl HardwarePlugin for Sim {
     fn new(config: SimConfig) -> Result<Self, PluginError> {
         Sim::new(&config)
     }
+
+    /// The keys of [`SimConfig`] (docs/plugins.md §6 describes each), for
+    /// `servoscore plugins check sim`.
+    fn config_schema() -> Option<Vec<servoscore_plugin_sdk::ConfigKey>> {
+        use servoscore_plugin_sdk::ConfigKey;
+        Some(vec![
+            ConfigKey::new(
+                "preset",
+                "string",
+                "\"datasheet\" (motors from ROBOTIS' data) or \"paper\" (the study's joint models)",
+            )
+            .with_default("\"datasheet\""),
+            ConfigKey::new("rate_hz", "number", "the control rate, Hz, in (0, 10000]")
+                .with_default(format!("{:?}", default_rate())),
+            ConfigKey::new("seed", "integer", "seed of the encoder noise").with_default("0"),
+            ConfigKey::new(
+                "noise_pulses",
+                "number",
+                "standard deviation of the encoder noise, pulses (4096 a turn)",
+            )
+            .with_default(format!("{:?}", default_noise())),
+            ConfigKey::new(
+                "otamatone",
+                "table",
+                "the instrument in the simulated world (top, toward, normal, length_mm, …); none: free space",
+            ),
+            ConfigKey::new(
+                "robot",
+                "table",
+                "the arm: the rig's [robot], put here by the engine; none: the Sciurus17 left arm",
+            ),
+        ])
+    }
 }
 
 #[cfg(test)]

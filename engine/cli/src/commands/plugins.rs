@@ -102,7 +102,7 @@ fn config_text(path: Option<&Path>) -> Result<String> {
     let source = servoscore::SourceFile::new(path.display().to_string(), text);
     let table: toml::Table = toml::from_str(source.text()).map_err(|e| {
         anyhow::anyhow!(
-            "{}",
+            "invalid configuration file\n{}",
             source.render(&servoscore::files::toml_diagnostic(
                 &e,
                 "configuration file",
