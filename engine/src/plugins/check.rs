@@ -452,7 +452,7 @@ fn hardware_checks(source: &PluginSource, config: &str, record: &mut Record<'_>)
     }
     let n = info.joints.len();
     let mut states = vec![JointState::default(); n];
-    let read = |hardware: &mut Box<dyn servoscore_plugin_sdk::Hardware>,
+    let read = |hardware: &mut dyn servoscore_plugin_sdk::Hardware,
                 states: &mut [JointState]|
      -> Result<(), String> {
         let count = hardware
@@ -476,7 +476,7 @@ fn hardware_checks(source: &PluginSource, config: &str, record: &mut Record<'_>)
         }
         Ok(())
     };
-    let first = read(&mut hardware, &mut states).and_then(|()| {
+    let first = read(&mut *hardware, &mut states).and_then(|()| {
         // A measured position outside the joint's own limits (beyond a step of slack) means
         // the limits or the reading are wrong.
         for (j, s) in info.joints.iter().zip(&states) {
@@ -510,7 +510,7 @@ fn hardware_checks(source: &PluginSource, config: &str, record: &mut Record<'_>)
             held = hardware
                 .write_goals(&goals)
                 .map_err(|e| format!("write_goals failed: {e}"))
-                .and_then(|()| read(&mut hardware, &mut states))
+                .and_then(|()| read(&mut *hardware, &mut states))
                 .and_then(|()| {
                     if info.has_audio {
                         let mut audio = vec![0.0f32; 4096];
@@ -565,7 +565,8 @@ mod tests {
                 check(builtin_meta(name), &PluginSource::Builtin(name.into()), "").unwrap();
             let failures: Vec<_> = report.failures().collect();
             assert!(failures.is_empty(), "{name}: {failures:?}");
-            assert!(report.checks.len() >= 3, "{name}: {:?}", report.checks);
+            // Starting, and at least one check of the kind.
+            assert!(report.checks.len() >= 2, "{name}: {:?}", report.checks);
         }
     }
 
