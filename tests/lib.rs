@@ -389,6 +389,8 @@ pub fn build_plugin(package: &str, extra_rustc_args: &[&str]) -> PathBuf {
 fn built_library(messages: &[u8]) -> Option<PathBuf> {
     String::from_utf8_lossy(messages)
         .lines()
+        // From the end: the last artifact is the package asked for.
+        .rev()
         .filter_map(|line| serde_json::from_str::<serde_json::Value>(line).ok())
         .filter(|m| m["reason"] == "compiler-artifact")
         .filter(|m| {
@@ -403,7 +405,7 @@ fn built_library(messages: &[u8]) -> Option<PathBuf> {
                     .map(PathBuf::from)
             })
         })
-        .last()
+        .next()
 }
 
 /// A running `servoscore emulate` (the tests of the emulated bus start their own, on a bus file

@@ -315,23 +315,21 @@ fn every_broken_test_plugin_fails_naming_what_is_wrong() {
 
 // ---------------------------------------------------------------- plugins install
 
+/// `plugins install LIBRARY [--dir DIR]` in the workspace, the per-user folder under `home`.
+fn install(home: &Path, library: &Path, dir: Option<&Path>) -> Output {
+    let mut args = vec!["plugins", "install", library.to_str().unwrap()];
+    if let Some(dir) = dir {
+        args.extend(["--dir", dir.to_str().unwrap()]);
+    }
+    servoscore(&workspace_root(), home, None, &args)
+}
+
 #[test]
 fn install_checks_then_copies_under_the_plugin_s_name() {
     let xylophone = xylophone();
     let (dir, home) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let target = dir.path().join("plugins");
-    let o = servoscore(
-        &workspace_root(),
-        home.path(),
-        None,
-        &[
-            "plugins",
-            "install",
-            xylophone.to_str().unwrap(),
-            "--dir",
-            target.to_str().unwrap(),
-        ],
-    );
+    let o = install(home.path(), &xylophone, Some(&target));
     assert_status(&o, 0);
     let installed = target.join(format!(
         "{}xylophone{}",
@@ -348,12 +346,7 @@ fn install_checks_then_copies_under_the_plugin_s_name() {
     );
 
     // Without --dir: the per-user folder, which the search path then finds.
-    let o = servoscore(
-        &workspace_root(),
-        home.path(),
-        None,
-        &["plugins", "install", xylophone.to_str().unwrap()],
-    );
+    let o = install(home.path(), &xylophone, None);
     assert_status(&o, 0);
     let user = home.path().join("servoscore").join("plugins");
     assert!(user.join(installed.file_name().unwrap()).is_file());
@@ -372,18 +365,7 @@ fn install_checks_then_copies_under_the_plugin_s_name() {
 
     // A library that fails its check is not installed.
     let tangled = test_plugin("tangled");
-    let o = servoscore(
-        &workspace_root(),
-        home.path(),
-        None,
-        &[
-            "plugins",
-            "install",
-            tangled.to_str().unwrap(),
-            "--dir",
-            target.to_str().unwrap(),
-        ],
-    );
+    let o = install(home.path(), &tangled, Some(&target));
     assert_status(&o, 1);
     assert!(
         text(&o.stderr).contains("not installed"),

@@ -408,7 +408,7 @@ fn hardware_checks(source: &PluginSource, config: &str, record: &mut Record<'_>)
     } else {
         info.joints
             .iter()
-            .map(|j| {
+            .try_for_each(|j| {
                 let ok = j.min_position.is_finite()
                     && j.max_position.is_finite()
                     && j.min_position < j.max_position
@@ -427,7 +427,6 @@ fn hardware_checks(source: &PluginSource, config: &str, record: &mut Record<'_>)
                     ))
                 }
             })
-            .collect::<Result<(), String>>()
             .and_then(|()| {
                 if info.max_rate_hz.is_finite() && info.max_rate_hz > 0.0 {
                     Ok(())

@@ -124,7 +124,7 @@ pub fn find_in(name: &str, dirs: &[SearchDir]) -> Option<Found> {
     dirs.iter().find_map(|dir| {
         names.iter().find_map(|file| {
             let path = dir.path.join(file);
-            path.is_file().then(|| Found {
+            path.is_file().then_some(Found {
                 path,
                 origin: dir.origin,
             })

@@ -617,6 +617,9 @@ pub fn write_config_schema(
 }
 
 /// The `config_schema` shim of instrument `T`.
+///
+/// # Safety
+/// `out` and `err` must be valid sinks for the call.
 pub unsafe extern "C" fn instrument_config_schema<T: InstrumentPlugin>(
     out: StrSink,
     err: StrSink,
@@ -625,11 +628,17 @@ pub unsafe extern "C" fn instrument_config_schema<T: InstrumentPlugin>(
 }
 
 /// The `config_schema` shim of tuner `T`.
+///
+/// # Safety
+/// `out` and `err` must be valid sinks for the call.
 pub unsafe extern "C" fn tuner_config_schema<T: TunerPlugin>(out: StrSink, err: StrSink) -> Status {
     write_config_schema(out, err, T::config_schema)
 }
 
 /// The `config_schema` shim of hardware `T`.
+///
+/// # Safety
+/// `out` and `err` must be valid sinks for the call.
 pub unsafe extern "C" fn hardware_config_schema<T: HardwarePlugin>(
     out: StrSink,
     err: StrSink,
