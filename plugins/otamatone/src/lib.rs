@@ -731,4 +731,22 @@ impl servoscore_plugin_sdk::guest::InstrumentPlugin for Otamatone {
             }
         }
     }
+
+    /// The keys of [`OtamatoneConfig`], for `servoscore plugins check otamatone`. A rig sets
+    /// neither directly: its `calibration = "file"` (or `--calibration`) fills both.
+    fn config_schema() -> Option<Vec<servoscore_plugin_sdk::ConfigKey>> {
+        use servoscore_plugin_sdk::ConfigKey;
+        Some(vec![
+            ConfigKey::new(
+                "calibration_toml",
+                "string",
+                "the text of a calibration file (the engine fills it from the rig's calibration); none: the nominal calibration",
+            ),
+            ConfigKey::new(
+                "calibration_source",
+                "string",
+                "where that text came from, for messages and reports",
+            ),
+        ])
+    }
 }
