@@ -609,3 +609,15 @@ fn the_dynamixel_plugin_passes_its_check_on_the_emulated_bus() {
         "{out}"
     );
 }
+
+/// `plugins check NAME` for a name that is neither a file, a built-in nor on the search path
+/// says where it looked and what to give instead.
+#[test]
+fn checking_an_unknown_name_says_where_it_looked() {
+    let o = check("vibraphone", &[]);
+    assert_status(&o, 1);
+    let err = text(&o.stderr);
+    assert!(err.contains("no built-in plugin"), "{err}");
+    assert!(err.contains("beside the servoscore binary"), "{err}");
+    assert!(err.contains("give the library's file"), "{err}");
+}

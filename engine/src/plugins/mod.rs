@@ -178,8 +178,9 @@ pub fn locate(arg: &str) -> Result<(PluginMeta, PluginSource), PluginError> {
         None => Err(PluginError::NotFound {
             name: arg.to_string(),
             message: format!(
-                "'{arg}' is no library file and no built-in plugin, and {}",
-                search::not_found_message(arg, &dirs)
+                "'{arg}' is no library file and no built-in plugin, and {}\ngive the library's file (e.g. target/release/{}), or put it in one of these folders (`servoscore plugins install <library>`)",
+                search::not_found_message(arg, &dirs),
+                search::file_names(arg)[0]
             ),
         }),
     }
