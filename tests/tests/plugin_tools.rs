@@ -526,6 +526,34 @@ fn from_zero_to_a_played_note() {
         );
         assert_status(&o, 0);
         let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        if kind == "tuner" {
+            // 7. the tuner's rig is the simulated one: its gains play Mary there, every note
+            // heard (the simulated otamatone is uncalibrated, so not in tune: that is not the
+            // tuner's doing).
+            let out = outside.path().join("played");
+            let o = servoscore(
+                &crate_dir,
+                home.path(),
+                Some(&installed),
+                &[
+                    "play",
+                    mary.to_str().unwrap(),
+                    "--rig",
+                    &rig,
+                    "--out",
+                    out.to_str().unwrap(),
+                ],
+            );
+            assert_status(&o, 0);
+            let report: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+            let notes = report["notes"].as_array().unwrap();
+            assert_eq!(notes.len(), 26);
+            assert!(
+                notes.iter().all(|n| n["measured_hz"].as_f64().is_some()),
+                "every note heard: {notes:?}"
+            );
+        }
         if kind == "instrument" {
             assert_eq!(json["instrument"]["name"], name);
             let presses = json["keyframes"]
