@@ -636,3 +636,51 @@ fn play_refuses_a_passage_too_fast_for_the_arm_naming_the_note() {
         "{err}"
     );
 }
+
+/// Runs the binary with standard output or standard error (`stream`) connected to a pipe whose
+/// reading end is already closed, the other stream captured: every write to it fails with a
+/// broken pipe, as when `| head -1` has stopped reading.
+fn run_into_closed_pipe(args: &[&str], stream: &str) -> Output {
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    let mut command = Command::new(servoscore_bin());
+    command.args(args).current_dir(workspace_root());
+    match stream {
+        "stdout" => command.stdout(writer).stderr(std::process::Stdio::piped()),
+        _ => command.stderr(writer).stdout(std::process::Stdio::piped()),
+    };
+    command
+        .spawn()
+        .expect("run servoscore")
+        .wait_with_output()
+        .expect("servoscore ends")
+}
+
+#[test]
+fn a_closed_standard_error_ends_quietly_with_the_usual_status() {
+    // `servoscore check several_errors.score 2>&1 | head -1` used to panic (exit status 101).
+    let o = run_into_closed_pipe(
+        &["check", "tests/diagnostics/several_errors.score"],
+        "stderr",
+    );
+    // The score has errors: status 1, as with a reader that reads everything.
+    assert_eq!(o.status.code(), Some(1), "{:?}", o.status);
+    let o = run_into_closed_pipe(&["check", mary_path().to_str().unwrap()], "stderr");
+    assert_eq!(o.status.code(), Some(0), "{:?}", o.status);
+}
+
+#[test]
+fn a_closed_standard_output_ends_quietly_with_the_usual_status() {
+    for format in ["json", "table"] {
+        let o = run_into_closed_pipe(
+            &["compile", "--format", format, mary_path().to_str().unwrap()],
+            "stdout",
+        );
+        assert_exit(&o, 0);
+        assert_eq!(stderr(&o), "", "{format}: nothing to say on standard error");
+    }
+    // A command that prints with println! (the plugin list) as well.
+    let o = run_into_closed_pipe(&["plugins"], "stdout");
+    assert_exit(&o, 0);
+    assert_eq!(stderr(&o), "");
+}

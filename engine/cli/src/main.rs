@@ -7,10 +7,25 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 
+// The binary's printing macros, in place of the standard ones (which panic on a closed pipe):
+// defined before the modules, they are the ones every module below uses. See `pipes`.
+macro_rules! println {
+    () => { $crate::pipes::out(format_args!(""), true) };
+    ($($arg:tt)*) => { $crate::pipes::out(format_args!($($arg)*), true) };
+}
+macro_rules! print {
+    ($($arg:tt)*) => { $crate::pipes::out(format_args!($($arg)*), false) };
+}
+macro_rules! eprintln {
+    () => { $crate::pipes::err(format_args!(""), true) };
+    ($($arg:tt)*) => { $crate::pipes::err(format_args!($($arg)*), true) };
+}
+
 mod args;
 mod commands;
 mod common;
 mod midi;
+mod pipes;
 
 use args::{Cli, Command};
 
