@@ -79,8 +79,13 @@ pub struct SourceFile {
 }
 
 impl SourceFile {
+    /// A UTF-8 byte order mark at the start (which some Windows editors write) is dropped:
+    /// it is not part of the music, and columns count from after it.
     pub fn new(name: impl Into<String>, text: impl Into<String>) -> SourceFile {
-        let text = text.into();
+        let mut text = text.into();
+        if text.starts_with('\u{feff}') {
+            text.drain(..'\u{feff}'.len_utf8());
+        }
         let line_starts = std::iter::once(0)
             .chain(text.match_indices('\n').map(|(i, _)| i + 1))
             .collect();
@@ -243,6 +248,16 @@ mod tests {
         assert_eq!(f.line_col(8), (2, 5)); // after the two-byte é
         assert_eq!(f.line_text(2), "cdé f");
         assert_eq!(f.line_col(100), (3, 1));
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_not_a_column() {
+        let f = SourceFile::new("bom.score", "\u{feff}c4 dx\n");
+        assert_eq!(f.text(), "c4 dx\n");
+        assert_eq!(f.line_col(4), (1, 5));
+        let text = f.render(&Diagnostic::error(4..5, "expected a duration"));
+        assert!(text.contains("1 | c4 dx\n"), "{text}");
+        assert!(text.contains("  |     ^\n"), "{text}");
     }
 
     #[test]

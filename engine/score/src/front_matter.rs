@@ -122,6 +122,9 @@ pub fn read(front: Option<&FrontMatterText>, diags: &mut Vec<Diagnostic>) -> Hea
             });
             let message = err.message().trim().to_string();
             let mut d = Diagnostic::error(span, format!("front matter: {message}"));
+            if let Some(close) = misspelt_field(&message) {
+                d = d.with_help(format!("did you mean `{close}`?"));
+            }
             if message.contains("unknown field") {
                 d = d.with_help(
                     "the front matter knows title, composer, tempo, meter, key, a4 and [defaults] (octave, duration, gate, velocity, dynamic, slide, vibrato)",
@@ -193,6 +196,15 @@ pub fn read(front: Option<&FrontMatterText>, diags: &mut Vec<Diagnostic>) -> Hea
         read_defaults(defaults, &mut header, &mut values, &at);
     }
     header
+}
+
+/// The known field closest to the unknown one in toml's "unknown field `tmpo`, expected one
+/// of `title`, `composer`, …", if it is a likely typo.
+fn misspelt_field(message: &str) -> Option<&str> {
+    let rest = message.strip_prefix("unknown field `")?;
+    let (unknown, rest) = rest.split_once('`')?;
+    let known = rest.split('`').skip(1).step_by(2);
+    crate::eval::closest(unknown, known)
 }
 
 fn read_defaults(

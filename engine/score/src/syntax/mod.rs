@@ -173,6 +173,27 @@ fn token_at(text: &str, pos: usize) -> &str {
     }
 }
 
+/// Whether the unreadable end of a note token is another note or a rest (`d4` in `c4d4`).
+fn starts_note(text: &str) -> bool {
+    let mut chars = text.chars();
+    let first = chars.next();
+    let second = chars.next();
+    matches!(first, Some('a'..='g' | 'r'))
+        && second.is_none_or(|c| c.is_ascii_digit() || "#b,'♯♭".contains(c))
+}
+
+/// Two notes written as one token, `c4d4`.
+fn separate_notes(span: Span, text: &str) -> Diagnostic {
+    Diagnostic::error(
+        span,
+        format!(
+            "separate notes with a space: {} starts a new note or rest",
+            quote(text)
+        ),
+    )
+    .with_help("write c4 d4, not c4d4: every note, rest and bar line is a word of its own")
+}
+
 /// Shows a token in a message, shortened if long.
 fn quote(text: &str) -> String {
     let mut chars = text.chars();
@@ -561,11 +582,15 @@ impl Builder<'_> {
             );
             if first.is_ascii_digit() {
                 d.with_help("note values are 1 2 4 8 16 32 64 (dots lengthen them: 4.), or a time like 250ms; for triplets use \\tuplet 3/2 { … }")
-            } else if matches!(first, '#' | 'b' | 'n') {
+            } else if matches!(first, '#' | 'b' | 'n' | '♯' | '♭' | '♮') {
                 d.with_help("a note takes one accidental: # b ## bb or n")
+            } else if starts_note(text) {
+                separate_notes(span, text)
             } else {
                 d
             }
+        } else if starts_note(text) {
+            separate_notes(span, text)
         } else if first == '.' {
             Diagnostic::error(
                 span,
@@ -718,6 +743,25 @@ impl Builder<'_> {
     fn tempo_arg(&mut self, kw: &Pair<'_, Rule>, arg: Option<Pair<'_, Rule>>) -> Option<TempoMark> {
         match arg {
             Some(arg) if arg.as_rule() == Rule::tempo_spec => self.tempo_spec(arg),
+            Some(arg) if arg.as_rule() == Rule::tempo_spaced => {
+                let written: String = arg.as_str().split_whitespace().collect();
+                self.error(
+                    span_of(&arg),
+                    format!(
+                        "a tempo is written without spaces: {} {written}, not {} {}",
+                        kw.as_str().trim(),
+                        kw.as_str().trim(),
+                        arg.as_str()
+                    ),
+                )
+                .help
+                .push(
+                    "no spaces around the =: the beat, = and the beats per minute are one word"
+                        .into(),
+                );
+                // Read it all the same, so that nothing after it is misread.
+                self.tempo_spec(arg)
+            }
             other => {
                 self.missing_or_bad(kw, other.as_ref(), "a tempo like 4=100 or 4.=60");
                 None
@@ -1326,10 +1370,10 @@ fn letter_index(s: &str) -> u8 {
 
 fn accidental(s: &str) -> i32 {
     match s {
-        "##" => 2,
-        "#" => 1,
-        "bb" => -2,
-        "b" => -1,
+        "##" | "♯♯" => 2,
+        "#" | "♯" => 1,
+        "bb" | "♭♭" => -2,
+        "b" | "♭" => -1,
         _ => 0,
     }
 }
