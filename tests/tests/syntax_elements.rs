@@ -14,8 +14,9 @@
 
 mod common;
 
-use common::{actions_of, compiled, frames_of, performance};
+use common::{actions_of, compiled, frames_of, outcome_with, performance};
 use servoscore_plugin_sdk::{Instrument, NoteRequest};
+use servoscore_score::CompileOptions;
 use servoscore_score::eval::{Approach, Note};
 use servoscore_score::keyframes::Action;
 use servoscore_score::syntax::ast::SlideCurve;
@@ -1018,4 +1019,169 @@ fn instrument_commands() {
         &c.timeline.notes,
         &quarters(&[60.0, 62.0, 64.0, 65.0, 67.0, 69.0, 71.0]),
     );
+}
+
+// ---------------------------------------------------------------- pickups and repeats (issue 19)
+
+#[test]
+fn a_partial_pickup_is_played_once_when_the_repeat_goes_back_to_the_start() {
+    // 2/4 at 4=120: an eighth 0.25 s, a quarter 0.5 s. The repeat without |: goes back to the
+    // first full bar: g c d, then c d again.
+    assert_notes(
+        "\\time 2/4 \\partial 8 g8 | c4 d4 :|",
+        &in_sequence(&[
+            (67.0, 0.25),
+            (60.0, 0.5),
+            (62.0, 0.5),
+            (60.0, 0.5),
+            (62.0, 0.5),
+        ]),
+    );
+    // The same with endings: g, c, d (ending 1), c, e (ending 2).
+    assert_notes(
+        "\\partial 4 g4 | c1 |1 d1 :|2 e1 |]",
+        &in_sequence(&[
+            (67.0, 0.5),
+            (60.0, 2.0),
+            (62.0, 2.0),
+            (60.0, 2.0),
+            (64.0, 2.0),
+        ]),
+    );
+    // A |: before the pickup repeats it too; the last bar (3 eighths) completes it.
+    assert_eq!(
+        midis("\\time 2/4 |: \\partial 8 g8 | c4 d4 | e4 f8 :|"),
+        vec![67.0, 60.0, 62.0, 64.0, 65.0, 67.0, 60.0, 62.0, 64.0, 65.0]
+    );
+    // After a double bar, a section's \partial pickup is played once too.
+    assert_notes(
+        "\\time 2/4 c2 || \\partial 8 g8 | c'4 d'4 | e'4. :|",
+        &in_sequence(&[
+            (60.0, 1.0),
+            (67.0, 0.25),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+        ]),
+    );
+}
+
+#[test]
+fn pickups_in_mid_piece_are_not_bar_check_warnings() {
+    // A section that starts with a pickup after :|: the A part's last bar (3 eighths) and the
+    // B part's pickup (1 eighth) make one bar, as printed. Playing order: d, g a b, g a b
+    // (back to the first full bar), then b c' d' e' twice (back to the B part's start).
+    assert_notes(
+        "\\time 2/4 \\partial 8 d8 | g4 a4 | b4. :| b8 | c'4 d'4 | e'4. :|",
+        &in_sequence(&[
+            (62.0, 0.25),
+            (67.0, 0.5),
+            (69.0, 0.5),
+            (71.0, 0.75),
+            (67.0, 0.5),
+            (69.0, 0.5),
+            (71.0, 0.75),
+            (71.0, 0.25),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+            (71.0, 0.25),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+        ]),
+    );
+    // Endings that start in the middle of a bar: g2 + a4 and g2 + c'4 are bars of 3/4.
+    assert_notes(
+        "\\time 3/4 c4 |: e2 f4 | g2 |1 f4 :|2 c'4 |]",
+        &in_sequence(&[
+            (60.0, 0.5),
+            (64.0, 1.0),
+            (65.0, 0.5),
+            (67.0, 1.0),
+            (65.0, 0.5),
+            (64.0, 1.0),
+            (65.0, 0.5),
+            (67.0, 1.0),
+            (72.0, 0.5),
+        ]),
+    );
+}
+
+#[test]
+fn strict_accepts_mid_piece_pickups_and_still_refuses_a_wrong_bar() {
+    let strict = CompileOptions {
+        strict: true,
+        ..CompileOptions::default()
+    };
+    let tune = "\\time 2/4 \\partial 8 d8 | g4 a4 | b4. :| b8 | c'4 d'4 | e'4. :|";
+    let (source, outcome) = outcome_with(tune, strict);
+    assert!(
+        outcome.diagnostics.is_empty(),
+        "{}",
+        common::render_all(&source, &outcome.diagnostics)
+    );
+    // The same tune with one eighth too many in the B part's first full bar.
+    let wrong = "\\time 2/4 \\partial 8 d8 | g4 a4 | b4. :| b8 | c'4 d'4 e8 | e'4. :|";
+    let (_, outcome) = outcome_with(wrong, strict);
+    assert!(outcome.compiled.is_none());
+    let messages: Vec<&str> = outcome
+        .diagnostics
+        .iter()
+        .map(|d| d.message.as_str())
+        .collect();
+    assert_eq!(
+        messages,
+        ["this bar has 2 1/2 beats, but the meter 2/4 needs 2 beats"],
+        "{messages:?}"
+    );
+}
+
+#[test]
+fn the_octave_still_follows_the_playing_order_across_a_repeat() {
+    // The second pass starts in o5 (a warning says so; tests/diagnostics/repeat_state.score).
+    let (_, outcome) = outcome_with("o4 |: c4 d e f | o5 g1 :|", CompileOptions::default());
+    let midis: Vec<f64> = outcome
+        .compiled
+        .expect("a warning only")
+        .timeline
+        .notes
+        .iter()
+        .map(|n| n.midi)
+        .collect();
+    assert_eq!(
+        midis,
+        [60.0, 62.0, 64.0, 65.0, 79.0, 72.0, 74.0, 76.0, 77.0, 79.0]
+    );
+}
+
+#[test]
+fn unicode_accidentals_are_synonyms() {
+    // ♯ ♭ ♮ and their doubles mean # b n ## bb, on notes and in \key.
+    assert_eq!(
+        midis("f♯4 b♭ e♭♭ c♯♯ \\key f \\major b b♮"),
+        vec![66.0, 70.0, 62.0, 62.0, 70.0, 71.0]
+    );
+    assert_eq!(midis("\\key e♭ \\major e a b"), vec![63.0, 68.0, 70.0]);
+}
+
+#[test]
+fn notes_are_named_by_the_key_they_are_written_in() {
+    // E flat major: e b a are Eb Bb Ab, both in the notes and in the JSON `name`; a note
+    // written with a sharp stays sharp; a transposed note keeps the key's flats.
+    let c = compiled("\\key eb \\major e b a d# \\transpose +1 { d } \\key d \\major f c");
+    let names: Vec<String> = c.timeline.notes.iter().map(|n| n.name()).collect();
+    assert_eq!(names, ["Eb4", "Bb4", "Ab4", "D#4", "Eb4", "F#4", "C#4"]);
+    let json: serde_json::Value =
+        serde_json::from_str(&servoscore_score::output::to_json(&c)).unwrap();
+    let json_names: Vec<&str> = json["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(json_names, names);
 }

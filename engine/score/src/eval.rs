@@ -14,6 +14,7 @@ use std::rc::Rc;
 use servoscore_plugin_sdk::Articulation;
 use servoscore_plugin_sdk::pitch::midi_to_hz;
 
+use crate::bars::{BarCheck, PartialPlace};
 use crate::diagnostic::{Diagnostic, SourceFile, Span};
 use crate::front_matter::Header;
 use crate::syntax::ast::{
@@ -77,9 +78,18 @@ pub struct Note {
     pub gate: f64,
     pub approach: Approach,
     pub vibrato: Option<Vibrato>,
+    /// How the note is spelled: as written, the key signature applied.
+    pub spelling: theory::Spelling,
     pub span: Span,
     pub line: usize,
     pub col: usize,
+}
+
+impl Note {
+    /// The note's name spelled as written: `Eb6` in E flat major, `F#4+15c`.
+    pub fn name(&self) -> String {
+        self.spelling.name(self.midi)
+    }
 }
 
 /// An instrument command at its place in the music.
@@ -121,6 +131,7 @@ impl Timeline {
         for note in &mut self.notes {
             note.midi += semitones;
             note.hz = midi_to_hz(note.midi, self.a4_hz);
+            note.spelling = note.spelling.transposed(semitones.round() as i32);
         }
     }
 }
@@ -135,6 +146,78 @@ pub fn evaluate(
     let mut ev = Evaluator::new(header, source, diags);
     ev.sequence(&score.items);
     ev.finish()
+}
+
+/// The sticky settings a repeat's passes should start alike with, where one started.
+#[derive(Debug, Clone)]
+struct Sticky {
+    /// The first item of the repeated music.
+    at: Span,
+    octave: i32,
+    octave_at: Option<Span>,
+    length: Length,
+    length_at: Option<Span>,
+}
+
+/// One of the sticky settings a repeat's return is checked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Setting {
+    Octave,
+    Length,
+}
+
+/// `4.`, `250ms`: a length as it is written after a note.
+fn describe_length(length: Length) -> String {
+    match length {
+        Length::Value(v) => format!("{}{}", v.denominator, ".".repeat(v.dots as usize)),
+        Length::Seconds(s) if s < 1.0 => format!("{}ms", (s * 1e6).round() / 1e3),
+        Length::Seconds(s) => format!("{s}s"),
+    }
+}
+
+/// Whether the first note of `music` takes the octave in force, or the first note or rest the
+/// length in force, before an `o` or a written length replaces it.
+/// Variables are looked into as they are played; anything deeper than `depth` 64 counts as
+/// taking it.
+fn takes_sticky(
+    music: &[Item],
+    setting: Setting,
+    variables: &HashMap<String, (Rc<Vec<Item>>, Span)>,
+    depth: usize,
+) -> bool {
+    sticky_use(music, setting, variables, depth).unwrap_or(false)
+}
+
+/// [`takes_sticky`]: `None` when `music` neither takes nor replaces it.
+fn sticky_use(
+    music: &[Item],
+    setting: Setting,
+    variables: &HashMap<String, (Rc<Vec<Item>>, Span)>,
+    depth: usize,
+) -> Option<bool> {
+    if depth > crate::syntax::MAX_NESTING {
+        return Some(true);
+    }
+    let octave = setting == Setting::Octave;
+    for item in music {
+        let found = match &item.kind {
+            ItemKind::Note(note) => Some(octave || note.length.is_none()),
+            ItemKind::Rest(rest) if !octave => Some(rest.length.is_none()),
+            ItemKind::Octave(_) if octave => Some(false),
+            ItemKind::Tuplet { body, .. }
+            | ItemKind::Repeat { body, .. }
+            | ItemKind::Transpose { body, .. }
+            | ItemKind::Block(body) => sticky_use(body, setting, variables, depth + 1),
+            ItemKind::Reference(name) => variables
+                .get(name)
+                .and_then(|(body, _)| sticky_use(body, setting, variables, depth + 1)),
+            _ => None,
+        };
+        if found.is_some() {
+            return found;
+        }
+    }
+    None
 }
 
 /// A linear tempo change in progress.
@@ -225,18 +308,10 @@ struct Evaluator<'a> {
 
     time_s: f64,
 
-    // Bar checks.
-    bar_pos: Frac,
-    /// False once a time-based duration (250ms) is in the bar: it cannot be counted.
-    bar_metered: bool,
-    /// Whether anything has sounded or rested since the last bar line.
-    bar_used: bool,
-    bars_checked: usize,
-    partial: Option<Frac>,
-    pickup: Option<Frac>,
-    warned_bars: std::collections::HashSet<usize>,
-    /// Whether the bar being counted started at `|:` (it may be a pickup's repeat).
-    bar_from_repeat_start: bool,
+    bars: BarCheck,
+    /// Where the octave and the length in force were last written (`None`: the defaults).
+    octave_at: Option<Span>,
+    length_at: Option<Span>,
 
     // Connections between notes.
     slur: Option<Span>,
@@ -334,14 +409,9 @@ impl<'a> Evaluator<'a> {
             transpose: 0,
             tuplet: Frac::ONE,
             time_s: 0.0,
-            bar_pos: Frac::ZERO,
-            bar_metered: true,
-            bar_used: false,
-            bars_checked: 0,
-            partial: None,
-            pickup: None,
-            warned_bars: Default::default(),
-            bar_from_repeat_start: false,
+            bars: BarCheck::new(),
+            octave_at: None,
+            length_at: None,
             slur: None,
             after_note: false,
             slur_has_note: false,
@@ -375,13 +445,118 @@ impl<'a> Evaluator<'a> {
 
     /// Plays a sequence of items, expanding its repeat signs and endings.
     fn sequence(&mut self, items: &[Item]) {
-        for range in self.playing_order(items) {
-            for item in &items[range] {
+        let order = self.playing_order(items);
+        // Where the repeats go back to: the sticky state there on the first pass is kept, to
+        // compare with the state each return brings there.
+        let mut returns: Vec<usize> = order
+            .windows(2)
+            .filter(|w| w[1].start < w[0].end)
+            .map(|w| w[1].start)
+            .collect();
+        returns.sort_unstable();
+        returns.dedup();
+        let mut first_pass: Vec<Option<Sticky>> = vec![None; returns.len()];
+        for (k, range) in order.iter().enumerate() {
+            let back = k > 0 && range.start < order[k - 1].end;
+            if back {
+                self.bars.going_back();
+            }
+            if back
+                && let Ok(r) = returns.binary_search(&range.start)
+                && let Some(then) = first_pass[r].clone()
+            {
+                let sign = &items[order[k - 1].end - 1].span;
+                self.check_return(&then, &items[range.clone()], sign);
+            }
+            for (i, item) in items[range.clone()].iter().enumerate() {
                 if self.stopped {
                     return;
                 }
+                if !returns.is_empty()
+                    && let Ok(r) = returns.binary_search(&(range.start + i))
+                    && first_pass[r].is_none()
+                {
+                    first_pass[r] = Some(self.sticky(&item.span));
+                }
                 self.item(item);
             }
+        }
+    }
+
+    /// The octave and length in force now, at the item at `at`.
+    fn sticky(&self, at: &Span) -> Sticky {
+        Sticky {
+            at: at.clone(),
+            octave: self.octave,
+            octave_at: self.octave_at.clone(),
+            length: self.length,
+            length_at: self.length_at.clone(),
+        }
+    }
+
+    /// Warns when a repeat, at its return sign `sign`, goes back to `music` with another
+    /// octave or length in force than its first pass started with, and the music there
+    /// takes that octave or length: the passes would sound different, silently.
+    fn check_return(&mut self, then: &Sticky, music: &[Item], sign: &Span) {
+        let (line, col) = self.source.line_col(then.at.start);
+        let set_at = |source: &SourceFile, what: &str, at: &Option<Span>| match at {
+            Some(span) => {
+                let (l, c) = source.line_col(span.start);
+                format!("{what} at line {l}, column {c}")
+            }
+            None => format!("{what} by default"),
+        };
+        if self.octave != then.octave && takes_sticky(music, Setting::Octave, &self.variables, 0) {
+            let now = set_at(
+                self.source,
+                &format!("o{} is set", self.octave),
+                &self.octave_at,
+            );
+            let before = set_at(
+                self.source,
+                &format!("o{} was set", then.octave),
+                &then.octave_at,
+            );
+            self.warning(
+                sign.clone(),
+                format!(
+                    "this repeat goes back to line {line}, column {col} in octave {}, but its first pass played there in octave {}",
+                    self.octave, then.octave
+                ),
+            )
+            .help
+            .extend([
+                format!("{now}; {before}"),
+                format!("write o{} at the start of the repeat (line {line}, column {col}) so that every pass plays alike", then.octave),
+            ]);
+        }
+        if self.length != then.length && takes_sticky(music, Setting::Length, &self.variables, 0) {
+            let now = set_at(
+                self.source,
+                &format!("the length {} is set", describe_length(self.length)),
+                &self.length_at,
+            );
+            let before = set_at(
+                self.source,
+                &format!("{} was set", describe_length(then.length)),
+                &then.length_at,
+            );
+            self.warning(
+                sign.clone(),
+                format!(
+                    "this repeat goes back to line {line}, column {col} with the length {} in force, but its first pass played there with {}",
+                    describe_length(self.length),
+                    describe_length(then.length)
+                ),
+            )
+            .help
+            .extend([
+                format!("{now}; {before}"),
+                format!(
+                    "write the length on the first note of the repeat (line {line}, column {col}), as in c{}",
+                    describe_length(then.length)
+                ),
+            ]);
         }
     }
 
@@ -392,10 +567,14 @@ impl<'a> Evaluator<'a> {
     ///   the next `||`, `|]`, `|:` or the end;
     /// * `|: A |1 B :| C` (a first ending closed by `:|` with no `|2` after it) is A B A C: the
     ///   music after `:|` is where the last pass continues; a `:|` after the last of several
-    ///   endings just closes it.
+    ///   endings just closes it;
+    /// * a repeat without `|:` whose start opens with a `\partial` pickup goes back to the bar
+    ///   after the pickup: the pickup is played once ([`return_point`]).
     fn playing_order(&mut self, items: &[Item]) -> Vec<std::ops::Range<usize>> {
         struct Volta {
             body: std::ops::Range<usize>,
+            /// Where the passes after the first start.
+            restart: usize,
             endings: Vec<std::ops::Range<usize>>,
             /// Start of the ending being read, or `None` between `:|` and the next `|n`.
             current: Option<usize>,
@@ -404,12 +583,14 @@ impl<'a> Evaluator<'a> {
         }
         /// Plays every ending after the body; with `continue_after`, the body once more.
         fn close(order: &mut Vec<std::ops::Range<usize>>, volta: Volta, continue_after: bool) {
+            let mut body = volta.body.clone();
             for ending in volta.endings {
-                order.push(volta.body.clone());
+                order.push(body.clone());
                 order.push(ending);
+                body = volta.restart..volta.body.end;
             }
             if continue_after {
-                order.push(volta.body);
+                order.push(body);
             }
         }
         let mut order = Vec::new();
@@ -493,7 +674,7 @@ impl<'a> Evaluator<'a> {
                 }
                 BarKind::RepeatEnd(_) | BarKind::RepeatEndStart => {
                     order.push(section..i + 1);
-                    order.push(section..i + 1);
+                    order.push(return_point(items, section, i)..i + 1);
                     section = i + 1;
                     if let BarKind::RepeatEnd(Some(n)) = kind {
                         self.error(
@@ -519,6 +700,7 @@ impl<'a> Evaluator<'a> {
                         None if n == 1 => {
                             volta = Some(Volta {
                                 body: section..i,
+                                restart: return_point(items, section, i),
                                 endings: Vec::new(),
                                 current: Some(i),
                                 number: 1,
@@ -580,8 +762,11 @@ impl<'a> Evaluator<'a> {
         match &item.kind {
             ItemKind::Note(note) => self.note(note, span),
             ItemKind::Rest(rest) => self.rest(rest, span),
-            ItemKind::Octave(o) => self.octave = *o,
-            ItemKind::Bar(kind) => self.bar_line(*kind, span),
+            ItemKind::Octave(o) => {
+                self.octave = *o;
+                self.octave_at = Some(span);
+            }
+            ItemKind::Bar(kind) => self.bars.bar_line(*kind, span, self.meter, self.diags),
             ItemKind::Tempo(mark) => {
                 self.tempo = TempoState {
                     whole_per_s: whole_per_second(mark),
@@ -590,7 +775,7 @@ impl<'a> Evaluator<'a> {
                 self.tempo_beat = mark.beat;
             }
             ItemKind::Time(meter) => {
-                if self.bar_used {
+                if self.bars.in_bar() {
                     self.warning(span, "\\time changes the meter in the middle of a bar")
                         .help
                         .push("put \\time right after a bar line".into());
@@ -614,13 +799,19 @@ impl<'a> Evaluator<'a> {
                     self.slide_default.curve = spec.curve;
                 }
             }
-            ItemKind::Partial(value) => {
-                if self.bars_checked > 0 || self.bar_used {
-                    self.error(span, "\\partial must come before the first note");
-                } else {
-                    self.partial = Some(theory::note_value_length(*value));
+            ItemKind::Partial(value) => match self.bars.partial_place() {
+                PartialPlace::PieceStart | PartialPlace::SectionStart => {
+                    self.bars.declare_pickup(theory::note_value_length(*value))
                 }
-            }
+                PartialPlace::Elsewhere => {
+                    self.error(
+                        span,
+                        "\\partial must come before the first note, or right after the sign that starts a section",
+                    )
+                    .help
+                    .push("write \\partial 8 right after |: :| :|: || or |] (before the pickup's first note), or at the very start".into());
+                }
+            },
             ItemKind::Dynamic(d) => {
                 self.pending_dynamic = Some((theory::dynamic_velocity(*d), span));
             }
@@ -747,7 +938,9 @@ impl<'a> Evaluator<'a> {
             )
             .map(str::to_string);
             let d = self.error(span, format!("unknown command or variable \\{name}"));
-            if let Some(close) = close {
+            if let Some(instead) = spelled_otherwise(name) {
+                d.help.push(instead.into());
+            } else if let Some(close) = close {
                 d.help.push(format!("did you mean \\{close}?"));
             } else if known.is_empty() {
                 d.help.push(format!(
@@ -775,9 +968,10 @@ impl<'a> Evaluator<'a> {
     // ------------------------------------------------------------ time
 
     /// The length of the next note or rest: (whole notes for the bar count, seconds).
-    fn take_length(&mut self, written: Option<Length>) -> (Option<Frac>, f64) {
+    fn take_length(&mut self, written: Option<Length>, span: &Span) -> (Option<Frac>, f64) {
         if let Some(length) = written {
             self.length = length;
+            self.length_at = Some(span.clone());
         }
         match self.length {
             Length::Value(value) => {
@@ -803,77 +997,6 @@ impl<'a> Evaluator<'a> {
             // A time is a time: tuplets scale note values only.
             Length::Seconds(s) => (None, s),
         }
-    }
-
-    fn count_in_bar(&mut self, whole: Option<Frac>) {
-        self.bar_used = true;
-        match whole.and_then(|w| self.bar_pos.checked_add(w)) {
-            Some(pos) if self.bar_metered => self.bar_pos = pos,
-            _ => self.bar_metered = false,
-        }
-    }
-
-    /// Checks the bar that `kind` closes against the meter.
-    ///
-    /// A bar may be short when the piece starts with a pickup (an anacrusis, implicit or from
-    /// `\partial`) of length p: the first bar, a bar that starts at `|:` may last p, and a bar
-    /// that ends at `:|`, `||` or `|]` may last a bar less p (the two halves make one bar).
-    fn bar_line(&mut self, kind: BarKind, span: Span) {
-        let starts_repeat = matches!(kind, BarKind::RepeatStart | BarKind::RepeatEndStart);
-        if !self.bar_used {
-            // `|:` right after a bar line: the next bar starts the repeated part.
-            self.bar_from_repeat_start |= starts_repeat;
-            return;
-        }
-        let bar = theory::bar_length(self.meter.beats, self.meter.unit);
-        if self.bar_metered {
-            let pos = self.bar_pos;
-            let first = self.bars_checked == 0;
-            let expected = if first {
-                self.partial.unwrap_or(bar)
-            } else {
-                bar
-            };
-            let pickup = self.pickup.or(self.partial);
-            let completes_pickup = pickup
-                .and_then(|p| Frac::new(-(p.num as i128), p.den as i128))
-                .and_then(|p| bar.checked_add(p));
-            let ends_section = matches!(
-                kind,
-                BarKind::Final | BarKind::Double | BarKind::RepeatEnd(_) | BarKind::RepeatEndStart
-            );
-            let accepted = pos == expected
-                || (first && self.partial.is_none() && pos.to_f64() < bar.to_f64())
-                || (self.bar_from_repeat_start && Some(pos) == pickup)
-                || (ends_section && Some(pos) == completes_pickup);
-            if first && self.partial.is_none() && pos.to_f64() < bar.to_f64() {
-                self.pickup = Some(pos);
-            }
-            // A bar inside a repeat is checked on every pass; report it once.
-            if !accepted && self.warned_bars.insert(span.start) {
-                let unit = self.meter.unit;
-                let has = theory::describe_in_beats(pos, unit);
-                let needs = theory::describe_in_beats(expected, unit);
-                let meter = format!("{}/{}", self.meter.beats, self.meter.unit);
-                let message = if first && self.partial.is_some() {
-                    format!("the pickup bar has {has}, but \\partial says {needs}")
-                } else {
-                    format!("this bar has {has}, but the meter {meter} needs {needs}")
-                };
-                self.warning(span, message)
-                    .help
-                    .push("check the durations in this bar (a rest like r4 fills a gap); --strict makes this an error".into());
-            }
-        }
-        self.reset_bar();
-        self.bar_from_repeat_start = starts_repeat;
-    }
-
-    fn reset_bar(&mut self) {
-        self.bars_checked += 1;
-        self.bar_pos = Frac::ZERO;
-        self.bar_metered = true;
-        self.bar_used = false;
     }
 
     fn ramp(&mut self, accelerando: bool, target: &ast::TempoMark, bars: f64, span: Span) {
@@ -947,16 +1070,16 @@ impl<'a> Evaluator<'a> {
                 "a tie ~ must be followed by a note of the same pitch, not a rest",
             );
         }
-        let (whole, seconds) = self.take_length(rest.length);
-        self.count_in_bar(whole);
+        let (whole, seconds) = self.take_length(rest.length, &span);
+        self.bars.count(whole);
         self.check_length(seconds, &span, "rest");
         self.time_s += seconds;
         self.after_note = false;
     }
 
     fn note(&mut self, note: &ast::Note, span: Span) {
-        let (whole, seconds) = self.take_length(note.length);
-        self.count_in_bar(whole);
+        let (whole, seconds) = self.take_length(note.length, &span);
+        self.bars.count(whole);
         let start_s = self.time_s;
         self.time_s += seconds;
         if !self.check_length(seconds, &span, "note") {
@@ -971,6 +1094,19 @@ impl<'a> Evaluator<'a> {
             + accidental
             + self.transpose;
         let midi = semitone as f64 + note.cents / 100.0;
+        let flats = theory::has_flats(&self.key);
+        // Theoretical keys can give triple accidentals, which no name has: spell those anew.
+        let spelling = if (-2..=2).contains(&accidental) && (-1..=9).contains(&octave) {
+            theory::Spelling {
+                letter: note.letter,
+                accidental: accidental as i8,
+                octave: octave as i8,
+                flats,
+            }
+        } else {
+            theory::Spelling::of_semitone(semitone - self.transpose, flats)
+        }
+        .transposed(self.transpose);
         if !(0.0..=127.0).contains(&midi) {
             self.error(
                 span,
@@ -1088,6 +1224,7 @@ impl<'a> Evaluator<'a> {
                 rate_hz: v.rate_hz,
                 delay_s: v.delay_s,
             }),
+            spelling,
             span,
             line,
             col,
@@ -1248,6 +1385,14 @@ impl<'a> Evaluator<'a> {
     }
 
     fn finish(mut self) -> Timeline {
+        self.bars.finish(self.meter, self.diags);
+        // An empty file, or one with only comments or definitions, would compile to nothing
+        // without a word; an error already explains a missing note.
+        if self.notes.is_empty() && !crate::diagnostic::has_errors(self.diags) {
+            self.warning(0..0, "this score plays no notes")
+                .help
+                .push("write the melody after the front matter, as in o4 c4 d e f (a line starting with % is a comment)".into());
+        }
         if let Some(span) = self.slur.take() {
             self.error(span, "this slur ( is never closed")
                 .help
@@ -1275,6 +1420,69 @@ impl<'a> Evaluator<'a> {
             tempo: self.tempo_points,
         }
     }
+}
+
+/// What to write instead of a command other score languages have under another name
+/// (LilyPond's mostly), when no variable is called so.
+fn spelled_otherwise(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "crescendo" | "cresc" | "startcresc" => {
+            "a crescendo is written \\< (it ends at the next dynamic, or at \\!): c4\\< d e f\\f"
+        }
+        "decrescendo" | "decresc" | "diminuendo" | "dim" | "startdecresc" | "startdim" => {
+            "a decrescendo is written \\> (it ends at the next dynamic, or at \\!): c4\\> d e f\\p"
+        }
+        "endcresc" | "enddecresc" | "enddim" => "a hairpin ends with \\! or at the next dynamic",
+        "staccato" => "staccato is written -. after the note: c4-.",
+        "staccatissimo" => "staccatissimo is written -! after the note: c4-!",
+        "tenuto" => "tenuto is written -- after the note: c4--",
+        "accent" => "an accent is written -> after the note: c4->",
+        "glissando" | "portamento" | "gliss" => "a slide is written ~> between two notes: c4 ~> e4",
+        "tie" => "a tie is written ~ after the note: c2~ c8",
+        "bar" => "bar lines are written | || |] |: :| and :|:",
+        "tuplet3" | "triplet" | "times" => "a triplet is written \\tuplet 3/2 { c8 d e }",
+        "relative" => {
+            "servoscore has no relative octaves: set the octave with o4, and move one note with ' or ,"
+        }
+        _ => return None,
+    })
+}
+
+/// Where a repeat that goes back to `start` (the start of the piece or of a section) resumes,
+/// for a repeat closed before `end`: after the pickup bar when the section opens with
+/// `\partial` (only commands that take no time may come before it), so that the pickup is
+/// played once, as musicians read it; `start` itself otherwise. A `|:` before the pickup
+/// (`|: \partial 8 c8 | …`) repeats the pickup too: then `start` is the `|:`.
+fn return_point(items: &[Item], start: usize, end: usize) -> usize {
+    let end = end.min(items.len());
+    let partial = items[start.min(end)..end].iter().position(|item| {
+        !matches!(
+            item.kind,
+            ItemKind::Octave(_)
+                | ItemKind::Tempo(_)
+                | ItemKind::Time(_)
+                | ItemKind::Key(_)
+                | ItemKind::Ramp { .. }
+                | ItemKind::Velocity(_)
+                | ItemKind::Gate(_)
+                | ItemKind::Vibrato(_)
+                | ItemKind::SlideDefault(_)
+                | ItemKind::Dynamic(_)
+                | ItemKind::Define { .. }
+                | ItemKind::InstrumentCommand(_)
+        )
+    });
+    let Some(p) = partial.map(|p| start + p) else {
+        return start;
+    };
+    if !matches!(items[p].kind, ItemKind::Partial(_)) {
+        return start;
+    }
+    // The bar line that ends the pickup, if the repeat reaches past it.
+    items[p..end]
+        .iter()
+        .position(|item| matches!(item.kind, ItemKind::Bar(_)))
+        .map_or(start, |b| p + b + 1)
 }
 
 /// The candidate nearest to `name` by edit distance, if it is close enough to be a likely typo.

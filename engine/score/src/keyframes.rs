@@ -337,7 +337,7 @@ fn vibrato_amplitude(
             let mut d = note_error(note, &err, &info);
             d.message = format!(
                 "the vibrato of ±{depth_cents}c on {} reaches outside the playable range",
-                note_name(note.midi)
+                note.name()
             );
             d.help = vec!["make the vibrato shallower on this note (e.g. \\vib(10c, 5Hz)), or move the melody away from the end of the range".into()];
             diags.push(d);
@@ -372,7 +372,7 @@ fn note_error(note: &Note, err: &InstrumentError, info: &InstrumentInfo) -> Diag
                 format!(
                     "note {} ({}, {:.2} Hz, line {}) is outside the {}'s playable range {}",
                     note.index + 1,
-                    note_name(note.midi),
+                    note.name(),
                     note.hz,
                     note.line,
                     info.name,

@@ -5,7 +5,8 @@
 //!
 //! 1. [`syntax`]: text → syntax tree, with every syntax problem as a [`Diagnostic`];
 //! 2. [`front_matter`]: the TOML header → the starting state ([`front_matter::Header`]);
-//! 3. [`eval`]: syntax tree → timed notes ([`eval::Timeline`]): tempo map, repeats, variables;
+//! 3. [`eval`]: syntax tree → timed notes ([`eval::Timeline`]): tempo map, repeats, variables,
+//!    and the bar check (`bars`);
 //! 4. [`keyframes`]: notes → press/release keyframes through an [`Instrument`]'s pitch map;
 //! 5. [`output`]: JSON and tables for people and tools;
 //! 6. [`midi`]: MIDI files as scores (the score writer the import uses) and notes as MIDI.
@@ -16,6 +17,7 @@
 //! This crate knows nothing of robots, rigs, plugin loading or hardware: its only contact with
 //! the rest of the system is the [`Instrument`] trait of the plugin SDK.
 
+mod bars;
 pub mod diagnostic;
 pub mod eval;
 pub mod front_matter;
@@ -101,8 +103,8 @@ pub fn compile(
                         format!(
                             "--transpose auto cannot fit this melody on the {}: it spans {} to {} ({:.1} semitones), the instrument {:.1}",
                             info.name,
-                            servoscore_plugin_sdk::pitch::note_name(miss.lowest_midi),
-                            servoscore_plugin_sdk::pitch::note_name(miss.highest_midi),
+                            timeline.notes[miss.lowest_note].name(),
+                            timeline.notes[miss.highest_note].name(),
                             miss.highest_midi - miss.lowest_midi,
                             12.0 * (info.max_hz / info.min_hz).log2()
                         ),

@@ -3,7 +3,6 @@
 use std::fmt::Write as _;
 
 use serde::Serialize;
-use servoscore_plugin_sdk::pitch::note_name;
 
 use crate::Compiled;
 use crate::eval::{Approach, SlideShape, Vibrato};
@@ -73,7 +72,7 @@ pub fn to_json(compiled: &Compiled) -> String {
             .iter()
             .map(|n| JsonNote {
                 index: n.index,
-                name: note_name(n.midi),
+                name: n.name(),
                 midi: n.midi,
                 hz: n.hz,
                 start_s: n.start_s,
@@ -140,7 +139,7 @@ pub fn to_table(compiled: &Compiled) -> String {
             out,
             "{:>5}  {:<8} {:>7.2} {:>9.2} {:>9.3} {:>9.3} {:>4}  {:<14} {:>6}",
             n.index,
-            note_name(n.midi),
+            n.name(),
             n.midi,
             n.hz,
             n.start_s,

@@ -39,6 +39,112 @@ pub fn key_signature(key: &KeyMark) -> [i32; 7] {
     signature
 }
 
+/// How a note is spelled: a letter, an accidental and an octave, as in "Eb6". The engine spells
+/// notes as they are written (the key signature applied), so that messages and output name
+/// the note the musician wrote; a note moved by a transposition is spelled with the flats or
+/// sharps of the key it was written in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Spelling {
+    /// 0 = C … 6 = B.
+    pub letter: u8,
+    /// In semitones: −2 (double flat) … 2 (double sharp).
+    pub accidental: i8,
+    /// The octave of the letter (B#3 sounds as C4).
+    pub octave: i8,
+    /// Whether a transposed note is respelled with flats.
+    pub flats: bool,
+}
+
+impl Spelling {
+    /// The spelling of MIDI semitone `semitone` in a key with flats (`flats`) or without.
+    pub fn of_semitone(semitone: i32, flats: bool) -> Spelling {
+        // (letter, accidental) of each pitch class, by sharps and by flats.
+        const SHARPS: [(u8, i8); 12] = [
+            (0, 0),
+            (0, 1),
+            (1, 0),
+            (1, 1),
+            (2, 0),
+            (3, 0),
+            (3, 1),
+            (4, 0),
+            (4, 1),
+            (5, 0),
+            (5, 1),
+            (6, 0),
+        ];
+        const FLATS: [(u8, i8); 12] = [
+            (0, 0),
+            (1, -1),
+            (1, 0),
+            (2, -1),
+            (2, 0),
+            (3, 0),
+            (4, -1),
+            (4, 0),
+            (5, -1),
+            (5, 0),
+            (6, -1),
+            (6, 0),
+        ];
+        let (letter, accidental) =
+            if flats { FLATS } else { SHARPS }[semitone.rem_euclid(12) as usize];
+        Spelling {
+            letter,
+            accidental,
+            octave: (semitone.div_euclid(12) - 1).clamp(-2, 10) as i8,
+            flats,
+        }
+    }
+
+    /// The MIDI semitone this spelling names.
+    pub fn semitone(self) -> i32 {
+        12 * (self.octave as i32 + 1)
+            + NATURAL_SEMITONES[self.letter as usize]
+            + self.accidental as i32
+    }
+
+    /// The name of a note of fractional MIDI number `midi` spelled so: `Eb6`, `F#4+15c`. A
+    /// spelling more than an octave from `midi` (which the engine never makes) falls back to
+    /// the nearest note in this spelling's flats or sharps.
+    pub fn name(self, midi: f64) -> String {
+        let spelling = if (midi - self.semitone() as f64).abs() < 12.0 {
+            self
+        } else {
+            Spelling::of_semitone((midi - 0.5).ceil() as i32, self.flats)
+        };
+        let letter = ["C", "D", "E", "F", "G", "A", "B"][spelling.letter as usize];
+        let accidental = match spelling.accidental {
+            -2 => "bb",
+            -1 => "b",
+            1 => "#",
+            2 => "##",
+            _ => "",
+        };
+        let cents = ((midi - spelling.semitone() as f64) * 100.0).round() as i64;
+        let octave = spelling.octave;
+        match cents {
+            0 => format!("{letter}{accidental}{octave}"),
+            c if c > 0 => format!("{letter}{accidental}{octave}+{c}c"),
+            c => format!("{letter}{accidental}{octave}{c}c"),
+        }
+    }
+
+    /// This note moved by `semitones`, respelled in its flats or sharps.
+    pub fn transposed(self, semitones: i32) -> Spelling {
+        if semitones == 0 {
+            self
+        } else {
+            Spelling::of_semitone(self.semitone() + semitones, self.flats)
+        }
+    }
+}
+
+/// Whether key signature `signature` (from [`key_signature`]) has flats.
+pub fn has_flats(signature: &[i32; 7]) -> bool {
+    signature.iter().any(|&a| a < 0)
+}
+
 /// The MIDI velocity of a dynamic mark (MuseScore's table, which most notation programs share).
 pub fn dynamic_velocity(dynamic: Dynamic) -> u8 {
     match dynamic {
@@ -228,6 +334,35 @@ mod tests {
         assert_eq!(v(4, 1), Frac::new(3, 8).unwrap());
         assert_eq!(v(4, 2), Frac::new(7, 16).unwrap());
         assert_eq!(v(1, 0), Frac::new(1, 1).unwrap());
+    }
+
+    #[test]
+    fn spellings() {
+        // E flat major: E is Eb; a transposed note keeps the flats.
+        let eb = Spelling {
+            letter: 2,
+            accidental: -1,
+            octave: 6,
+            flats: true,
+        };
+        assert_eq!(eb.semitone(), 87);
+        assert_eq!(eb.name(87.0), "Eb6");
+        assert_eq!(eb.name(87.15), "Eb6+15c");
+        assert_eq!(eb.transposed(2).name(89.0), "F6");
+        assert_eq!(eb.transposed(-1).name(86.0), "D6");
+        assert_eq!(eb.transposed(3).name(90.0), "Gb6");
+        // B#3 is C4's pitch, spelled as written.
+        let b_sharp = Spelling {
+            letter: 6,
+            accidental: 1,
+            octave: 3,
+            flats: false,
+        };
+        assert_eq!(b_sharp.semitone(), 60);
+        assert_eq!(b_sharp.name(60.0), "B#3");
+        assert_eq!(Spelling::of_semitone(61, false).name(61.0), "C#4");
+        assert_eq!(Spelling::of_semitone(61, true).name(61.0), "Db4");
+        assert_eq!(Spelling::of_semitone(-1, false).name(-1.0), "B-2");
     }
 
     #[test]
