@@ -1185,3 +1185,82 @@ fn notes_are_named_by_the_key_they_are_written_in() {
         .collect();
     assert_eq!(json_names, names);
 }
+
+// ---------------------------------------------------------------- navigation
+
+#[test]
+fn da_capo_al_fine_goes_back_to_the_start_and_ends_at_fine() {
+    // First pass C D E F G, A B C' D' E'; the return from the start ends at \fine after G.
+    assert_notes(
+        "c4 d e f | g1 || \\fine a4 b c' d' | e'1 |] \\dc-al-fine",
+        &in_sequence(&[
+            (60.0, 0.5),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 2.0),
+            (69.0, 0.5),
+            (71.0, 0.5),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 2.0),
+            (60.0, 0.5),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 2.0),
+        ]),
+    );
+}
+
+#[test]
+fn dal_segno_al_coda_takes_the_repeats_once_on_the_return() {
+    // First pass: C, D E F G twice, A B, C'; back to the segno: D E F G once, A B; at \tocoda
+    // on to the coda: E'.
+    assert_notes(
+        "c1 | \\segno |: d4 e f g :| a2 b2 | \\tocoda c'1 |] \\ds-al-coda \\coda e'1 |]",
+        &in_sequence(&[
+            (60.0, 2.0),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 0.5),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 0.5),
+            (69.0, 1.0),
+            (71.0, 1.0),
+            (72.0, 2.0),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 0.5),
+            (69.0, 1.0),
+            (71.0, 1.0),
+            (76.0, 2.0),
+        ]),
+    );
+}
+
+#[test]
+fn a_plain_da_capo_plays_the_last_ending_on_the_return() {
+    // C D C E, then from the start once: C and the last ending E.
+    assert_notes(
+        "|: c1 |1 d1 :|2 e1 |] \\dc",
+        &in_sequence(&[
+            (60.0, 2.0),
+            (62.0, 2.0),
+            (60.0, 2.0),
+            (64.0, 2.0),
+            (60.0, 2.0),
+            (64.0, 2.0),
+        ]),
+    );
+    // A plain \dc stops at a \fine when there is one, and \ds goes back to the \segno.
+    assert_eq!(midis("c1 | \\fine d1 |] \\dc"), vec![60.0, 62.0, 60.0]);
+    assert_eq!(
+        midis("c1 | \\segno d1 | e1 |] \\ds"),
+        vec![60.0, 62.0, 64.0, 62.0, 64.0]
+    );
+}

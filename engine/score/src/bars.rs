@@ -125,9 +125,14 @@ impl BarCheck {
         }
     }
 
-    /// A repeat goes back: the music that follows continues its section.
+    /// A repeat (or a D.C. or D.S.) goes back: the music that follows continues its section,
+    /// and between two bars the return is a section boundary like a repeat sign.
     pub(crate) fn going_back(&mut self) {
         self.went_back = true;
+        if !self.used {
+            self.after_sign = true;
+            self.after_close = true;
+        }
     }
 
     /// `\partial`: the bar that starts here is a pickup of `length`.

@@ -365,6 +365,12 @@ const RESERVED: &[&str] = &[
     "repeat",
     "transpose",
     "partial",
+    "segno",
+    "coda",
+    "tocoda",
+    "fine",
+    "dc",
+    "ds",
     "ppp",
     "pp",
     "p",
@@ -445,7 +451,10 @@ impl<'a> Evaluator<'a> {
 
     /// Plays a sequence of items, expanding its repeat signs and endings.
     fn sequence(&mut self, items: &[Item]) {
-        let order = self.playing_order(items);
+        let order = match self.navigation_order(items) {
+            Some(order) => order,
+            None => self.playing_order(items),
+        };
         // Where the repeats go back to: the sticky state there on the first pass is kept, to
         // compare with the state each return brings there.
         let mut returns: Vec<usize> = order
@@ -481,6 +490,165 @@ impl<'a> Evaluator<'a> {
                 self.item(item);
             }
         }
+    }
+
+    /// [`Self::playing_order`] of `items[range]`, as indices into `items`.
+    fn order_of(
+        &mut self,
+        items: &[Item],
+        range: std::ops::Range<usize>,
+    ) -> Vec<std::ops::Range<usize>> {
+        let offset = range.start;
+        self.playing_order(&items[range])
+            .into_iter()
+            .map(|r| r.start + offset..r.end + offset)
+            .collect()
+    }
+
+    /// The playing order of music with a D.C. or D.S. (`None` when it has none): the music up
+    /// to the jump with its repeats, then the return from the start or the `\segno`, played
+    /// once ([`once_order`]) up to the `\fine` (or the jump), or up to the `\tocoda` and then
+    /// the `\coda` to the end with its repeats.
+    fn navigation_order(&mut self, items: &[Item]) -> Option<Vec<std::ops::Range<usize>>> {
+        use ast::{JumpTo, JumpUntil, Navigation};
+        let marks: Vec<(usize, Navigation)> = items
+            .iter()
+            .enumerate()
+            .filter_map(|(i, item)| match item.kind {
+                ItemKind::Navigation(n) => Some((i, n)),
+                _ => None,
+            })
+            .collect();
+        if marks.is_empty() {
+            return None;
+        }
+        let all = |wanted: Navigation| -> Vec<usize> {
+            marks
+                .iter()
+                .filter(|(_, n)| *n == wanted)
+                .map(|(i, _)| *i)
+                .collect()
+        };
+        for mark in [
+            Navigation::Segno,
+            Navigation::ToCoda,
+            Navigation::Coda,
+            Navigation::Fine,
+        ] {
+            if let [first, second, ..] = all(mark)[..] {
+                let (line, col) = self.source.line_col(items[first].span.start);
+                self.error(
+                    items[second].span.clone(),
+                    format!(
+                        "a second {}: the first is at line {line}, column {col}",
+                        mark.written()
+                    ),
+                )
+                .help
+                .push("a piece (or block) has one of each navigation mark".into());
+            }
+        }
+        let jumps: Vec<(usize, Navigation)> = marks
+            .iter()
+            .filter(|(_, n)| matches!(n, Navigation::Jump { .. }))
+            .copied()
+            .collect();
+        let Some(&(j, jump)) = jumps.first() else {
+            for (i, mark) in marks {
+                self.warning(
+                    items[i].span.clone(),
+                    format!("{} does nothing without a \\dc or \\ds", mark.written()),
+                )
+                .help
+                .push("the marks \\segno \\fine \\tocoda \\coda say where a D.C. or D.S. goes back to and where its return ends".into());
+            }
+            return None;
+        };
+        let Navigation::Jump { to, until } = jump else {
+            return None;
+        };
+        if let Some(&(second, _)) = jumps.get(1) {
+            let (line, col) = self.source.line_col(items[j].span.start);
+            self.error(
+                items[second].span.clone(),
+                format!("a second jump: servoscore plays one \\dc or \\ds per piece (or block), and the first is at line {line}, column {col}"),
+            );
+        }
+        let first_of = |wanted: Navigation, range: std::ops::Range<usize>| {
+            all(wanted).into_iter().find(|i| range.contains(i))
+        };
+        let start = match to {
+            JumpTo::Start => 0,
+            JumpTo::Segno => match first_of(Navigation::Segno, 0..j) {
+                Some(segno) => segno,
+                None => {
+                    self.error(
+                        items[j].span.clone(),
+                        format!(
+                            "{} goes back to the \\segno, but there is no \\segno before it",
+                            jump.written()
+                        ),
+                    )
+                    .help
+                    .push("write \\segno where the return starts, or use \\dc to go back to the start".into());
+                    return None;
+                }
+            },
+        };
+        let fine = first_of(Navigation::Fine, start..j);
+        let (stop, coda) = match until {
+            JumpUntil::Plain => (fine.unwrap_or(j), None),
+            JumpUntil::Fine => match fine {
+                Some(fine) => (fine, None),
+                None => {
+                    self.error(
+                        items[j].span.clone(),
+                        format!("{} plays the return up to the \\fine, but there is no \\fine between where it goes back to and it", jump.written()),
+                    )
+                    .help
+                    .push("write \\fine where the piece ends on the return".into());
+                    return None;
+                }
+            },
+            JumpUntil::Coda => {
+                let to_coda = first_of(Navigation::ToCoda, start..j);
+                let coda = first_of(Navigation::Coda, j + 1..items.len());
+                match (to_coda, coda) {
+                    (Some(t), Some(c)) => (t, Some(c)),
+                    _ => {
+                        let missing = if to_coda.is_none() {
+                            "\\tocoda between where it goes back to and it"
+                        } else {
+                            "\\coda after it"
+                        };
+                        self.error(
+                            items[j].span.clone(),
+                            format!("{} leaves the return for the coda, but there is no {missing}", jump.written()),
+                        )
+                        .help
+                        .push("write \\tocoda where the return leaves for the coda, and \\coda where the coda starts, after the jump".into());
+                        return None;
+                    }
+                }
+            }
+        };
+        // Music after the jump is reached only through the coda.
+        let unplayed = (j + 1..coda.unwrap_or(items.len()))
+            .find(|&i| matches!(items[i].kind, ItemKind::Note(_) | ItemKind::Rest(_)));
+        if let Some(i) = unplayed {
+            self.warning(
+                items[i].span.clone(),
+                format!("this music after {} is never played", jump.written()),
+            )
+            .help
+            .push("only a coda (\\coda, reached from \\tocoda) is played after a jump: move the jump, or mark the coda".into());
+        }
+        let mut order = self.order_of(items, 0..j + 1);
+        order.extend(once_order(items, start..stop));
+        if let Some(coda) = coda {
+            order.extend(self.order_of(items, coda..items.len()));
+        }
+        Some(order)
     }
 
     /// The octave and length in force now, at the item at `at`.
@@ -878,6 +1046,8 @@ impl<'a> Evaluator<'a> {
             } => self.define(name, name_span.clone(), body),
             ItemKind::Reference(name) => self.reference(name, span),
             ItemKind::Block(body) => self.nested(body, &item.span),
+            // Navigation marks shape the playing order (`navigation_order`); played, they are silent.
+            ItemKind::Navigation(_) => {}
             ItemKind::InstrumentCommand(call) => self.commands.push(TimedCommand {
                 before_note: self.notes.len(),
                 time_s: self.time_s,
@@ -1448,6 +1618,61 @@ fn spelled_otherwise(name: &str) -> Option<&'static str> {
     })
 }
 
+/// The music in `range` played once, as on the return after a D.C. or D.S. (the common
+/// convention): repeat signs are not taken again, and of a repeat's endings only the last is
+/// played (a lone first ending, `|: A |1 B :| C`, is skipped: A C).
+fn once_order(items: &[Item], range: std::ops::Range<usize>) -> Vec<std::ops::Range<usize>> {
+    let mut order = Vec::new();
+    let mut from = range.start;
+    let mut i = range.start;
+    while i < range.end {
+        let opens = match items[i].kind {
+            ItemKind::Bar(BarKind::Ending(n) | BarKind::RepeatEnd(Some(n))) => Some(n),
+            _ => None,
+        };
+        if let Some(next) = opens.and_then(|n| after_ending(items, i, range.end, n)) {
+            if from < i {
+                order.push(from..i);
+            }
+            from = next;
+            i = next;
+            continue;
+        }
+        i += 1;
+    }
+    if from < range.end {
+        order.push(from..range.end);
+    }
+    order
+}
+
+/// Where the music goes on when ending `n`, which the sign at `at` opens, is left out: at the
+/// sign that opens ending n + 1, or after the `:|` that closes a lone first ending. `None`
+/// when ending `n` is the last (it is played).
+fn after_ending(items: &[Item], at: usize, end: usize, n: u32) -> Option<usize> {
+    for j in at + 1..end.min(items.len()) {
+        match items[j].kind {
+            ItemKind::Bar(BarKind::Ending(m) | BarKind::RepeatEnd(Some(m))) if m == n + 1 => {
+                return Some(j);
+            }
+            ItemKind::Bar(BarKind::RepeatEnd(None) | BarKind::RepeatEndStart) => {
+                let opens_next = matches!(
+                    items.get(j + 1).map(|item| &item.kind),
+                    Some(ItemKind::Bar(BarKind::Ending(m))) if *m == n + 1
+                );
+                return if opens_next {
+                    Some(j + 1)
+                } else {
+                    (n == 1).then_some(j + 1)
+                };
+            }
+            ItemKind::Bar(BarKind::Double | BarKind::Final | BarKind::RepeatStart) => return None,
+            _ => {}
+        }
+    }
+    None
+}
+
 /// Where a repeat that goes back to `start` (the start of the piece or of a section) resumes,
 /// for a repeat closed before `end`: after the pickup bar when the section opens with
 /// `\partial` (only commands that take no time may come before it), so that the pickup is
@@ -1470,6 +1695,7 @@ fn return_point(items: &[Item], start: usize, end: usize) -> usize {
                 | ItemKind::Dynamic(_)
                 | ItemKind::Define { .. }
                 | ItemKind::InstrumentCommand(_)
+                | ItemKind::Navigation(_)
         )
     });
     let Some(p) = partial.map(|p| start + p) else {

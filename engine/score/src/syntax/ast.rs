@@ -92,6 +92,119 @@ pub enum ItemKind {
     Block(Vec<Item>),
     /// `\name(key=value, …)`
     InstrumentCommand(CommandCall),
+    /// `\segno`, `\coda`, `\fine`, `\dc-al-coda` …
+    Navigation(Navigation),
+}
+
+/// A navigation mark: where a D.C. or D.S. goes back to, where its return ends or leaves
+/// for the coda, and the jump itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Navigation {
+    /// `\segno`: where `\ds` goes back to.
+    Segno,
+    /// `\tocoda`: on the return, leave here for the `\coda`.
+    ToCoda,
+    /// `\coda`: where the coda starts.
+    Coda,
+    /// `\fine`: on the return, the piece ends here.
+    Fine,
+    /// `\dc`, `\ds` and their `al fine` / `al coda` forms.
+    Jump { to: JumpTo, until: JumpUntil },
+}
+
+/// Where a jump goes back to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JumpTo {
+    /// Da capo: the start.
+    Start,
+    /// Dal segno: the `\segno`.
+    Segno,
+}
+
+/// How far the return after a jump plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JumpUntil {
+    /// `\dc`, `\ds`: to the `\fine` if there is one, else to the jump.
+    Plain,
+    /// `\dc-al-fine`, `\ds-al-fine`: to the `\fine`, which must be there.
+    Fine,
+    /// `\dc-al-coda`, `\ds-al-coda`: to the `\tocoda`, then the `\coda` to the end.
+    Coda,
+}
+
+impl Navigation {
+    /// The mark as it is written.
+    pub fn written(self) -> &'static str {
+        use JumpTo::*;
+        use JumpUntil::*;
+        match self {
+            Navigation::Segno => "\\segno",
+            Navigation::ToCoda => "\\tocoda",
+            Navigation::Coda => "\\coda",
+            Navigation::Fine => "\\fine",
+            Navigation::Jump {
+                to: Start,
+                until: Plain,
+            } => "\\dc",
+            Navigation::Jump {
+                to: Segno,
+                until: Plain,
+            } => "\\ds",
+            Navigation::Jump {
+                to: Start,
+                until: Fine,
+            } => "\\dc-al-fine",
+            Navigation::Jump {
+                to: Segno,
+                until: Fine,
+            } => "\\ds-al-fine",
+            Navigation::Jump {
+                to: Start,
+                until: Coda,
+            } => "\\dc-al-coda",
+            Navigation::Jump {
+                to: Segno,
+                until: Coda,
+            } => "\\ds-al-coda",
+        }
+    }
+
+    /// The mark written as `text` (one of the forms of the `navigation` rule).
+    pub fn from_written(text: &str) -> Option<Navigation> {
+        use JumpTo::*;
+        use JumpUntil::*;
+        Some(match text {
+            "\\segno" => Navigation::Segno,
+            "\\tocoda" => Navigation::ToCoda,
+            "\\coda" => Navigation::Coda,
+            "\\fine" => Navigation::Fine,
+            "\\dc" => Navigation::Jump {
+                to: Start,
+                until: Plain,
+            },
+            "\\ds" => Navigation::Jump {
+                to: Segno,
+                until: Plain,
+            },
+            "\\dc-al-fine" => Navigation::Jump {
+                to: Start,
+                until: Fine,
+            },
+            "\\ds-al-fine" => Navigation::Jump {
+                to: Segno,
+                until: Fine,
+            },
+            "\\dc-al-coda" => Navigation::Jump {
+                to: Start,
+                until: Coda,
+            },
+            "\\ds-al-coda" => Navigation::Jump {
+                to: Segno,
+                until: Coda,
+            },
+            _ => return None,
+        })
+    }
 }
 
 /// A note as written: `c#'4.+15c-.\mf`.

@@ -362,6 +362,7 @@ impl Builder<'_> {
             Rule::reference => ItemKind::Reference(pair.into_inner().next()?.as_str().to_string()),
             Rule::block => ItemKind::Block(self.block(pair)),
             Rule::instrument_cmd => ItemKind::InstrumentCommand(self.command(pair)?),
+            Rule::navigation => ItemKind::Navigation(Navigation::from_written(pair.as_str())?),
             Rule::unmatched_close => {
                 self.error(span, "this } has no matching {");
                 return None;
