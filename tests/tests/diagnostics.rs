@@ -182,6 +182,7 @@ const KINDS: &[&str] = &[
     "expected a cents offset like +15c",
     "expected an articulation (-. -! -- ->)",
     "separate notes with a space",
+    "a fermata holds a note by a factor",
     "a tempo is written without spaces",
     "after the rest r, found",
     "expected the end of the rest",

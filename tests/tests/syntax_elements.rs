@@ -1264,3 +1264,41 @@ fn a_plain_da_capo_plays_the_last_ending_on_the_return() {
         vec![60.0, 62.0, 64.0, 62.0, 64.0]
     );
 }
+
+// ---------------------------------------------------------------- fermata
+
+#[test]
+fn fermatas_hold_notes_and_rests_without_changing_the_bar_count() {
+    // \fermata doubles the note (d4: 1 s), (3x) triples it (d2: 3 s), (1.5s) and (500ms) set
+    // the whole length; the bars still count the written lengths (no warnings).
+    let text = "c4 d4\\fermata e f | d2\\fermata(3x) c4\\fermata(1.5s) r4\\fermata(500ms) | e1 |]";
+    let timeline = performance(text);
+    assert_notes_are(
+        text,
+        &timeline.notes,
+        &[
+            (60.0, 0.0, 0.5),
+            (62.0, 0.5, 1.0),
+            (64.0, 1.5, 0.5),
+            (65.0, 2.0, 0.5),
+            (62.0, 2.5, 3.0),
+            (60.0, 5.5, 1.5),
+            (64.0, 7.5, 2.0),
+        ],
+    );
+    // The tempo map plays the held notes slower: over the 9.5 s it still covers three bars
+    // (three whole notes), so MIDI export keeps the bar lines where they are.
+    let points = &timeline.tempo;
+    let wholes: f64 = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let until = points.get(i + 1).map_or(timeline.duration_s, |q| q.time_s);
+            p.whole_per_s * (until - p.time_s)
+        })
+        .sum();
+    assert!(close(timeline.duration_s, 9.5), "{}", timeline.duration_s);
+    assert!((wholes - 3.0).abs() < 1e-9, "{wholes} {points:?}");
+    // A fermata on the last note of a tie holds the tied note.
+    assert_notes("c2~ c4\\fermata d4", &in_sequence(&[(60.0, 2.0), (62.0, 0.5)]));
+}

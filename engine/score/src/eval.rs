@@ -1206,6 +1206,38 @@ impl<'a> Evaluator<'a> {
 
     // ------------------------------------------------------------ notes
 
+    /// The length of a note or rest of `seconds` held by `fermata`. The time it adds is no
+    /// musical time (the bar count is the written one): in the tempo map the note is played
+    /// slower, so that MIDI export keeps the hold. `written` is the note's written length.
+    fn hold(
+        &mut self,
+        seconds: f64,
+        fermata: Option<ast::Fermata>,
+        written: Option<Length>,
+    ) -> f64 {
+        let Some(fermata) = fermata else {
+            return seconds;
+        };
+        let held = fermata.hold(seconds);
+        // A time in seconds is outside the tempo map already.
+        let by_tempo = !matches!(written.unwrap_or(self.length), Length::Seconds(_));
+        if by_tempo
+            && seconds > 0.0
+            && let Some(last) = self.tempo_points.last().copied()
+        {
+            // `take_length` left the note's own tempo as the last point.
+            let slowed = TempoPoint {
+                time_s: self.time_s,
+                whole_per_s: last.whole_per_s * seconds / held,
+            };
+            match self.tempo_points.last_mut() {
+                Some(point) if point.time_s >= self.time_s => *point = slowed,
+                _ => self.tempo_points.push(slowed),
+            }
+        }
+        held
+    }
+
     /// Refuses a note or rest too short to time.
     fn check_length(&mut self, seconds: f64, span: &Span, what: &str) -> bool {
         if seconds >= MIN_LENGTH_S {
@@ -1242,6 +1274,7 @@ impl<'a> Evaluator<'a> {
         }
         let (whole, seconds) = self.take_length(rest.length, &span);
         self.bars.count(whole);
+        let seconds = self.hold(seconds, rest.fermata, rest.length);
         self.check_length(seconds, &span, "rest");
         self.time_s += seconds;
         self.after_note = false;
@@ -1250,6 +1283,11 @@ impl<'a> Evaluator<'a> {
     fn note(&mut self, note: &ast::Note, span: Span) {
         let (whole, seconds) = self.take_length(note.length, &span);
         self.bars.count(whole);
+        let fermata = note.marks.iter().find_map(|m| match m.kind {
+            ast::NoteMarkKind::Fermata(f) => Some(f),
+            _ => None,
+        });
+        let seconds = self.hold(seconds, fermata, note.length);
         let start_s = self.time_s;
         self.time_s += seconds;
         if !self.check_length(seconds, &span, "note") {
@@ -1329,6 +1367,8 @@ impl<'a> Evaluator<'a> {
                 ast::NoteMarkKind::Vibrato(v) => vibrato = v.filter(|v| v.depth_cents > 0.0),
                 ast::NoteMarkKind::Slide(spec) => slide_after = Some((*spec, mark.span.clone())),
                 ast::NoteMarkKind::Tie => tie_after = Some(mark.span.clone()),
+                // Already in the note's length (`hold`).
+                ast::NoteMarkKind::Fermata(_) => {}
             }
         }
         let index = self.notes.len();
@@ -1420,6 +1460,8 @@ impl<'a> Evaluator<'a> {
         for mark in &note.marks {
             match &mark.kind {
                 ast::NoteMarkKind::Tie => self.start_tie(mark.span.clone()),
+                // A fermata on the last note of a tie holds the tied note: already counted.
+                ast::NoteMarkKind::Fermata(_) => {}
                 ast::NoteMarkKind::Slide(spec) => self.start_slide(*spec, mark.span.clone()),
                 _ => {
                     self.warning(
@@ -1604,6 +1646,9 @@ fn spelled_otherwise(name: &str) -> Option<&'static str> {
         }
         "endcresc" | "enddecresc" | "enddim" => "a hairpin ends with \\! or at the next dynamic",
         "staccato" => "staccato is written -. after the note: c4-.",
+        "fermata" => {
+            "a fermata is written onto its note or rest, without a space: c2\\fermata, c2\\fermata(3x), r4\\fermata(1.5s)"
+        }
         "staccatissimo" => "staccatissimo is written -! after the note: c4-!",
         "tenuto" => "tenuto is written -- after the note: c4--",
         "accent" => "an accent is written -> after the note: c4->",

@@ -241,11 +241,36 @@ pub enum NoteMarkKind {
     Slide(SlideSpec),
     /// `~` written onto the note: tie into the next.
     Tie,
+    /// `\fermata`: hold the note longer.
+    Fermata(Fermata),
+}
+
+/// How long a fermata holds its note or rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fermata {
+    /// `\fermata(3x)`: this many times its written length (`\fermata` alone: 2).
+    Factor(f64),
+    /// `\fermata(1.5s)`: this long in all.
+    Seconds(f64),
+}
+
+impl Fermata {
+    /// What `\fermata` without an argument does: twice the written length.
+    pub const DEFAULT: Fermata = Fermata::Factor(2.0);
+
+    /// The held length of a note or rest written `seconds` long.
+    pub fn hold(self, seconds: f64) -> f64 {
+        match self {
+            Fermata::Factor(f) => seconds * f,
+            Fermata::Seconds(s) => s,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
 pub struct Rest {
     pub length: Option<Length>,
+    pub fermata: Option<Fermata>,
 }
 
 /// A duration as written.

@@ -509,6 +509,13 @@ impl Builder<'_> {
                     kind: NoteMarkKind::Hairpin(hairpin(part.as_str())),
                     span,
                 }),
+                Rule::note_fermata => match self.fermata(part) {
+                    Some(f) => note.marks.push(NoteMark {
+                        kind: NoteMarkKind::Fermata(f),
+                        span,
+                    }),
+                    None => ok = false,
+                },
                 Rule::note_vib => {
                     let args = part.into_inner().next();
                     match args.map(|a| self.vibrato_args(a)) {
@@ -617,6 +624,39 @@ impl Builder<'_> {
         self.diags.push(d);
     }
 
+    /// `\fermata`, `\fermata(3x)`, `\fermata(1.5s)`; `None` (with an error) when its
+    /// argument cannot be read or is out of range.
+    fn fermata(&mut self, pair: Pair<'_, Rule>) -> Option<Fermata> {
+        let Some(arg) = pair.into_inner().next() else {
+            return Some(Fermata::DEFAULT);
+        };
+        let span = span_of(&arg);
+        let text = arg.as_str();
+        let fermata = match arg.as_rule() {
+            Rule::fermata_arg if text.ends_with('x') => text[..text.len() - 1]
+                .parse::<f64>()
+                .ok()
+                .filter(|f| *f > 1.0 && *f <= 10.0)
+                .map(Fermata::Factor),
+            Rule::fermata_arg => Some(seconds_of(text))
+                .filter(|s| *s > 0.0 && *s <= 60.0)
+                .map(Fermata::Seconds),
+            _ => None,
+        };
+        if fermata.is_none() {
+            self.error(
+                span,
+                format!(
+                    "a fermata holds a note by a factor over 1x and at most 10x, or for a time up to 60s; found {}",
+                    quote(text.trim_end_matches(')'))
+                ),
+            )
+            .help
+            .push("write c2\\fermata (twice as long), c2\\fermata(3x) or c2\\fermata(1.5s)".into());
+        }
+        fermata
+    }
+
     fn garbage_after_slide(&mut self, part: &Pair<'_, Rule>) {
         self.error(
             span_of(part),
@@ -630,11 +670,18 @@ impl Builder<'_> {
     }
 
     fn rest(&mut self, pair: Pair<'_, Rule>) -> Option<Rest> {
-        let mut rest = Rest { length: None };
+        let mut rest = Rest {
+            length: None,
+            fermata: None,
+        };
         let mut ok = true;
         for part in pair.into_inner() {
             match part.as_rule() {
                 Rule::length => rest.length = self.length(part),
+                Rule::note_fermata => match self.fermata(part) {
+                    Some(f) => rest.fermata = Some(f),
+                    None => ok = false,
+                },
                 Rule::garbage => {
                     let text = part.as_str();
                     let span = span_of(&part);
