@@ -1300,5 +1300,58 @@ fn fermatas_hold_notes_and_rests_without_changing_the_bar_count() {
     assert!(close(timeline.duration_s, 9.5), "{}", timeline.duration_s);
     assert!((wholes - 3.0).abs() < 1e-9, "{wholes} {points:?}");
     // A fermata on the last note of a tie holds the tied note.
-    assert_notes("c2~ c4\\fermata d4", &in_sequence(&[(60.0, 2.0), (62.0, 0.5)]));
+    assert_notes(
+        "c2~ c4\\fermata d4",
+        &in_sequence(&[(60.0, 2.0), (62.0, 0.5)]),
+    );
+}
+
+// ---------------------------------------------------------------- grace notes
+
+#[test]
+fn grace_notes_take_their_time_from_the_principal_note() {
+    // An acciaccatura plays at its written length (d16: 0.125 s at 4=120) from the principal
+    // note's start; the principal note C keeps the rest of its quarter (0.375 s). Grace notes
+    // are not counted in the bar, nor do they change the sticky length.
+    assert_notes(
+        "\\acciaccatura d16 c4 e f g |",
+        &[
+            (62.0, 0.0, 0.125),
+            (60.0, 0.125, 0.375),
+            (64.0, 0.5, 0.5),
+            (65.0, 1.0, 0.5),
+            (67.0, 1.5, 0.5),
+        ],
+    );
+    // An appoggiatura takes half the principal note (c2: 0.5 of 1 s), two thirds of a dotted
+    // one (c2.: 1 s of 1.5 s).
+    assert_notes(
+        "\\appoggiatura d8 c2 \\appoggiatura d8 c2.",
+        &[
+            (62.0, 0.0, 0.5),
+            (60.0, 0.5, 0.5),
+            (62.0, 1.0, 1.0),
+            (60.0, 2.0, 0.5),
+        ],
+    );
+    // \grace with four 16ths (0.5 s as written, the ones without a length are 16ths) before an
+    // eighth (0.25 s): squeezed into half of it, 1/32 s each.
+    assert_notes(
+        "\\grace { d16 e f g } c8",
+        &[
+            (62.0, 0.0, 0.031_25),
+            (64.0, 0.031_25, 0.031_25),
+            (65.0, 0.0625, 0.031_25),
+            (67.0, 0.093_75, 0.031_25),
+            (60.0, 0.125, 0.125),
+        ],
+    );
+    // On the instrument the grace notes are slurred into the principal note: the finger
+    // presses once and glides.
+    let notes = performance("\\acciaccatura { d16 e } c4").notes;
+    let approaches: Vec<Approach> = notes.iter().map(|n| n.approach).collect();
+    assert_eq!(
+        approaches,
+        [Approach::Detached, Approach::Legato, Approach::Legato]
+    );
 }

@@ -324,6 +324,8 @@ struct Evaluator<'a> {
     pending_tie: Option<Span>,
     pending_slide: Option<(SlideSpec, Span)>,
     pending_dynamic: Option<(u8, Span)>,
+    /// Grace notes waiting for their principal note.
+    pending_grace: Option<(ast::GraceKind, Vec<(ast::Note, Span)>, Span)>,
     hairpin: Option<(Hairpin, usize, Span)>,
     hairpins: Vec<(usize, usize)>,
 
@@ -365,6 +367,10 @@ const RESERVED: &[&str] = &[
     "repeat",
     "transpose",
     "partial",
+    "grace",
+    "acciaccatura",
+    "appoggiatura",
+    "fermata",
     "segno",
     "coda",
     "tocoda",
@@ -425,6 +431,7 @@ impl<'a> Evaluator<'a> {
             pending_tie: None,
             pending_slide: None,
             pending_dynamic: None,
+            pending_grace: None,
             hairpin: None,
             hairpins: Vec::new(),
             variables: HashMap::new(),
@@ -1046,6 +1053,7 @@ impl<'a> Evaluator<'a> {
             } => self.define(name, name_span.clone(), body),
             ItemKind::Reference(name) => self.reference(name, span),
             ItemKind::Block(body) => self.nested(body, &item.span),
+            ItemKind::Grace { kind, notes } => self.grace(*kind, notes, span),
             // Navigation marks shape the playing order (`navigation_order`); played, they are silent.
             ItemKind::Navigation(_) => {}
             ItemKind::InstrumentCommand(call) => self.commands.push(TimedCommand {
@@ -1257,6 +1265,9 @@ impl<'a> Evaluator<'a> {
     }
 
     fn rest(&mut self, rest: &ast::Rest, span: Span) {
+        if let Some((_, _, grace)) = self.pending_grace.take() {
+            self.grace_without_note(grace);
+        }
         if let Some((_, slide_span)) = self.pending_slide.take() {
             let (line, col) = self.source.line_col(span.start);
             self.error(
@@ -1295,36 +1306,19 @@ impl<'a> Evaluator<'a> {
             return;
         }
 
-        let accidental = note.accidental.unwrap_or(self.key[note.letter as usize]);
-        let octave = self.octave + note.octave_shift;
-        let semitone = 12 * (octave + 1)
-            + theory::NATURAL_SEMITONES[note.letter as usize]
-            + accidental
-            + self.transpose;
-        let midi = semitone as f64 + note.cents / 100.0;
-        let flats = theory::has_flats(&self.key);
-        // Theoretical keys can give triple accidentals, which no name has: spell those anew.
-        let spelling = if (-2..=2).contains(&accidental) && (-1..=9).contains(&octave) {
-            theory::Spelling {
-                letter: note.letter,
-                accidental: accidental as i8,
-                octave: octave as i8,
-                flats,
-            }
-        } else {
-            theory::Spelling::of_semitone(semitone - self.transpose, flats)
-        }
-        .transposed(self.transpose);
-        if !(0.0..=127.0).contains(&midi) {
-            self.error(
-                span,
-                format!("this note is outside the MIDI range (MIDI {midi:.0}; 0–127 is C-1 to G9)"),
-            )
-            .help
-            .push("check the octave (o4 is middle C's) and any \\transpose".into());
+        let Some((midi, spelling)) = self.pitch(note, &span) else {
+            self.pending_grace = None;
             self.after_note = false;
             return;
-        }
+        };
+        // Grace notes before this one take their time from its start.
+        let (start_s, seconds, graced) = match self.pending_grace.take() {
+            Some((kind, graces, _)) => {
+                let taken = self.play_graces(kind, &graces, note, start_s, seconds);
+                (start_s + taken, seconds - taken, taken > 0.0)
+            }
+            None => (start_s, seconds, false),
+        };
 
         // A tie extends the previous note instead of starting a new one.
         if let Some(tie_span) = self.pending_tie.take() {
@@ -1380,7 +1374,11 @@ impl<'a> Evaluator<'a> {
             }
         }
 
-        let approach = if let Some((spec, _)) = self.pending_slide.take() {
+        let approach = if graced {
+            // From the last grace note without lifting, like a slur.
+            articulation = articulation.with(Articulation::LEGATO);
+            Approach::Legato
+        } else if let Some((spec, _)) = self.pending_slide.take() {
             articulation = articulation.with(Articulation::SLIDE);
             match self.notes.last() {
                 Some(prev) if self.after_note => {
@@ -1453,6 +1451,157 @@ impl<'a> Evaluator<'a> {
         if let Some((spec, sspan)) = slide_after {
             self.start_slide(spec, sspan);
         }
+    }
+
+    /// The fractional MIDI number and the spelling of `note` in the state in force; `None`
+    /// (with an error at `span`) outside the MIDI range.
+    fn pitch(&mut self, note: &ast::Note, span: &Span) -> Option<(f64, theory::Spelling)> {
+        let accidental = note.accidental.unwrap_or(self.key[note.letter as usize]);
+        let octave = self.octave + note.octave_shift;
+        let semitone = 12 * (octave + 1)
+            + theory::NATURAL_SEMITONES[note.letter as usize]
+            + accidental
+            + self.transpose;
+        let midi = semitone as f64 + note.cents / 100.0;
+        if !(0.0..=127.0).contains(&midi) {
+            self.error(
+                span.clone(),
+                format!("this note is outside the MIDI range (MIDI {midi:.0}; 0–127 is C-1 to G9)"),
+            )
+            .help
+            .push("check the octave (o4 is middle C's) and any \\transpose".into());
+            return None;
+        }
+        let flats = theory::has_flats(&self.key);
+        // Theoretical keys can give triple accidentals, which no name has: spell those anew.
+        let spelling = if (-2..=2).contains(&accidental) && (-1..=9).contains(&octave) {
+            theory::Spelling {
+                letter: note.letter,
+                accidental: accidental as i8,
+                octave: octave as i8,
+                flats,
+            }
+        } else {
+            theory::Spelling::of_semitone(semitone - self.transpose, flats)
+        }
+        .transposed(self.transpose);
+        Some((midi, spelling))
+    }
+
+    /// `\grace`, `\acciaccatura`, `\appoggiatura`: the notes wait for their principal note.
+    fn grace(&mut self, kind: ast::GraceKind, items: &[Item], span: Span) {
+        if self.pending_tie.is_some() || self.pending_slide.is_some() {
+            self.error(
+                span,
+                "grace notes cannot stand between a tie or slide and the note it goes to",
+            )
+            .help
+            .push("put the grace notes before the tie's or slide's first note".into());
+            return;
+        }
+        if let Some((_, _, old)) = self.pending_grace.take() {
+            self.grace_without_note(old);
+        }
+        let notes = items
+            .iter()
+            .filter_map(|item| match &item.kind {
+                ItemKind::Note(n) => Some((n.clone(), item.span.clone())),
+                _ => None,
+            })
+            .collect();
+        self.pending_grace = Some((kind, notes, span));
+    }
+
+    fn grace_without_note(&mut self, span: Span) {
+        self.error(
+            span,
+            "these grace notes have no note after them to take their time from",
+        )
+        .help
+        .push("grace notes come right before their principal note, as in \\grace d16 c4".into());
+    }
+
+    /// Plays grace notes from `start_s` in the time of the principal note `principal`
+    /// (`seconds` long); returns the time they take. Written lengths are at the tempo in
+    /// force (a grace note without one is a 16th) and do not change the sticky length:
+    /// an acciaccatura (and `\grace`) takes them as written, squeezed into at most half the
+    /// principal note; an appoggiatura takes half of it (two thirds of a dotted note), shared
+    /// in proportion to their lengths.
+    fn play_graces(
+        &mut self,
+        kind: ast::GraceKind,
+        graces: &[(ast::Note, Span)],
+        principal: &ast::Note,
+        start_s: f64,
+        seconds: f64,
+    ) -> f64 {
+        let written: Vec<f64> = graces
+            .iter()
+            .map(|(g, _)| match g.length {
+                Some(Length::Seconds(s)) => s,
+                Some(Length::Value(v)) => {
+                    theory::note_value_length(v).to_f64() / self.tempo.whole_per_s
+                }
+                None => 1.0 / 16.0 / self.tempo.whole_per_s,
+            })
+            .collect();
+        let total: f64 = written.iter().sum();
+        let dotted = matches!(
+            principal.length.unwrap_or(self.length),
+            Length::Value(v) if v.dots > 0
+        );
+        let share = match kind {
+            ast::GraceKind::Appoggiatura if dotted => 2.0 / 3.0,
+            _ => 0.5,
+        };
+        let room = seconds * share;
+        let scale = match kind {
+            ast::GraceKind::Appoggiatura => room / total,
+            _ => (room / total).min(1.0),
+        };
+        let mut t = start_s;
+        for (i, ((grace, span), length)) in graces.iter().zip(&written).enumerate() {
+            let duration = length * scale;
+            if !self.check_length(duration, span, "grace note") {
+                return t - start_s;
+            }
+            let Some((midi, spelling)) = self.pitch(grace, span) else {
+                return t - start_s;
+            };
+            if self.notes.len() >= MAX_NOTES {
+                return t - start_s;
+            }
+            let first = i == 0;
+            let (line, col) = self.source.line_col(span.start);
+            self.notes.push(Note {
+                index: self.notes.len(),
+                midi,
+                hz: midi_to_hz(midi, self.a4_hz),
+                start_s: t,
+                duration_s: duration,
+                velocity: self.velocity,
+                // Slurred into each other and into the principal note: quick and without a lift.
+                articulation: if first {
+                    Articulation::TENUTO
+                } else {
+                    Articulation::TENUTO.with(Articulation::LEGATO)
+                },
+                gate: 1.0,
+                approach: if first {
+                    Approach::Detached
+                } else {
+                    Approach::Legato
+                },
+                vibrato: None,
+                spelling,
+                span: span.clone(),
+                line,
+                col,
+            });
+            self.levels.push(self.velocity);
+            t += duration;
+        }
+        t - start_s
     }
 
     /// Marks on the second note of a tie: a tie or slide continues from it; others are ignored.
@@ -1609,6 +1758,9 @@ impl<'a> Evaluator<'a> {
             self.error(span, "this slur ( is never closed")
                 .help
                 .push("add ) after its last note".into());
+        }
+        if let Some((_, _, span)) = self.pending_grace.take() {
+            self.grace_without_note(span);
         }
         if let Some(span) = self.pending_tie.take() {
             self.error(span, "a tie ~ must be followed by a note of the same pitch");

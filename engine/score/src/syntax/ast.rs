@@ -94,6 +94,22 @@ pub enum ItemKind {
     InstrumentCommand(CommandCall),
     /// `\segno`, `\coda`, `\fine`, `\dc-al-coda` …
     Navigation(Navigation),
+    /// `\grace d16`, `\acciaccatura { d16 e }`, `\appoggiatura d8`: notes only.
+    Grace {
+        kind: GraceKind,
+        notes: Vec<Item>,
+    },
+}
+
+/// How grace notes take their time from the note after them (the principal note).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraceKind {
+    /// `\grace`: as `\acciaccatura`.
+    Grace,
+    /// `\acciaccatura`: quick, at their written lengths, at most half the principal note.
+    Acciaccatura,
+    /// `\appoggiatura`: half the principal note (two thirds of a dotted one).
+    Appoggiatura,
 }
 
 /// A navigation mark: where a D.C. or D.S. goes back to, where its return ends or leaves

@@ -347,6 +347,7 @@ impl Builder<'_> {
             Rule::slur_open => ItemKind::SlurOpen,
             Rule::slur_close => ItemKind::SlurClose,
             Rule::tuplet => self.tuplet(pair)?,
+            Rule::grace => self.grace(pair)?,
             Rule::repeat_block => self.repeat(pair)?,
             Rule::transpose => self.transpose(pair)?,
             Rule::definition => {
@@ -1280,6 +1281,53 @@ impl Builder<'_> {
         let body = self.block_arg(&kw, body, "the notes in braces, like { c8 d e }")?;
         let (num, den) = ratio?;
         Some(ItemKind::Tuplet { num, den, body })
+    }
+
+    fn grace(&mut self, pair: Pair<'_, Rule>) -> Option<ItemKind> {
+        let mut inner = pair.into_inner();
+        let kw = inner.next()?;
+        let kind = match kw.as_rule() {
+            Rule::kw_appoggiatura => GraceKind::Appoggiatura,
+            Rule::kw_acciaccatura => GraceKind::Acciaccatura,
+            _ => GraceKind::Grace,
+        };
+        let arg = inner.next();
+        let notes = match arg {
+            Some(b) if b.as_rule() == Rule::block => self.block(b),
+            Some(n) if n.as_rule() == Rule::note => vec![self.item(n)?],
+            other => {
+                self.missing_or_bad(
+                    &kw,
+                    other.as_ref(),
+                    "a grace note like d16, or several in braces { d16 e }",
+                );
+                return None;
+            }
+        };
+        let mut ok = !notes.is_empty();
+        for item in &notes {
+            if !matches!(item.kind, ItemKind::Note(_)) {
+                self.error(
+                    item.span.clone(),
+                    format!("{} takes notes only", kw.as_str().trim()),
+                )
+                .help
+                .push(
+                    "write the grace notes alone in the braces, as in \\grace { c16 d } e4".into(),
+                );
+                ok = false;
+            }
+        }
+        if notes.is_empty() {
+            self.error(
+                span_of(&kw),
+                format!(
+                    "{} needs at least one note in its braces",
+                    kw.as_str().trim()
+                ),
+            );
+        }
+        ok.then_some(ItemKind::Grace { kind, notes })
     }
 
     fn block_arg(
