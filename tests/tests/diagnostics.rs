@@ -254,6 +254,8 @@ const KINDS: &[&str] = &[
     "\\rit goes to a faster tempo",
     "this bar has",
     "the pickup bar has",
+    "the instrument plays one note at a time",
+    "has no note right before it to take the breath from",
     "takes notes only",
     "have no note after them to take their time from",
     "needs a grace note like d16",

@@ -1355,3 +1355,52 @@ fn grace_notes_take_their_time_from_the_principal_note() {
         [Approach::Detached, Approach::Legato, Approach::Legato]
     );
 }
+
+// ---------------------------------------------------------------- chords and breath marks
+
+#[test]
+fn a_chord_plays_its_top_note_with_a_warning() {
+    // The top notes G4, E4 and E5 (the ' raises the e); the chord's length sticks as a note's.
+    let (_, outcome) = outcome_with("<c e g>4 <g, c e>2 d <c e' g>4", CompileOptions::default());
+    let warnings: Vec<&str> = outcome
+        .diagnostics
+        .iter()
+        .map(|d| d.message.as_str())
+        .collect();
+    assert_eq!(
+        warnings,
+        [
+            "the instrument plays one note at a time: this chord of 3 notes plays its top note, G4",
+            "the instrument plays one note at a time: this chord of 3 notes plays its top note, E4",
+            "the instrument plays one note at a time: this chord of 3 notes plays its top note, E5",
+        ]
+    );
+    let compiled = outcome.compiled.expect("warnings only");
+    assert_notes_are(
+        "chords",
+        &compiled.timeline.notes,
+        &[
+            (67.0, 0.0, 0.5),
+            (64.0, 0.5, 1.0),
+            (62.0, 1.5, 1.0),
+            (76.0, 2.5, 0.5),
+        ],
+    );
+}
+
+#[test]
+fn a_breath_mark_lets_the_note_before_go_early() {
+    // The breath takes a quarter of the note before, at most 250 ms: c2 (1 s) and d4 (0.5 s)
+    // are pressed for 75 %, e1 (2 s) for 1 − 0.25/2 = 87.5 %; no note moves.
+    let text = "c2 \\breathe d4 \\breathe e1 \\breathe";
+    assert_eq!(gates(text), vec![0.75, 0.75, 0.875]);
+    assert_notes(text, &in_sequence(&[(60.0, 1.0), (62.0, 0.5), (64.0, 2.0)]));
+    // In a slur the note after the breath is pressed anew.
+    let notes = performance("( c4 d \\breathe e )").notes;
+    let approaches: Vec<Approach> = notes.iter().map(|n| n.approach).collect();
+    assert_eq!(
+        approaches,
+        [Approach::Detached, Approach::Legato, Approach::Detached]
+    );
+    assert_eq!(notes[1].gate, 0.75);
+}

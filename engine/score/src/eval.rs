@@ -367,6 +367,7 @@ const RESERVED: &[&str] = &[
     "repeat",
     "transpose",
     "partial",
+    "breathe",
     "grace",
     "acciaccatura",
     "appoggiatura",
@@ -1054,6 +1055,8 @@ impl<'a> Evaluator<'a> {
             ItemKind::Reference(name) => self.reference(name, span),
             ItemKind::Block(body) => self.nested(body, &item.span),
             ItemKind::Grace { kind, notes } => self.grace(*kind, notes, span),
+            ItemKind::Chord(notes) => self.chord(notes, span),
+            ItemKind::Breathe => self.breathe(span),
             // Navigation marks shape the playing order (`navigation_order`); played, they are silent.
             ItemKind::Navigation(_) => {}
             ItemKind::InstrumentCommand(call) => self.commands.push(TimedCommand {
@@ -1486,6 +1489,54 @@ impl<'a> Evaluator<'a> {
         }
         .transposed(self.transpose);
         Some((midi, spelling))
+    }
+
+    /// `<c e g>4`: the instruments play one note at a time, so a chord (written by mistake,
+    /// or from an import) plays its top note, with a warning that says which.
+    fn chord(&mut self, notes: &[ast::Note], span: Span) {
+        let written = |ev: &Self, n: &ast::Note| {
+            12 * (ev.octave + n.octave_shift)
+                + theory::NATURAL_SEMITONES[n.letter as usize]
+                + n.accidental.unwrap_or(ev.key[n.letter as usize])
+        };
+        let Some(top) = notes.iter().max_by_key(|n| written(self, n)) else {
+            return;
+        };
+        if notes.len() > 1
+            && let Some((midi, spelling)) = self.pitch(top, &span)
+        {
+            self.warning(
+                span.clone(),
+                format!(
+                    "the instrument plays one note at a time: this chord of {} notes plays its top note, {}",
+                    notes.len(),
+                    spelling.name(midi)
+                ),
+            )
+            .help
+            .push("write the melody's note alone, as in g4 for <c e g>4".into());
+        }
+        self.note(top, span);
+    }
+
+    /// `\breathe`: the note before is let go early for a breath, which takes a quarter of it
+    /// (at most 250 ms); the next note keeps its time, and is pressed anew even in a slur.
+    fn breathe(&mut self, span: Span) {
+        match self.notes.last_mut() {
+            Some(prev) if self.after_note => {
+                let breath = (prev.duration_s * 0.25).min(0.25);
+                prev.gate = prev.gate.min(1.0 - breath / prev.duration_s);
+                self.after_note = false;
+            }
+            _ => {
+                self.warning(
+                    span,
+                    "\\breathe has no note right before it to take the breath from",
+                )
+                .help
+                .push("write it right after a note: c2 \\breathe d2".into());
+            }
+        }
     }
 
     /// `\grace`, `\acciaccatura`, `\appoggiatura`: the notes wait for their principal note.

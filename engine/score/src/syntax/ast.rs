@@ -94,6 +94,10 @@ pub enum ItemKind {
     InstrumentCommand(CommandCall),
     /// `\segno`, `\coda`, `\fine`, `\dc-al-coda` …
     Navigation(Navigation),
+    /// `<c e g>4`: one note per pitch, each with the chord's length and marks.
+    Chord(Vec<Note>),
+    /// `\breathe`
+    Breathe,
     /// `\grace d16`, `\acciaccatura { d16 e }`, `\appoggiatura d8`: notes only.
     Grace {
         kind: GraceKind,

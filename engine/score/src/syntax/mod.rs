@@ -347,6 +347,37 @@ impl Builder<'_> {
             Rule::slur_open => ItemKind::SlurOpen,
             Rule::slur_close => ItemKind::SlurClose,
             Rule::tuplet => self.tuplet(pair)?,
+            Rule::chord => {
+                let pitches: Vec<(u8, Option<i32>, i32)> = pair
+                    .clone()
+                    .into_inner()
+                    .filter(|p| p.as_rule() == Rule::chord_pitch)
+                    .map(|p| {
+                        let mut pitch = (0, None, 0);
+                        for part in p.into_inner() {
+                            match part.as_rule() {
+                                Rule::pitch => (pitch.0, pitch.1) = pitch_of(part.as_str()),
+                                _ => pitch.2 = octave_shift(part.as_str()),
+                            }
+                        }
+                        pitch
+                    })
+                    .collect();
+                // The chord's length, cents and marks, read as a note's.
+                let shared = self.note(pair)?;
+                ItemKind::Chord(
+                    pitches
+                        .into_iter()
+                        .map(|(letter, accidental, octave_shift)| Note {
+                            letter,
+                            accidental,
+                            octave_shift,
+                            ..shared.clone()
+                        })
+                        .collect(),
+                )
+            }
+            Rule::breathe => ItemKind::Breathe,
             Rule::grace => self.grace(pair)?,
             Rule::repeat_block => self.repeat(pair)?,
             Rule::transpose => self.transpose(pair)?,
@@ -473,11 +504,7 @@ impl Builder<'_> {
             let span = span_of(&part);
             match part.as_rule() {
                 Rule::pitch => (note.letter, note.accidental) = pitch_of(part.as_str()),
-                Rule::octave_marks => {
-                    let s = part.as_str();
-                    let n = s.chars().count() as i32;
-                    note.octave_shift = if s.starts_with('\'') { n } else { -n };
-                }
+                Rule::octave_marks => note.octave_shift = octave_shift(part.as_str()),
                 Rule::length => note.length = self.length(part),
                 Rule::cents => match part.as_str()[..part.as_str().len() - 1].parse::<f64>() {
                     Ok(c) if c.abs() <= 1200.0 => note.cents = c,
@@ -1489,6 +1516,12 @@ fn bar_kind(text: &str) -> Option<BarKind> {
             None => BarKind::Ending(number(text.strip_prefix('|')?)?),
         },
     })
+}
+
+/// The octaves that octave marks move a note: `'''` up three, `,` down one.
+fn octave_shift(marks: &str) -> i32 {
+    let n = marks.chars().count() as i32;
+    if marks.starts_with('\'') { n } else { -n }
 }
 
 /// `"f#"` → (3, Some(1)); `"e"` → (2, None).
