@@ -79,14 +79,17 @@ pub struct SourceFile {
 }
 
 impl SourceFile {
-    /// A UTF-8 byte order mark at the start (which some Windows editors write) is dropped:
-    /// it is not part of the music, and columns count from after it.
+    /// A UTF-8 byte order mark at the start (which some Windows editors write) is kept in the
+    /// text, so that spans from any parser of it stay right, but it is not part of line 1:
+    /// columns count from after it, and snippets leave it out.
     pub fn new(name: impl Into<String>, text: impl Into<String>) -> SourceFile {
-        let mut text = text.into();
-        if text.starts_with('\u{feff}') {
-            text.drain(..'\u{feff}'.len_utf8());
-        }
-        let line_starts = std::iter::once(0)
+        let text = text.into();
+        let first_line = if text.starts_with('\u{feff}') {
+            '\u{feff}'.len_utf8()
+        } else {
+            0
+        };
+        let line_starts = std::iter::once(first_line)
             .chain(text.match_indices('\n').map(|(i, _)| i + 1))
             .collect();
         SourceFile {
@@ -107,7 +110,10 @@ impl SourceFile {
 
     /// The 1-based line and column (in characters) of byte `offset`.
     pub fn line_col(&self, offset: usize) -> (usize, usize) {
-        let offset = self.floor_char_boundary(offset.min(self.text.len()));
+        // An offset inside the byte order mark is the start of line 1.
+        let offset = self
+            .floor_char_boundary(offset.min(self.text.len()))
+            .max(self.line_starts[0]);
         let line = self.line_starts.partition_point(|&s| s <= offset) - 1;
         let start = self.line_starts[line];
         let col = if self.ascii {
@@ -164,9 +170,10 @@ impl SourceFile {
         const WINDOW: usize = 60;
         let line_start = self.line_starts[line - 1];
         // A span may start on the line's own `\r` or `\n`, which `text` leaves out.
-        let at = (self.floor_char_boundary(diagnostic.span.start.min(self.text.len()))
-            - line_start)
-            .min(text.len());
+        let at = (self
+            .floor_char_boundary(diagnostic.span.start.min(self.text.len()))
+            .saturating_sub(line_start))
+        .min(text.len());
         let before: Vec<char> = text[..at].chars().rev().take(WINDOW + 1).collect();
         let cut_before = before.len() > WINDOW;
         let shown_before: String = before.iter().take(WINDOW).rev().collect();
@@ -253,9 +260,11 @@ mod tests {
     #[test]
     fn a_byte_order_mark_is_not_a_column() {
         let f = SourceFile::new("bom.score", "\u{feff}c4 dx\n");
-        assert_eq!(f.text(), "c4 dx\n");
-        assert_eq!(f.line_col(4), (1, 5));
-        let text = f.render(&Diagnostic::error(4..5, "expected a duration"));
+        // The x is byte 7: after the three bytes of the mark, column 5.
+        assert_eq!(f.line_col(7), (1, 5));
+        assert_eq!(f.line_col(0), (1, 1));
+        assert_eq!(f.line_text(1), "c4 dx");
+        let text = f.render(&Diagnostic::error(7..8, "expected a duration"));
         assert!(text.contains("1 | c4 dx\n"), "{text}");
         assert!(text.contains("  |     ^\n"), "{text}");
     }

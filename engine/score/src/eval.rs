@@ -220,6 +220,16 @@ fn sticky_use(
     None
 }
 
+/// Grace notes waiting for their principal note.
+#[derive(Debug, Clone)]
+struct PendingGrace {
+    kind: ast::GraceKind,
+    /// The grace notes with their spans.
+    notes: Vec<(ast::Note, Span)>,
+    /// The `\grace` command's span.
+    span: Span,
+}
+
 /// A linear tempo change in progress.
 #[derive(Debug, Clone, Copy)]
 struct Ramp {
@@ -325,7 +335,7 @@ struct Evaluator<'a> {
     pending_slide: Option<(SlideSpec, Span)>,
     pending_dynamic: Option<(u8, Span)>,
     /// Grace notes waiting for their principal note.
-    pending_grace: Option<(ast::GraceKind, Vec<(ast::Note, Span)>, Span)>,
+    pending_grace: Option<PendingGrace>,
     hairpin: Option<(Hairpin, usize, Span)>,
     hairpins: Vec<(usize, usize)>,
 
@@ -1268,8 +1278,8 @@ impl<'a> Evaluator<'a> {
     }
 
     fn rest(&mut self, rest: &ast::Rest, span: Span) {
-        if let Some((_, _, grace)) = self.pending_grace.take() {
-            self.grace_without_note(grace);
+        if let Some(grace) = self.pending_grace.take() {
+            self.grace_without_note(grace.span);
         }
         if let Some((_, slide_span)) = self.pending_slide.take() {
             let (line, col) = self.source.line_col(span.start);
@@ -1316,8 +1326,8 @@ impl<'a> Evaluator<'a> {
         };
         // Grace notes before this one take their time from its start.
         let (start_s, seconds, graced) = match self.pending_grace.take() {
-            Some((kind, graces, _)) => {
-                let taken = self.play_graces(kind, &graces, note, start_s, seconds);
+            Some(grace) => {
+                let taken = self.play_graces(grace.kind, &grace.notes, note, start_s, seconds);
                 (start_s + taken, seconds - taken, taken > 0.0)
             }
             None => (start_s, seconds, false),
@@ -1550,8 +1560,8 @@ impl<'a> Evaluator<'a> {
             .push("put the grace notes before the tie's or slide's first note".into());
             return;
         }
-        if let Some((_, _, old)) = self.pending_grace.take() {
-            self.grace_without_note(old);
+        if let Some(old) = self.pending_grace.take() {
+            self.grace_without_note(old.span);
         }
         let notes = items
             .iter()
@@ -1560,7 +1570,7 @@ impl<'a> Evaluator<'a> {
                 _ => None,
             })
             .collect();
-        self.pending_grace = Some((kind, notes, span));
+        self.pending_grace = Some(PendingGrace { kind, notes, span });
     }
 
     fn grace_without_note(&mut self, span: Span) {
@@ -1810,8 +1820,8 @@ impl<'a> Evaluator<'a> {
                 .help
                 .push("add ) after its last note".into());
         }
-        if let Some((_, _, span)) = self.pending_grace.take() {
-            self.grace_without_note(span);
+        if let Some(grace) = self.pending_grace.take() {
+            self.grace_without_note(grace.span);
         }
         if let Some(span) = self.pending_tie.take() {
             self.error(span, "a tie ~ must be followed by a note of the same pitch");
