@@ -255,6 +255,7 @@ const KINDS: &[&str] = &[
     "this bar has",
     "the pickup bar has",
     "the instrument plays one note at a time",
+    "expected a chord like <c e g>4",
     "has no note right before it to take the breath from",
     "takes notes only",
     "have no note after them to take their time from",

@@ -153,77 +153,41 @@ pub enum JumpUntil {
 }
 
 impl Navigation {
-    /// The mark as it is written.
-    pub fn written(self) -> &'static str {
+    /// Every mark with the way it is written: the one table for both directions.
+    const WRITTEN: [(Navigation, &'static str); 10] = {
         use JumpTo::*;
         use JumpUntil::*;
-        match self {
-            Navigation::Segno => "\\segno",
-            Navigation::ToCoda => "\\tocoda",
-            Navigation::Coda => "\\coda",
-            Navigation::Fine => "\\fine",
-            Navigation::Jump {
-                to: Start,
-                until: Plain,
-            } => "\\dc",
-            Navigation::Jump {
-                to: Segno,
-                until: Plain,
-            } => "\\ds",
-            Navigation::Jump {
-                to: Start,
-                until: Fine,
-            } => "\\dc-al-fine",
-            Navigation::Jump {
-                to: Segno,
-                until: Fine,
-            } => "\\ds-al-fine",
-            Navigation::Jump {
-                to: Start,
-                until: Coda,
-            } => "\\dc-al-coda",
-            Navigation::Jump {
-                to: Segno,
-                until: Coda,
-            } => "\\ds-al-coda",
+        const fn jump(to: JumpTo, until: JumpUntil) -> Navigation {
+            Navigation::Jump { to, until }
         }
+        [
+            (Navigation::Segno, "\\segno"),
+            (Navigation::ToCoda, "\\tocoda"),
+            (Navigation::Coda, "\\coda"),
+            (Navigation::Fine, "\\fine"),
+            (jump(Start, Plain), "\\dc"),
+            (jump(Segno, Plain), "\\ds"),
+            (jump(Start, Fine), "\\dc-al-fine"),
+            (jump(Segno, Fine), "\\ds-al-fine"),
+            (jump(Start, Coda), "\\dc-al-coda"),
+            (jump(Segno, Coda), "\\ds-al-coda"),
+        ]
+    };
+
+    /// The mark as it is written.
+    pub fn written(self) -> &'static str {
+        Self::WRITTEN
+            .iter()
+            .find(|(mark, _)| *mark == self)
+            .map_or("", |(_, text)| text)
     }
 
     /// The mark written as `text` (one of the forms of the `navigation` rule).
     pub fn from_written(text: &str) -> Option<Navigation> {
-        use JumpTo::*;
-        use JumpUntil::*;
-        Some(match text {
-            "\\segno" => Navigation::Segno,
-            "\\tocoda" => Navigation::ToCoda,
-            "\\coda" => Navigation::Coda,
-            "\\fine" => Navigation::Fine,
-            "\\dc" => Navigation::Jump {
-                to: Start,
-                until: Plain,
-            },
-            "\\ds" => Navigation::Jump {
-                to: Segno,
-                until: Plain,
-            },
-            "\\dc-al-fine" => Navigation::Jump {
-                to: Start,
-                until: Fine,
-            },
-            "\\ds-al-fine" => Navigation::Jump {
-                to: Segno,
-                until: Fine,
-            },
-            "\\dc-al-coda" => Navigation::Jump {
-                to: Start,
-                until: Coda,
-            },
-            "\\ds-al-coda" => Navigation::Jump {
-                to: Segno,
-                until: Coda,
-            },
-            _ => return None,
-        })
+        Self::WRITTEN
+            .iter()
+            .find(|(_, written)| *written == text)
+            .map(|(mark, _)| *mark)
     }
 }
 

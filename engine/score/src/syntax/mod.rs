@@ -441,6 +441,14 @@ impl Builder<'_> {
                     quote(text)
                 ),
             ),
+            '<' => Diagnostic::error(
+                span,
+                format!(
+                    "expected a chord like <c e g>4, found {}",
+                    quote(text)
+                ),
+            )
+            .with_help("a chord's notes stand between < and > on one line, separated by spaces; its length follows the >"),
             _ => Diagnostic::error(
                 span,
                 format!(
@@ -672,11 +680,14 @@ impl Builder<'_> {
             _ => None,
         };
         if fermata.is_none() {
+            let found = match text.trim_end_matches(')') {
+                "" => "nothing".to_string(),
+                arg => quote(arg),
+            };
             self.error(
                 span,
                 format!(
-                    "a fermata holds a note by a factor over 1x and at most 10x, or for a time up to 60s; found {}",
-                    quote(text.trim_end_matches(')'))
+                    "a fermata holds a note by a factor over 1x and at most 10x, or for a time up to 60s; found {found}"
                 ),
             )
             .help
