@@ -153,27 +153,7 @@ fn every_example_score_compiles_strictly() {
             .unwrap_or(path)
             .display()
             .to_string();
-        let source = SourceFile::new(name.clone(), text);
-        let mut instrument = Otamatone::nominal();
-        let outcome = servoscore_score::compile(
-            &source,
-            &mut instrument,
-            CompileOptions {
-                strict: true,
-                ..Default::default()
-            },
-        );
-        if !outcome.diagnostics.is_empty() {
-            failures.push(render_all(&source, &outcome.diagnostics));
-            continue;
-        }
-        let compiled = outcome.compiled.expect("no diagnostics, so compiled");
-        if compiled.timeline.notes.is_empty() {
-            failures.push(format!("{name}: no notes"));
-        }
-        if let Err(e) = check_keyframe_invariants(&compiled) {
-            failures.push(format!("{name}: {e}"));
-        }
+        failures.extend(strict_failure(name, text));
     }
     assert!(
         failures.is_empty(),
@@ -182,4 +162,63 @@ fn every_example_score_compiles_strictly() {
         files.len(),
         failures.join("\n")
     );
+}
+
+/// What is wrong with `text` compiled with --strict: a diagnostic, no notes, broken keyframes.
+fn strict_failure(name: String, text: String) -> Option<String> {
+    let source = SourceFile::new(name.clone(), text);
+    let mut instrument = Otamatone::nominal();
+    let outcome = servoscore_score::compile(
+        &source,
+        &mut instrument,
+        CompileOptions {
+            strict: true,
+            ..Default::default()
+        },
+    );
+    if !outcome.diagnostics.is_empty() {
+        return Some(render_all(&source, &outcome.diagnostics));
+    }
+    let compiled = outcome.compiled.expect("no diagnostics, so compiled");
+    if compiled.timeline.notes.is_empty() {
+        return Some(format!("{name}: no notes"));
+    }
+    check_keyframe_invariants(&compiled)
+        .err()
+        .map(|e| format!("{name}: {e}"))
+}
+
+#[test]
+fn every_score_example_in_the_language_guide_compiles_strictly() {
+    // The ```score blocks of docs/score-language.md are what a reader copies first.
+    let guide = workspace_root().join("docs/score-language.md");
+    let text = std::fs::read_to_string(&guide).unwrap();
+    let mut blocks = Vec::new();
+    let mut current: Option<(usize, String)> = None;
+    for (i, line) in text.lines().enumerate() {
+        match &mut current {
+            None if line.trim_start() == "```score" => current = Some((i + 1, String::new())),
+            Some(_) if line.trim_start().starts_with("```") => blocks.extend(current.take()),
+            Some((_, block)) => {
+                block.push_str(line.trim_start());
+                block.push('\n');
+            }
+            None => {}
+        }
+    }
+    assert!(
+        blocks.len() >= 50,
+        "only {} score blocks found",
+        blocks.len()
+    );
+    let failures: Vec<String> = blocks
+        .into_iter()
+        .filter_map(|(line, block)| {
+            strict_failure(
+                format!("docs/score-language.md, block at line {line}"),
+                block,
+            )
+        })
+        .collect();
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
