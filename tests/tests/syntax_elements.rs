@@ -14,8 +14,9 @@
 
 mod common;
 
-use common::{actions_of, compiled, frames_of, performance};
+use common::{actions_of, compiled, frames_of, outcome_with, performance};
 use servoscore_plugin_sdk::{Instrument, NoteRequest};
+use servoscore_score::CompileOptions;
 use servoscore_score::eval::{Approach, Note};
 use servoscore_score::keyframes::Action;
 use servoscore_score::syntax::ast::SlideCurve;
@@ -1018,4 +1019,388 @@ fn instrument_commands() {
         &c.timeline.notes,
         &quarters(&[60.0, 62.0, 64.0, 65.0, 67.0, 69.0, 71.0]),
     );
+}
+
+// ---------------------------------------------------------------- pickups and repeats (issue 19)
+
+#[test]
+fn a_partial_pickup_is_played_once_when_the_repeat_goes_back_to_the_start() {
+    // 2/4 at 4=120: an eighth 0.25 s, a quarter 0.5 s. The repeat without |: goes back to the
+    // first full bar: g c d, then c d again.
+    assert_notes(
+        "\\time 2/4 \\partial 8 g8 | c4 d4 :|",
+        &in_sequence(&[
+            (67.0, 0.25),
+            (60.0, 0.5),
+            (62.0, 0.5),
+            (60.0, 0.5),
+            (62.0, 0.5),
+        ]),
+    );
+    // The same with endings: g, c, d (ending 1), c, e (ending 2).
+    assert_notes(
+        "\\partial 4 g4 | c1 |1 d1 :|2 e1 |]",
+        &in_sequence(&[
+            (67.0, 0.5),
+            (60.0, 2.0),
+            (62.0, 2.0),
+            (60.0, 2.0),
+            (64.0, 2.0),
+        ]),
+    );
+    // A |: before the pickup repeats it too; the last bar (3 eighths) completes it.
+    assert_eq!(
+        midis("\\time 2/4 |: \\partial 8 g8 | c4 d4 | e4 f8 :|"),
+        vec![67.0, 60.0, 62.0, 64.0, 65.0, 67.0, 60.0, 62.0, 64.0, 65.0]
+    );
+    // After a double bar, a section's \partial pickup is played once too.
+    assert_notes(
+        "\\time 2/4 c2 || \\partial 8 g8 | c'4 d'4 | e'4. :|",
+        &in_sequence(&[
+            (60.0, 1.0),
+            (67.0, 0.25),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+        ]),
+    );
+}
+
+#[test]
+fn pickups_in_mid_piece_are_not_bar_check_warnings() {
+    // A section that starts with a pickup after :|: the A part's last bar (3 eighths) and the
+    // B part's pickup (1 eighth) make one bar, as printed. Playing order: d, g a b, g a b
+    // (back to the first full bar), then b c' d' e' twice (back to the B part's start).
+    assert_notes(
+        "\\time 2/4 \\partial 8 d8 | g4 a4 | b4. :| b8 | c'4 d'4 | e'4. :|",
+        &in_sequence(&[
+            (62.0, 0.25),
+            (67.0, 0.5),
+            (69.0, 0.5),
+            (71.0, 0.75),
+            (67.0, 0.5),
+            (69.0, 0.5),
+            (71.0, 0.75),
+            (71.0, 0.25),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+            (71.0, 0.25),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 0.75),
+        ]),
+    );
+    // Endings that start in the middle of a bar: g2 + a4 and g2 + c'4 are bars of 3/4.
+    assert_notes(
+        "\\time 3/4 c4 |: e2 f4 | g2 |1 f4 :|2 c'4 |]",
+        &in_sequence(&[
+            (60.0, 0.5),
+            (64.0, 1.0),
+            (65.0, 0.5),
+            (67.0, 1.0),
+            (65.0, 0.5),
+            (64.0, 1.0),
+            (65.0, 0.5),
+            (67.0, 1.0),
+            (72.0, 0.5),
+        ]),
+    );
+}
+
+#[test]
+fn strict_accepts_mid_piece_pickups_and_still_refuses_a_wrong_bar() {
+    let strict = CompileOptions {
+        strict: true,
+        ..CompileOptions::default()
+    };
+    let tune = "\\time 2/4 \\partial 8 d8 | g4 a4 | b4. :| b8 | c'4 d'4 | e'4. :|";
+    let (source, outcome) = outcome_with(tune, strict);
+    assert!(
+        outcome.diagnostics.is_empty(),
+        "{}",
+        common::render_all(&source, &outcome.diagnostics)
+    );
+    // The same tune with one eighth too many in the B part's first full bar.
+    let wrong = "\\time 2/4 \\partial 8 d8 | g4 a4 | b4. :| b8 | c'4 d'4 e8 | e'4. :|";
+    let (_, outcome) = outcome_with(wrong, strict);
+    assert!(outcome.compiled.is_none());
+    let messages: Vec<&str> = outcome
+        .diagnostics
+        .iter()
+        .map(|d| d.message.as_str())
+        .collect();
+    assert_eq!(
+        messages,
+        ["this bar has 2 1/2 beats, but the meter 2/4 needs 2 beats"],
+        "{messages:?}"
+    );
+}
+
+#[test]
+fn the_octave_still_follows_the_playing_order_across_a_repeat() {
+    // The second pass starts in o5 (a warning says so; tests/diagnostics/repeat_state.score).
+    let (_, outcome) = outcome_with("o4 |: c4 d e f | o5 g1 :|", CompileOptions::default());
+    let midis: Vec<f64> = outcome
+        .compiled
+        .expect("a warning only")
+        .timeline
+        .notes
+        .iter()
+        .map(|n| n.midi)
+        .collect();
+    assert_eq!(
+        midis,
+        [60.0, 62.0, 64.0, 65.0, 79.0, 72.0, 74.0, 76.0, 77.0, 79.0]
+    );
+}
+
+#[test]
+fn unicode_accidentals_are_synonyms() {
+    // ♯ ♭ ♮ and their doubles mean # b n ## bb, on notes and in \key.
+    assert_eq!(
+        midis("f♯4 b♭ e♭♭ c♯♯ \\key f \\major b b♮"),
+        vec![66.0, 70.0, 62.0, 62.0, 70.0, 71.0]
+    );
+    assert_eq!(midis("\\key e♭ \\major e a b"), vec![63.0, 68.0, 70.0]);
+}
+
+#[test]
+fn notes_are_named_by_the_key_they_are_written_in() {
+    // E flat major: e b a are Eb Bb Ab, both in the notes and in the JSON `name`; a note
+    // written with a sharp stays sharp; a transposed note keeps the key's flats.
+    let c = compiled("\\key eb \\major e b a d# \\transpose +1 { d } \\key d \\major f c");
+    let names: Vec<String> = c.timeline.notes.iter().map(|n| n.name()).collect();
+    assert_eq!(names, ["Eb4", "Bb4", "Ab4", "D#4", "Eb4", "F#4", "C#4"]);
+    let json: serde_json::Value =
+        serde_json::from_str(&servoscore_score::output::to_json(&c)).unwrap();
+    let json_names: Vec<&str> = json["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(json_names, names);
+}
+
+// ---------------------------------------------------------------- navigation
+
+#[test]
+fn da_capo_al_fine_goes_back_to_the_start_and_ends_at_fine() {
+    // First pass C D E F G, A B C' D' E'; the return from the start ends at \fine after G.
+    assert_notes(
+        "c4 d e f | g1 || \\fine a4 b c' d' | e'1 |] \\dc-al-fine",
+        &in_sequence(&[
+            (60.0, 0.5),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 2.0),
+            (69.0, 0.5),
+            (71.0, 0.5),
+            (72.0, 0.5),
+            (74.0, 0.5),
+            (76.0, 2.0),
+            (60.0, 0.5),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 2.0),
+        ]),
+    );
+}
+
+#[test]
+fn dal_segno_al_coda_takes_the_repeats_once_on_the_return() {
+    // First pass: C, D E F G twice, A B, C'; back to the segno: D E F G once, A B; at \tocoda
+    // on to the coda: E'.
+    assert_notes(
+        "c1 | \\segno |: d4 e f g :| a2 b2 | \\tocoda c'1 |] \\ds-al-coda \\coda e'1 |]",
+        &in_sequence(&[
+            (60.0, 2.0),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 0.5),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 0.5),
+            (69.0, 1.0),
+            (71.0, 1.0),
+            (72.0, 2.0),
+            (62.0, 0.5),
+            (64.0, 0.5),
+            (65.0, 0.5),
+            (67.0, 0.5),
+            (69.0, 1.0),
+            (71.0, 1.0),
+            (76.0, 2.0),
+        ]),
+    );
+}
+
+#[test]
+fn a_plain_da_capo_plays_the_last_ending_on_the_return() {
+    // C D C E, then from the start once: C and the last ending E.
+    assert_notes(
+        "|: c1 |1 d1 :|2 e1 |] \\dc",
+        &in_sequence(&[
+            (60.0, 2.0),
+            (62.0, 2.0),
+            (60.0, 2.0),
+            (64.0, 2.0),
+            (60.0, 2.0),
+            (64.0, 2.0),
+        ]),
+    );
+    // A plain \dc stops at a \fine when there is one, and \ds goes back to the \segno.
+    assert_eq!(midis("c1 | \\fine d1 |] \\dc"), vec![60.0, 62.0, 60.0]);
+    assert_eq!(
+        midis("c1 | \\segno d1 | e1 |] \\ds"),
+        vec![60.0, 62.0, 64.0, 62.0, 64.0]
+    );
+}
+
+// ---------------------------------------------------------------- fermata
+
+#[test]
+fn fermatas_hold_notes_and_rests_without_changing_the_bar_count() {
+    // \fermata doubles the note (d4: 1 s), (3x) triples it (d2: 3 s), (1.5s) and (500ms) set
+    // the whole length; the bars still count the written lengths (no warnings).
+    let text = "c4 d4\\fermata e f | d2\\fermata(3x) c4\\fermata(1.5s) r4\\fermata(500ms) | e1 |]";
+    let timeline = performance(text);
+    assert_notes_are(
+        text,
+        &timeline.notes,
+        &[
+            (60.0, 0.0, 0.5),
+            (62.0, 0.5, 1.0),
+            (64.0, 1.5, 0.5),
+            (65.0, 2.0, 0.5),
+            (62.0, 2.5, 3.0),
+            (60.0, 5.5, 1.5),
+            (64.0, 7.5, 2.0),
+        ],
+    );
+    // The tempo map plays the held notes slower: over the 9.5 s it still covers three bars
+    // (three whole notes), so MIDI export keeps the bar lines where they are.
+    let points = &timeline.tempo;
+    let wholes: f64 = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let until = points.get(i + 1).map_or(timeline.duration_s, |q| q.time_s);
+            p.whole_per_s * (until - p.time_s)
+        })
+        .sum();
+    assert!(close(timeline.duration_s, 9.5), "{}", timeline.duration_s);
+    assert!((wholes - 3.0).abs() < 1e-9, "{wholes} {points:?}");
+    // A fermata on the last note of a tie holds the tied note.
+    assert_notes(
+        "c2~ c4\\fermata d4",
+        &in_sequence(&[(60.0, 2.0), (62.0, 0.5)]),
+    );
+}
+
+// ---------------------------------------------------------------- grace notes
+
+#[test]
+fn grace_notes_take_their_time_from_the_principal_note() {
+    // An acciaccatura plays at its written length (d16: 0.125 s at 4=120) from the principal
+    // note's start; the principal note C keeps the rest of its quarter (0.375 s). Grace notes
+    // are not counted in the bar, nor do they change the sticky length.
+    assert_notes(
+        "\\acciaccatura d16 c4 e f g |",
+        &[
+            (62.0, 0.0, 0.125),
+            (60.0, 0.125, 0.375),
+            (64.0, 0.5, 0.5),
+            (65.0, 1.0, 0.5),
+            (67.0, 1.5, 0.5),
+        ],
+    );
+    // An appoggiatura takes half the principal note (c2: 0.5 of 1 s), two thirds of a dotted
+    // one (c2.: 1 s of 1.5 s).
+    assert_notes(
+        "\\appoggiatura d8 c2 \\appoggiatura d8 c2.",
+        &[
+            (62.0, 0.0, 0.5),
+            (60.0, 0.5, 0.5),
+            (62.0, 1.0, 1.0),
+            (60.0, 2.0, 0.5),
+        ],
+    );
+    // \grace with four 16ths (0.5 s as written, the ones without a length are 16ths) before an
+    // eighth (0.25 s): squeezed into half of it, 1/32 s each.
+    assert_notes(
+        "\\grace { d16 e f g } c8",
+        &[
+            (62.0, 0.0, 0.031_25),
+            (64.0, 0.031_25, 0.031_25),
+            (65.0, 0.0625, 0.031_25),
+            (67.0, 0.093_75, 0.031_25),
+            (60.0, 0.125, 0.125),
+        ],
+    );
+    // On the instrument the grace notes are slurred into the principal note: the finger
+    // presses once and glides.
+    let notes = performance("\\acciaccatura { d16 e } c4").notes;
+    let approaches: Vec<Approach> = notes.iter().map(|n| n.approach).collect();
+    assert_eq!(
+        approaches,
+        [Approach::Detached, Approach::Legato, Approach::Legato]
+    );
+}
+
+// ---------------------------------------------------------------- chords and breath marks
+
+#[test]
+fn a_chord_plays_its_top_note_with_a_warning() {
+    // The top notes G4, E4 and E5 (the ' raises the e); the chord's length sticks as a note's.
+    let (_, outcome) = outcome_with("<c e g>4 <g, c e>2 d <c e' g>4", CompileOptions::default());
+    let warnings: Vec<&str> = outcome
+        .diagnostics
+        .iter()
+        .map(|d| d.message.as_str())
+        .collect();
+    assert_eq!(
+        warnings,
+        [
+            "the instrument plays one note at a time: this chord of 3 notes plays its top note, G4",
+            "the instrument plays one note at a time: this chord of 3 notes plays its top note, E4",
+            "the instrument plays one note at a time: this chord of 3 notes plays its top note, E5",
+        ]
+    );
+    let compiled = outcome.compiled.expect("warnings only");
+    assert_notes_are(
+        "chords",
+        &compiled.timeline.notes,
+        &[
+            (67.0, 0.0, 0.5),
+            (64.0, 0.5, 1.0),
+            (62.0, 1.5, 1.0),
+            (76.0, 2.5, 0.5),
+        ],
+    );
+}
+
+#[test]
+fn a_breath_mark_lets_the_note_before_go_early() {
+    // The breath takes a quarter of the note before, at most 250 ms: c2 (1 s) and d4 (0.5 s)
+    // are pressed for 75 %, e1 (2 s) for 1 − 0.25/2 = 87.5 %; no note moves.
+    let text = "c2 \\breathe d4 \\breathe e1 \\breathe";
+    assert_eq!(gates(text), vec![0.75, 0.75, 0.875]);
+    assert_notes(text, &in_sequence(&[(60.0, 1.0), (62.0, 0.5), (64.0, 2.0)]));
+    // In a slur the note after the breath is pressed anew.
+    let notes = performance("( c4 d \\breathe e )").notes;
+    let approaches: Vec<Approach> = notes.iter().map(|n| n.approach).collect();
+    assert_eq!(
+        approaches,
+        [Approach::Detached, Approach::Legato, Approach::Detached]
+    );
+    assert_eq!(notes[1].gate, 0.75);
 }

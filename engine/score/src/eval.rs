@@ -14,6 +14,7 @@ use std::rc::Rc;
 use servoscore_plugin_sdk::Articulation;
 use servoscore_plugin_sdk::pitch::midi_to_hz;
 
+use crate::bars::{BarCheck, PartialPlace};
 use crate::diagnostic::{Diagnostic, SourceFile, Span};
 use crate::front_matter::Header;
 use crate::syntax::ast::{
@@ -77,9 +78,18 @@ pub struct Note {
     pub gate: f64,
     pub approach: Approach,
     pub vibrato: Option<Vibrato>,
+    /// How the note is spelled: as written, the key signature applied.
+    pub spelling: theory::Spelling,
     pub span: Span,
     pub line: usize,
     pub col: usize,
+}
+
+impl Note {
+    /// The note's name spelled as written: `Eb6` in E flat major, `F#4+15c`.
+    pub fn name(&self) -> String {
+        self.spelling.name(self.midi)
+    }
 }
 
 /// An instrument command at its place in the music.
@@ -121,6 +131,7 @@ impl Timeline {
         for note in &mut self.notes {
             note.midi += semitones;
             note.hz = midi_to_hz(note.midi, self.a4_hz);
+            note.spelling = note.spelling.transposed(semitones.round() as i32);
         }
     }
 }
@@ -135,6 +146,88 @@ pub fn evaluate(
     let mut ev = Evaluator::new(header, source, diags);
     ev.sequence(&score.items);
     ev.finish()
+}
+
+/// The sticky settings a repeat's passes should start alike with, where one started.
+#[derive(Debug, Clone)]
+struct Sticky {
+    /// The first item of the repeated music.
+    at: Span,
+    octave: i32,
+    octave_at: Option<Span>,
+    length: Length,
+    length_at: Option<Span>,
+}
+
+/// One of the sticky settings a repeat's return is checked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Setting {
+    Octave,
+    Length,
+}
+
+/// `4.`, `250ms`: a length as it is written after a note.
+fn describe_length(length: Length) -> String {
+    match length {
+        Length::Value(v) => format!("{}{}", v.denominator, ".".repeat(v.dots as usize)),
+        Length::Seconds(s) if s < 1.0 => format!("{}ms", (s * 1e6).round() / 1e3),
+        Length::Seconds(s) => format!("{s}s"),
+    }
+}
+
+/// Whether the first note of `music` takes the octave in force, or the first note or rest the
+/// length in force, before an `o` or a written length replaces it.
+/// Variables are looked into as they are played; anything deeper than `depth` 64 counts as
+/// taking it.
+fn takes_sticky(
+    music: &[Item],
+    setting: Setting,
+    variables: &HashMap<String, (Rc<Vec<Item>>, Span)>,
+    depth: usize,
+) -> bool {
+    sticky_use(music, setting, variables, depth).unwrap_or(false)
+}
+
+/// [`takes_sticky`]: `None` when `music` neither takes nor replaces it.
+fn sticky_use(
+    music: &[Item],
+    setting: Setting,
+    variables: &HashMap<String, (Rc<Vec<Item>>, Span)>,
+    depth: usize,
+) -> Option<bool> {
+    if depth > crate::syntax::MAX_NESTING {
+        return Some(true);
+    }
+    let octave = setting == Setting::Octave;
+    for item in music {
+        let found = match &item.kind {
+            ItemKind::Note(note) => Some(octave || note.length.is_none()),
+            ItemKind::Rest(rest) if !octave => Some(rest.length.is_none()),
+            ItemKind::Octave(_) if octave => Some(false),
+            ItemKind::Tuplet { body, .. }
+            | ItemKind::Repeat { body, .. }
+            | ItemKind::Transpose { body, .. }
+            | ItemKind::Block(body) => sticky_use(body, setting, variables, depth + 1),
+            ItemKind::Reference(name) => variables
+                .get(name)
+                .and_then(|(body, _)| sticky_use(body, setting, variables, depth + 1)),
+            _ => None,
+        };
+        if found.is_some() {
+            return found;
+        }
+    }
+    None
+}
+
+/// Grace notes waiting for their principal note.
+#[derive(Debug, Clone)]
+struct PendingGrace {
+    kind: ast::GraceKind,
+    /// The grace notes with their spans.
+    notes: Vec<(ast::Note, Span)>,
+    /// The `\grace` command's span.
+    span: Span,
 }
 
 /// A linear tempo change in progress.
@@ -225,18 +318,10 @@ struct Evaluator<'a> {
 
     time_s: f64,
 
-    // Bar checks.
-    bar_pos: Frac,
-    /// False once a time-based duration (250ms) is in the bar: it cannot be counted.
-    bar_metered: bool,
-    /// Whether anything has sounded or rested since the last bar line.
-    bar_used: bool,
-    bars_checked: usize,
-    partial: Option<Frac>,
-    pickup: Option<Frac>,
-    warned_bars: std::collections::HashSet<usize>,
-    /// Whether the bar being counted started at `|:` (it may be a pickup's repeat).
-    bar_from_repeat_start: bool,
+    bars: BarCheck,
+    /// Where the octave and the length in force were last written (`None`: the defaults).
+    octave_at: Option<Span>,
+    length_at: Option<Span>,
 
     // Connections between notes.
     slur: Option<Span>,
@@ -249,6 +334,8 @@ struct Evaluator<'a> {
     pending_tie: Option<Span>,
     pending_slide: Option<(SlideSpec, Span)>,
     pending_dynamic: Option<(u8, Span)>,
+    /// Grace notes waiting for their principal note.
+    pending_grace: Option<PendingGrace>,
     hairpin: Option<(Hairpin, usize, Span)>,
     hairpins: Vec<(usize, usize)>,
 
@@ -290,6 +377,17 @@ const RESERVED: &[&str] = &[
     "repeat",
     "transpose",
     "partial",
+    "breathe",
+    "grace",
+    "acciaccatura",
+    "appoggiatura",
+    "fermata",
+    "segno",
+    "coda",
+    "tocoda",
+    "fine",
+    "dc",
+    "ds",
     "ppp",
     "pp",
     "p",
@@ -334,14 +432,9 @@ impl<'a> Evaluator<'a> {
             transpose: 0,
             tuplet: Frac::ONE,
             time_s: 0.0,
-            bar_pos: Frac::ZERO,
-            bar_metered: true,
-            bar_used: false,
-            bars_checked: 0,
-            partial: None,
-            pickup: None,
-            warned_bars: Default::default(),
-            bar_from_repeat_start: false,
+            bars: BarCheck::new(),
+            octave_at: None,
+            length_at: None,
             slur: None,
             after_note: false,
             slur_has_note: false,
@@ -349,6 +442,7 @@ impl<'a> Evaluator<'a> {
             pending_tie: None,
             pending_slide: None,
             pending_dynamic: None,
+            pending_grace: None,
             hairpin: None,
             hairpins: Vec::new(),
             variables: HashMap::new(),
@@ -375,13 +469,280 @@ impl<'a> Evaluator<'a> {
 
     /// Plays a sequence of items, expanding its repeat signs and endings.
     fn sequence(&mut self, items: &[Item]) {
-        for range in self.playing_order(items) {
-            for item in &items[range] {
+        let order = match self.navigation_order(items) {
+            Some(order) => order,
+            None => self.playing_order(items),
+        };
+        // Where the repeats go back to: the sticky state there on the first pass is kept, to
+        // compare with the state each return brings there.
+        let mut returns: Vec<usize> = order
+            .windows(2)
+            .filter(|w| w[1].start < w[0].end)
+            .map(|w| w[1].start)
+            .collect();
+        returns.sort_unstable();
+        returns.dedup();
+        let mut first_pass: Vec<Option<Sticky>> = vec![None; returns.len()];
+        for (k, range) in order.iter().enumerate() {
+            let back = k > 0 && range.start < order[k - 1].end;
+            if back {
+                self.bars.going_back();
+            }
+            if back
+                && let Ok(r) = returns.binary_search(&range.start)
+                && let Some(then) = first_pass[r].clone()
+            {
+                let sign = &items[order[k - 1].end - 1].span;
+                self.check_return(&then, &items[range.clone()], sign);
+            }
+            for (i, item) in items[range.clone()].iter().enumerate() {
                 if self.stopped {
                     return;
                 }
+                if !returns.is_empty()
+                    && let Ok(r) = returns.binary_search(&(range.start + i))
+                    && first_pass[r].is_none()
+                {
+                    first_pass[r] = Some(self.sticky(&item.span));
+                }
                 self.item(item);
             }
+        }
+    }
+
+    /// [`Self::playing_order`] of `items[range]`, as indices into `items`.
+    fn order_of(
+        &mut self,
+        items: &[Item],
+        range: std::ops::Range<usize>,
+    ) -> Vec<std::ops::Range<usize>> {
+        let offset = range.start;
+        self.playing_order(&items[range])
+            .into_iter()
+            .map(|r| r.start + offset..r.end + offset)
+            .collect()
+    }
+
+    /// The playing order of music with a D.C. or D.S. (`None` when it has none): the music up
+    /// to the jump with its repeats, then the return from the start or the `\segno`, played
+    /// once ([`once_order`]) up to the `\fine` (or the jump), or up to the `\tocoda` and then
+    /// the `\coda` to the end with its repeats.
+    fn navigation_order(&mut self, items: &[Item]) -> Option<Vec<std::ops::Range<usize>>> {
+        use ast::{JumpTo, JumpUntil, Navigation};
+        let marks: Vec<(usize, Navigation)> = items
+            .iter()
+            .enumerate()
+            .filter_map(|(i, item)| match item.kind {
+                ItemKind::Navigation(n) => Some((i, n)),
+                _ => None,
+            })
+            .collect();
+        if marks.is_empty() {
+            return None;
+        }
+        let all = |wanted: Navigation| -> Vec<usize> {
+            marks
+                .iter()
+                .filter(|(_, n)| *n == wanted)
+                .map(|(i, _)| *i)
+                .collect()
+        };
+        for mark in [
+            Navigation::Segno,
+            Navigation::ToCoda,
+            Navigation::Coda,
+            Navigation::Fine,
+        ] {
+            if let [first, second, ..] = all(mark)[..] {
+                let (line, col) = self.source.line_col(items[first].span.start);
+                self.error(
+                    items[second].span.clone(),
+                    format!(
+                        "a second {}: the first is at line {line}, column {col}",
+                        mark.written()
+                    ),
+                )
+                .help
+                .push("a piece (or block) has one of each navigation mark".into());
+            }
+        }
+        let jumps: Vec<(usize, Navigation)> = marks
+            .iter()
+            .filter(|(_, n)| matches!(n, Navigation::Jump { .. }))
+            .copied()
+            .collect();
+        let Some(&(j, jump)) = jumps.first() else {
+            for (i, mark) in marks {
+                self.warning(
+                    items[i].span.clone(),
+                    format!("{} does nothing without a \\dc or \\ds", mark.written()),
+                )
+                .help
+                .push("the marks \\segno \\fine \\tocoda \\coda say where a D.C. or D.S. goes back to and where its return ends".into());
+            }
+            return None;
+        };
+        let Navigation::Jump { to, until } = jump else {
+            return None;
+        };
+        if let Some(&(second, _)) = jumps.get(1) {
+            let (line, col) = self.source.line_col(items[j].span.start);
+            self.error(
+                items[second].span.clone(),
+                format!("a second jump: servoscore plays one \\dc or \\ds per piece (or block), and the first is at line {line}, column {col}"),
+            );
+        }
+        let first_of = |wanted: Navigation, range: std::ops::Range<usize>| {
+            all(wanted).into_iter().find(|i| range.contains(i))
+        };
+        let start = match to {
+            JumpTo::Start => 0,
+            JumpTo::Segno => match first_of(Navigation::Segno, 0..j) {
+                Some(segno) => segno,
+                None => {
+                    self.error(
+                        items[j].span.clone(),
+                        format!(
+                            "{} goes back to the \\segno, but there is no \\segno before it",
+                            jump.written()
+                        ),
+                    )
+                    .help
+                    .push("write \\segno where the return starts, or use \\dc to go back to the start".into());
+                    return None;
+                }
+            },
+        };
+        let fine = first_of(Navigation::Fine, start..j);
+        let (stop, coda) = match until {
+            JumpUntil::Plain => (fine.unwrap_or(j), None),
+            JumpUntil::Fine => match fine {
+                Some(fine) => (fine, None),
+                None => {
+                    self.error(
+                        items[j].span.clone(),
+                        format!("{} plays the return up to the \\fine, but there is no \\fine between where it goes back to and it", jump.written()),
+                    )
+                    .help
+                    .push("write \\fine where the piece ends on the return".into());
+                    return None;
+                }
+            },
+            JumpUntil::Coda => {
+                let to_coda = first_of(Navigation::ToCoda, start..j);
+                let coda = first_of(Navigation::Coda, j + 1..items.len());
+                match (to_coda, coda) {
+                    (Some(t), Some(c)) => (t, Some(c)),
+                    _ => {
+                        let missing = if to_coda.is_none() {
+                            "\\tocoda between where it goes back to and it"
+                        } else {
+                            "\\coda after it"
+                        };
+                        self.error(
+                            items[j].span.clone(),
+                            format!("{} leaves the return for the coda, but there is no {missing}", jump.written()),
+                        )
+                        .help
+                        .push("write \\tocoda where the return leaves for the coda, and \\coda where the coda starts, after the jump".into());
+                        return None;
+                    }
+                }
+            }
+        };
+        // Music after the jump is reached only through the coda.
+        let unplayed = (j + 1..coda.unwrap_or(items.len()))
+            .find(|&i| matches!(items[i].kind, ItemKind::Note(_) | ItemKind::Rest(_)));
+        if let Some(i) = unplayed {
+            self.warning(
+                items[i].span.clone(),
+                format!("this music after {} is never played", jump.written()),
+            )
+            .help
+            .push("only a coda (\\coda, reached from \\tocoda) is played after a jump: move the jump, or mark the coda".into());
+        }
+        let mut order = self.order_of(items, 0..j + 1);
+        order.extend(once_order(items, start..stop));
+        if let Some(coda) = coda {
+            order.extend(self.order_of(items, coda..items.len()));
+        }
+        Some(order)
+    }
+
+    /// The octave and length in force now, at the item at `at`.
+    fn sticky(&self, at: &Span) -> Sticky {
+        Sticky {
+            at: at.clone(),
+            octave: self.octave,
+            octave_at: self.octave_at.clone(),
+            length: self.length,
+            length_at: self.length_at.clone(),
+        }
+    }
+
+    /// Warns when a repeat, at its return sign `sign`, goes back to `music` with another
+    /// octave or length in force than its first pass started with, and the music there
+    /// takes that octave or length: the passes would sound different, silently.
+    fn check_return(&mut self, then: &Sticky, music: &[Item], sign: &Span) {
+        let (line, col) = self.source.line_col(then.at.start);
+        let set_at = |source: &SourceFile, what: &str, at: &Option<Span>| match at {
+            Some(span) => {
+                let (l, c) = source.line_col(span.start);
+                format!("{what} at line {l}, column {c}")
+            }
+            None => format!("{what} by default"),
+        };
+        if self.octave != then.octave && takes_sticky(music, Setting::Octave, &self.variables, 0) {
+            let now = set_at(
+                self.source,
+                &format!("o{} is set", self.octave),
+                &self.octave_at,
+            );
+            let before = set_at(
+                self.source,
+                &format!("o{} was set", then.octave),
+                &then.octave_at,
+            );
+            self.warning(
+                sign.clone(),
+                format!(
+                    "this repeat goes back to line {line}, column {col} in octave {}, but its first pass played there in octave {}",
+                    self.octave, then.octave
+                ),
+            )
+            .help
+            .extend([
+                format!("{now}; {before}"),
+                format!("write o{} at the start of the repeat (line {line}, column {col}) so that every pass plays alike", then.octave),
+            ]);
+        }
+        if self.length != then.length && takes_sticky(music, Setting::Length, &self.variables, 0) {
+            let now = set_at(
+                self.source,
+                &format!("the length {} is set", describe_length(self.length)),
+                &self.length_at,
+            );
+            let before = set_at(
+                self.source,
+                &format!("{} was set", describe_length(then.length)),
+                &then.length_at,
+            );
+            self.warning(
+                sign.clone(),
+                format!(
+                    "this repeat goes back to line {line}, column {col} with the length {} in force, but its first pass played there with {}",
+                    describe_length(self.length),
+                    describe_length(then.length)
+                ),
+            )
+            .help
+            .extend([
+                format!("{now}; {before}"),
+                format!(
+                    "write the length on the first note of the repeat (line {line}, column {col}), as in c{}",
+                    describe_length(then.length)
+                ),
+            ]);
         }
     }
 
@@ -392,10 +753,14 @@ impl<'a> Evaluator<'a> {
     ///   the next `||`, `|]`, `|:` or the end;
     /// * `|: A |1 B :| C` (a first ending closed by `:|` with no `|2` after it) is A B A C: the
     ///   music after `:|` is where the last pass continues; a `:|` after the last of several
-    ///   endings just closes it.
+    ///   endings just closes it;
+    /// * a repeat without `|:` whose start opens with a `\partial` pickup goes back to the bar
+    ///   after the pickup: the pickup is played once ([`return_point`]).
     fn playing_order(&mut self, items: &[Item]) -> Vec<std::ops::Range<usize>> {
         struct Volta {
             body: std::ops::Range<usize>,
+            /// Where the passes after the first start.
+            restart: usize,
             endings: Vec<std::ops::Range<usize>>,
             /// Start of the ending being read, or `None` between `:|` and the next `|n`.
             current: Option<usize>,
@@ -404,12 +769,14 @@ impl<'a> Evaluator<'a> {
         }
         /// Plays every ending after the body; with `continue_after`, the body once more.
         fn close(order: &mut Vec<std::ops::Range<usize>>, volta: Volta, continue_after: bool) {
+            let mut body = volta.body.clone();
             for ending in volta.endings {
-                order.push(volta.body.clone());
+                order.push(body.clone());
                 order.push(ending);
+                body = volta.restart..volta.body.end;
             }
             if continue_after {
-                order.push(volta.body);
+                order.push(body);
             }
         }
         let mut order = Vec::new();
@@ -493,7 +860,7 @@ impl<'a> Evaluator<'a> {
                 }
                 BarKind::RepeatEnd(_) | BarKind::RepeatEndStart => {
                     order.push(section..i + 1);
-                    order.push(section..i + 1);
+                    order.push(return_point(items, section, i)..i + 1);
                     section = i + 1;
                     if let BarKind::RepeatEnd(Some(n)) = kind {
                         self.error(
@@ -519,6 +886,7 @@ impl<'a> Evaluator<'a> {
                         None if n == 1 => {
                             volta = Some(Volta {
                                 body: section..i,
+                                restart: return_point(items, section, i),
                                 endings: Vec::new(),
                                 current: Some(i),
                                 number: 1,
@@ -580,8 +948,11 @@ impl<'a> Evaluator<'a> {
         match &item.kind {
             ItemKind::Note(note) => self.note(note, span),
             ItemKind::Rest(rest) => self.rest(rest, span),
-            ItemKind::Octave(o) => self.octave = *o,
-            ItemKind::Bar(kind) => self.bar_line(*kind, span),
+            ItemKind::Octave(o) => {
+                self.octave = *o;
+                self.octave_at = Some(span);
+            }
+            ItemKind::Bar(kind) => self.bars.bar_line(*kind, span, self.meter, self.diags),
             ItemKind::Tempo(mark) => {
                 self.tempo = TempoState {
                     whole_per_s: whole_per_second(mark),
@@ -590,7 +961,7 @@ impl<'a> Evaluator<'a> {
                 self.tempo_beat = mark.beat;
             }
             ItemKind::Time(meter) => {
-                if self.bar_used {
+                if self.bars.in_bar() {
                     self.warning(span, "\\time changes the meter in the middle of a bar")
                         .help
                         .push("put \\time right after a bar line".into());
@@ -614,13 +985,19 @@ impl<'a> Evaluator<'a> {
                     self.slide_default.curve = spec.curve;
                 }
             }
-            ItemKind::Partial(value) => {
-                if self.bars_checked > 0 || self.bar_used {
-                    self.error(span, "\\partial must come before the first note");
-                } else {
-                    self.partial = Some(theory::note_value_length(*value));
+            ItemKind::Partial(value) => match self.bars.partial_place() {
+                PartialPlace::PieceStart | PartialPlace::SectionStart => {
+                    self.bars.declare_pickup(theory::note_value_length(*value))
                 }
-            }
+                PartialPlace::Elsewhere => {
+                    self.error(
+                        span,
+                        "\\partial must come before the first note, or right after the sign that starts a section",
+                    )
+                    .help
+                    .push("write \\partial 8 right after |: :| :|: || or |] (before the pickup's first note), or at the very start".into());
+                }
+            },
             ItemKind::Dynamic(d) => {
                 self.pending_dynamic = Some((theory::dynamic_velocity(*d), span));
             }
@@ -687,6 +1064,11 @@ impl<'a> Evaluator<'a> {
             } => self.define(name, name_span.clone(), body),
             ItemKind::Reference(name) => self.reference(name, span),
             ItemKind::Block(body) => self.nested(body, &item.span),
+            ItemKind::Grace { kind, notes } => self.grace(*kind, notes, span),
+            ItemKind::Chord(notes) => self.chord(notes, span),
+            ItemKind::Breathe => self.breathe(span),
+            // Navigation marks shape the playing order (`navigation_order`); played, they are silent.
+            ItemKind::Navigation(_) => {}
             ItemKind::InstrumentCommand(call) => self.commands.push(TimedCommand {
                 before_note: self.notes.len(),
                 time_s: self.time_s,
@@ -747,7 +1129,9 @@ impl<'a> Evaluator<'a> {
             )
             .map(str::to_string);
             let d = self.error(span, format!("unknown command or variable \\{name}"));
-            if let Some(close) = close {
+            if let Some(instead) = spelled_otherwise(name) {
+                d.help.push(instead.into());
+            } else if let Some(close) = close {
                 d.help.push(format!("did you mean \\{close}?"));
             } else if known.is_empty() {
                 d.help.push(format!(
@@ -775,9 +1159,10 @@ impl<'a> Evaluator<'a> {
     // ------------------------------------------------------------ time
 
     /// The length of the next note or rest: (whole notes for the bar count, seconds).
-    fn take_length(&mut self, written: Option<Length>) -> (Option<Frac>, f64) {
+    fn take_length(&mut self, written: Option<Length>, span: &Span) -> (Option<Frac>, f64) {
         if let Some(length) = written {
             self.length = length;
+            self.length_at = Some(span.clone());
         }
         match self.length {
             Length::Value(value) => {
@@ -803,77 +1188,6 @@ impl<'a> Evaluator<'a> {
             // A time is a time: tuplets scale note values only.
             Length::Seconds(s) => (None, s),
         }
-    }
-
-    fn count_in_bar(&mut self, whole: Option<Frac>) {
-        self.bar_used = true;
-        match whole.and_then(|w| self.bar_pos.checked_add(w)) {
-            Some(pos) if self.bar_metered => self.bar_pos = pos,
-            _ => self.bar_metered = false,
-        }
-    }
-
-    /// Checks the bar that `kind` closes against the meter.
-    ///
-    /// A bar may be short when the piece starts with a pickup (an anacrusis, implicit or from
-    /// `\partial`) of length p: the first bar, a bar that starts at `|:` may last p, and a bar
-    /// that ends at `:|`, `||` or `|]` may last a bar less p (the two halves make one bar).
-    fn bar_line(&mut self, kind: BarKind, span: Span) {
-        let starts_repeat = matches!(kind, BarKind::RepeatStart | BarKind::RepeatEndStart);
-        if !self.bar_used {
-            // `|:` right after a bar line: the next bar starts the repeated part.
-            self.bar_from_repeat_start |= starts_repeat;
-            return;
-        }
-        let bar = theory::bar_length(self.meter.beats, self.meter.unit);
-        if self.bar_metered {
-            let pos = self.bar_pos;
-            let first = self.bars_checked == 0;
-            let expected = if first {
-                self.partial.unwrap_or(bar)
-            } else {
-                bar
-            };
-            let pickup = self.pickup.or(self.partial);
-            let completes_pickup = pickup
-                .and_then(|p| Frac::new(-(p.num as i128), p.den as i128))
-                .and_then(|p| bar.checked_add(p));
-            let ends_section = matches!(
-                kind,
-                BarKind::Final | BarKind::Double | BarKind::RepeatEnd(_) | BarKind::RepeatEndStart
-            );
-            let accepted = pos == expected
-                || (first && self.partial.is_none() && pos.to_f64() < bar.to_f64())
-                || (self.bar_from_repeat_start && Some(pos) == pickup)
-                || (ends_section && Some(pos) == completes_pickup);
-            if first && self.partial.is_none() && pos.to_f64() < bar.to_f64() {
-                self.pickup = Some(pos);
-            }
-            // A bar inside a repeat is checked on every pass; report it once.
-            if !accepted && self.warned_bars.insert(span.start) {
-                let unit = self.meter.unit;
-                let has = theory::describe_in_beats(pos, unit);
-                let needs = theory::describe_in_beats(expected, unit);
-                let meter = format!("{}/{}", self.meter.beats, self.meter.unit);
-                let message = if first && self.partial.is_some() {
-                    format!("the pickup bar has {has}, but \\partial says {needs}")
-                } else {
-                    format!("this bar has {has}, but the meter {meter} needs {needs}")
-                };
-                self.warning(span, message)
-                    .help
-                    .push("check the durations in this bar (a rest like r4 fills a gap); --strict makes this an error".into());
-            }
-        }
-        self.reset_bar();
-        self.bar_from_repeat_start = starts_repeat;
-    }
-
-    fn reset_bar(&mut self) {
-        self.bars_checked += 1;
-        self.bar_pos = Frac::ZERO;
-        self.bar_metered = true;
-        self.bar_used = false;
     }
 
     fn ramp(&mut self, accelerando: bool, target: &ast::TempoMark, bars: f64, span: Span) {
@@ -913,6 +1227,38 @@ impl<'a> Evaluator<'a> {
 
     // ------------------------------------------------------------ notes
 
+    /// The length of a note or rest of `seconds` held by `fermata`. The time it adds is no
+    /// musical time (the bar count is the written one): in the tempo map the note is played
+    /// slower, so that MIDI export keeps the hold. `written` is the note's written length.
+    fn hold(
+        &mut self,
+        seconds: f64,
+        fermata: Option<ast::Fermata>,
+        written: Option<Length>,
+    ) -> f64 {
+        let Some(fermata) = fermata else {
+            return seconds;
+        };
+        let held = fermata.hold(seconds);
+        // A time in seconds is outside the tempo map already.
+        let by_tempo = !matches!(written.unwrap_or(self.length), Length::Seconds(_));
+        if by_tempo
+            && seconds > 0.0
+            && let Some(last) = self.tempo_points.last().copied()
+        {
+            // `take_length` left the note's own tempo as the last point.
+            let slowed = TempoPoint {
+                time_s: self.time_s,
+                whole_per_s: last.whole_per_s * seconds / held,
+            };
+            match self.tempo_points.last_mut() {
+                Some(point) if point.time_s >= self.time_s => *point = slowed,
+                _ => self.tempo_points.push(slowed),
+            }
+        }
+        held
+    }
+
     /// Refuses a note or rest too short to time.
     fn check_length(&mut self, seconds: f64, span: &Span, what: &str) -> bool {
         if seconds >= MIN_LENGTH_S {
@@ -932,6 +1278,9 @@ impl<'a> Evaluator<'a> {
     }
 
     fn rest(&mut self, rest: &ast::Rest, span: Span) {
+        if let Some(grace) = self.pending_grace.take() {
+            self.grace_without_note(grace.span);
+        }
         if let Some((_, slide_span)) = self.pending_slide.take() {
             let (line, col) = self.source.line_col(span.start);
             self.error(
@@ -947,16 +1296,22 @@ impl<'a> Evaluator<'a> {
                 "a tie ~ must be followed by a note of the same pitch, not a rest",
             );
         }
-        let (whole, seconds) = self.take_length(rest.length);
-        self.count_in_bar(whole);
+        let (whole, seconds) = self.take_length(rest.length, &span);
+        self.bars.count(whole);
+        let seconds = self.hold(seconds, rest.fermata, rest.length);
         self.check_length(seconds, &span, "rest");
         self.time_s += seconds;
         self.after_note = false;
     }
 
     fn note(&mut self, note: &ast::Note, span: Span) {
-        let (whole, seconds) = self.take_length(note.length);
-        self.count_in_bar(whole);
+        let (whole, seconds) = self.take_length(note.length, &span);
+        self.bars.count(whole);
+        let fermata = note.marks.iter().find_map(|m| match m.kind {
+            ast::NoteMarkKind::Fermata(f) => Some(f),
+            _ => None,
+        });
+        let seconds = self.hold(seconds, fermata, note.length);
         let start_s = self.time_s;
         self.time_s += seconds;
         if !self.check_length(seconds, &span, "note") {
@@ -964,23 +1319,19 @@ impl<'a> Evaluator<'a> {
             return;
         }
 
-        let accidental = note.accidental.unwrap_or(self.key[note.letter as usize]);
-        let octave = self.octave + note.octave_shift;
-        let semitone = 12 * (octave + 1)
-            + theory::NATURAL_SEMITONES[note.letter as usize]
-            + accidental
-            + self.transpose;
-        let midi = semitone as f64 + note.cents / 100.0;
-        if !(0.0..=127.0).contains(&midi) {
-            self.error(
-                span,
-                format!("this note is outside the MIDI range (MIDI {midi:.0}; 0–127 is C-1 to G9)"),
-            )
-            .help
-            .push("check the octave (o4 is middle C's) and any \\transpose".into());
+        let Some((midi, spelling)) = self.pitch(note, &span) else {
+            self.pending_grace = None;
             self.after_note = false;
             return;
-        }
+        };
+        // Grace notes before this one take their time from its start.
+        let (start_s, seconds, graced) = match self.pending_grace.take() {
+            Some(grace) => {
+                let taken = self.play_graces(grace.kind, &grace.notes, note, start_s, seconds);
+                (start_s + taken, seconds - taken, taken > 0.0)
+            }
+            None => (start_s, seconds, false),
+        };
 
         // A tie extends the previous note instead of starting a new one.
         if let Some(tie_span) = self.pending_tie.take() {
@@ -1023,6 +1374,8 @@ impl<'a> Evaluator<'a> {
                 ast::NoteMarkKind::Vibrato(v) => vibrato = v.filter(|v| v.depth_cents > 0.0),
                 ast::NoteMarkKind::Slide(spec) => slide_after = Some((*spec, mark.span.clone())),
                 ast::NoteMarkKind::Tie => tie_after = Some(mark.span.clone()),
+                // Already in the note's length (`hold`).
+                ast::NoteMarkKind::Fermata(_) => {}
             }
         }
         let index = self.notes.len();
@@ -1034,7 +1387,11 @@ impl<'a> Evaluator<'a> {
             }
         }
 
-        let approach = if let Some((spec, _)) = self.pending_slide.take() {
+        let approach = if graced {
+            // From the last grace note without lifting, like a slur.
+            articulation = articulation.with(Articulation::LEGATO);
+            Approach::Legato
+        } else if let Some((spec, _)) = self.pending_slide.take() {
             articulation = articulation.with(Articulation::SLIDE);
             match self.notes.last() {
                 Some(prev) if self.after_note => {
@@ -1088,6 +1445,7 @@ impl<'a> Evaluator<'a> {
                 rate_hz: v.rate_hz,
                 delay_s: v.delay_s,
             }),
+            spelling,
             span,
             line,
             col,
@@ -1108,11 +1466,212 @@ impl<'a> Evaluator<'a> {
         }
     }
 
+    /// The fractional MIDI number and the spelling of `note` in the state in force; `None`
+    /// (with an error at `span`) outside the MIDI range.
+    fn pitch(&mut self, note: &ast::Note, span: &Span) -> Option<(f64, theory::Spelling)> {
+        let accidental = note.accidental.unwrap_or(self.key[note.letter as usize]);
+        let octave = self.octave + note.octave_shift;
+        let semitone = 12 * (octave + 1)
+            + theory::NATURAL_SEMITONES[note.letter as usize]
+            + accidental
+            + self.transpose;
+        let midi = semitone as f64 + note.cents / 100.0;
+        if !(0.0..=127.0).contains(&midi) {
+            self.error(
+                span.clone(),
+                format!("this note is outside the MIDI range (MIDI {midi:.0}; 0–127 is C-1 to G9)"),
+            )
+            .help
+            .push("check the octave (o4 is middle C's) and any \\transpose".into());
+            return None;
+        }
+        let flats = theory::has_flats(&self.key);
+        // Theoretical keys can give triple accidentals, which no name has: spell those anew.
+        let spelling = if (-2..=2).contains(&accidental) && (-1..=9).contains(&octave) {
+            theory::Spelling {
+                letter: note.letter,
+                accidental: accidental as i8,
+                octave: octave as i8,
+                flats,
+            }
+        } else {
+            theory::Spelling::of_semitone(semitone - self.transpose, flats)
+        }
+        .transposed(self.transpose);
+        Some((midi, spelling))
+    }
+
+    /// `<c e g>4`: the instruments play one note at a time, so a chord (written by mistake,
+    /// or from an import) plays its top note, with a warning that says which.
+    fn chord(&mut self, notes: &[ast::Note], span: Span) {
+        let written = |ev: &Self, n: &ast::Note| {
+            12 * (ev.octave + n.octave_shift)
+                + theory::NATURAL_SEMITONES[n.letter as usize]
+                + n.accidental.unwrap_or(ev.key[n.letter as usize])
+        };
+        let Some(top) = notes.iter().max_by_key(|n| written(self, n)) else {
+            return;
+        };
+        if notes.len() > 1
+            && let Some((midi, spelling)) = self.pitch(top, &span)
+        {
+            self.warning(
+                span.clone(),
+                format!(
+                    "the instrument plays one note at a time: this chord of {} notes plays its top note, {}",
+                    notes.len(),
+                    spelling.name(midi)
+                ),
+            )
+            .help
+            .push("write the melody's note alone, as in g4 for <c e g>4".into());
+        }
+        self.note(top, span);
+    }
+
+    /// `\breathe`: the note before is let go early for a breath, which takes a quarter of it
+    /// (at most 250 ms); the next note keeps its time, and is pressed anew even in a slur.
+    fn breathe(&mut self, span: Span) {
+        match self.notes.last_mut() {
+            Some(prev) if self.after_note => {
+                let breath = (prev.duration_s * 0.25).min(0.25);
+                prev.gate = prev.gate.min(1.0 - breath / prev.duration_s);
+                self.after_note = false;
+            }
+            _ => {
+                self.warning(
+                    span,
+                    "\\breathe has no note right before it to take the breath from",
+                )
+                .help
+                .push("write it right after a note: c2 \\breathe d2".into());
+            }
+        }
+    }
+
+    /// `\grace`, `\acciaccatura`, `\appoggiatura`: the notes wait for their principal note.
+    fn grace(&mut self, kind: ast::GraceKind, items: &[Item], span: Span) {
+        if self.pending_tie.is_some() || self.pending_slide.is_some() {
+            self.error(
+                span,
+                "grace notes cannot stand between a tie or slide and the note it goes to",
+            )
+            .help
+            .push("put the grace notes before the tie's or slide's first note".into());
+            return;
+        }
+        if let Some(old) = self.pending_grace.take() {
+            self.grace_without_note(old.span);
+        }
+        let notes = items
+            .iter()
+            .filter_map(|item| match &item.kind {
+                ItemKind::Note(n) => Some((n.clone(), item.span.clone())),
+                _ => None,
+            })
+            .collect();
+        self.pending_grace = Some(PendingGrace { kind, notes, span });
+    }
+
+    fn grace_without_note(&mut self, span: Span) {
+        self.error(
+            span,
+            "these grace notes have no note after them to take their time from",
+        )
+        .help
+        .push("grace notes come right before their principal note, as in \\grace d16 c4".into());
+    }
+
+    /// Plays grace notes from `start_s` in the time of the principal note `principal`
+    /// (`seconds` long); returns the time they take. Written lengths are at the tempo in
+    /// force (a grace note without one is a 16th) and do not change the sticky length:
+    /// an acciaccatura (and `\grace`) takes them as written, squeezed into at most half the
+    /// principal note; an appoggiatura takes half of it (two thirds of a dotted note), shared
+    /// in proportion to their lengths.
+    fn play_graces(
+        &mut self,
+        kind: ast::GraceKind,
+        graces: &[(ast::Note, Span)],
+        principal: &ast::Note,
+        start_s: f64,
+        seconds: f64,
+    ) -> f64 {
+        let written: Vec<f64> = graces
+            .iter()
+            .map(|(g, _)| match g.length {
+                Some(Length::Seconds(s)) => s,
+                Some(Length::Value(v)) => {
+                    theory::note_value_length(v).to_f64() / self.tempo.whole_per_s
+                }
+                None => 1.0 / 16.0 / self.tempo.whole_per_s,
+            })
+            .collect();
+        let total: f64 = written.iter().sum();
+        let dotted = matches!(
+            principal.length.unwrap_or(self.length),
+            Length::Value(v) if v.dots > 0
+        );
+        let share = match kind {
+            ast::GraceKind::Appoggiatura if dotted => 2.0 / 3.0,
+            _ => 0.5,
+        };
+        let room = seconds * share;
+        let scale = match kind {
+            ast::GraceKind::Appoggiatura => room / total,
+            _ => (room / total).min(1.0),
+        };
+        let mut t = start_s;
+        for (i, ((grace, span), length)) in graces.iter().zip(&written).enumerate() {
+            let duration = length * scale;
+            if !self.check_length(duration, span, "grace note") {
+                return t - start_s;
+            }
+            let Some((midi, spelling)) = self.pitch(grace, span) else {
+                return t - start_s;
+            };
+            if self.notes.len() >= MAX_NOTES {
+                return t - start_s;
+            }
+            let first = i == 0;
+            let (line, col) = self.source.line_col(span.start);
+            self.notes.push(Note {
+                index: self.notes.len(),
+                midi,
+                hz: midi_to_hz(midi, self.a4_hz),
+                start_s: t,
+                duration_s: duration,
+                velocity: self.velocity,
+                // Slurred into each other and into the principal note: quick and without a lift.
+                articulation: if first {
+                    Articulation::TENUTO
+                } else {
+                    Articulation::TENUTO.with(Articulation::LEGATO)
+                },
+                gate: 1.0,
+                approach: if first {
+                    Approach::Detached
+                } else {
+                    Approach::Legato
+                },
+                vibrato: None,
+                spelling,
+                span: span.clone(),
+                line,
+                col,
+            });
+            self.levels.push(self.velocity);
+            t += duration;
+        }
+        t - start_s
+    }
+
     /// Marks on the second note of a tie: a tie or slide continues from it; others are ignored.
     fn marks_after_tie(&mut self, note: &ast::Note) {
         for mark in &note.marks {
             match &mark.kind {
                 ast::NoteMarkKind::Tie => self.start_tie(mark.span.clone()),
+                // A fermata on the last note of a tie holds the tied note: already counted.
+                ast::NoteMarkKind::Fermata(_) => {}
                 ast::NoteMarkKind::Slide(spec) => self.start_slide(*spec, mark.span.clone()),
                 _ => {
                     self.warning(
@@ -1248,10 +1807,21 @@ impl<'a> Evaluator<'a> {
     }
 
     fn finish(mut self) -> Timeline {
+        self.bars.finish(self.meter, self.diags);
+        // An empty file, or one with only comments or definitions, would compile to nothing
+        // without a word; an error already explains a missing note.
+        if self.notes.is_empty() && !crate::diagnostic::has_errors(self.diags) {
+            self.warning(0..0, "this score plays no notes")
+                .help
+                .push("write the melody after the front matter, as in o4 c4 d e f (a line starting with % is a comment)".into());
+        }
         if let Some(span) = self.slur.take() {
             self.error(span, "this slur ( is never closed")
                 .help
                 .push("add ) after its last note".into());
+        }
+        if let Some(grace) = self.pending_grace.take() {
+            self.grace_without_note(grace.span);
         }
         if let Some(span) = self.pending_tie.take() {
             self.error(span, "a tie ~ must be followed by a note of the same pitch");
@@ -1275,6 +1845,128 @@ impl<'a> Evaluator<'a> {
             tempo: self.tempo_points,
         }
     }
+}
+
+/// What to write instead of a command other score languages have under another name
+/// (LilyPond's mostly), when no variable is called so.
+fn spelled_otherwise(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "crescendo" | "cresc" | "startcresc" => {
+            "a crescendo is written \\< (it ends at the next dynamic, or at \\!): c4\\< d e f\\f"
+        }
+        "decrescendo" | "decresc" | "diminuendo" | "dim" | "startdecresc" | "startdim" => {
+            "a decrescendo is written \\> (it ends at the next dynamic, or at \\!): c4\\> d e f\\p"
+        }
+        "endcresc" | "enddecresc" | "enddim" => "a hairpin ends with \\! or at the next dynamic",
+        "staccato" => "staccato is written -. after the note: c4-.",
+        "fermata" => {
+            "a fermata is written onto its note or rest, without a space: c2\\fermata, c2\\fermata(3x), r4\\fermata(1.5s)"
+        }
+        "staccatissimo" => "staccatissimo is written -! after the note: c4-!",
+        "tenuto" => "tenuto is written -- after the note: c4--",
+        "accent" => "an accent is written -> after the note: c4->",
+        "glissando" | "portamento" | "gliss" => "a slide is written ~> between two notes: c4 ~> e4",
+        "tie" => "a tie is written ~ after the note: c2~ c8",
+        "bar" => "bar lines are written | || |] |: :| and :|:",
+        "tuplet3" | "triplet" | "times" => "a triplet is written \\tuplet 3/2 { c8 d e }",
+        "relative" => {
+            "servoscore has no relative octaves: set the octave with o4, and move one note with ' or ,"
+        }
+        _ => return None,
+    })
+}
+
+/// The music in `range` played once, as on the return after a D.C. or D.S. (the common
+/// convention): repeat signs are not taken again, and of a repeat's endings only the last is
+/// played (a lone first ending, `|: A |1 B :| C`, is skipped: A C).
+fn once_order(items: &[Item], range: std::ops::Range<usize>) -> Vec<std::ops::Range<usize>> {
+    let mut order = Vec::new();
+    let mut from = range.start;
+    let mut i = range.start;
+    while i < range.end {
+        let opens = match items[i].kind {
+            ItemKind::Bar(BarKind::Ending(n) | BarKind::RepeatEnd(Some(n))) => Some(n),
+            _ => None,
+        };
+        if let Some(next) = opens.and_then(|n| after_ending(items, i, range.end, n)) {
+            if from < i {
+                order.push(from..i);
+            }
+            from = next;
+            i = next;
+            continue;
+        }
+        i += 1;
+    }
+    if from < range.end {
+        order.push(from..range.end);
+    }
+    order
+}
+
+/// Where the music goes on when ending `n`, which the sign at `at` opens, is left out: at the
+/// sign that opens ending n + 1, or after the `:|` that closes a lone first ending. `None`
+/// when ending `n` is the last (it is played).
+fn after_ending(items: &[Item], at: usize, end: usize, n: u32) -> Option<usize> {
+    for j in at + 1..end.min(items.len()) {
+        match items[j].kind {
+            ItemKind::Bar(BarKind::Ending(m) | BarKind::RepeatEnd(Some(m))) if m == n + 1 => {
+                return Some(j);
+            }
+            ItemKind::Bar(BarKind::RepeatEnd(None) | BarKind::RepeatEndStart) => {
+                let opens_next = matches!(
+                    items.get(j + 1).map(|item| &item.kind),
+                    Some(ItemKind::Bar(BarKind::Ending(m))) if *m == n + 1
+                );
+                return if opens_next {
+                    Some(j + 1)
+                } else {
+                    (n == 1).then_some(j + 1)
+                };
+            }
+            ItemKind::Bar(BarKind::Double | BarKind::Final | BarKind::RepeatStart) => return None,
+            _ => {}
+        }
+    }
+    None
+}
+
+/// Where a repeat that goes back to `start` (the start of the piece or of a section) resumes,
+/// for a repeat closed before `end`: after the pickup bar when the section opens with
+/// `\partial` (only commands that take no time may come before it), so that the pickup is
+/// played once, as musicians read it; `start` itself otherwise. A `|:` before the pickup
+/// (`|: \partial 8 c8 | …`) repeats the pickup too: then `start` is the `|:`.
+fn return_point(items: &[Item], start: usize, end: usize) -> usize {
+    let end = end.min(items.len());
+    let partial = items[start.min(end)..end].iter().position(|item| {
+        !matches!(
+            item.kind,
+            ItemKind::Octave(_)
+                | ItemKind::Tempo(_)
+                | ItemKind::Time(_)
+                | ItemKind::Key(_)
+                | ItemKind::Ramp { .. }
+                | ItemKind::Velocity(_)
+                | ItemKind::Gate(_)
+                | ItemKind::Vibrato(_)
+                | ItemKind::SlideDefault(_)
+                | ItemKind::Dynamic(_)
+                | ItemKind::Define { .. }
+                | ItemKind::InstrumentCommand(_)
+                | ItemKind::Navigation(_)
+        )
+    });
+    let Some(p) = partial.map(|p| start + p) else {
+        return start;
+    };
+    if !matches!(items[p].kind, ItemKind::Partial(_)) {
+        return start;
+    }
+    // The bar line that ends the pickup, if the repeat reaches past it.
+    items[p..end]
+        .iter()
+        .position(|item| matches!(item.kind, ItemKind::Bar(_)))
+        .map_or(start, |b| p + b + 1)
 }
 
 /// The candidate nearest to `name` by edit distance, if it is close enough to be a likely typo.

@@ -92,6 +92,103 @@ pub enum ItemKind {
     Block(Vec<Item>),
     /// `\name(key=value, …)`
     InstrumentCommand(CommandCall),
+    /// `\segno`, `\coda`, `\fine`, `\dc-al-coda` …
+    Navigation(Navigation),
+    /// `<c e g>4`: one note per pitch, each with the chord's length and marks.
+    Chord(Vec<Note>),
+    /// `\breathe`
+    Breathe,
+    /// `\grace d16`, `\acciaccatura { d16 e }`, `\appoggiatura d8`: notes only.
+    Grace {
+        kind: GraceKind,
+        notes: Vec<Item>,
+    },
+}
+
+/// How grace notes take their time from the note after them (the principal note).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraceKind {
+    /// `\grace`: as `\acciaccatura`.
+    Grace,
+    /// `\acciaccatura`: quick, at their written lengths, at most half the principal note.
+    Acciaccatura,
+    /// `\appoggiatura`: half the principal note (two thirds of a dotted one).
+    Appoggiatura,
+}
+
+/// A navigation mark: where a D.C. or D.S. goes back to, where its return ends or leaves
+/// for the coda, and the jump itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Navigation {
+    /// `\segno`: where `\ds` goes back to.
+    Segno,
+    /// `\tocoda`: on the return, leave here for the `\coda`.
+    ToCoda,
+    /// `\coda`: where the coda starts.
+    Coda,
+    /// `\fine`: on the return, the piece ends here.
+    Fine,
+    /// `\dc`, `\ds` and their `al fine` / `al coda` forms.
+    Jump { to: JumpTo, until: JumpUntil },
+}
+
+/// Where a jump goes back to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JumpTo {
+    /// Da capo: the start.
+    Start,
+    /// Dal segno: the `\segno`.
+    Segno,
+}
+
+/// How far the return after a jump plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JumpUntil {
+    /// `\dc`, `\ds`: to the `\fine` if there is one, else to the jump.
+    Plain,
+    /// `\dc-al-fine`, `\ds-al-fine`: to the `\fine`, which must be there.
+    Fine,
+    /// `\dc-al-coda`, `\ds-al-coda`: to the `\tocoda`, then the `\coda` to the end.
+    Coda,
+}
+
+impl Navigation {
+    /// Every mark with the way it is written: the one table for both directions.
+    const WRITTEN: [(Navigation, &'static str); 10] = {
+        use JumpTo::*;
+        use JumpUntil::*;
+        const fn jump(to: JumpTo, until: JumpUntil) -> Navigation {
+            Navigation::Jump { to, until }
+        }
+        [
+            (Navigation::Segno, "\\segno"),
+            (Navigation::ToCoda, "\\tocoda"),
+            (Navigation::Coda, "\\coda"),
+            (Navigation::Fine, "\\fine"),
+            (jump(Start, Plain), "\\dc"),
+            (jump(Segno, Plain), "\\ds"),
+            (jump(Start, Fine), "\\dc-al-fine"),
+            (jump(Segno, Fine), "\\ds-al-fine"),
+            (jump(Start, Coda), "\\dc-al-coda"),
+            (jump(Segno, Coda), "\\ds-al-coda"),
+        ]
+    };
+
+    /// The mark as it is written.
+    pub fn written(self) -> &'static str {
+        Self::WRITTEN
+            .iter()
+            .find(|(mark, _)| *mark == self)
+            .map_or("", |(_, text)| text)
+    }
+
+    /// The mark written as `text` (one of the forms of the `navigation` rule).
+    pub fn from_written(text: &str) -> Option<Navigation> {
+        Self::WRITTEN
+            .iter()
+            .find(|(_, written)| *written == text)
+            .map(|(mark, _)| *mark)
+    }
 }
 
 /// A note as written: `c#'4.+15c-.\mf`.
@@ -128,11 +225,36 @@ pub enum NoteMarkKind {
     Slide(SlideSpec),
     /// `~` written onto the note: tie into the next.
     Tie,
+    /// `\fermata`: hold the note longer.
+    Fermata(Fermata),
+}
+
+/// How long a fermata holds its note or rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fermata {
+    /// `\fermata(3x)`: this many times its written length (`\fermata` alone: 2).
+    Factor(f64),
+    /// `\fermata(1.5s)`: this long in all.
+    Seconds(f64),
+}
+
+impl Fermata {
+    /// What `\fermata` without an argument does: twice the written length.
+    pub const DEFAULT: Fermata = Fermata::Factor(2.0);
+
+    /// The held length of a note or rest written `seconds` long.
+    pub fn hold(self, seconds: f64) -> f64 {
+        match self {
+            Fermata::Factor(f) => seconds * f,
+            Fermata::Seconds(s) => s,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
 pub struct Rest {
     pub length: Option<Length>,
+    pub fermata: Option<Fermata>,
 }
 
 /// A duration as written.

@@ -173,6 +173,27 @@ fn token_at(text: &str, pos: usize) -> &str {
     }
 }
 
+/// Whether the unreadable end of a note token is another note or a rest (`d4` in `c4d4`).
+fn starts_note(text: &str) -> bool {
+    let mut chars = text.chars();
+    let first = chars.next();
+    let second = chars.next();
+    matches!(first, Some('a'..='g' | 'r'))
+        && second.is_none_or(|c| c.is_ascii_digit() || "#b,'♯♭".contains(c))
+}
+
+/// Two notes written as one token, `c4d4`.
+fn separate_notes(span: Span, text: &str) -> Diagnostic {
+    Diagnostic::error(
+        span,
+        format!(
+            "separate notes with a space: {} starts a new note or rest",
+            quote(text)
+        ),
+    )
+    .with_help("write c4 d4, not c4d4: every note, rest and bar line is a word of its own")
+}
+
 /// Shows a token in a message, shortened if long.
 fn quote(text: &str) -> String {
     let mut chars = text.chars();
@@ -326,6 +347,38 @@ impl Builder<'_> {
             Rule::slur_open => ItemKind::SlurOpen,
             Rule::slur_close => ItemKind::SlurClose,
             Rule::tuplet => self.tuplet(pair)?,
+            Rule::chord => {
+                let pitches: Vec<(u8, Option<i32>, i32)> = pair
+                    .clone()
+                    .into_inner()
+                    .filter(|p| p.as_rule() == Rule::chord_pitch)
+                    .map(|p| {
+                        let mut pitch = (0, None, 0);
+                        for part in p.into_inner() {
+                            match part.as_rule() {
+                                Rule::pitch => (pitch.0, pitch.1) = pitch_of(part.as_str()),
+                                _ => pitch.2 = octave_shift(part.as_str()),
+                            }
+                        }
+                        pitch
+                    })
+                    .collect();
+                // The chord's length, cents and marks, read as a note's.
+                let shared = self.note(pair)?;
+                ItemKind::Chord(
+                    pitches
+                        .into_iter()
+                        .map(|(letter, accidental, octave_shift)| Note {
+                            letter,
+                            accidental,
+                            octave_shift,
+                            ..shared.clone()
+                        })
+                        .collect(),
+                )
+            }
+            Rule::breathe => ItemKind::Breathe,
+            Rule::grace => self.grace(pair)?,
             Rule::repeat_block => self.repeat(pair)?,
             Rule::transpose => self.transpose(pair)?,
             Rule::definition => {
@@ -341,6 +394,7 @@ impl Builder<'_> {
             Rule::reference => ItemKind::Reference(pair.into_inner().next()?.as_str().to_string()),
             Rule::block => ItemKind::Block(self.block(pair)),
             Rule::instrument_cmd => ItemKind::InstrumentCommand(self.command(pair)?),
+            Rule::navigation => ItemKind::Navigation(Navigation::from_written(pair.as_str())?),
             Rule::unmatched_close => {
                 self.error(span, "this } has no matching {");
                 return None;
@@ -387,6 +441,14 @@ impl Builder<'_> {
                     quote(text)
                 ),
             ),
+            '<' => Diagnostic::error(
+                span,
+                format!(
+                    "expected a chord like <c e g>4, found {}",
+                    quote(text)
+                ),
+            )
+            .with_help("a chord's notes stand between < and > on one line, separated by spaces; its length follows the >"),
             _ => Diagnostic::error(
                 span,
                 format!(
@@ -450,11 +512,7 @@ impl Builder<'_> {
             let span = span_of(&part);
             match part.as_rule() {
                 Rule::pitch => (note.letter, note.accidental) = pitch_of(part.as_str()),
-                Rule::octave_marks => {
-                    let s = part.as_str();
-                    let n = s.chars().count() as i32;
-                    note.octave_shift = if s.starts_with('\'') { n } else { -n };
-                }
+                Rule::octave_marks => note.octave_shift = octave_shift(part.as_str()),
                 Rule::length => note.length = self.length(part),
                 Rule::cents => match part.as_str()[..part.as_str().len() - 1].parse::<f64>() {
                     Ok(c) if c.abs() <= 1200.0 => note.cents = c,
@@ -487,6 +545,13 @@ impl Builder<'_> {
                     kind: NoteMarkKind::Hairpin(hairpin(part.as_str())),
                     span,
                 }),
+                Rule::note_fermata => match self.fermata(part) {
+                    Some(f) => note.marks.push(NoteMark {
+                        kind: NoteMarkKind::Fermata(f),
+                        span,
+                    }),
+                    None => ok = false,
+                },
                 Rule::note_vib => {
                     let args = part.into_inner().next();
                     match args.map(|a| self.vibrato_args(a)) {
@@ -561,11 +626,15 @@ impl Builder<'_> {
             );
             if first.is_ascii_digit() {
                 d.with_help("note values are 1 2 4 8 16 32 64 (dots lengthen them: 4.), or a time like 250ms; for triplets use \\tuplet 3/2 { … }")
-            } else if matches!(first, '#' | 'b' | 'n') {
+            } else if matches!(first, '#' | 'b' | 'n' | '♯' | '♭' | '♮') {
                 d.with_help("a note takes one accidental: # b ## bb or n")
+            } else if starts_note(text) {
+                separate_notes(span, text)
             } else {
                 d
             }
+        } else if starts_note(text) {
+            separate_notes(span, text)
         } else if first == '.' {
             Diagnostic::error(
                 span,
@@ -591,6 +660,42 @@ impl Builder<'_> {
         self.diags.push(d);
     }
 
+    /// `\fermata`, `\fermata(3x)`, `\fermata(1.5s)`; `None` (with an error) when its
+    /// argument cannot be read or is out of range.
+    fn fermata(&mut self, pair: Pair<'_, Rule>) -> Option<Fermata> {
+        let Some(arg) = pair.into_inner().next() else {
+            return Some(Fermata::DEFAULT);
+        };
+        let span = span_of(&arg);
+        let text = arg.as_str();
+        let fermata = match arg.as_rule() {
+            Rule::fermata_arg if text.ends_with('x') => text[..text.len() - 1]
+                .parse::<f64>()
+                .ok()
+                .filter(|f| *f > 1.0 && *f <= 10.0)
+                .map(Fermata::Factor),
+            Rule::fermata_arg => Some(seconds_of(text))
+                .filter(|s| *s > 0.0 && *s <= 60.0)
+                .map(Fermata::Seconds),
+            _ => None,
+        };
+        if fermata.is_none() {
+            let found = match text.trim_end_matches(')') {
+                "" => "nothing".to_string(),
+                arg => quote(arg),
+            };
+            self.error(
+                span,
+                format!(
+                    "a fermata holds a note by a factor over 1x and at most 10x, or for a time up to 60s; found {found}"
+                ),
+            )
+            .help
+            .push("write c2\\fermata (twice as long), c2\\fermata(3x) or c2\\fermata(1.5s)".into());
+        }
+        fermata
+    }
+
     fn garbage_after_slide(&mut self, part: &Pair<'_, Rule>) {
         self.error(
             span_of(part),
@@ -604,11 +709,18 @@ impl Builder<'_> {
     }
 
     fn rest(&mut self, pair: Pair<'_, Rule>) -> Option<Rest> {
-        let mut rest = Rest { length: None };
+        let mut rest = Rest {
+            length: None,
+            fermata: None,
+        };
         let mut ok = true;
         for part in pair.into_inner() {
             match part.as_rule() {
                 Rule::length => rest.length = self.length(part),
+                Rule::note_fermata => match self.fermata(part) {
+                    Some(f) => rest.fermata = Some(f),
+                    None => ok = false,
+                },
                 Rule::garbage => {
                     let text = part.as_str();
                     let span = span_of(&part);
@@ -718,6 +830,25 @@ impl Builder<'_> {
     fn tempo_arg(&mut self, kw: &Pair<'_, Rule>, arg: Option<Pair<'_, Rule>>) -> Option<TempoMark> {
         match arg {
             Some(arg) if arg.as_rule() == Rule::tempo_spec => self.tempo_spec(arg),
+            Some(arg) if arg.as_rule() == Rule::tempo_spaced => {
+                let written: String = arg.as_str().split_whitespace().collect();
+                self.error(
+                    span_of(&arg),
+                    format!(
+                        "a tempo is written without spaces: {} {written}, not {} {}",
+                        kw.as_str().trim(),
+                        kw.as_str().trim(),
+                        arg.as_str()
+                    ),
+                )
+                .help
+                .push(
+                    "no spaces around the =: the beat, = and the beats per minute are one word"
+                        .into(),
+                );
+                // Read it all the same, so that nothing after it is misread.
+                self.tempo_spec(arg)
+            }
             other => {
                 self.missing_or_bad(kw, other.as_ref(), "a tempo like 4=100 or 4.=60");
                 None
@@ -1190,6 +1321,53 @@ impl Builder<'_> {
         Some(ItemKind::Tuplet { num, den, body })
     }
 
+    fn grace(&mut self, pair: Pair<'_, Rule>) -> Option<ItemKind> {
+        let mut inner = pair.into_inner();
+        let kw = inner.next()?;
+        let kind = match kw.as_rule() {
+            Rule::kw_appoggiatura => GraceKind::Appoggiatura,
+            Rule::kw_acciaccatura => GraceKind::Acciaccatura,
+            _ => GraceKind::Grace,
+        };
+        let arg = inner.next();
+        let notes = match arg {
+            Some(b) if b.as_rule() == Rule::block => self.block(b),
+            Some(n) if n.as_rule() == Rule::note => vec![self.item(n)?],
+            other => {
+                self.missing_or_bad(
+                    &kw,
+                    other.as_ref(),
+                    "a grace note like d16, or several in braces { d16 e }",
+                );
+                return None;
+            }
+        };
+        let mut ok = !notes.is_empty();
+        for item in &notes {
+            if !matches!(item.kind, ItemKind::Note(_)) {
+                self.error(
+                    item.span.clone(),
+                    format!("{} takes notes only", kw.as_str().trim()),
+                )
+                .help
+                .push(
+                    "write the grace notes alone in the braces, as in \\grace { c16 d } e4".into(),
+                );
+                ok = false;
+            }
+        }
+        if notes.is_empty() {
+            self.error(
+                span_of(&kw),
+                format!(
+                    "{} needs at least one note in its braces",
+                    kw.as_str().trim()
+                ),
+            );
+        }
+        ok.then_some(ItemKind::Grace { kind, notes })
+    }
+
     fn block_arg(
         &mut self,
         kw: &Pair<'_, Rule>,
@@ -1326,10 +1504,10 @@ fn letter_index(s: &str) -> u8 {
 
 fn accidental(s: &str) -> i32 {
     match s {
-        "##" => 2,
-        "#" => 1,
-        "bb" => -2,
-        "b" => -1,
+        "##" | "♯♯" => 2,
+        "#" | "♯" => 1,
+        "bb" | "♭♭" => -2,
+        "b" | "♭" => -1,
         _ => 0,
     }
 }
@@ -1349,6 +1527,12 @@ fn bar_kind(text: &str) -> Option<BarKind> {
             None => BarKind::Ending(number(text.strip_prefix('|')?)?),
         },
     })
+}
+
+/// The octaves that octave marks move a note: `'''` up three, `,` down one.
+fn octave_shift(marks: &str) -> i32 {
+    let n = marks.chars().count() as i32;
+    if marks.starts_with('\'') { n } else { -n }
 }
 
 /// `"f#"` → (3, Some(1)); `"e"` → (2, None).
