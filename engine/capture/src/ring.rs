@@ -209,11 +209,26 @@ impl Reader {
     /// was none. The chunk's time is that of its first sample. Dropped samples come out as
     /// silence, so the output's sample count keeps the stream's time.
     pub fn read(&mut self, out: &mut Vec<f32>) -> Option<ChunkInfo> {
+        // The samples first, then the marks: the writer pushes a callback's mark before its
+        // samples, so every sample counted here has its mark in the ring by now. (Marks first
+        // let a callback land in between: its samples were read before its mark, which then
+        // lay behind the reader — an overflow in a CI run.)
+        let available = self.samples.slots();
+        self.take_marks();
+        self.take_samples(available);
+        self.resample(out)
+    }
+
+    fn take_marks(&mut self) {
         while let Ok(m) = self.marks.pop() {
             self.origin.observe(m.arrival_ns, m.stream_index + m.frames);
             self.pending_marks.push_back(m);
         }
-        let available = self.samples.slots();
+    }
+
+    /// Moves `available` samples from the ring into `scratch`, with the silence the marks
+    /// among them say was dropped.
+    fn take_samples(&mut self, available: usize) {
         self.scratch.clear();
         if available > 0
             && let Ok(chunk) = self.samples.read_chunk(available)
@@ -225,7 +240,8 @@ impl Reader {
                 if m.ring_index > end {
                     break;
                 }
-                let to = (m.ring_index - start) as usize;
+                // A mark behind the reader (its samples already out): its silence goes here.
+                let to = (m.ring_index.saturating_sub(start) as usize).max(at);
                 extend_from_two(&mut self.scratch, a, b, at..to);
                 at = to;
                 let gap = (m.stream_index - m.ring_index).saturating_sub(self.filled);
@@ -237,6 +253,9 @@ impl Reader {
             chunk.commit_all();
             self.ring_index = end;
         }
+    }
+
+    fn resample(&mut self, out: &mut Vec<f32>) -> Option<ChunkInfo> {
         let first_index = self.resampler.next_output();
         let before = out.len();
         let n = self.resampler.process(&self.scratch, out);
@@ -296,6 +315,34 @@ mod tests {
         assert_eq!((info.len, info.first_index), (2, 20));
         assert!(near(info.start_ns, 25 * MS), "{}", info.start_ns);
         assert_eq!(r.overruns(), 0);
+    }
+
+    /// A callback that lands between the reader's look at the marks and at the samples (the
+    /// order read() had before): its samples go out before its mark comes in. That mark is
+    /// behind the reader then; its silence still goes in, and nothing overflows.
+    #[test]
+    fn a_mark_that_comes_in_after_its_samples_keeps_the_count() {
+        let (mut w, mut r) = ring(64, 1, ChannelPick::Mix, 1000, 1000, Clock::new(), 0.0);
+        let block = [0.5f32; 10];
+        w.push(&block, 10 * MS, id);
+        r.take_marks();
+        // The second callback dropped 4 frames before it (a full ring, as if): its mark says
+        // so through the stream index.
+        w.stream_index += 4;
+        w.push(&block, 24 * MS, id);
+        let available = r.samples.slots();
+        r.take_samples(available);
+        let mut out = Vec::new();
+        assert_eq!(r.resample(&mut out).map(|i| i.len), Some(20));
+        // The next read (the order read() uses: the samples counted before the marks are
+        // taken) finds the second mark behind it: its 4 dropped frames come first, as silence,
+        // then the third callback's samples.
+        w.push(&block, 34 * MS, id);
+        out.clear();
+        let info = r.read(&mut out).unwrap();
+        assert_eq!((info.len, info.first_index), (14, 20));
+        assert_eq!(&out[..4], &[0.0; 4]);
+        assert_eq!(&out[4..], &[0.5; 10]);
     }
 
     #[test]
