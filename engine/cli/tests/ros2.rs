@@ -468,19 +468,26 @@ fn mary_as_one_follow_joint_trajectory_goal_plays_like_the_in_process_simulator(
     panic!("no run played through:\n{}", seen.join("\n"));
 }
 
-/// A controller loaded but not active rejects the piece's goal: `play` says so before
-/// anything moved, and what to check.
-#[test]
-fn an_inactive_controller_rejects_the_goal_before_anything_moves() {
+/// Mary on the wall clock against `servoscore ros2-sim ARGS`, a run that must fail (exit 1):
+/// its folder, the player's standard error and what the robot said.
+fn a_failed_play_against(args: &[&str]) -> (tempfile::TempDir, String, String) {
     let _alone = wall_clock_alone();
     let dir = tempfile::tempdir().unwrap();
-    let robot = Robot::start(&["--loopback", "--inactive"]);
+    let robot = Robot::start(args);
     let o = play_on_the_wall_clock(&robot, dir.path())
         .wait_with_output()
         .unwrap();
     let said = robot.stop();
     let stderr = text(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert_eq!(o.status.code(), Some(1), "{stderr}\nros2-sim: {said}");
+    (dir, stderr, said)
+}
+
+/// A controller loaded but not active rejects the piece's goal: `play` says so before
+/// anything moved, and what to check.
+#[test]
+fn an_inactive_controller_rejects_the_goal_before_anything_moves() {
+    let (_dir, stderr, said) = a_failed_play_against(&["--loopback", "--inactive"]);
     assert!(
         stderr.contains("left_arm_controller rejected the piece's goal")
             && stderr.contains("ros2 control list_controllers")
@@ -499,15 +506,7 @@ fn an_inactive_controller_rejects_the_goal_before_anything_moves() {
 /// notes.)
 #[test]
 fn a_controller_deactivated_mid_piece_aborts_the_goal_and_the_run_stops_safely() {
-    let _alone = wall_clock_alone();
-    let dir = tempfile::tempdir().unwrap();
-    let robot = Robot::start(&["--loopback", "--deactivate-after", "5"]);
-    let o = play_on_the_wall_clock(&robot, dir.path())
-        .wait_with_output()
-        .unwrap();
-    let said = robot.stop();
-    let stderr = text(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    let (dir, stderr, said) = a_failed_play_against(&["--loopback", "--deactivate-after", "5"]);
     assert!(
         stderr.contains("stopped safely")
             && stderr.contains("left_arm_controller ended the piece's goal")
