@@ -194,17 +194,8 @@ fn mary_through_ros2_in_lock_step_matches_the_in_process_simulator() {
         said.contains("5149 trajectories followed, 0 refused"),
         "{said}"
     );
-    let o = Command::new(servoscore())
-        .current_dir(workspace())
-        .args(["play", "scores/mary.score", "--out"])
-        .arg(dir.path().join("sim"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let (ros2, sim) = (
-        report(&dir.path().join("ros2")),
-        report(&dir.path().join("sim")),
-    );
+    let sim = in_process_report(&dir.path().join("sim"));
+    let ros2 = report(&dir.path().join("ros2"));
     let (cents, onset) = largest_differences(&ros2, &sim);
     println!(
         "ROS 2 (lock-step) against in-process: cents within {cents:.4}, onsets within {onset:.3} ms"
@@ -401,6 +392,18 @@ fn ctrl_c_mid_piece_lifts_the_finger_through_ros2_and_confirms_it() {
     panic!("no run was stopped by the interrupt:\n{}", seen.join("\n"));
 }
 
+/// Mary played by the in-process simulator into `out`: its report.
+fn in_process_report(out: &Path) -> Value {
+    let o = Command::new(servoscore())
+        .current_dir(workspace())
+        .args(["play", "scores/mary.score", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    report(out)
+}
+
 /// Per note, the largest difference between two reports' cents and onset errors.
 fn largest_differences(a: &Value, b: &Value) -> (f64, f64) {
     let (mut cents, mut onset) = (0.0f64, 0.0f64);
@@ -428,14 +431,7 @@ fn largest_differences(a: &Value, b: &Value) -> (f64, f64) {
 fn mary_as_one_follow_joint_trajectory_goal_plays_like_the_in_process_simulator() {
     let _alone = wall_clock_alone();
     let dir = tempfile::tempdir().unwrap();
-    let o = Command::new(servoscore())
-        .current_dir(workspace())
-        .args(["play", "scores/mary.score", "--out"])
-        .arg(dir.path().join("sim"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let sim = report(&dir.path().join("sim"));
+    let sim = in_process_report(&dir.path().join("sim"));
     let mut seen = Vec::new();
     for attempt in 0..3 {
         let run = dir.path().join(format!("run{attempt}"));
