@@ -403,6 +403,8 @@ mod tests {
                 feedforward_velocity: 300.0,
                 feedforward_acceleration: 1000.0,
                 lag_s: 0.02,
+                prefilter: None,
+                design: None,
             }],
         };
         let options = |feedforward| PerformOptions {
@@ -460,6 +462,8 @@ mod tests {
                     feedforward_velocity: 0.0,
                     feedforward_acceleration: 0.0,
                     lag_s: 0.0,
+                    prefilter: None,
+                    design: None,
                 }],
             }),
             ..PerformOptions::default()

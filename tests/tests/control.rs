@@ -36,6 +36,7 @@ fn identify_then_tune_writes_a_model_a_plot_and_gains() {
             "l_arm_joint4",
             "--seconds",
             "10",
+            "--open-loop",
             "-o",
             "model.toml",
             "--plots",
@@ -173,7 +174,7 @@ fn bad_model_files_and_joints_are_clear_errors() {
     assert_exit(&o, 1);
     let err = text(&o.stderr);
     assert!(
-        err.contains("a = -0.5 is not positive") && err.contains("bad.toml:5:9"),
+        err.contains("a = -0.5 is not positive") && err.contains("bad.toml:6:1"),
         "{err}"
     );
 
@@ -292,6 +293,64 @@ fn identify_then_compare_meets_the_targets_on_mary() {
     assert_exit(&o, 0);
     let err = text(&o.stderr) + &text(&o.stdout);
     assert!(err.contains("check within ±3 cents"), "{err}");
+    // The PMM gains are exact model matching on every joint: where the integral was raised
+    // for load rejection (joints without a spring) or the plant is unstable (the elbow), a
+    // prefilter keeps c1..c3 = δ1..δ3; the gains file says so per joint. A scale search with
+    // them still checks within ±3 cents.
+    let pmm = servoscore::files::read_gains(&dir.path().join("cmp/pmm-gains.toml")).unwrap();
+    assert_eq!(pmm.joints.len(), 7);
+    let (mut raised, mut exact) = (0, 0);
+    for g in &pmm.joints {
+        let d = g
+            .design
+            .as_ref()
+            .unwrap_or_else(|| panic!("{}: no design", g.joint));
+        let bound = d
+            .wm_bound
+            .as_deref()
+            .unwrap_or_else(|| panic!("{}: auto says what bound ωm", g.joint));
+        let matched = (0..3).all(|k| {
+            let (c, delta) = (d.loop_moments[k], d.reference_moments[k]);
+            (c - delta).abs() <= 5e-7 * delta.abs()
+        });
+        if matched {
+            exact += 1;
+        } else {
+            // Only where the actuator could not follow the reference model, and said so.
+            assert!(
+                bound.contains("without the model-following prefilter"),
+                "{}: {d:?}",
+                g.joint
+            );
+        }
+        if let Some(s) = d.integral_floor_s {
+            assert_eq!(s, 3.0);
+            assert!(
+                !matched || g.prefilter.is_some(),
+                "{}: exact without a prefilter",
+                g.joint
+            );
+            raised += 1;
+        }
+    }
+    assert!(
+        raised >= 3,
+        "the joints without a spring are raised: {pmm:?}"
+    );
+    assert!(exact >= 5, "{exact} of 7 joints exact: {pmm:?}");
+    let o = run_in(
+        dir.path(),
+        &[
+            "calibrate",
+            "--gains",
+            "cmp/pmm-gains.toml",
+            "-o",
+            "cal-pmm.toml",
+        ],
+    );
+    assert_exit(&o, 0);
+    let err = text(&o.stderr) + &text(&o.stdout);
+    assert!(err.contains("check within ±3 cents"), "{err}");
 }
 
 #[test]
@@ -354,5 +413,58 @@ fn tune_with_feedforward_and_a_score_then_play_with_and_without_it() {
         text(&o.stderr).contains("give on or off"),
         "{}",
         text(&o.stderr)
+    );
+}
+
+/// A person's Ctrl-C (a real SIGINT) while `compare` identifies the joints: one handler for
+/// the whole process (no "Ctrl-C will not stop the run safely"), the run stops safely, and
+/// nothing half-measured is written as a model.
+#[test]
+fn a_real_sigint_during_compare_stops_it_safely() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    let mary = workspace_root().join("scores/mary.score");
+    let mut child = Command::new(servoscore_tests::servoscore_bin())
+        .arg("compare")
+        .arg(&mary)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .current_dir(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    // The first joint is identified: the run is in the middle of moving the arm.
+    loop {
+        let mut line = String::new();
+        let n = stderr.read_line(&mut line).unwrap();
+        assert!(n > 0, "compare ended before identifying a joint:\n{seen}");
+        seen.push_str(&line);
+        if line.contains("l_arm_joint1: fit") {
+            break;
+        }
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    seen.push_str(&rest);
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(1), "{seen}");
+    assert!(!seen.contains("Ctrl-C will not stop"), "{seen}");
+    assert!(
+        seen.contains("interrupted") && seen.contains("safe stop"),
+        "{seen}"
+    );
+    assert!(!seen.contains("panicked"), "{seen}");
+    assert!(
+        !dir.path().join("out/model.toml").exists(),
+        "no model from a stopped run"
     );
 }

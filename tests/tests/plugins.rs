@@ -393,6 +393,8 @@ fn hardware_round_trip_through_the_abi() {
             feedforward_velocity: 0.0,
             feedforward_acceleration: 0.0,
             lag_s: 0.0,
+            prefilter: None,
+            design: None,
         }],
     };
     hardware.set_gains(&gains("joint3")).unwrap();

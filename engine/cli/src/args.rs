@@ -62,7 +62,7 @@ pub enum Command {
     /// PID gains for each joint from an identified model (`servoscore identify`), by partial
     /// model matching to a third-order reference (the `pmm` tuner) or another tuner.
     #[command(
-        after_help = "Examples:\n  servoscore tune --model sim-model.toml -o tuned.toml\n  servoscore tune --model sim-model.toml --form binomial --wm 3\n  servoscore play scores/mary.score --gains tuned.toml\n\n--wm auto picks the fastest reference model for which every gain is ≥ 0, the loop is stable and\nthe servo's PWM stays inside its limit on a 0.2 rad step; an explicit --wm that gives a negative\ngain or an unstable loop is refused, naming the joint and the range that works. Gains are in\nthe servo's controller units (Dynamixel X: KPP = P/128 on the error in counts, I and D per\n1 ms cycle), within the X series' register range unless --gain-limits none."
+        after_help = "Examples:\n  servoscore tune --model sim-model.toml -o tuned.toml\n  servoscore tune --model sim-model.toml --form binomial --wm 3\n  servoscore play scores/mary.score --gains tuned.toml\n\n--wm auto picks the fastest reference model for which every gain is ≥ 0, the loop is stable and\nthe servo's PWM stays inside its limit on a minimum-jerk move of 0.2 rad in 0.2 s (--score: each\njoint's largest move in that score) and within the sampling limit (ωm·T ≤ 0.3), and says per joint\nwhich of these bound it; an explicit --wm that gives a negative gain or an unstable loop is\nrefused, naming the joint and the range that works. Gains are in\nthe servo's controller units (Dynamixel X: KPP = P/128 on the error in counts, I and D per\n1 ms cycle), within the X series' register range unless --gain-limits none."
     )]
     Tune(TuneArgs),
     /// Print the pitch track of a recording (WAV), to check an instrument by ear and by numbers.
@@ -282,6 +282,11 @@ pub struct IdentifyArgs {
     /// Gains for the joints that hold still (a TOML file of [[joints]]).
     #[arg(long, value_name = "GAINS")]
     pub gains: Option<PathBuf>,
+    /// Excite each joint with torque goals (open loop) where the hardware takes them, instead
+    /// of position steps with the servo's measured torque as the input (the default, which
+    /// stays unbiased on a joint that the other joints' servos give with).
+    #[arg(long)]
+    pub open_loop: bool,
     /// The simulator's noise seed (overrides the rig's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -314,8 +319,9 @@ pub struct TuneArgs {
     /// a tuner plugin library.
     #[arg(long, default_value = "pmm")]
     pub method: String,
-    /// The controller structure (pmm): pid, pi-d or i-pd (the latter two need a hardware that
-    /// applies them; see docs/control.md).
+    /// The controller structure (pmm): pid, pi-d or i-pd. PI-D and I-PD run on PID servos as
+    /// PID with a reference prefilter that the gains carry and the engine applies (see
+    /// docs/control.md).
     #[arg(long, default_value = "pid")]
     pub structure: String,
     /// The reference form (pmm): itae, itae-gl, binomial, butterworth, bessel, cdm.
@@ -327,10 +333,20 @@ pub struct TuneArgs {
     /// Bound the gains to the hardware's registers: dynamixel-x or none.
     #[arg(long, default_value = "dynamixel-x")]
     pub gain_limits: String,
-    /// Accept pi-d or i-pd gains although the hardware applies kp, ki and kd to the error as a
-    /// PID (the loop then has the reference's poles but not its zeros; see docs/control.md).
-    #[arg(long)]
+    /// No longer needed (pi-d and i-pd come with their prefilter); accepted so that older
+    /// scripts run.
+    #[arg(long, hide = true)]
     pub allow_structure_mismatch: bool,
+    /// Raise a slower integral to Ki = Kp / S, so that a static load (the arm's weight, the
+    /// ribbon) is taken up within seconds; the joints it raises get a reference prefilter that
+    /// keeps the exact matching, and the printed table and the gains file flag them. 0: the
+    /// matched Ki, however slow (minutes on a joint with no spring).
+    #[arg(long, value_name = "S", default_value_t = 3.0)]
+    pub max_integral_time: f64,
+    /// Raise the integral without the prefilter: the loop then keeps the moments it has, not
+    /// the reference's (flagged per joint).
+    #[arg(long)]
+    pub no_prefilter: bool,
     /// Add velocity and acceleration feedforward from the inverse model (pmm; the servo's
     /// Feedforward 1st/2nd Gain). `play` uses it unless --feedforward off.
     #[arg(long)]

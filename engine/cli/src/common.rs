@@ -137,9 +137,17 @@ pub fn exit_status(failed: bool) -> ExitCode {
     }
 }
 
-/// Reads a gains file; its errors name the file, line and column.
-pub fn read_gains(path: &Path) -> Result<Gains> {
-    servoscore::files::read_gains(path).map_err(|e| anyhow::anyhow!("{e}"))
+/// Reads a gains file for `rig`: a joint the rig's arm does not have, or a prefilter that
+/// cannot be used, is an error at that joint in the file.
+pub fn read_gains_for_rig(path: &Path, rig: &Rig) -> Result<Gains> {
+    let joints: Vec<&str> = rig
+        .arm
+        .model
+        .joints
+        .iter()
+        .map(|j| j.name.as_str())
+        .collect();
+    servoscore::files::read_gains_for(path, &joints, &rig.name).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// Reads a joint model file (`servoscore identify` writes them); errors with line and column.
@@ -192,7 +200,9 @@ pub fn print_stdout(text: &str) -> Result<()> {
     }
 }
 
-/// The gains as a table on standard error.
+/// The gains as a table on standard error, then what each joint's design says: ωm and what
+/// bound it, whether the matching is exact (c1..c3 against δ1..δ3) or an integral floor gave
+/// it up, and the prefilter the engine applies.
 pub fn print_gains(gains: &Gains) {
     eprintln!(
         "{:<14} {:>10} {:>11} {:>10} {:>10} {:>10} {:>8}",
@@ -208,6 +218,62 @@ pub fn print_gains(gains: &Gains) {
             g.feedforward_velocity,
             g.feedforward_acceleration,
             g.lag_s * 1000.0
+        );
+    }
+    if gains.joints.iter().all(|g| g.design.is_none()) {
+        return;
+    }
+    eprintln!(
+        "{:<14} {:>9} {:<32} {:<40} {}",
+        "joint", "ωm rad/s", "matching", "c1..c3 (δ1..δ3)", "ωm bound by"
+    );
+    for g in &gains.joints {
+        let Some(d) = &g.design else {
+            continue;
+        };
+        let exact = d
+            .loop_moments
+            .iter()
+            .zip(&d.reference_moments)
+            // Exact to the numbers' precision: c3 = 1/ωm³ is 3.7e-8 at ωm = 300 rad/s, and a
+            // prefiltered loop's c3 comes out within 1e-7 of it, relatively.
+            .all(|(c, r)| (c - r).abs() <= 1e-6 * r.abs());
+        let matching = match (d.integral_floor_s, exact) {
+            (Some(s), true) => format!("exact, Ki ≥ Kp/{s} s + prefilter"),
+            (Some(s), false) => format!("Ki ≥ Kp/{s} s: moments lost"),
+            (None, true) if g.prefilter.is_some() => "exact + prefilter".to_string(),
+            (None, true) => "exact".to_string(),
+            (None, false) => "partial".to_string(),
+        };
+        let moments = format!(
+            "{:.4e} {:.4e} {:.4e}{}",
+            d.loop_moments[0],
+            d.loop_moments[1],
+            d.loop_moments[2],
+            if exact {
+                String::new()
+            } else {
+                format!(
+                    " ({:.3e} {:.3e} {:.3e})",
+                    d.reference_moments[0], d.reference_moments[1], d.reference_moments[2]
+                )
+            }
+        );
+        eprintln!(
+            "{:<14} {:>9.3} {:<32} {:<40} {}",
+            g.joint,
+            d.wm_rad_s,
+            matching,
+            moments,
+            d.wm_bound.as_deref().unwrap_or("given (--wm)")
+        );
+    }
+    if let Some(d) = gains.joints.iter().find_map(|g| g.design.as_ref()) {
+        eprintln!("structure {}", d.structure);
+    }
+    if gains.joints.iter().any(|g| g.prefilter.is_some()) {
+        eprintln!(
+            "the goals go through each joint's prefilter (in the gains file) before they are sent"
         );
     }
 }

@@ -1,7 +1,7 @@
 //! Files: writing them so that a crash or a full disk never leaves a half-written file behind
 //! ([`write_atomic`]), reading the gains files a user hands in ([`read_gains`]), a TOML error as
-//! a diagnostic at its line and column ([`toml_diagnostic`]), and the date files are stamped
-//! with ([`utc_now`]).
+//! a diagnostic at its line and column ([`toml_diagnostic`]), TOML written for people to read
+//! ([`toml_for_people`]), and the date files are stamped with ([`utc_now`]).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -67,6 +67,54 @@ pub fn toml_diagnostic(error: &toml::de::Error, what: &str, help: &str) -> Diagn
     .with_help(help)
 }
 
+/// `value` as TOML with its numbers written for people: a value below 1e-4 or from 1e15 up in
+/// exponent notation (`1.050547036432331e-77`, not a decimal point followed by 77 zeros), as
+/// TOML allows; the value read back is the same bit for bit. The one way the engine writes the
+/// TOML files a user keeps (models, gains).
+pub fn toml_for_people<T: serde::Serialize + ?Sized>(
+    value: &T,
+) -> Result<String, toml::ser::Error> {
+    let text = toml::to_string(value)?;
+    let mut out = String::with_capacity(text.len());
+    for line in text.lines() {
+        out.push_str(&readable_line(line).unwrap_or_else(|| line.to_string()));
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// A `key = number` or `key = [numbers]` line with its numbers readable, or `None` to keep it.
+fn readable_line(line: &str) -> Option<String> {
+    let (key, value) = line.split_once(" = ")?;
+    if key.contains('"') || key.contains('\'') {
+        return None;
+    }
+    let readable = match value.strip_prefix('[').and_then(|v| v.strip_suffix(']')) {
+        Some(items) => {
+            let items: Vec<String> = items
+                .split(", ")
+                .map(|item| readable_number(item).or_else(|| number(item).map(|_| item.into())))
+                .collect::<Option<_>>()?;
+            format!("[{}]", items.join(", "))
+        }
+        None => readable_number(value)?,
+    };
+    Some(format!("{key} = {readable}"))
+}
+
+/// A TOML float literal's value (integers, strings and the rest: `None`).
+fn number(text: &str) -> Option<f64> {
+    let float = text.contains(['.', 'e', 'E']) && !text.contains(['"', '\'', 'n', 'i']);
+    float.then(|| text.parse().ok()).flatten()
+}
+
+/// A float that reads better in exponent notation, so written; `None` to keep it as it is.
+fn readable_number(text: &str) -> Option<String> {
+    let x = number(text)?;
+    let awkward = x != 0.0 && x.is_finite() && (x.abs() < 1e-4 || x.abs() >= 1e15);
+    awkward.then(|| format!("{x:e}"))
+}
+
 /// Why a gains file could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum GainsFileError {
@@ -77,6 +125,49 @@ pub enum GainsFileError {
         file: SourceFile,
         diagnostic: Box<Diagnostic>,
     },
+}
+
+/// Reads a gains file for an arm whose joints are `joints` (of rig `rig`): as [`read_gains`],
+/// and each joint the file names must be one of them and its prefilter usable, or the error
+/// points at that joint's name in the file. So a gains file for another arm is refused when it
+/// is read, before anything is planned or moved.
+pub fn read_gains_for(path: &Path, joints: &[&str], rig: &str) -> Result<Gains, GainsFileError> {
+    let gains = read_gains(path)?;
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let place = |joint: &str| {
+        let needle = format!("\"{joint}\"");
+        text.find(&needle).map_or(0..0, |at| at..at + needle.len())
+    };
+    let invalid = |diagnostic: Diagnostic| GainsFileError::Invalid {
+        diagnostic: Box::new(diagnostic),
+        file: SourceFile::new(path.display().to_string(), text.clone()),
+    };
+    for g in &gains.joints {
+        if !joints.contains(&g.joint.as_str()) {
+            return Err(invalid(
+                Diagnostic::error(
+                    place(&g.joint),
+                    format!("gains file: joint '{}' is not a joint of rig '{rig}'", g.joint),
+                )
+                .with_help(format!(
+                    "its joints are {}; tune for this rig (servoscore tune --model <its model>) or give its own gains file",
+                    joints.join(", ")
+                )),
+            ));
+        }
+        if let Some(problem) = g.prefilter.as_ref().and_then(|f| f.problem()) {
+            return Err(invalid(
+                Diagnostic::error(
+                    place(&g.joint),
+                    format!("gains file: joint '{}': its prefilter: {problem}", g.joint),
+                )
+                .with_help(
+                    "tune the joint again (servoscore tune) or remove its [joints.prefilter]",
+                ),
+            ));
+        }
+    }
+    Ok(gains)
 }
 
 /// Reads a gains file (what `servoscore tune` writes); its errors name the file, line and
@@ -94,4 +185,74 @@ pub fn read_gains(path: &Path) -> Result<Gains, GainsFileError> {
         )),
         file: SourceFile::new(path.display().to_string(), text),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gains_file_for_another_arm_is_refused_at_its_joint() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gains.toml");
+        std::fs::write(
+            &path,
+            "[[joints]]\njoint = \"l_arm_joint1\"\nkp = 1.0\nki = 0.0\nkd = 0.0\n\n[[joints]]\njoint = \"r_arm_joint1\"\nkp = 1.0\nki = 0.0\nkd = 0.0\n",
+        )
+        .unwrap();
+        let e = read_gains_for(&path, &["l_arm_joint1", "l_arm_joint2"], "sim").unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("joint 'r_arm_joint1' is not a joint of rig 'sim'"),
+            "{text}"
+        );
+        assert!(text.contains(":8:9"), "the line of the joint: {text}");
+        assert!(text.contains("l_arm_joint1, l_arm_joint2"), "{text}");
+        assert!(read_gains_for(&path, &["l_arm_joint1", "r_arm_joint1"], "sim").is_ok());
+        std::fs::write(
+            &path,
+            "[[joints]]\njoint = \"l_arm_joint1\"\nkp = 1.0\nki = 1.0\nkd = 0.0\n[joints.prefilter]\nnumerator = [2.0]\ndenominator = [1.0, 0.1]\n",
+        )
+        .unwrap();
+        let e = read_gains_for(&path, &["l_arm_joint1"], "sim")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("F(0) = 1") && e.contains(":2:"), "{e}");
+    }
+
+    #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+    struct Joint {
+        joint: String,
+        a: f64,
+        b: f64,
+        c: f64,
+        big: f64,
+        poles: Vec<f64>,
+        samples: u32,
+    }
+
+    /// What an identified wrist joint once wrote: b = 0.0000…00001050547036432331 (77 zeros).
+    #[test]
+    fn tiny_and_huge_numbers_are_written_with_an_exponent_and_read_back_the_same() {
+        let joint = Joint {
+            joint: "l_arm_joint5 = x".into(),
+            a: 199.96,
+            b: 1.050547036432331e-77,
+            c: -0.00001234,
+            big: 3.5e20,
+            poles: vec![-1.0e-9, 2.5, 0.0],
+            samples: 12,
+        };
+        let text = toml_for_people(&joint).unwrap();
+        assert!(text.contains("b = 1.050547036432331e-77\n"), "{text}");
+        assert!(text.contains("c = -1.234e-5\n"), "{text}");
+        assert!(text.contains("big = 3.5e20\n"), "{text}");
+        assert!(text.contains("a = 199.96\n"), "{text}");
+        assert!(text.contains("poles = [-1e-9, 2.5, 0.0]\n"), "{text}");
+        assert!(text.contains("joint = \"l_arm_joint5 = x\"\n"), "{text}");
+        assert!(text.contains("samples = 12\n"), "{text}");
+        assert!(text.lines().all(|l| l.len() < 60), "{text}");
+        let back: Joint = toml::from_str(&text).unwrap();
+        assert_eq!(back, joint);
+    }
 }

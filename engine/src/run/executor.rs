@@ -30,6 +30,7 @@ use servoscore_plugin_sdk::abi::{
 };
 use servoscore_plugin_sdk::{Gains, Hardware, HardwareError, JointGoal, JointState};
 
+use crate::plan::prefilter::GoalFilter;
 use crate::plan::trajectory::JointTrajectory;
 
 /// Which clock paces the loop.
@@ -85,6 +86,8 @@ pub enum ExecError {
     Open(HardwareError),
     #[error("the hardware refused the gains: {0}")]
     Gains(HardwareError),
+    #[error("{0}")]
+    Prefilter(#[from] crate::plan::prefilter::PrefilterError),
     #[error("the rig's microphone ([audio]): {0}")]
     Microphone(String),
     /// Before any motion: the hardware would not take the whole planned trajectory.
@@ -551,6 +554,9 @@ pub struct Session<'h, 's> {
     log: RunLog,
     joint_names: Vec<String>,
     failed_in_a_row: u32,
+    /// The gains' reference prefilters, applied to every position goal as it is sent.
+    prefilter: GoalFilter,
+    filtered: Vec<f64>,
 }
 
 impl std::fmt::Debug for Session<'_, '_> {
@@ -581,6 +587,14 @@ impl<'h, 's> Session<'h, 's> {
             return Err(ExecError::Gains(e));
         }
         let info = hardware.describe();
+        let prefilter = match gains.map(|g| GoalFilter::new(g, &info.joints, rate_hz)) {
+            Some(Err(e)) => {
+                let _ = hardware.close();
+                return Err(ExecError::Prefilter(e));
+            }
+            Some(Ok(filter)) => filter,
+            None => GoalFilter::default(),
+        };
         let (has_audio, joints) = (info.has_audio, info.joints.len());
         let joint_names = info.joints.iter().map(|j| j.name.clone()).collect();
         Ok(Session {
@@ -602,6 +616,8 @@ impl<'h, 's> Session<'h, 's> {
             },
             joint_names,
             failed_in_a_row: 0,
+            prefilter,
+            filtered: Vec::with_capacity(joints),
         })
     }
 
@@ -635,8 +651,13 @@ impl<'h, 's> Session<'h, 's> {
         let joints = self.goals.len();
         let mut plan = vec![JointGoal::default(); trajectory.joints.len() * joints];
         let mut q = Vec::new();
+        // The steps will send these goals through the session's prefilter from rest: so does
+        // the plan.
+        let mut filter = self.prefilter.clone();
+        filter.restart();
         for (k, cycle) in plan.chunks_exact_mut(joints.max(1)).enumerate() {
             trajectory.goal_into(k, &mut q);
+            filter.apply(&mut q);
             goals_from(&q, cycle);
         }
         match self.hardware.follow_plan(&plan, joints, self.log.rate_hz) {
@@ -678,11 +699,22 @@ impl<'h, 's> Session<'h, 's> {
         self.log.measured.last().map(Vec::as_slice)
     }
 
-    /// One control cycle: waits for its slot (real-time clock), sends `q`, reads the states and
+    /// One control cycle: waits for its slot (real-time clock), sends `q` (through the gains'
+    /// prefilters, [`GoalFilter`]), reads the states and
     /// the cycle's sound. Fails, with nothing logged for this cycle, on an interrupt, a hardware
     /// error or a joint that reports a fault; answer that with [`stop`](Session::stop).
     pub fn step(&mut self, q: &[f64]) -> Result<(), StopReason> {
-        goals_from(q, &mut self.goals);
+        if self.prefilter.is_identity() {
+            goals_from(q, &mut self.goals);
+        } else {
+            // Through the gains' prefilter, without allocating in the loop.
+            let mut filtered = std::mem::take(&mut self.filtered);
+            filtered.clear();
+            filtered.extend_from_slice(q);
+            self.prefilter.apply(&mut filtered);
+            goals_from(&filtered, &mut self.goals);
+            self.filtered = filtered;
+        }
         self.cycle()
     }
 
@@ -690,6 +722,8 @@ impl<'h, 's> Session<'h, 's> {
     /// [`JointGoal::mode`] says); otherwise as [`step`](Session::step). The log's commanded
     /// angle of an effort goal is its `position` field.
     pub fn step_goals(&mut self, goals: &[JointGoal]) -> Result<(), StopReason> {
+        // Whole goals go as they are; position goals after them start the prefilter anew.
+        self.prefilter.restart();
         for (mine, goal) in self.goals.iter_mut().zip(goals) {
             *mine = *goal;
         }

@@ -5,8 +5,10 @@
 //! the feedforward differ:
 //!
 //! 1. **factory**: the servos' own gains (the `default` tuner), no feedforward;
-//! 2. **PMM**: partial model matching on the identified model (the `pmm` tuner, the servos'
-//!    register bounds, the PWM check on the score's largest move of each joint), feedback only;
+//! 2. **PMM**: partial model matching on the identified model (the `pmm` tuner: PID, the
+//!    integral raised to Kp/3 s where the matched one is slower and a reference prefilter that
+//!    keeps the matching exact there, the servos' register bounds, the PWM check on the
+//!    score's largest move of each joint), feedback only;
 //! 3. **PMM + feedforward**: the same feedback gains with the inverse model's velocity and
 //!    acceleration feedforward, and every joint's goals sent its loop's lag early.
 //!
@@ -78,9 +80,13 @@ pub type JointMoves = Vec<(String, (f64, f64))>;
 /// The `pmm` tuner's configuration for servos like the X series': gains inside its registers
 /// and, for each joint in `moves` (name, (rad, s)), the actuator check on that move.
 pub fn pmm_config(moves: &[(String, (f64, f64))], feedforward: bool) -> String {
-    let mut config = String::from("gain_limits = \"dynamixel-x\"\n");
+    // PID with the integral raised to Kp/3 s where the matched one is slower (PID's
+    // Ki = h0/δ1 is ~0 on a joint with no spring: minutes to take up a static load), and the
+    // prefilter that keeps the matching exact there. (I-PD's integral is fast by itself, but
+    // its Ki = h2 ωm³ is beyond the X series' register wherever its Kd is ≥ 0 on this arm.)
+    let mut config = String::from("gain_limits = \"dynamixel-x\"\nmax_integral_time_s = 3.0\n");
     if feedforward {
-        config.push_str("feedforward = true\n");
+        config.push_str("feedforward = true\nrestore_moments = false\n");
     }
     config.push_str(&moves_table(moves));
     config

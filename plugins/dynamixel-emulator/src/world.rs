@@ -201,6 +201,8 @@ impl World {
                             * ratio
                             * ratio,
                         lag_s: 0.0,
+                        prefilter: None,
+                        design: None,
                     }
                 })
                 .collect(),

@@ -237,6 +237,8 @@ fn open_configures_every_servo_and_gains_are_written_to_the_control_table() {
                 feedforward_velocity: 285.0,
                 feedforward_acceleration: 5.0,
                 lag_s: 0.0,
+                prefilter: None,
+                design: None,
             }],
         })
         .unwrap();
@@ -256,6 +258,8 @@ fn open_configures_every_servo_and_gains_are_written_to_the_control_table() {
                 feedforward_velocity: 0.0,
                 feedforward_acceleration: 0.0,
                 lag_s: 0.0,
+                prefilter: None,
+                design: None,
             }],
         })
         .unwrap_err();

@@ -40,6 +40,6 @@ pub use instrument::{
 pub use pitch_map::{CalibrationPoint, PitchMap, PitchMapError};
 pub use schema::ConfigKey;
 pub use tuner::{
-    ActuatorLimits, Gains, IdentifiedModel, JointGains, JointModel, MotorParams, Tuner, TunerInfo,
-    XSeriesGains, x_series,
+    ActuatorLimits, Gains, GainsDesign, IdentifiedModel, JointGains, JointModel, MotorParams,
+    Prefilter, Tuner, TunerInfo, XSeriesGains, x_series,
 };

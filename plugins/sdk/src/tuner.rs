@@ -17,8 +17,10 @@ pub struct MotorParams {
     pub resistance: f64,
     /// Winding inductance, H.
     pub inductance: f64,
-    /// Gear ratio (motor turns per output turn).
-    pub gear_ratio: f64,
+    /// Gear ratio (motor turns per output turn), where known: kt and kv are at the output
+    /// already, so no tuner needs it to tune.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gear_ratio: Option<f64>,
 }
 
 /// What the actuator can deliver.
@@ -93,6 +95,71 @@ pub struct JointGains {
     /// on time. 0: unknown (factory gains), nothing is advanced.
     #[serde(default)]
     pub lag_s: f64,
+    /// The reference prefilter the engine applies to this joint's goals before they are sent
+    /// (its trajectory stage), so that hardware applying kp, ki, kd to the error realises a
+    /// two-degree-of-freedom law exactly: PI-D and I-PD are PID on the error with the
+    /// reference filtered by F(s) = (Kp s + Ki)/(Kd s² + Kp s + Ki), resp. Ki/(Kd s² + Kp s + Ki).
+    /// Absent: the goals go as planned (1-DOF PID).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prefilter: Option<Prefilter>,
+    /// How the tuner designed these gains, for the people who read the gains file and the
+    /// checks that hold a design to what it says. Absent: the tuner does not say.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub design: Option<GainsDesign>,
+}
+
+/// A reference prefilter F(s) = numerator(s) / denominator(s): coefficients in ascending
+/// powers of s (s in 1/seconds, i.e. continuous time), both starting with 1 so that F(0) = 1
+/// (a goal held still is reached exactly), the numerator's degree at most the denominator's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Prefilter {
+    pub numerator: Vec<f64>,
+    pub denominator: Vec<f64>,
+}
+
+impl Prefilter {
+    /// Why the filter cannot be applied (not F(0) = 1, improper, not a number), or `None`.
+    pub fn problem(&self) -> Option<String> {
+        let (n, d) = (&self.numerator, &self.denominator);
+        if n.iter().chain(d).any(|v| !v.is_finite()) {
+            return Some("a coefficient is not a number".into());
+        }
+        let one = |p: &[f64]| p.first().is_some_and(|v| (v - 1.0).abs() <= 1e-12);
+        if !(one(n) && one(d)) {
+            return Some("numerator and denominator must both start with 1 (F(0) = 1)".into());
+        }
+        let degree = |p: &[f64]| p.iter().rposition(|v| *v != 0.0).unwrap_or(0);
+        if degree(n) > degree(d) {
+            return Some("the numerator's degree is above the denominator's (improper)".into());
+        }
+        None
+    }
+}
+
+/// How a joint's gains were designed (model matching).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainsDesign {
+    /// The control law, e.g. "i-pd: u = (Ki/s)(r − y) − (Kp + Kd s) y".
+    pub structure: String,
+    /// The reference model's ωm, rad/s.
+    pub wm_rad_s: f64,
+    /// What bound ωm where the tuner chose it (`wm = "auto"`): the check the next faster ωm
+    /// fails (negative gain, stability, PWM, sampling, gain register) or the search range's
+    /// end. Absent: ωm was given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wm_bound: Option<String>,
+    /// The reference model's moments δ1..δ3 of 1/G_m(s) = 1 + δ1 s + δ2 s² + δ3 s³, s, s², s³.
+    pub reference_moments: [f64; 3],
+    /// The tuned loop's c1..c3 of 1/G_yr(s) = 1 + c1 s + c2 s² + c3 s³ + … (feedback and
+    /// prefilter, without feedforward): equal to `reference_moments` where the matching is
+    /// exact.
+    pub loop_moments: [f64; 3],
+    /// Set where Ki was raised to Kp / this (s) by an explicit longest integral time, which
+    /// gives up the exact matching.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral_floor_s: Option<f64>,
 }
 
 /// The X series' register scales: register = controller gain × scale (Position P, I, D Gain;
@@ -172,6 +239,8 @@ mod tests {
             feedforward_velocity: 432.2,
             feedforward_acceleration: 5000.0,
             lag_s: 0.0,
+            prefilter: None,
+            design: None,
         };
         assert_eq!(
             g.x_series(),
@@ -185,5 +254,34 @@ mod tests {
         );
         let negative = JointGains { kp: -1.0, ..g };
         assert_eq!(negative.x_series().p, 0);
+    }
+}
+
+#[cfg(test)]
+mod prefilter_tests {
+    use super::Prefilter;
+
+    #[test]
+    fn a_prefilter_must_pass_a_held_goal_and_be_proper() {
+        let good = Prefilter {
+            numerator: vec![1.0],
+            denominator: vec![1.0, 0.1, 0.002],
+        };
+        assert_eq!(good.problem(), None);
+        let offset = Prefilter {
+            numerator: vec![2.0],
+            ..good.clone()
+        };
+        assert!(offset.problem().unwrap().contains("F(0) = 1"));
+        let improper = Prefilter {
+            numerator: vec![1.0, 0.0, 0.0, 1.0],
+            ..good.clone()
+        };
+        assert!(improper.problem().unwrap().contains("improper"));
+        let nan = Prefilter {
+            numerator: vec![1.0, f64::NAN],
+            ..good
+        };
+        assert!(nan.problem().unwrap().contains("not a number"));
     }
 }

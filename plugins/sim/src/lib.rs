@@ -9,8 +9,11 @@
 //! (X series: KPP = P/128, KPI = I/65536, KPD = D/16, on the error in encoder pulses, output in
 //! PWM units saturating at ±885 of a 12 V supply) → DC motor (L, R, Kt, Kv at the output shaft)
 //! → mechanics. The encoder is quantised to 4096 pulses per turn with seeded noise. The physics
-//! runs in sub-steps of at most 0.5 ms (2 kHz); every `read_states` advances one host control
-//! period (the rig's rate, default 200 Hz), on a simulated clock.
+//! runs in sub-steps of at most 0.5 ms (2 kHz): the winding exactly, the mechanics with the
+//! winding current's mean over the sub-step and the angle with the mean velocity (the
+//! current at the sub-step's end would act half a sub-step early, which identification read
+//! as less inertia and more damping); every `read_states` advances one host control period
+//! (the rig's rate, default 200 Hz), on a simulated clock.
 //!
 //! Two parameter presets:
 //! * `paper` — the study's Tables II and III, by the joint's servo model (the study's joint
@@ -169,7 +172,7 @@ pub fn motor_params_for(
         kv: p.kv,
         resistance: p.resistance,
         inductance: p.inductance,
-        gear_ratio: servo_of(joint)?.gear_ratio,
+        gear_ratio: Some(servo_of(joint)?.gear_ratio),
     })
 }
 
@@ -192,7 +195,7 @@ pub fn motor_params(preset: Preset, index: usize) -> servoscore_plugin_sdk::Moto
         kv: p.kv,
         resistance: p.resistance,
         inductance: p.inductance,
-        gear_ratio: sciurus17_servo(index).gear_ratio,
+        gear_ratio: Some(sciurus17_servo(index).gear_ratio),
     }
 }
 
@@ -385,6 +388,33 @@ impl Sim {
         self.joints.get(index).map(|j| j.params)
     }
 
+    /// Joint `index`'s mechanics linearised about the pose `q`, as M(s) = A / (s² + B s + C)
+    /// from its motor's torque to its angle with the other joints held: what identification
+    /// on this simulator should find there. Rigid mechanics: A = 1/(J(q) + J_rotor),
+    /// B = viscous·A, C = −∂τ_gravity/∂q·A (negative where gravity tips the joint away);
+    /// identified mechanics: their own A, B, C.
+    pub fn linearised_mechanics(&self, index: usize, q: &[f64]) -> Option<[f64; 3]> {
+        let joint = self.joints.get(index)?;
+        match joint.params.mechanics {
+            Mechanics::Identified { a, b, c } => Some([a, b, c]),
+            Mechanics::Rigid {
+                viscous,
+                rotor_inertia,
+            } => {
+                let a = 1.0 / (self.model.axis_inertias(q)[index] + rotor_inertia);
+                let g = Vector3::new(0.0, 0.0, -9.81);
+                let h = 1e-6;
+                let (mut up, mut down) = (q.to_vec(), q.to_vec());
+                up[index] += h;
+                down[index] -= h;
+                let slope = (self.model.gravity_torques(&up, &g)[index]
+                    - self.model.gravity_torques(&down, &g)[index])
+                    / (2.0 * h);
+                Some([a, viscous * a, -slope * a])
+            }
+        }
+    }
+
     /// Joint angles, rad (exact, not as measured).
     pub fn angles(&self) -> Vec<f64> {
         self.joints.iter().map(|j| j.angle).collect()
@@ -519,13 +549,19 @@ impl Sim {
                         Some(pwm.clamp(-PWM_LIMIT, PWM_LIMIT) / PWM_LIMIT * SUPPLY_V)
                     }
                 };
+                // The current the sub-step's mechanics feel: its mean over the sub-step. (The
+                // value at the sub-step's end would act half a sub-step early, a lead that
+                // identification reads as less inertia and more damping.)
+                let mut mean_current = joint.current;
                 if let Some(v) = volts {
                     // The winding, integrated exactly over the sub-step (it is stiff).
                     let steady = (v - p.kv * joint.velocity) / p.resistance;
-                    let decay = (-p.resistance * h / p.inductance).exp();
+                    let tau = p.inductance / p.resistance;
+                    let decay = (-h / tau).exp();
+                    mean_current = steady + (joint.current - steady) * (1.0 - decay) * tau / h;
                     joint.current = steady + (joint.current - steady) * decay;
                 }
-                let torque = p.kt * joint.current + contact_torque[i];
+                let torque = p.kt * mean_current + contact_torque[i];
                 let acceleration = match p.mechanics {
                     Mechanics::Identified { a, b, c } => {
                         a * torque - b * joint.velocity - c * (joint.angle - joint.rest_angle)
@@ -538,8 +574,11 @@ impl Sim {
                             / (inertia[i] + rotor_inertia)
                     }
                 };
+                // The acceleration is constant over the sub-step: the angle moves with the mean
+                // velocity (exact for it; the new velocity alone would lead by h/2).
+                let before = joint.velocity;
                 joint.velocity += acceleration * h;
-                joint.angle += joint.velocity * h;
+                joint.angle += (before + joint.velocity) / 2.0 * h;
                 // The hard stops.
                 let limits = &self.model.joints[i];
                 if joint.angle < limits.lower || joint.angle > limits.upper {
@@ -842,6 +881,8 @@ mod tests {
             feedforward_velocity: 0.0,
             feedforward_acceleration: 0.0,
             lag_s: 0.0,
+            prefilter: None,
+            design: None,
         };
         let with = JointGains {
             feedforward_velocity: 285.0,
@@ -1060,7 +1101,7 @@ mod tests {
                 rotor_inertia: 1e-7 * 272.5f64.powi(2)
             }
         );
-        assert_eq!(motor_params(Preset::Datasheet, 3).gear_ratio, 152.3);
+        assert_eq!(motor_params(Preset::Datasheet, 3).gear_ratio, Some(152.3));
         let sim = quiet(Preset::Datasheet);
         assert_eq!(sim.params(3), Some(joint_params(Preset::Datasheet, 3)));
         assert_eq!(sim.tool_point(), Vector3::zeros());

@@ -55,6 +55,8 @@ impl Tuner for FactoryGains {
                     feedforward_velocity: 0.0,
                     feedforward_acceleration: 0.0,
                     lag_s: 0.0,
+                    prefilter: None,
+                    design: None,
                 })
                 .collect(),
         })

@@ -1,7 +1,7 @@
 //! One joint's design: the gains at a given ωm, the checks, and the search for ωm.
 
 use crate::pmm::{self, Failure, Pid, Plant, Reference, Structure};
-use servoscore_plugin_sdk::{JointGains, JointModel};
+use servoscore_plugin_sdk::{GainsDesign, JointGains, JointModel, Prefilter};
 
 /// How ωm is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,6 +56,9 @@ pub struct Settings {
     /// integral (Ki = h0/δ1 is proportional to the joint's spring, ~0 on a joint with none),
     /// Ki is raised to Kp/this, and the loop is checked as it then is. `None`: the matched Ki.
     pub max_integral_time_s: Option<f64>,
+    /// Where Ki was raised, restore the matching with a prefilter
+    /// ([`pmm::restoring_prefilter`]); off, the raised loop keeps the moments it has.
+    pub restore_moments: bool,
 }
 
 impl Settings {
@@ -86,6 +89,12 @@ pub struct Design {
     pub unstable_plant: bool,
     /// Ki was raised to Kp / [`Settings::max_integral_time_s`] (the matched one was slower).
     pub integral_raised: bool,
+    /// Where ωm was searched (`auto`): what bound it (the check the next faster ωm fails, or
+    /// the search range's end).
+    pub wm_bound: Option<String>,
+    /// c1..c3 of the tuned loop's 1/G_yr (feedback and prefilter), beside the reference's
+    /// δ1..δ3 in [`JointGains::design`].
+    pub loop_moments: [f64; 3],
 }
 
 /// The continuous gains and the hardware's for one ωm, with the first reason it does not
@@ -99,6 +108,8 @@ pub struct Evaluation {
     pub unstable_plant: bool,
     /// See [`Design::integral_raised`].
     pub integral_raised: bool,
+    /// The reference prefilter the hardware's goals go through (see [`pmm::prefilter`]).
+    pub prefilter: Option<pmm::Filter>,
 }
 
 /// The time unit of the hardware controller's I and D gains, s.
@@ -156,6 +167,16 @@ pub fn evaluate(
         continuous.ki = continuous.kp / ti;
     }
     let hardware = to_hardware(&continuous, period_s);
+    // Where the feedback does not match the reference (an integral raised for load
+    // rejection; a negative spring, which PID and PI-D match only in s² and s³), the goals
+    // follow the reference model through a prefilter.
+    let mismatched = integral_raised || (unstable_plant && settings.structure != Structure::IPd);
+    let following = mismatched && settings.restore_moments && continuous.ki > 0.0;
+    let prefilter = if following {
+        pmm::restoring_prefilter(plant, &continuous, settings.reference.deltas(wm))
+    } else {
+        pmm::prefilter(settings.structure, &continuous)
+    };
     let mut out = Evaluation {
         continuous,
         hardware,
@@ -163,6 +184,7 @@ pub fn evaluate(
         failure: None,
         unstable_plant,
         integral_raised,
+        prefilter,
     };
     if let Some(period_s) = plant.sample_period_s
         && wm * period_s > pmm::MAX_WM_TIMES_PERIOD
@@ -208,11 +230,20 @@ pub fn evaluate(
                     )
                 }
             }
-            TestMove::MinJerk { rad, seconds } => pmm::actuator_peak_for_move(
+            TestMove::MinJerk { rad, seconds } if following => pmm::actuator_peak_following(
                 plant,
-                settings.structure,
                 &continuous,
                 feedforward(plant, settings),
+                settings.reference.deltas(wm),
+                rad * plant.counts_per_rad,
+                seconds,
+                20.0 * settings.reference.alpha1 / wm,
+            ),
+            TestMove::MinJerk { rad, seconds } => pmm::actuator_peak_for_move(
+                plant,
+                &continuous,
+                feedforward(plant, settings),
+                out.prefilter.as_ref(),
                 rad * plant.counts_per_rad,
                 seconds,
                 20.0 * settings.reference.alpha1 / wm,
@@ -246,7 +277,12 @@ fn grid(range: (f64, f64)) -> Vec<f64> {
 
 /// Bisection (geometric) between a working `good` and a failing `bad` ωm; returns a working ωm
 /// within 1e-6 (relative) of the boundary.
-fn boundary(works: &dyn Fn(f64) -> bool, mut good: f64, mut bad: f64) -> f64 {
+fn boundary(works: &dyn Fn(f64) -> bool, good: f64, bad: f64) -> f64 {
+    bracket(works, good, bad).0
+}
+
+/// [`boundary`]'s working ωm and the failing one beside it.
+fn bracket(works: &dyn Fn(f64) -> bool, mut good: f64, mut bad: f64) -> (f64, f64) {
     while (good / bad - 1.0).abs() > 1e-7 {
         let mid = (good * bad).sqrt();
         if works(mid) {
@@ -255,7 +291,7 @@ fn boundary(works: &dyn Fn(f64) -> bool, mut good: f64, mut bad: f64) -> f64 {
             bad = mid;
         }
     }
-    good
+    (good, bad)
 }
 
 /// The working ωm range found on the grid (refined at both ends), or `None`.
@@ -286,13 +322,14 @@ pub fn working_range(
     Some((lo, hi))
 }
 
-/// The fastest working ωm on the grid, refined, or `None`.
+/// The fastest working ωm on the grid, refined, and what bound it (the first check the
+/// failing ωm just above it fails, or the search range's end), or `None`.
 pub fn fastest(
     plant: &Plant,
     period_s: f64,
     settings: &Settings,
     test_move: TestMove,
-) -> Option<f64> {
+) -> Option<(f64, String)> {
     let works = |wm: f64| {
         evaluate(plant, period_s, settings, test_move, wm)
             .failure
@@ -301,9 +338,18 @@ pub fn fastest(
     let points = grid(settings.wm_range);
     let last = points.iter().rposition(|&w| works(w))?;
     Some(if last + 1 == points.len() {
-        points[last]
+        (
+            points[last],
+            format!(
+                "the search range's end (wm_max = {} rad/s)",
+                settings.wm_range.1
+            ),
+        )
     } else {
-        boundary(&works, points[last], points[last + 1])
+        let (good, bad) = bracket(&works, points[last], points[last + 1]);
+        let failure = evaluate(plant, period_s, settings, test_move, bad).failure;
+        let why = failure.map_or("a check".to_string(), |f| f.to_string());
+        (good, format!("{why} (just above this ωm)"))
     })
 }
 
@@ -315,8 +361,40 @@ fn what(settings: &Settings) -> String {
     )
 }
 
-/// One joint's design.
+/// One joint's design. Where a raised integral's design finds no ωm, the other choice of
+/// prefilter is tried: without the model-following prefilter where it asks more of the
+/// actuator than it has (a fast move on a light joint: u = G_m r / P), or with it where the
+/// loop alone would (with feedforward, the PID's zeros on a fast move); the design says which
+/// and why in `wm_bound`.
 pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String> {
+    match design_as(model, settings) {
+        Err(why) if settings.max_integral_time_s.is_some() => {
+            let other = Settings {
+                restore_moments: !settings.restore_moments,
+                ..settings.clone()
+            };
+            let mut d = design_as(model, &other).map_err(|_| why.clone())?;
+            if !d.integral_raised {
+                return Err(why);
+            }
+            let what = if settings.restore_moments {
+                "without the model-following prefilter, which no ωm allowed"
+            } else {
+                "with the model-following prefilter: without it no ωm works"
+            };
+            if let Some(design) = &mut d.gains.design {
+                design.wm_bound = Some(format!(
+                    "{}; {what} ({why})",
+                    design.wm_bound.as_deref().unwrap_or("ωm as given")
+                ));
+            }
+            Ok(d)
+        }
+        result => result,
+    }
+}
+
+fn design_as(model: &JointModel, settings: &Settings) -> Result<Design, String> {
     let plant = Plant::from_model(model)?;
     let j = &model.joint;
     let period_s = period(model);
@@ -327,7 +405,7 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
     }
     let (lo, hi) = settings.wm_range;
     let test_move = settings.test_move(j);
-    let wm = match settings.wm {
+    let (wm, wm_bound) = match settings.wm {
         Wm::Fixed(wm) => {
             let e = evaluate(&plant, period_s, settings, test_move, wm);
             if let Some(failure) = e.failure {
@@ -345,10 +423,10 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
                     what(settings)
                 ));
             }
-            wm
+            (wm, None)
         }
         Wm::Auto => match fastest(&plant, period_s, settings, test_move) {
-            Some(wm) => wm,
+            Some((wm, bound)) => (wm, Some(bound)),
             None => {
                 // Why, at each decade of the range and its ends.
                 let mut points = vec![lo];
@@ -399,7 +477,15 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
         ff_hardware[0] * period_s,
         ff_hardware[1] * period_s * period_s,
     ];
-    let lag_s = pmm::ramp_lag(&plant, settings.structure, &e.continuous, ff);
+    let lag_s = pmm::ramp_lag(&plant, &e.continuous, ff, e.prefilter.as_ref());
+    let loop_moments = pmm::realised_moments(&plant, &e.continuous, e.prefilter.as_ref());
+    let prefilter = e
+        .prefilter
+        .clone()
+        .map(|(numerator, denominator)| Prefilter {
+            numerator,
+            denominator,
+        });
     Ok(Design {
         joint: j.clone(),
         wm,
@@ -412,11 +498,26 @@ pub fn design(model: &JointModel, settings: &Settings) -> Result<Design, String>
             feedforward_velocity: ff_hardware[0],
             feedforward_acceleration: ff_hardware[1],
             lag_s,
+            prefilter,
+            design: Some(GainsDesign {
+                structure: format!(
+                    "{}: {}",
+                    settings.structure.name(),
+                    settings.structure.law()
+                ),
+                wm_rad_s: wm,
+                wm_bound: wm_bound.clone(),
+                reference_moments: settings.reference.deltas(wm),
+                loop_moments,
+                integral_floor_s: settings.max_integral_time_s.filter(|_| e.integral_raised),
+            }),
         },
         actuator_peak: e.actuator_peak,
         feedforward: ff,
         unstable_plant: e.unstable_plant,
         integral_raised: e.integral_raised,
+        wm_bound,
+        loop_moments,
         plant,
     })
 }

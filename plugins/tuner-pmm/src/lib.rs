@@ -62,9 +62,12 @@
 //! ## The integral time
 //! Under PID and PI-D the matching gives Ki = h0/δ1, proportional to the joint's spring: on a
 //! joint with almost none (a wrist, a light link) the integral takes minutes to take up a
-//! static load, and a press held long (a scale search) ends elsewhere than a short one (a
-//! note). `max_integral_time_s` (default 3 s) raises such a Ki to Kp/3 s, giving up the s¹
-//! moment there ([`Design::integral_raised`]); the loop is checked as it then is.
+//! static load. I-PD does not have this problem: its Ki = h2/δ3 = h2 ωm³ comes from the
+//! inertia, and its integral time Kp/Ki ≈ δ1 is a fraction of a second on every joint, with
+//! all three moments matched. An explicit `max_integral_time_s` raises a slower Ki to
+//! Kp/max_integral_time_s under any structure; that gives up the matching there (all three
+//! moments move, not only s¹), and the design says so: [`Design::integral_raised`] and
+//! `integral_floor_s` in the gains' `design`, with the moments the loop then has.
 //!
 //! ## Feedforward and lag
 //! With `feedforward = true` the gains carry u_ff = h1 ṙ + h2 r̈ (the inverse model without
@@ -75,13 +78,18 @@
 //! goals when it plays with feedforward.
 //!
 //! ## Structures on PID hardware
-//! [`JointGains`](servoscore_plugin_sdk::JointGains) has only kp, ki, kd, which PID hardware
-//! (the `sim` plugin, Dynamixel X) applies to the error. PI-D and I-PD need a controller that takes D (and for I-PD also P) on
-//! the measurement — or, equivalently, PID on the error with the reference prefiltered by
-//! F(s) = (Kp s + Ki)/(Kd s² + Kp s + Ki) (PI-D) or Ki/(Kd s² + Kp s + Ki) (I-PD), which the
-//! engine does not do today. So `pi-d` and `i-pd` are refused unless the configuration says
-//! `allow_structure_mismatch = true`. Applied as plain PID, such gains give the same
-//! (stable) closed-loop poles but the zeros of Kd s² + Kp s + Ki in the step response.
+//! PID hardware (the `sim` plugin, Dynamixel X) applies kp, ki, kd to the error. PI-D and I-PD
+//! take D (and for I-PD also P) on the measurement; the same law is PID on the error with the
+//! reference prefiltered by F(s) = (Kp s + Ki)/(Kd s² + Kp s + Ki) (PI-D) or
+//! Ki/(Kd s² + Kp s + Ki) (I-PD), which the gains carry ([`JointGains::prefilter`]) and the
+//! engine applies to each joint's goals before they are sent. With feedforward the hardware
+//! takes it on the goal it is sent (the prefiltered one); the actuator check and `lag_s`
+//! count it so. Every design carries its [`JointGains::design`]: the structure, ωm and, for
+//! `auto`, what bound it, the reference's δ1..δ3 and the loop's c1..c3 (equal where the
+//! matching is exact), and the integral floor where one was applied.
+//!
+//! [`JointGains::prefilter`]: servoscore_plugin_sdk::JointGains::prefilter
+//! [`JointGains::design`]: servoscore_plugin_sdk::JointGains::design
 //!
 //! ## Configuration (`[tuner.config]`, TOML)
 //! `structure` = "pid" | "pi-d" | "i-pd" (default "pid"); `form` = "itae" (default; the
@@ -90,8 +98,9 @@
 //! `alpha = [α1, α2]` instead; `wm` = rad/s or "auto" (default); `move_rad`, `move_s`
 //! (default 0.2, 0.2), `moves = { joint = [rad, s] }`, or `step_rad`; `wm_min`, `wm_max`
 //! (default 0.1, 1000); `gain_limits = [kp, ki, kd]` (hardware units) or "dynamixel-x";
-//! `feedforward` (default false); `max_integral_time_s` (default 3; 0 keeps the matched Ki);
-//! `allow_structure_mismatch` (default false).
+//! `feedforward` (default false); `max_integral_time_s` (default none: the matched Ki; 0
+//! the same); `allow_structure_mismatch` (accepted for older configurations; no longer
+//! needed, the prefilter realises PI-D and I-PD exactly).
 
 pub mod design;
 pub mod lti;
@@ -233,7 +242,7 @@ pub struct Config {
     /// Velocity and acceleration feedforward from the inverse model.
     #[serde(default)]
     pub feedforward: bool,
-    /// The longest integral time Kp/Ki, s (default 3; 0: the matched Ki, however slow).
+    /// The longest integral time Kp/Ki, s (default none, or 0: the matched Ki, however slow).
     #[serde(default)]
     pub max_integral_time_s: Option<f64>,
     #[serde(default)]
@@ -245,6 +254,10 @@ pub struct Config {
     pub gain_limits: Option<GainLimits>,
     #[serde(default)]
     pub allow_structure_mismatch: bool,
+    /// Where `max_integral_time_s` raises Ki, restore the matched moments with a reference
+    /// prefilter (default true); false: the raised loop keeps the moments it has.
+    #[serde(default)]
+    pub restore_moments: Option<bool>,
 }
 
 /// The default move of the actuator check: 0.2 rad in 0.2 s (minimum jerk; 1.9 rad/s peak).
@@ -252,8 +265,6 @@ pub const DEFAULT_MOVE: TestMove = TestMove::MinJerk {
     rad: 0.2,
     seconds: 0.2,
 };
-/// The default longest integral time Kp/Ki, s.
-pub const DEFAULT_MAX_INTEGRAL_TIME_S: f64 = 3.0;
 /// The X series' feedforward registers hold 16383 = value × 4.
 pub const DYNAMIXEL_X_FEEDFORWARD_LIMIT: f64 = x_series::REGISTER_MAX / x_series::FF_SCALE;
 /// The default range `auto` searches, rad/s.
@@ -353,21 +364,6 @@ impl TunerPlugin for Pmm {
             StructureConfig::PiD => Structure::PiD,
             StructureConfig::IPd => Structure::IPd,
         };
-        if structure != Structure::Pid && !config.allow_structure_mismatch {
-            return Err(PluginError(format!(
-                "structure = \"{}\" ({}) needs a controller that takes {} on the measurement, or \
-                 PID on the error with a reference prefilter; the gains carry only kp, ki, kd, \
-                 which PID hardware (the `sim` plugin, Dynamixel) applies to the error. Set \
-                 allow_structure_mismatch = true to get these gains anyway",
-                structure.name(),
-                structure.law(),
-                if structure == Structure::PiD {
-                    "D"
-                } else {
-                    "P and D"
-                }
-            )));
-        }
         let reference = match (&config.form, config.alpha) {
             (Some(_), Some(_)) => {
                 return Err(PluginError(
@@ -459,9 +455,9 @@ impl TunerPlugin for Pmm {
                 wm_range: (wm_min, wm_max),
                 gain_limits,
                 feedforward: config.feedforward,
+                restore_moments: config.restore_moments.unwrap_or(true),
                 max_integral_time_s: match config.max_integral_time_s {
-                    None => Some(DEFAULT_MAX_INTEGRAL_TIME_S),
-                    Some(0.0) => None,
+                    None | Some(0.0) => None,
                     Some(t) => Some(positive("max_integral_time_s", t)?),
                 },
                 // The X series' register bound goes with its P, I, D bounds.

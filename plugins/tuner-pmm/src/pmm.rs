@@ -386,17 +386,95 @@ fn reference_path(structure: Structure, g: &Pid) -> Vec<f64> {
     }
 }
 
-/// The tuned loop's u/r with feedforward u_ff = f1 ṙ + f2 r̈ added:
-/// u = (Rr + s F)·den / (s·den + Ry·num) · r.
+/// A reference prefilter F(s) = numerator/denominator (ascending in s, F(0) = 1).
+pub type Filter = (Vec<f64>, Vec<f64>);
+
+/// The prefilter F(s) = Rr/Ry that makes PID on the error act as `structure` (see
+/// [`reference_path`]), scaled to F(0) = 1. `None` for PID, which needs none, and for a loop
+/// without an integral (F(0) would not be 1).
+pub fn prefilter(structure: Structure, g: &Pid) -> Option<Filter> {
+    if structure == Structure::Pid || !(g.ki > 0.0 && g.ki.is_finite()) {
+        return None;
+    }
+    let per_ki = |p: &[f64]| -> Vec<f64> { p.iter().map(|v| v / g.ki).collect() };
+    Some((
+        per_ki(&reference_path(structure, g)),
+        per_ki(&[g.ki, g.kp, g.kd]),
+    ))
+}
+
+/// The prefilter of a design whose feedback does not match the reference (an integral raised
+/// for load rejection): exact model following, F(s) = G_m(s)/G_yr,pid(s) =
+/// (s·den + num·Ry) / (num·Ry·(1 + δ1 s + δ2 s² + δ3 s³)), scaled to F(0) = 1. PID on the error
+/// with the goal through F gives y/r = G_m on the model: every moment matched, not only
+/// c1..c3, and the actuator does what the reference model asks of the plant,
+/// u/r = G_m/P, whatever the feedback (which is then free to reject loads). Its poles are
+/// the reference model's and Ry's roots (stable for positive gains). `None` without an
+/// integral (F(0) would not be 1). The structure does not matter: F replaces its own filter.
+pub fn restoring_prefilter(plant: &Plant, g: &Pid, d: [f64; 3]) -> Option<Filter> {
+    if !(g.ki > 0.0 && g.ki.is_finite()) {
+        return None;
+    }
+    let ry = [g.ki, g.kp, g.kd];
+    let numerator = plant.loop_denominator(g);
+    let denominator = poly::mul(&poly::mul(&plant.num, &ry), &[1.0, d[0], d[1], d[2]]);
+    let scale = numerator[0];
+    if !(scale.is_finite() && scale != 0.0) {
+        return None;
+    }
+    let per = |p: &[f64]| -> Vec<f64> { p.iter().map(|v| v / scale).collect() };
+    Some((poly::trim(&per(&numerator)), poly::trim(&per(&denominator))))
+}
+
+/// c1..c3 of 1/G_yr(s) = 1 + c1 s + c2 s² + c3 s³ + … of PID on the error with the goal through
+/// `prefilter` (without feedforward): y/r = F · num·Ry / (s·den + num·Ry). With the
+/// structure's own prefilter that is the structure's law; the matching sets c to δ.
+pub fn realised_moments(plant: &Plant, g: &Pid, prefilter: Option<&Filter>) -> [f64; 3] {
+    // 1/G_pid = 1 + s·(1/P)/Ry: from h and the gains directly, without the cancellation of
+    // expanding the polynomials (δ3 = 1/ωm³ is 10⁻⁸ at ωm = 300).
+    let [h0, h1, h2] = plant.h();
+    if !(g.ki != 0.0 && g.ki.is_finite()) {
+        // No integral: the polynomials (a factor s cancels where the plant has no spring).
+        let (pn, pd) = plant.closed_loop(Structure::Pid, g);
+        let (num, den) = match prefilter {
+            Some((fnum, fden)) => poly::cancel_s(&poly::mul(fnum, &pn), &poly::mul(fden, &pd)),
+            None => (pn, pd),
+        };
+        if num.first().is_none_or(|v| *v == 0.0) || den.is_empty() {
+            return [f64::NAN; 3];
+        }
+        let c = poly::series_div(&den, &num, 4);
+        return [c[1] / c[0], c[2] / c[0], c[3] / c[0]];
+    }
+    let q1 = h0 / g.ki;
+    let q2 = (h1 - g.kp * q1) / g.ki;
+    let q3 = (h2 - g.kp * q2 - g.kd * q1) / g.ki;
+    let pid = [1.0, q1, q2, q3];
+    let inverse_filter = match prefilter {
+        Some((num, den)) if num.first().is_some_and(|v| *v != 0.0) => poly::series_div(den, num, 4),
+        Some(_) => return [f64::NAN; 3],
+        None => vec![1.0, 0.0, 0.0, 0.0],
+    };
+    let c = poly::mul(&inverse_filter, &pid);
+    [c[1], c[2], c[3]]
+}
+
+/// The tuned loop's u/r with feedforward u_ff = f1 ṙ_f + f2 r̈_f on the goal the hardware is
+/// sent, r_f = F r (F = 1 without a prefilter): PID hardware gives
+/// u = Ry (r_f − y)/s + F_ff r_f, i.e. u/r = F (Ry + s F_ff)·den / (s·den + Ry·num).
 fn control_with_feedforward(
     plant: &Plant,
-    structure: Structure,
     g: &Pid,
     ff: [f64; 2],
+    prefilter: Option<&Filter>,
 ) -> (Vec<f64>, Vec<f64>) {
-    let forward = poly::add(&reference_path(structure, g), &[0.0, 0.0, ff[0], ff[1]]);
+    let forward = poly::add(&[g.ki, g.kp, g.kd], &[0.0, 0.0, ff[0], ff[1]]);
     let num = poly::mul(&plant.den, &forward);
-    poly::cancel_s(&num, &plant.loop_denominator(g))
+    let den = plant.loop_denominator(g);
+    match prefilter {
+        None => poly::cancel_s(&num, &den),
+        Some((fnum, fden)) => poly::cancel_s(&poly::mul(fnum, &num), &poly::mul(fden, &den)),
+    }
 }
 
 /// The peak |u| of the tuned loop (with feedforward `ff`, continuous units) for a
@@ -404,28 +482,73 @@ fn control_with_feedforward(
 /// derivative acts on a smooth error here. `None` when the loop is not stable.
 pub fn actuator_peak_for_move(
     plant: &Plant,
-    structure: Structure,
     g: &Pid,
     ff: [f64; 2],
+    prefilter: Option<&Filter>,
     size: f64,
     seconds: f64,
     horizon: f64,
 ) -> Option<f64> {
-    let (num, den) = control_with_feedforward(plant, structure, g, ff);
+    let (num, den) = control_with_feedforward(plant, g, ff, prefilter);
+    move_peak(&num, &den, size, seconds, horizon)
+}
+
+/// [`actuator_peak_for_move`] under exact model following ([`restoring_prefilter`] with the
+/// reference's `d`): u/r = G_m (Ry + s F_ff) / (P Ry) = den (Ry + s F_ff) / (num Ry Δ), the
+/// loop's own denominator cancelled (as a polynomial product it is a pole-zero pair the
+/// step response's solver cannot tell from an unstable loop).
+pub fn actuator_peak_following(
+    plant: &Plant,
+    g: &Pid,
+    ff: [f64; 2],
+    d: [f64; 3],
+    size: f64,
+    seconds: f64,
+    horizon: f64,
+) -> Option<f64> {
+    let ry = [g.ki, g.kp, g.kd];
+    let forward = poly::add(&ry, &[0.0, 0.0, ff[0], ff[1]]);
+    let reference = [1.0, d[0], d[1], d[2]];
+    let (num, den) = if ff == [0.0, 0.0] {
+        (plant.den.clone(), poly::mul(&plant.num, &reference))
+    } else {
+        (
+            poly::mul(&plant.den, &forward),
+            poly::mul(&poly::mul(&plant.num, &ry), &reference),
+        )
+    };
+    move_peak(&num, &den, size, seconds, horizon)
+}
+
+/// The peak |u| of u/r = num/den for a minimum-jerk move of `size` in `seconds`.
+fn move_peak(num: &[f64], den: &[f64], size: f64, seconds: f64, horizon: f64) -> Option<f64> {
     let input = |t: f64| lti::min_jerk(size, seconds, t);
-    lti::smooth_input_peak(&num, &den, &input, seconds, seconds + horizon)
+    lti::smooth_input_peak(num, den, &input, seconds, seconds + horizon)
 }
 
 /// How far the tuned loop (with feedforward `ff`) lags behind a ramp, s: the s¹ coefficient
-/// of e/r = 1 − y/r = [s·den + Ry·num − (Rr + s F)·num] / [s·den + Ry·num]. With an
-/// integral and the matching, it is h0/Ki = δ1 for PID and PI-D whether or not there is
+/// of e/r = 1 − y/r. The hardware runs PID on the goal it is sent, r_f = F r, with the
+/// feedforward on r_f, so the lag is the PID loop's (with feedforward),
+/// [s·den + Ry·num − (Ry + s F)·num] / [s·den + Ry·num] at s¹, plus the prefilter's own,
+/// F's denominator s¹ minus its numerator's (Kp/Ki for I-PD's, 0 for PI-D's). With an integral
+/// and the matching the PID part is h0/Ki, = δ1 under PID whether or not there is
 /// feedforward: u_ff leaves out the spring h0. 0 when the loop has no integral (a ramp's error
 /// then grows without bound: there is no single lag).
-pub fn ramp_lag(plant: &Plant, structure: Structure, g: &Pid, ff: [f64; 2]) -> f64 {
+pub fn ramp_lag(plant: &Plant, g: &Pid, ff: [f64; 2], prefilter: Option<&Filter>) -> f64 {
     if g.ki == 0.0 {
         return 0.0;
     }
-    let forward = poly::add(&reference_path(structure, g), &[0.0, 0.0, ff[0], ff[1]]);
+    let s1 = |p: &[f64]| p.get(1).copied().unwrap_or(0.0);
+    let filter_lag = prefilter.map_or(0.0, |(n, d)| s1(d) - s1(n));
+    pid_ramp_lag(plant, g, ff) + filter_lag
+}
+
+/// [`ramp_lag`] of PID on the error with feedforward on the goal.
+fn pid_ramp_lag(plant: &Plant, g: &Pid, ff: [f64; 2]) -> f64 {
+    let forward = poly::add(
+        &reference_path(Structure::Pid, g),
+        &[0.0, 0.0, ff[0], ff[1]],
+    );
     let den = plant.loop_denominator(g);
     let num = poly::add(&den, &poly::scale(&poly::mul(&plant.num, &forward), -1.0));
     let (num, den) = poly::cancel_s(&num, &den);

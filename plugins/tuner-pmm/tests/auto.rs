@@ -59,7 +59,7 @@ fn arb_model() -> impl Strategy<Value = JointModel> {
                 kv,
                 resistance,
                 inductance,
-                gear_ratio: 100.0,
+                gear_ratio: Some(100.0),
             }),
             limits: (limits && motor.is_some()).then_some(ActuatorLimits {
                 supply_voltage: 12.0,
@@ -288,8 +288,9 @@ fn no_spring_no_integrator() {
 
 #[test]
 fn a_slow_matched_integral_is_raised_to_kp_over_the_longest_integral_time() {
-    // No spring: the matched Ki is 0. By default it becomes Kp/3 s, the rest of the design is
-    // the matched one, and the loop is checked (stable) as it then is.
+    // No spring: the matched Ki is 0. Only when asked (max_integral_time_s = 3) does it become
+    // Kp/3 s; the rest of the design is the matched one, and the loop is checked (stable) as
+    // it then is. The gains say so, with the moments the loop then has.
     let m = JointModel {
         c: 0.0,
         ..paper_model(0, false, false, false)
@@ -297,8 +298,42 @@ fn a_slow_matched_integral_is_raised_to_kp_over_the_longest_integral_time() {
     let matched = &tuner("wm = 3\nmax_integral_time_s = 0")
         .designs(&one(&m))
         .unwrap()[0];
-    let raised = &tuner("wm = 3").designs(&one(&m)).unwrap()[0];
+    let default = &tuner("wm = 3").designs(&one(&m)).unwrap()[0];
+    assert_eq!(default, matched, "the floor is off by default");
+    let raised = &tuner("wm = 3\nmax_integral_time_s = 3\nrestore_moments = false")
+        .designs(&one(&m))
+        .unwrap()[0];
     assert!(!matched.integral_raised && raised.integral_raised);
+    let (kept, lost) = (
+        matched.gains.design.as_ref().unwrap(),
+        raised.gains.design.as_ref().unwrap(),
+    );
+    assert_eq!(
+        (kept.integral_floor_s, lost.integral_floor_s),
+        (None, Some(3.0))
+    );
+    assert!(
+        (lost.loop_moments[0] - lost.reference_moments[0]).abs() > 1e-3,
+        "{lost:?}"
+    );
+    assert_eq!(
+        raised.gains.prefilter, None,
+        "PID without restoring needs no prefilter"
+    );
+    // By default the raised loop gets a prefilter that restores the matching (same feedback).
+    let restored = &tuner("wm = 3\nmax_integral_time_s = 3")
+        .designs(&one(&m))
+        .unwrap()[0];
+    assert_eq!(restored.continuous, raised.continuous);
+    let design = restored.gains.design.as_ref().unwrap();
+    assert_eq!(design.integral_floor_s, Some(3.0));
+    for k in 0..3 {
+        let d = design.reference_moments[k];
+        assert!(
+            (design.loop_moments[k] - d).abs() <= 1e-9 * d.abs(),
+            "{design:?}"
+        );
+    }
     assert_eq!(raised.continuous.kp, matched.continuous.kp);
     assert_eq!(raised.continuous.kd, matched.continuous.kd);
     assert!((raised.continuous.ki - raised.continuous.kp / 3.0).abs() < 1e-12);

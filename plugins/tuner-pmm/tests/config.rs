@@ -181,21 +181,16 @@ fn errors_are_clear() {
 }
 
 #[test]
-fn two_dof_structures_need_consent() {
+fn two_dof_structures_come_with_their_prefilter() {
+    // Realised exactly on PID hardware by the prefilter the gains carry, so no consent is
+    // needed; the old consent key still loads (older configurations).
     for s in ["pi-d", "i-pd"] {
-        let e = error(&format!("structure = \"{s}\""));
-        assert!(
-            e.contains(s)
-                && e.contains("allow_structure_mismatch = true")
-                && e.contains("prefilter"),
-            "{e}"
-        );
-        assert!(
-            build(&format!(
-                "structure = \"{s}\"\nallow_structure_mismatch = true"
-            ))
-            .is_ok()
-        );
+        for config in [
+            format!("structure = \"{s}\""),
+            format!("structure = \"{s}\"\nallow_structure_mismatch = true"),
+        ] {
+            assert!(build(&config).is_ok(), "{config}");
+        }
     }
 }
 

@@ -30,7 +30,7 @@ fn datasheet_joint(a: f64) -> JointModel {
             kv: 3.8197,
             resistance: 2.727,
             inductance: 0.001,
-            gear_ratio: 272.5,
+            gear_ratio: Some(272.5),
         }),
         limits: Some(ActuatorLimits {
             supply_voltage: 12.0,

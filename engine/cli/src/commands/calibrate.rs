@@ -8,7 +8,7 @@ use anyhow::Result;
 use servoscore::studies::calibrate;
 
 use crate::args::CalibrateArgs;
-use crate::common::{interrupt_flag, read_gains, rig, write_file_as};
+use crate::common::{interrupt_flag, read_gains_for_rig, rig, write_file_as};
 
 /// A note name for `--notes` / `--range`, as a MIDI number.
 fn note_arg(flag: &str, name: &str) -> Result<i32> {
@@ -53,7 +53,11 @@ fn targets(notes: Option<&str>, range: Option<&str>) -> Result<Vec<calibrate::Ta
 pub fn run(args: CalibrateArgs) -> Result<ExitCode> {
     let rig = rig(args.rig.as_deref())?;
     let targets = targets(args.notes.as_deref(), args.range.as_deref())?;
-    let gains = args.gains.as_deref().map(read_gains).transpose()?;
+    let gains = args
+        .gains
+        .as_deref()
+        .map(|path| read_gains_for_rig(path, &rig))
+        .transpose()?;
     let output = args
         .output
         .unwrap_or_else(|| PathBuf::from(format!("{}-calibration.toml", rig.name)));

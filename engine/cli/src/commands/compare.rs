@@ -47,7 +47,12 @@ pub fn run(args: CompareArgs) -> Result<ExitCode> {
             .map_err(|e| anyhow::anyhow!("{e}"))?;
             let path = dir.join("model.toml");
             write_file(&path, run.model.to_toml_string().as_bytes())?;
-            eprintln!("wrote {}", path.display());
+            let data = crate::commands::identify::data_path(&path);
+            write_file(
+                &data,
+                servoscore::studies::identify::data_csv(&run.joints).as_bytes(),
+            )?;
+            eprintln!("wrote {} and its data {}", path.display(), data.display());
             run.model
         }
     };
@@ -70,7 +75,8 @@ pub fn run(args: CompareArgs) -> Result<ExitCode> {
     };
     for run in &runs {
         let gains_path = dir.join(format!("{}-gains.toml", run.control.name()));
-        let text = toml::to_string(&run.gains).context("cannot write the gains as TOML")?;
+        let text = servoscore::files::toml_for_people(&run.gains)
+            .context("cannot write the gains as TOML")?;
         write_file(&gains_path, text.as_bytes())?;
         let title = format!(
             "{} ({})",

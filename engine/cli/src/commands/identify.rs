@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 
 use crate::args::IdentifyArgs;
-use crate::common::{interrupt_flag, read_gains, rig, write_file_as};
+use crate::common::{interrupt_flag, read_gains_for_rig, rig, write_file_as};
 
 pub fn run(args: IdentifyArgs) -> Result<ExitCode> {
     use servoscore::studies::identify::{IdentifyOptions, identify};
@@ -21,7 +21,11 @@ pub fn run(args: IdentifyArgs) -> Result<ExitCode> {
         args.amplitude
     );
     let rig = rig(args.rig.as_deref())?;
-    let gains = args.gains.as_deref().map(read_gains).transpose()?;
+    let gains = args
+        .gains
+        .as_deref()
+        .map(|path| read_gains_for_rig(path, &rig))
+        .transpose()?;
     let output = args
         .output
         .unwrap_or_else(|| PathBuf::from(format!("{}-model.toml", rig.name)));
@@ -34,6 +38,7 @@ pub fn run(args: IdentifyArgs) -> Result<ExitCode> {
         seed: args.seed,
         seconds: args.seconds,
         amplitude_fraction: args.amplitude,
+        open_loop: args.open_loop,
         interrupt: Some(interrupt_flag()),
         ..IdentifyOptions::default()
     };
@@ -84,13 +89,28 @@ pub fn run(args: IdentifyArgs) -> Result<ExitCode> {
         )?;
     }
     write_file_as("model", &output, run.model.to_toml_string().as_bytes())?;
+    let data = data_path(&output);
+    write_file_as(
+        "identification data",
+        &data,
+        servoscore::studies::identify::data_csv(&run.joints).as_bytes(),
+    )?;
     eprintln!(
-        "wrote {} ({} joint(s), {} not identified) and {} plot(s) in {}",
+        "wrote {}, its data {} ({} joint(s), {} not identified) and {} plot(s) in {}",
         output.display(),
+        data.display(),
         run.joints.len(),
         run.failed.len(),
         run.joints.len(),
         plots.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Where the identification data goes: beside the model, `<model stem>-data.csv`.
+pub fn data_path(model: &Path) -> PathBuf {
+    let stem = model
+        .file_stem()
+        .map_or("model".into(), |s| s.to_string_lossy().into_owned());
+    model.with_file_name(format!("{stem}-data.csv"))
 }

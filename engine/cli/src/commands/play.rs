@@ -8,7 +8,7 @@ use servoscore::perform::{PerformError, PerformOptions, perform};
 
 use crate::args::PlayArgs;
 use crate::common::{
-    compile_options, interrupt_flag, read_gains, read_score, report, rig, score_name,
+    compile_options, interrupt_flag, read_gains_for_rig, read_score, report, rig, score_name,
 };
 
 pub fn run(args: PlayArgs) -> Result<ExitCode> {
@@ -19,7 +19,11 @@ pub fn run(args: PlayArgs) -> Result<ExitCode> {
         args.common.transpose.is_some(),
     )?;
     let rig = rig(args.common.rig.as_deref())?;
-    let gains = args.gains.as_deref().map(read_gains).transpose()?;
+    let gains = args
+        .gains
+        .as_deref()
+        .map(|path| read_gains_for_rig(path, &rig))
+        .transpose()?;
     let options = PerformOptions {
         calibration: args.common.calibration.as_deref(),
         gains,

@@ -44,8 +44,14 @@ pub fn run(args: TuneArgs) -> Result<ExitCode> {
                 "structure = {:?}\nform = {:?}\nwm = {wm}\n",
                 args.structure, args.form
             );
-            if args.allow_structure_mismatch {
-                config.push_str("allow_structure_mismatch = true\n");
+            let seconds = args.max_integral_time;
+            anyhow::ensure!(
+                seconds.is_finite() && seconds >= 0.0,
+                "--max-integral-time {seconds}: give the longest integral time in seconds (3 is the default; 0 keeps the matched integral)"
+            );
+            config.push_str(&format!("max_integral_time_s = {seconds:?}\n"));
+            if args.no_prefilter {
+                config.push_str("restore_moments = false\n");
             }
             match args.gain_limits.as_str() {
                 "none" => {}
@@ -63,14 +69,7 @@ pub fn run(args: TuneArgs) -> Result<ExitCode> {
         "default" => (PluginSource::Builtin("default".into()), String::new()),
         path => (PluginSource::Path(PathBuf::from(path)), String::new()),
     };
-    let tuner = plugins::tuner(&plugin, &config).map_err(|e| {
-        let text = e.to_string();
-        if text.contains("allow_structure_mismatch") {
-            anyhow::anyhow!("{text} (on the command line: --allow-structure-mismatch)")
-        } else {
-            anyhow::anyhow!("{text}")
-        }
-    })?;
+    let tuner = plugins::tuner(&plugin, &config).map_err(|e| anyhow::anyhow!("{e}"))?;
     let gains = tuner.compute_gains(&model.model()).map_err(|e| {
         anyhow::anyhow!(
             "the tuner refused the model {}: {}",
@@ -86,7 +85,7 @@ pub fn run(args: TuneArgs) -> Result<ExitCode> {
         args.model.display(),
         info.name,
         info.description,
-        toml::to_string(&gains).context("cannot write the gains as TOML")?
+        servoscore::files::toml_for_people(&gains).context("cannot write the gains as TOML")?
     );
     match &args.output {
         Some(path) => {

@@ -97,6 +97,8 @@ impl Imc {
             feedforward_velocity: 0.0,
             feedforward_acceleration: 0.0,
             lag_s: 2.0 * self.lambda_s,
+            prefilter: None,
+            design: None,
         })
     }
 }

@@ -275,6 +275,8 @@ mod tests {
                 feedforward_velocity: 0.0,
                 feedforward_acceleration: 0.0,
                 lag_s: 0.0,
+                prefilter: None,
+                design: None,
             }],
         };
         hw.set_gains(&gains("joint1")).unwrap();

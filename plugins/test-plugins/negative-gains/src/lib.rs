@@ -37,6 +37,8 @@ impl Tuner for NegativeGains {
                     feedforward_velocity: 0.0,
                     feedforward_acceleration: 0.0,
                     lag_s: 0.0,
+                    prefilter: None,
+                    design: None,
                 })
                 .collect(),
         })

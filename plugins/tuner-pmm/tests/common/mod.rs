@@ -39,7 +39,7 @@ pub fn paper_model(group: usize, motor: bool, limits: bool, sim_units: bool) -> 
             kv: 0.678,
             resistance: r,
             inductance: 0.05,
-            gear_ratio: 1.0,
+            gear_ratio: Some(1.0),
         }),
         limits: limits.then_some(ActuatorLimits {
             supply_voltage: 12.0,

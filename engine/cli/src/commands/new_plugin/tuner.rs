@@ -70,6 +70,8 @@ impl Tuner for {{type}} {
                     feedforward_acceleration: 0.0,
                     // Unknown: the engine then sends the goals without advancing them.
                     lag_s: 0.0,
+                    prefilter: None,
+                    design: None,
                 })
             })
             .collect::<Result<_, _>>()?;
