@@ -28,6 +28,15 @@ pub const MAX_NOTES: usize = 1_000_000;
 /// At most this many items (notes, rests, bar lines, commands) are played after expansion.
 pub const MAX_STEPS: usize = 4_000_000;
 
+/// Once a score has an error it cannot be compiled: servoscore follows the music for at most
+/// this many more steps, for the errors after it, instead of expanding all its repeats (a score
+/// with an error before a thousandfold nested `\repeat` is reported at once).
+pub const STEPS_AFTER_AN_ERROR: usize = 100_000;
+
+/// Diagnostics are deduplicated while the music is followed whenever their number doubles past
+/// this: a problem inside a repeat is found on every pass, and reported once.
+const DEDUP_FROM: usize = 1024;
+
 /// The shortest note or rest servoscore will time: below this no robot can act, and keyframes
 /// could not keep strictly increasing times.
 pub const MIN_LENGTH_S: f64 = 0.001;
@@ -230,6 +239,31 @@ struct PendingGrace {
     span: Span,
 }
 
+/// What a dynamic mark or `\vel` does to the note it is on and to the notes after it.
+#[derive(Debug, Clone, Copy)]
+struct Loudness {
+    /// The note's own level.
+    here: u8,
+    /// The level from the next note on; `None`: the one before (`\sfz`).
+    after: Option<u8>,
+}
+
+impl Loudness {
+    fn level(v: u8) -> Loudness {
+        Loudness {
+            here: v,
+            after: Some(v),
+        }
+    }
+
+    fn of(dynamic: ast::Dynamic) -> Loudness {
+        Loudness {
+            here: theory::dynamic_velocity(dynamic),
+            after: theory::dynamic_level_after(dynamic),
+        }
+    }
+}
+
 /// A linear tempo change in progress.
 #[derive(Debug, Clone, Copy)]
 struct Ramp {
@@ -312,6 +346,8 @@ struct Evaluator<'a> {
     gate: f64,
     vibrato: Option<ast::VibratoSpec>,
     slide_default: SlideSpec,
+    /// The note value ornaments are played in (`[defaults] ornament`).
+    ornament: ast::NoteValue,
     transpose: i32,
     /// Duration factor of the enclosing tuplets.
     tuplet: Frac,
@@ -333,11 +369,14 @@ struct Evaluator<'a> {
     pending_hairpin: Option<(Hairpin, Span)>,
     pending_tie: Option<Span>,
     pending_slide: Option<(SlideSpec, Span)>,
-    pending_dynamic: Option<(u8, Span)>,
+    pending_dynamic: Option<(Loudness, Span)>,
     /// Grace notes waiting for their principal note.
     pending_grace: Option<PendingGrace>,
     hairpin: Option<(Hairpin, usize, Span)>,
-    hairpins: Vec<(usize, usize)>,
+    /// Each hairpin's first and last note and the level it reaches there.
+    hairpins: Vec<(usize, usize, u8)>,
+    /// Notes whose velocity a `\sfz` or `\fp` sets, whatever a hairpin around them does.
+    fixed_velocities: Vec<(usize, u8)>,
 
     variables: HashMap<String, (Rc<Vec<Item>>, Span)>,
     expanding: Vec<String>,
@@ -350,6 +389,12 @@ struct Evaluator<'a> {
     commands: Vec<TimedCommand>,
     /// Items executed so far, to stop runaway expansions of rests, bars or empty blocks.
     steps: usize,
+    /// Where `steps` stops: [`MAX_STEPS`], or [`STEPS_AFTER_AN_ERROR`] after the first error.
+    step_limit: usize,
+    /// How many of `diags` `step` has looked at (for the first error and deduplication).
+    diags_seen: usize,
+    /// The number of diagnostics at which `step` deduplicates them next.
+    dedup_at: usize,
     /// Product of the enclosing tuplet factors as a float, for when `tuplet` overflows.
     tuplet_f64: f64,
 }
@@ -382,6 +427,12 @@ const RESERVED: &[&str] = &[
     "acciaccatura",
     "appoggiatura",
     "fermata",
+    "trill",
+    "prall",
+    "mordent",
+    "turn",
+    "sfz",
+    "fp",
     "segno",
     "coda",
     "tocoda",
@@ -409,6 +460,12 @@ const RESERVED: &[&str] = &[
 
 impl<'a> Evaluator<'a> {
     fn new(header: &Header, source: &'a SourceFile, diags: &'a mut Vec<Diagnostic>) -> Self {
+        let step_limit = if crate::diagnostic::has_errors(diags) {
+            STEPS_AFTER_AN_ERROR
+        } else {
+            MAX_STEPS
+        };
+        let diags_seen = diags.len();
         Evaluator {
             source,
             diags,
@@ -429,6 +486,7 @@ impl<'a> Evaluator<'a> {
             gate: header.gate,
             vibrato: header.vibrato,
             slide_default: header.slide,
+            ornament: header.ornament,
             transpose: 0,
             tuplet: Frac::ONE,
             time_s: 0.0,
@@ -445,6 +503,7 @@ impl<'a> Evaluator<'a> {
             pending_grace: None,
             hairpin: None,
             hairpins: Vec::new(),
+            fixed_velocities: Vec::new(),
             variables: HashMap::new(),
             expanding: Vec::new(),
             depth: 0,
@@ -453,6 +512,9 @@ impl<'a> Evaluator<'a> {
             levels: Vec::new(),
             commands: Vec::new(),
             steps: 0,
+            step_limit,
+            diags_seen,
+            dedup_at: DEDUP_FROM.max(2 * diags_seen),
             tuplet_f64: 1.0,
         }
     }
@@ -923,10 +985,39 @@ impl<'a> Evaluator<'a> {
     /// Counts one step of work; false (with an error, once) when the budget is spent.
     fn step(&mut self, span: &Span) -> bool {
         self.steps += 1;
-        if self.steps <= MAX_STEPS {
+        if self.diags.len() > self.diags_seen {
+            if self.step_limit == MAX_STEPS
+                && self.diags[self.diags_seen..]
+                    .iter()
+                    .any(Diagnostic::is_error)
+            {
+                self.step_limit = (self.steps + STEPS_AFTER_AN_ERROR).min(MAX_STEPS);
+            }
+            if self.diags.len() >= self.dedup_at {
+                crate::diagnostic::sort_and_dedup(self.diags);
+                self.dedup_at = DEDUP_FROM.max(2 * self.diags.len());
+            }
+            self.diags_seen = self.diags.len();
+        }
+        if self.steps <= self.step_limit {
             return true;
         }
-        if !self.stopped {
+        if self.stopped {
+            return false;
+        }
+        self.stopped = true;
+        if self.steps <= MAX_STEPS {
+            self.warning(
+                span.clone(),
+                format!(
+                    "servoscore stopped following the music here, {STEPS_AFTER_AN_ERROR} steps after its first error, instead of expanding all its repeats"
+                ),
+            )
+            .help
+            .push("fix the errors and check again: the music after this point is checked then".into());
+            return false;
+        }
+        {
             self.error(
                 span.clone(),
                 format!(
@@ -974,7 +1065,7 @@ impl<'a> Evaluator<'a> {
                 target,
                 bars,
             } => self.ramp(*accelerando, target, *bars, span),
-            ItemKind::Velocity(v) => self.pending_dynamic = Some((*v, span)),
+            ItemKind::Velocity(v) => self.pending_dynamic = Some((Loudness::level(*v), span)),
             ItemKind::Gate(g) => self.gate = *g,
             ItemKind::Vibrato(v) => self.vibrato = v.filter(|v| v.depth_cents > 0.0),
             ItemKind::SlideDefault(spec) => {
@@ -999,7 +1090,7 @@ impl<'a> Evaluator<'a> {
                 }
             },
             ItemKind::Dynamic(d) => {
-                self.pending_dynamic = Some((theory::dynamic_velocity(*d), span));
+                self.pending_dynamic = Some((Loudness::of(*d), span));
             }
             // `\!` closes at the note before it; `\<` and `\>` start at the note after them,
             // like a standalone dynamic.
@@ -1356,6 +1447,7 @@ impl<'a> Evaluator<'a> {
         let mut tie_after = None;
         let mut slide_after = None;
         let mut dynamic_here = self.pending_dynamic.take();
+        let mut ornament = None;
         let pending_hairpin = self.pending_hairpin.take();
         for mark in &note.marks {
             match &mark.kind {
@@ -1368,7 +1460,7 @@ impl<'a> Evaluator<'a> {
                 ast::NoteMarkKind::Tenuto => articulation = articulation.with(Articulation::TENUTO),
                 ast::NoteMarkKind::Accent => articulation = articulation.with(Articulation::ACCENT),
                 ast::NoteMarkKind::Dynamic(d) => {
-                    dynamic_here = Some((theory::dynamic_velocity(*d), mark.span.clone()))
+                    dynamic_here = Some((Loudness::of(*d), mark.span.clone()))
                 }
                 ast::NoteMarkKind::Hairpin(h) => hairpin_here = Some((*h, mark.span.clone())),
                 ast::NoteMarkKind::Vibrato(v) => vibrato = v.filter(|v| v.depth_cents > 0.0),
@@ -1376,14 +1468,24 @@ impl<'a> Evaluator<'a> {
                 ast::NoteMarkKind::Tie => tie_after = Some(mark.span.clone()),
                 // Already in the note's length (`hold`).
                 ast::NoteMarkKind::Fermata(_) => {}
+                ast::NoteMarkKind::Ornament(o) => ornament = Some(*o),
             }
         }
         let index = self.notes.len();
-        if let Some((v, _)) = dynamic_here {
-            velocity = v;
-            self.velocity = v;
-            if let Some((kind, start, hspan)) = self.hairpin.take() {
-                self.end_hairpin(kind, start, index, v, hspan);
+        // The level the note is ramped on (by hairpins around it).
+        let mut level = velocity;
+        if let Some((loudness, _)) = dynamic_here {
+            velocity = loudness.here;
+            // `\sfz` is this note's alone: it neither ends a hairpin nor sets the level.
+            if let Some(after) = loudness.after {
+                if let Some((kind, start, hspan)) = self.hairpin.take() {
+                    self.end_hairpin(kind, start, index, loudness.here, hspan);
+                }
+                self.velocity = after;
+                level = after;
+            }
+            if loudness.after != Some(loudness.here) {
+                self.fixed_velocities.push((index, loudness.here));
             }
         }
 
@@ -1446,11 +1548,14 @@ impl<'a> Evaluator<'a> {
                 delay_s: v.delay_s,
             }),
             spelling,
-            span,
+            span: span.clone(),
             line,
             col,
         });
-        self.levels.push(velocity);
+        self.levels.push(level);
+        if let Some(ornament) = ornament {
+            self.play_ornament(ornament, note, &span);
+        }
         self.after_note = true;
         if self.slur.is_some() {
             self.slur_has_note = true;
@@ -1665,6 +1770,115 @@ impl<'a> Evaluator<'a> {
         t - start_s
     }
 
+    /// Plays the note just pushed as `ornament`: notes of the ornament value (`[defaults]
+    /// ornament`, a 32nd by default) at the tempo in force, shorter when the note is too short
+    /// for them all, slurred into each other (on the otamatone: pitch alternations, the finger
+    /// kept down); the last, the note itself, takes what is left and keeps the note's gate.
+    /// The auxiliary notes are the letters above and below by the key, unless the ornament
+    /// gives an accidental.
+    fn play_ornament(&mut self, ornament: ast::Ornament, written: &ast::Note, span: &Span) {
+        use ast::OrnamentKind::*;
+        #[derive(Clone, Copy)]
+        enum Step {
+            Main,
+            Upper,
+            Lower,
+        }
+        let Some(main) = self.notes.pop() else {
+            return;
+        };
+        let level = self.levels.pop().unwrap_or(self.velocity);
+        let neighbour = |ev: &mut Self, up: bool, accidental: Option<i32>| {
+            let mut aux = written.clone();
+            let (letter, wraps) = if up {
+                ((written.letter + 1) % 7, written.letter == 6)
+            } else {
+                ((written.letter + 6) % 7, written.letter == 0)
+            };
+            aux.letter = letter;
+            if wraps {
+                aux.octave_shift += if up { 1 } else { -1 };
+            }
+            aux.accidental = accidental;
+            ev.pitch(&aux, span)
+        };
+        let upper_accidental = match ornament.kind {
+            Mordent => None,
+            _ => ornament.accidental,
+        };
+        let lower_accidental = match ornament.kind {
+            Mordent => ornament.accidental,
+            _ => None,
+        };
+        let upper = neighbour(self, true, upper_accidental);
+        let lower = neighbour(self, false, lower_accidental);
+        let total = main.duration_s;
+        let fewest = match ornament.kind {
+            Turn => 4.0,
+            _ => 3.0,
+        };
+        let step = (theory::note_value_length(self.ornament).to_f64() / self.tempo.whole_per_s)
+            .min(total / fewest);
+        let steps: Vec<Step> = match ornament.kind {
+            // Pairs of the note and the one above while a pair and the last note fit.
+            Trill => {
+                let pairs = (((total - step) / (2.0 * step)) + 1e-9).floor().max(1.0) as usize;
+                let mut v = Vec::with_capacity(2 * pairs + 1);
+                for _ in 0..pairs {
+                    v.extend([Step::Main, Step::Upper]);
+                }
+                v.push(Step::Main);
+                v
+            }
+            Prall => vec![Step::Main, Step::Upper, Step::Main],
+            Mordent => vec![Step::Main, Step::Lower, Step::Main],
+            Turn => vec![Step::Upper, Step::Main, Step::Lower, Step::Main],
+        };
+        let (Some(upper), Some(lower)) = (upper, lower) else {
+            // Out of the MIDI range: `pitch` said so; the note is played plain.
+            self.notes.push(main);
+            self.levels.push(level);
+            return;
+        };
+        if !self.check_length(step, span, "ornament note") {
+            self.notes.push(main);
+            self.levels.push(level);
+            return;
+        }
+        let last = steps.len() - 1;
+        for (i, s) in steps.iter().enumerate() {
+            if self.notes.len() >= MAX_NOTES {
+                break;
+            }
+            let (midi, spelling) = match s {
+                Step::Main => (main.midi, main.spelling),
+                Step::Upper => upper,
+                Step::Lower => lower,
+            };
+            let mut n = main.clone();
+            n.index = self.notes.len();
+            n.midi = midi;
+            n.hz = midi_to_hz(midi, self.a4_hz);
+            n.spelling = spelling;
+            n.start_s = main.start_s + step * i as f64;
+            n.duration_s = if i == last {
+                total - step * last as f64
+            } else {
+                step
+            };
+            if i > 0 {
+                n.approach = Approach::Legato;
+                n.articulation = n.articulation.with(Articulation::LEGATO);
+            }
+            if i < last {
+                n.gate = 1.0;
+                n.vibrato = None;
+            }
+            self.notes.push(n);
+            self.levels.push(level);
+        }
+    }
+
     /// Marks on the second note of a tie: a tie or slide continues from it; others are ignored.
     fn marks_after_tie(&mut self, note: &ast::Note) {
         for mark in &note.marks {
@@ -1780,17 +1994,17 @@ impl<'a> Evaluator<'a> {
         } else if kind == Hairpin::Decrescendo && target > from {
             self.warning(span, "this decrescendo \\> ends on a louder dynamic");
         }
-        self.hairpins.push((start, end));
+        self.hairpins.push((start, end, target));
     }
 
     /// Velocities inside each hairpin, interpolated in time between its two ends.
     fn apply_hairpins(&mut self) {
-        for &(start, end) in &self.hairpins {
+        for &(start, end, target) in &self.hairpins {
             if start >= end || end >= self.notes.len() {
                 continue;
             }
             let (t0, v0) = (self.notes[start].start_s, self.levels[start] as f64);
-            let (t1, v1) = (self.notes[end].start_s, self.levels[end] as f64);
+            let (t1, v1) = (self.notes[end].start_s, target as f64);
             for (note, level) in self.notes[start + 1..end]
                 .iter_mut()
                 .zip(&mut self.levels[start + 1..end])
@@ -1802,6 +2016,11 @@ impl<'a> Evaluator<'a> {
                 };
                 *level = (v0 + (v1 - v0) * x).round().clamp(1.0, 127.0) as u8;
                 note.velocity = sounding_velocity(*level, note.articulation);
+            }
+        }
+        for &(index, here) in &self.fixed_velocities {
+            if let Some(note) = self.notes.get_mut(index) {
+                note.velocity = sounding_velocity(here, note.articulation);
             }
         }
     }
@@ -1861,6 +2080,9 @@ fn spelled_otherwise(name: &str) -> Option<&'static str> {
         "staccato" => "staccato is written -. after the note: c4-.",
         "fermata" => {
             "a fermata is written onto its note or rest, without a space: c2\\fermata, c2\\fermata(3x), r4\\fermata(1.5s)"
+        }
+        "trill" | "prall" | "mordent" | "turn" | "tr" => {
+            "an ornament is written onto its note, without a space: c4\\trill, c4\\prall, c4\\mordent, c4\\turn, c4\\trill(#)"
         }
         "staccatissimo" => "staccatissimo is written -! after the note: c4-!",
         "tenuto" => "tenuto is written -- after the note: c4--",

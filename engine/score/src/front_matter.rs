@@ -28,6 +28,8 @@ pub struct Header {
     pub velocity: u8,
     pub slide: SlideSpec,
     pub vibrato: Option<VibratoSpec>,
+    /// The note value trills, mordents and turns are played in.
+    pub ornament: NoteValue,
 }
 
 impl Default for Header {
@@ -62,6 +64,10 @@ impl Default for Header {
                 curve: Some(SlideCurve::Linear),
             },
             vibrato: None,
+            ornament: NoteValue {
+                denominator: 32,
+                dots: 0,
+            },
         }
     }
 }
@@ -91,6 +97,7 @@ struct RawDefaults {
     dynamic: Option<Spanned<String>>,
     slide: Option<RawSlide>,
     vibrato: Option<RawVibrato>,
+    ornament: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -127,7 +134,7 @@ pub fn read(front: Option<&FrontMatterText>, diags: &mut Vec<Diagnostic>) -> Hea
             }
             if message.contains("unknown field") {
                 d = d.with_help(
-                    "the front matter knows title, composer, tempo, meter, key, a4 and [defaults] (octave, duration, gate, velocity, dynamic, slide, vibrato)",
+                    "the front matter knows title, composer, tempo, meter, key, a4 and [defaults] (octave, duration, gate, velocity, dynamic, slide, vibrato, ornament)",
                 );
             }
             diags.push(d);
@@ -207,6 +214,30 @@ fn misspelt_field(message: &str) -> Option<&str> {
     crate::eval::closest(unknown, known)
 }
 
+/// A note value like `"8."`; `None` with an error naming `field` and the `examples`.
+fn note_value(
+    value: &Spanned<String>,
+    field: &str,
+    examples: &str,
+    values: &mut ValueParser<'_>,
+    at: &dyn Fn(&std::ops::Range<usize>) -> Span,
+) -> Option<NoteValue> {
+    let v = syntax::parse_value(Rule::length_value, value.get_ref())
+        .ok()
+        .and_then(|pair| pair.into_inner().next())
+        .map(syntax::note_value);
+    if v.is_none() {
+        bad_value(
+            values.diags,
+            at(&value.span()),
+            field,
+            value.get_ref(),
+            examples,
+        );
+    }
+    v
+}
+
 fn read_defaults(
     d: RawDefaults,
     header: &mut Header,
@@ -223,25 +254,25 @@ fn read_defaults(
         }
     }
     if let Some(duration) = d.duration {
-        let span = at(&duration.span());
-        match syntax::parse_value(Rule::length_value, duration.get_ref()) {
-            Ok(pair) => match pair.into_inner().next() {
-                Some(v) => header.length = syntax::note_value(v),
-                None => bad_value(
-                    values.diags,
-                    span,
-                    "defaults.duration",
-                    duration.get_ref(),
-                    "\"4\" or \"8.\"",
-                ),
-            },
-            Err(()) => bad_value(
-                values.diags,
-                span,
-                "defaults.duration",
-                duration.get_ref(),
-                "\"4\" or \"8.\"",
-            ),
+        if let Some(v) = note_value(
+            &duration,
+            "defaults.duration",
+            "\"4\" or \"8.\"",
+            values,
+            at,
+        ) {
+            header.length = v;
+        }
+    }
+    if let Some(ornament) = d.ornament {
+        if let Some(v) = note_value(
+            &ornament,
+            "defaults.ornament",
+            "\"32\" or \"16\"",
+            values,
+            at,
+        ) {
+            header.ornament = v;
         }
     }
     if let Some(gate) = d.gate {

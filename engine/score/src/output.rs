@@ -1,8 +1,9 @@
 //! Stage 4: compiled scores as JSON (for tools) and as tables (for people).
 
 use std::fmt::Write as _;
+use std::io;
 
-use serde::Serialize;
+use serde::{Serialize, Serializer};
 
 use crate::Compiled;
 use crate::eval::{Approach, SlideShape, Vibrato};
@@ -16,8 +17,40 @@ struct JsonScore<'a> {
     a4_hz: f64,
     transposed_by: i32,
     instrument: JsonInstrument<'a>,
-    notes: Vec<JsonNote>,
+    notes: JsonNotes<'a>,
     keyframes: &'a [Keyframe],
+}
+
+/// The notes, serialised one at a time as they are written (a million-note score is never
+/// held as JSON values or text in memory).
+struct JsonNotes<'a>(&'a [crate::eval::Note]);
+
+impl Serialize for JsonNotes<'_> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.0.iter().map(|n| JsonNote {
+            index: n.index,
+            name: n.name(),
+            midi: n.midi,
+            hz: n.hz,
+            start_s: n.start_s,
+            duration_s: n.duration_s,
+            velocity: n.velocity,
+            articulation: n.articulation.to_string(),
+            gate: n.gate,
+            approach: match n.approach {
+                Approach::Detached => "detached",
+                Approach::Legato => "legato",
+                Approach::Slide(_) => "slide",
+            },
+            slide: match n.approach {
+                Approach::Slide(s) => Some(s),
+                _ => None,
+            },
+            vibrato: n.vibrato,
+            line: n.line,
+            col: n.col,
+        }))
+    }
 }
 
 #[derive(Serialize)]
@@ -52,6 +85,13 @@ struct JsonNote {
 
 /// The compiled score as pretty-printed JSON: `notes` and `keyframes` plus a header.
 pub fn to_json(compiled: &Compiled) -> String {
+    let mut out = Vec::new();
+    write_json(compiled, &mut out).expect("writing to memory does not fail");
+    String::from_utf8(out).expect("serde_json writes UTF-8")
+}
+
+/// [`to_json`] written to `out` as it is made; `out` should be buffered.
+pub fn write_json(compiled: &Compiled, out: &mut dyn io::Write) -> io::Result<()> {
     let p = &compiled.timeline;
     let info = &compiled.instrument;
     let json = JsonScore {
@@ -67,51 +107,30 @@ pub fn to_json(compiled: &Compiled) -> String {
             calibration: &info.calibration_source,
             calibration_nominal: info.calibration_nominal,
         },
-        notes: p
-            .notes
-            .iter()
-            .map(|n| JsonNote {
-                index: n.index,
-                name: n.name(),
-                midi: n.midi,
-                hz: n.hz,
-                start_s: n.start_s,
-                duration_s: n.duration_s,
-                velocity: n.velocity,
-                articulation: n.articulation.to_string(),
-                gate: n.gate,
-                approach: match n.approach {
-                    Approach::Detached => "detached",
-                    Approach::Legato => "legato",
-                    Approach::Slide(_) => "slide",
-                },
-                slide: match n.approach {
-                    Approach::Slide(s) => Some(s),
-                    _ => None,
-                },
-                vibrato: n.vibrato,
-                line: n.line,
-                col: n.col,
-            })
-            .collect(),
+        notes: JsonNotes(&p.notes),
         keyframes: &compiled.keyframes,
     };
-    let mut text = serde_json::to_string_pretty(&json).expect("plain data always serialises");
-    text.push('\n');
-    text
+    serde_json::to_writer_pretty(&mut *out, &json).map_err(io::Error::from)?;
+    out.write_all(b"\n")
 }
 
 /// A readable listing: a header, the notes, then the keyframes.
 pub fn to_table(compiled: &Compiled) -> String {
+    let mut out = Vec::new();
+    write_table(compiled, &mut out).expect("writing to memory does not fail");
+    String::from_utf8(out).expect("the table is UTF-8")
+}
+
+/// [`to_table`] written to `out` a line at a time; `out` should be buffered.
+pub fn write_table(compiled: &Compiled, out: &mut dyn io::Write) -> io::Result<()> {
     let p = &compiled.timeline;
     let info = &compiled.instrument;
-    let mut out = String::new();
     let title = p.title.as_deref().unwrap_or("(untitled)");
-    let _ = write!(out, "{title}");
+    write!(out, "{title}")?;
     if let Some(composer) = &p.composer {
-        let _ = write!(out, " — {composer}");
+        write!(out, " — {composer}")?;
     }
-    let _ = writeln!(
+    writeln!(
         out,
         "\n{} notes, {} keyframes, {:.2} s on the {} ({}{})",
         p.notes.len(),
@@ -124,18 +143,18 @@ pub fn to_table(compiled: &Compiled) -> String {
         } else {
             ""
         }
-    );
+    )?;
     if compiled.transposed_by != 0 {
-        let _ = writeln!(out, "transposed by {:+} semitones", compiled.transposed_by);
+        writeln!(out, "transposed by {:+} semitones", compiled.transposed_by)?;
     }
-    let _ = writeln!(out, "\nnotes");
-    let _ = writeln!(
+    writeln!(out, "\nnotes")?;
+    writeln!(
         out,
         "{:>5}  {:<8} {:>7} {:>9} {:>9} {:>9} {:>4}  {:<14} {:>6}",
         "#", "note", "midi", "Hz", "start s", "length s", "vel", "articulation", "line"
-    );
+    )?;
     for n in &p.notes {
-        let _ = writeln!(
+        writeln!(
             out,
             "{:>5}  {:<8} {:>7.2} {:>9.2} {:>9.3} {:>9.3} {:>4}  {:<14} {:>6}",
             n.index,
@@ -147,14 +166,14 @@ pub fn to_table(compiled: &Compiled) -> String {
             n.velocity,
             n.articulation.to_string(),
             format!("{}:{}", n.line, n.col)
-        );
+        )?;
     }
-    let _ = writeln!(out, "\nkeyframes");
-    let _ = writeln!(
+    writeln!(out, "\nkeyframes")?;
+    writeln!(
         out,
         "{:>9}  {:<8} {:>12} {:>5}  {:>9}  detail",
         "time s", "action", "position mm", "note", "Hz"
-    );
+    )?;
     for k in &compiled.keyframes {
         let mut detail = String::new();
         if let Some(s) = &k.slide {
@@ -176,7 +195,7 @@ pub fn to_table(compiled: &Compiled) -> String {
                 v.depth_cents, v.rate_hz, v.amplitude_mm
             );
         }
-        let _ = writeln!(
+        writeln!(
             out,
             "{:>9.3}  {:<8} {:>12.2} {:>5}  {:>9.2}  {}",
             k.time_s,
@@ -185,7 +204,7 @@ pub fn to_table(compiled: &Compiled) -> String {
             k.note,
             k.hz,
             detail
-        );
+        )?;
     }
-    out
+    Ok(())
 }

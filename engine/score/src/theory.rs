@@ -156,6 +156,19 @@ pub fn dynamic_velocity(dynamic: Dynamic) -> u8 {
         Dynamic::F => 96,
         Dynamic::Ff => 112,
         Dynamic::Fff => 127,
+        // MuseScore's too: sforzando as ff, and fp's attack as f.
+        Dynamic::Sfz => 112,
+        Dynamic::Fp => 96,
+    }
+}
+
+/// The level the music goes on at after a dynamic mark: `None` for `\sfz`, which is its note's
+/// only (the level before it goes on); piano after `\fp`.
+pub fn dynamic_level_after(dynamic: Dynamic) -> Option<u8> {
+    match dynamic {
+        Dynamic::Sfz => None,
+        Dynamic::Fp => Some(dynamic_velocity(Dynamic::P)),
+        other => Some(dynamic_velocity(other)),
     }
 }
 

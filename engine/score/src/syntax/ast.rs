@@ -227,6 +227,29 @@ pub enum NoteMarkKind {
     Tie,
     /// `\fermata`: hold the note longer.
     Fermata(Fermata),
+    /// `\trill`, `\prall`, `\mordent`, `\turn`: played as notes.
+    Ornament(Ornament),
+}
+
+/// An ornament written onto a note, realised as notes of the `[defaults] ornament` value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ornament {
+    pub kind: OrnamentKind,
+    /// The auxiliary note's accidental in semitones (`\trill(#)`); `None`: the key's. A turn's
+    /// applies to its upper note.
+    pub accidental: Option<i32>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OrnamentKind {
+    /// `\trill`: the note and the one above it by the key, alternating, ending on the note.
+    Trill,
+    /// `\prall` (upper mordent): the note, the one above, the note.
+    Prall,
+    /// `\mordent` (lower mordent): the note, the one below, the note.
+    Mordent,
+    /// `\turn`: the one above, the note, the one below, the note.
+    Turn,
 }
 
 /// How long a fermata holds its note or rest.
@@ -316,6 +339,10 @@ pub enum Dynamic {
     F,
     Ff,
     Fff,
+    /// `\sfz`: this note only, loud; the level after it is the one before.
+    Sfz,
+    /// `\fp`: this note forte, then piano from the next note on.
+    Fp,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -552,6 +552,13 @@ impl Builder<'_> {
                     }),
                     None => ok = false,
                 },
+                Rule::note_ornament => match self.ornament(part) {
+                    Some(o) => note.marks.push(NoteMark {
+                        kind: NoteMarkKind::Ornament(o),
+                        span,
+                    }),
+                    None => ok = false,
+                },
                 Rule::note_vib => {
                     let args = part.into_inner().next();
                     match args.map(|a| self.vibrato_args(a)) {
@@ -694,6 +701,55 @@ impl Builder<'_> {
             .push("write c2\\fermata (twice as long), c2\\fermata(3x) or c2\\fermata(1.5s)".into());
         }
         fermata
+    }
+
+    /// `\trill`, `\trill(#)`, `\mordent(b)`…; `None` (with an error) when the accidental in
+    /// the parentheses cannot be read.
+    fn ornament(&mut self, pair: Pair<'_, Rule>) -> Option<Ornament> {
+        let mut parts = pair.into_inner();
+        let name = parts.next()?;
+        let kind = match name.as_str() {
+            "\\trill" => OrnamentKind::Trill,
+            "\\prall" => OrnamentKind::Prall,
+            "\\mordent" => OrnamentKind::Mordent,
+            _ => OrnamentKind::Turn,
+        };
+        let Some(arg) = parts.next() else {
+            return Some(Ornament {
+                kind,
+                accidental: None,
+            });
+        };
+        if arg.as_rule() == Rule::ornament_accidental {
+            let accidental = match arg.as_str() {
+                "##" | "♯♯" => 2,
+                "#" | "♯" => 1,
+                "bb" | "♭♭" => -2,
+                "b" | "♭" => -1,
+                _ => 0,
+            };
+            return Some(Ornament {
+                kind,
+                accidental: Some(accidental),
+            });
+        }
+        let found = match arg.as_str().trim_end_matches(')') {
+            "" => "nothing".to_string(),
+            text => quote(text),
+        };
+        self.error(
+            span_of(&arg),
+            format!(
+                "{} takes the accidental of its auxiliary note (# b ## bb n), found {found}",
+                name.as_str()
+            ),
+        )
+        .help
+        .push(format!(
+            "write c4{0} (the neighbour by the key) or c4{0}(#) for a sharpened one",
+            name.as_str()
+        ));
+        None
     }
 
     fn garbage_after_slide(&mut self, part: &Pair<'_, Rule>) {
@@ -1566,6 +1622,8 @@ fn dynamic(s: &str) -> Dynamic {
         "mf" => Dynamic::Mf,
         "f" => Dynamic::F,
         "ff" => Dynamic::Ff,
+        "sfz" => Dynamic::Sfz,
+        "fp" => Dynamic::Fp,
         _ => Dynamic::Fff,
     }
 }
