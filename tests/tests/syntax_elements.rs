@@ -1404,3 +1404,161 @@ fn a_breath_mark_lets_the_note_before_go_early() {
     );
     assert_eq!(notes[1].gate, 0.75);
 }
+
+// ---------------------------------------------------------------- ornaments
+
+#[test]
+fn ornaments_are_played_as_32nd_notes_by_the_key() {
+    // At 4=120 a 32nd lasts 2 s / 32 = 0.0625 s. A trill on c4 (0.5 s) alternates C and D
+    // while a pair and the last C fit: (0.5 − 0.0625) / 0.125 = 3.5, so three pairs, and the
+    // last C takes the 0.125 s left. The D after it keeps its time.
+    assert_notes(
+        "c4\\trill d4",
+        &[
+            (60.0, 0.0, 0.0625),
+            (62.0, 0.0625, 0.0625),
+            (60.0, 0.125, 0.0625),
+            (62.0, 0.1875, 0.0625),
+            (60.0, 0.25, 0.0625),
+            (62.0, 0.3125, 0.0625),
+            (60.0, 0.375, 0.125),
+            (62.0, 0.5, 0.5),
+        ],
+    );
+    // \prall: C D C; \mordent: C B3 C; \turn: D C B3 C, the last note taking the rest.
+    assert_notes(
+        "c4\\prall",
+        &[
+            (60.0, 0.0, 0.0625),
+            (62.0, 0.0625, 0.0625),
+            (60.0, 0.125, 0.375),
+        ],
+    );
+    assert_notes(
+        "c4\\mordent",
+        &[
+            (60.0, 0.0, 0.0625),
+            (59.0, 0.0625, 0.0625),
+            (60.0, 0.125, 0.375),
+        ],
+    );
+    assert_notes(
+        "c4\\turn",
+        &[
+            (62.0, 0.0, 0.0625),
+            (60.0, 0.0625, 0.0625),
+            (59.0, 0.125, 0.0625),
+            (60.0, 0.1875, 0.3125),
+        ],
+    );
+    // The neighbours are the key's: in D major above E is F#4 (66), above B is C#5 (73), and
+    // below D is C#4 (61). An accidental in parentheses names the auxiliary note's own.
+    assert_eq!(
+        midis("\\key d \\major e4\\prall b\\prall d\\mordent"),
+        vec![64.0, 66.0, 64.0, 71.0, 73.0, 71.0, 62.0, 61.0, 62.0]
+    );
+    assert_eq!(
+        midis("c4\\prall(#) c\\mordent(b) \\key f \\major a\\prall(n)"),
+        vec![60.0, 63.0, 60.0, 60.0, 58.0, 60.0, 69.0, 71.0, 69.0]
+    );
+    // A note too short for 32nds plays its ornament in shorter notes: c32 (0.0625 s) as three
+    // thirds.
+    let third = 0.0625 / 3.0;
+    assert_notes(
+        "c32\\prall",
+        &[
+            (60.0, 0.0, third),
+            (62.0, third, third),
+            (60.0, 2.0 * third, 0.0625 - 2.0 * third),
+        ],
+    );
+    // The bar check counts the written note only.
+    assert_eq!(
+        performance("c4\\trill d\\mordent e\\turn f\\prall |")
+            .notes
+            .len(),
+        17
+    );
+}
+
+#[test]
+fn the_ornament_speed_is_set_in_the_front_matter() {
+    // 16ths at 4=120: 0.125 s; a trill on c4 fits one pair: (0.5 − 0.125) / 0.25 = 1.5.
+    assert_notes(
+        "+++\n[defaults]\nornament = \"16\"\n+++\nc4\\trill",
+        &[(60.0, 0.0, 0.125), (62.0, 0.125, 0.125), (60.0, 0.25, 0.25)],
+    );
+    // At 4=60 a 32nd is twice as long (0.125 s).
+    assert_notes(
+        "\\tempo 4=60 c4\\prall",
+        &[(60.0, 0.0, 0.125), (62.0, 0.125, 0.125), (60.0, 0.25, 0.75)],
+    );
+}
+
+#[test]
+fn an_ornament_is_played_as_pitch_alternations_without_lifting() {
+    // The first note is pressed as the note would be; the others are slurred to (the finger
+    // stays down and glides), pressed for their whole length except the last, which keeps the
+    // note's gate (90 %) and its marks; all at the note's velocity.
+    let c = compiled("c4\\prall\\f-> d4");
+    let notes = &c.timeline.notes;
+    let approaches: Vec<Approach> = notes.iter().map(|n| n.approach).collect();
+    assert_eq!(
+        approaches,
+        [
+            Approach::Detached,
+            Approach::Legato,
+            Approach::Legato,
+            Approach::Detached
+        ]
+    );
+    let gates: Vec<f64> = notes.iter().map(|n| n.gate).collect();
+    assert_eq!(gates, [1.0, 1.0, 0.9, 0.9]);
+    let velocities: Vec<u8> = notes.iter().map(|n| n.velocity).collect();
+    assert_eq!(velocities, [116, 116, 116, 96]);
+    assert_eq!(
+        actions_of(&c.keyframes, 0),
+        vec![Action::Move, Action::Press]
+    );
+    assert_eq!(actions_of(&c.keyframes, 1), vec![Action::Slide]);
+    assert_eq!(
+        actions_of(&c.keyframes, 2),
+        vec![Action::Slide, Action::Release]
+    );
+    // A tie from the ornamented note holds its last note.
+    assert_notes(
+        "c4\\prall~ c4",
+        &[
+            (60.0, 0.0, 0.0625),
+            (62.0, 0.0625, 0.0625),
+            (60.0, 0.125, 0.875),
+        ],
+    );
+}
+
+// ---------------------------------------------------------------- sfz and fp
+
+#[test]
+fn sforzando_is_its_note_only_and_fp_falls_to_piano() {
+    // \sfz: 112 on its note, and the level before it (mf, 80) goes on; \fp: 96 on its note,
+    // then p (49). Standalone, as other dynamics, they apply to the next note.
+    assert_eq!(
+        velocities("c d\\sfz e f\\fp g a"),
+        vec![80, 112, 80, 96, 49, 49]
+    );
+    assert_eq!(
+        velocities("c \\sfz d e \\fp f g"),
+        vec![80, 112, 80, 96, 49]
+    );
+    // An accent on a sforzando adds its 20.
+    assert_eq!(velocities("c\\p d\\sfz-> e"), vec![49, 127, 49]);
+    // A crescendo from an \fp starts at its piano: p (49) at t = 0 to f (96) at t = 1.5 s,
+    // d at 0.5 s: 49 + 47/3 = 64.67 → 65; e: 80.33 → 80.
+    assert_eq!(velocities("c4\\fp\\< d e f\\f"), vec![96, 65, 80, 96]);
+    // A sforzando inside a hairpin neither ends it nor is ramped over: p to f over 2 s, d at
+    // 0.5 s: 49 + 47/4 = 60.75 → 61, f: 84.25 → 84.
+    assert_eq!(
+        velocities("c4\\p\\< d e\\sfz f g\\f"),
+        vec![49, 61, 112, 84, 96]
+    );
+}

@@ -175,6 +175,15 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
         .with_context(|| format!("cannot write '{}'", path.display()))
 }
 
+/// Writes what `write` writes to `path` atomically, as it writes it.
+pub fn write_file_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<()> {
+    servoscore::files::write_atomic_with(path, write)
+        .with_context(|| format!("cannot write '{}'", path.display()))
+}
+
 /// Writes `bytes` to `path` atomically; an error names what the file is.
 pub fn write_file_as(what: &str, path: &Path, bytes: &[u8]) -> Result<()> {
     servoscore::files::write_atomic(path, bytes)
@@ -183,8 +192,17 @@ pub fn write_file_as(what: &str, path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// `text` on standard output; a reader that stops early (`| head`) is not an error.
 pub fn print_stdout(text: &str) -> Result<()> {
+    stream_stdout(|out| out.write_all(text.as_bytes()))
+}
+
+/// What `write` writes, on standard output through a buffer, as it writes it; a reader that
+/// stops early (`| head`) is not an error.
+pub fn stream_stdout(
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<()> {
     use std::io::Write;
-    match std::io::stdout().lock().write_all(text.as_bytes()) {
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
+    match write(&mut out).and_then(|()| out.flush()) {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
             Err(e).context("cannot write to standard output")
         }

@@ -1788,6 +1788,13 @@ impl<'a> Evaluator<'a> {
             return;
         };
         let level = self.levels.pop().unwrap_or(self.velocity);
+        let name = match ornament.kind {
+            Trill => "\\trill",
+            Prall => "\\prall",
+            Mordent => "\\mordent",
+            Turn => "\\turn",
+        };
+        // The letter above or below the written one, by the key unless the ornament says.
         let neighbour = |ev: &mut Self, up: bool, accidental: Option<i32>| {
             let mut aux = written.clone();
             let (letter, wraps) = if up {
@@ -1800,6 +1807,22 @@ impl<'a> Evaluator<'a> {
                 aux.octave_shift += if up { 1 } else { -1 };
             }
             aux.accidental = accidental;
+            let midi = 12 * (ev.octave + aux.octave_shift + 1)
+                + theory::NATURAL_SEMITONES[letter as usize]
+                + accidental.unwrap_or(ev.key[letter as usize])
+                + ev.transpose;
+            if !(0..=127).contains(&midi) {
+                ev.error(
+                    span.clone(),
+                    format!(
+                        "the note {} this {name} is outside the MIDI range (MIDI {midi}; 0–127 is C-1 to G9)",
+                        if up { "above" } else { "below" }
+                    ),
+                )
+                .help
+                .push("the note is played without its ornament; check the octave or leave the ornament out".into());
+                return None;
+            }
             ev.pitch(&aux, span)
         };
         let upper_accidental = match ornament.kind {
@@ -1810,8 +1833,15 @@ impl<'a> Evaluator<'a> {
             Mordent => ornament.accidental,
             _ => None,
         };
-        let upper = neighbour(self, true, upper_accidental);
-        let lower = neighbour(self, false, lower_accidental);
+        let here = Some((main.midi, main.spelling));
+        let upper = match ornament.kind {
+            Mordent => here,
+            _ => neighbour(self, true, upper_accidental),
+        };
+        let lower = match ornament.kind {
+            Mordent | Turn => neighbour(self, false, lower_accidental),
+            _ => here,
+        };
         let total = main.duration_s;
         let fewest = match ornament.kind {
             Turn => 4.0,
@@ -1845,11 +1875,24 @@ impl<'a> Evaluator<'a> {
             self.levels.push(level);
             return;
         }
+        if self.notes.len() + steps.len() > MAX_NOTES {
+            self.notes.push(main);
+            self.levels.push(level);
+            self.error(
+                span.clone(),
+                format!("the score plays more than {MAX_NOTES} notes after repeats are expanded (this ornament's notes counted)"),
+            );
+            self.stopped = true;
+            return;
+        }
+        // A `\sfz` or `\fp` on the note is on every note of its ornament.
+        let fixed = self
+            .fixed_velocities
+            .last()
+            .filter(|&&(index, _)| index == main.index)
+            .map(|&(_, here)| here);
         let last = steps.len() - 1;
         for (i, s) in steps.iter().enumerate() {
-            if self.notes.len() >= MAX_NOTES {
-                break;
-            }
             let (midi, spelling) = match s {
                 Step::Main => (main.midi, main.spelling),
                 Step::Upper => upper,
@@ -1873,6 +1916,9 @@ impl<'a> Evaluator<'a> {
             if i < last {
                 n.gate = 1.0;
                 n.vibrato = None;
+            }
+            if let Some(here) = fixed.filter(|_| i > 0) {
+                self.fixed_velocities.push((n.index, here));
             }
             self.notes.push(n);
             self.levels.push(level);

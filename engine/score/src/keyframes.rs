@@ -103,7 +103,7 @@ pub fn build(
     let mut timings = Vec::with_capacity(notes.len());
 
     // Pass 1: where each note is pressed, applying instrument commands in order.
-    for note in notes {
+    for (i, note) in notes.iter().enumerate() {
         while let Some(cmd) = commands.next_if(|c| c.before_note <= note.index) {
             apply_command(instrument, cmd, diags);
         }
@@ -117,7 +117,14 @@ pub fn build(
         match instrument.press_target(&request) {
             Ok(target) => targets.push(Some(target)),
             Err(err) => {
-                diags.push(note_error(note, &err, &instrument.describe()));
+                // The notes of one ornament share their written note's place: it is reported
+                // once, for the first of them the instrument refuses.
+                let same_place_refused = i > 0
+                    && targets.last().is_some_and(Option::is_none)
+                    && notes[i - 1].span == note.span;
+                if !same_place_refused {
+                    diags.push(note_error(note, &err, &instrument.describe()));
+                }
                 targets.push(None);
             }
         }

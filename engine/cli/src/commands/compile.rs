@@ -6,7 +6,9 @@ use anyhow::Result;
 use servoscore_score::output;
 
 use crate::args::{CompileArgs, Format};
-use crate::common::{compile_options, instrument, print_stdout, read_score, report, write_file};
+use crate::common::{
+    compile_options, instrument, read_score, report, stream_stdout, write_file_with,
+};
 
 pub fn run(args: CompileArgs) -> Result<ExitCode> {
     let mut instrument = instrument(&args.common)?;
@@ -22,13 +24,15 @@ pub fn run(args: CompileArgs) -> Result<ExitCode> {
     let Some(compiled) = outcome.compiled else {
         return Ok(ExitCode::from(1));
     };
-    let text = match args.format {
-        Format::Json => output::to_json(&compiled),
-        Format::Table => output::to_table(&compiled),
+    // Written as it is made, never whole in memory: a million-note score is hundreds of MB
+    // of JSON.
+    let write = |out: &mut dyn std::io::Write| match args.format {
+        Format::Json => output::write_json(&compiled, out),
+        Format::Table => output::write_table(&compiled, out),
     };
     match &args.output {
         Some(path) => {
-            write_file(path, text.as_bytes())?;
+            write_file_with(path, write)?;
             eprintln!(
                 "wrote {} notes and {} keyframes to {}",
                 compiled.timeline.notes.len(),
@@ -36,7 +40,7 @@ pub fn run(args: CompileArgs) -> Result<ExitCode> {
                 path.display()
             );
         }
-        None => print_stdout(&text)?,
+        None => stream_stdout(write)?,
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -552,13 +552,16 @@ impl Builder<'_> {
                     }),
                     None => ok = false,
                 },
-                Rule::note_ornament => match self.ornament(part) {
-                    Some(o) => note.marks.push(NoteMark {
-                        kind: NoteMarkKind::Ornament(o),
-                        span,
-                    }),
-                    None => ok = false,
-                },
+                // A bad accidental is an error, but the note stays (plain), so that its bar
+                // still counts it and no bar check warns about it too.
+                Rule::note_ornament => {
+                    if let Some(o) = self.ornament(part) {
+                        note.marks.push(NoteMark {
+                            kind: NoteMarkKind::Ornament(o),
+                            span,
+                        });
+                    }
+                }
                 Rule::note_vib => {
                     let args = part.into_inner().next();
                     match args.map(|a| self.vibrato_args(a)) {
