@@ -47,8 +47,20 @@ const DENSE: [&str; 5] = [
     "a4.-> g8 f4\\p \\< e\\f |",
 ];
 
+/// Ornaments played as notes (a trill on a quarter is seven), `\sfz` and `\fp`, in D major.
+const ORNAMENTED: [&str; 4] = [
+    "\\key d \\major o4 d4\\fp e8 f# g4\\prall a |",
+    "b4\\mordent a g\\sfz f |",
+    "e4\\turn f#8 g a4 b |",
+    "a4\\trill g f e |",
+];
+
 fn bench_compile(c: &mut Criterion) {
-    for (name, bars) in [("melody", &MELODY[..]), ("dense", &DENSE[..])] {
+    for (name, bars) in [
+        ("melody", &MELODY[..]),
+        ("dense", &DENSE[..]),
+        ("ornamented", &ORNAMENTED[..]),
+    ] {
         let source = SourceFile::new("bench.score", generated_score(10_000, bars));
         let mut instrument = Otamatone::nominal();
         let outcome =
@@ -76,5 +88,26 @@ fn bench_compile(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_compile);
+/// The compiled melody written as JSON and as a table, as `compile` writes them (through a
+/// buffer, into a sink: the cost of making the text, not of storing it).
+fn bench_output(c: &mut Criterion) {
+    let source = SourceFile::new("bench.score", generated_score(10_000, &MELODY));
+    let mut instrument = Otamatone::nominal();
+    let outcome = servoscore_score::compile(&source, &mut instrument, CompileOptions::default());
+    let compiled = outcome.compiled.expect("the melody compiles");
+    c.bench_function("write 10k notes as JSON (melody)", |b| {
+        b.iter(|| {
+            let mut out = std::io::BufWriter::new(std::io::sink());
+            servoscore_score::output::write_json(black_box(&compiled), &mut out)
+        })
+    });
+    c.bench_function("write 10k notes as a table (melody)", |b| {
+        b.iter(|| {
+            let mut out = std::io::BufWriter::new(std::io::sink());
+            servoscore_score::output::write_table(black_box(&compiled), &mut out)
+        })
+    });
+}
+
+criterion_group!(benches, bench_compile, bench_output);
 criterion_main!(benches);
