@@ -253,27 +253,27 @@ fn read_defaults(
             )),
         }
     }
-    if let Some(duration) = d.duration {
-        if let Some(v) = note_value(
+    if let Some(duration) = d.duration
+        && let Some(v) = note_value(
             &duration,
             "defaults.duration",
             "\"4\" or \"8.\"",
             values,
             at,
-        ) {
-            header.length = v;
-        }
+        )
+    {
+        header.length = v;
     }
-    if let Some(ornament) = d.ornament {
-        if let Some(v) = note_value(
+    if let Some(ornament) = d.ornament
+        && let Some(v) = note_value(
             &ornament,
             "defaults.ornament",
             "\"32\" or \"16\"",
             values,
             at,
-        ) {
-            header.ornament = v;
-        }
+        )
+    {
+        header.ornament = v;
     }
     if let Some(gate) = d.gate {
         let span = at(&gate.span());
