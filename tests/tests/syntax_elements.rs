@@ -748,7 +748,7 @@ fn slurs_glide_without_lifting() {
     // note's position.
     for (i, onset) in [(1, 0.5), (2, 1.0)] {
         let k = frames_of(&c.keyframes, i)[0];
-        let path = k.slide.expect("a slide path");
+        let path = *k.slide.as_deref().expect("a slide path");
         assert!(close(k.time_s, onset), "{}", k.time_s);
         assert!(close(path.start_s, onset - 0.025), "{}", path.start_s);
         let prev = frames_of(&c.keyframes, i - 1)
@@ -820,7 +820,7 @@ fn slides() {
         );
         let k = frames_of(&c.keyframes, i)[0];
         assert_eq!(k.action, Action::Slide);
-        let path = k.slide.unwrap();
+        let path = *k.slide.as_deref().unwrap();
         assert!(close(path.start_s, start) && close(path.duration_s, length));
         assert!(close(k.time_s, start + length));
         assert_eq!(path.curve, curve);
@@ -868,7 +868,7 @@ fn vibrato_sticky_off_and_per_note() {
 fn vibrato_reaches_the_keyframes() {
     let c = compiled("\\vib 30c 5.5Hz a4");
     let press = frames_of(&c.keyframes, 0)[1];
-    let v = press.vibrato.expect("vibrato on the press");
+    let v = *press.vibrato.as_deref().expect("vibrato on the press");
     // Half the stem distance between A4 ± 30 cents, through the instrument's pitch map.
     let o = servoscore_otamatone::Otamatone::nominal();
     let at = |cents: f64| {
@@ -1010,9 +1010,17 @@ fn instrument_commands() {
     // The glide of a slur: g at 2.0 s starts moving 50 ms before, b at 3.0 s 100 ms before.
     let g = frames_of(&c.keyframes, 4)[0];
     assert_eq!(g.action, Action::Slide);
-    assert!(close(g.slide.unwrap().start_s, 1.95), "{:?}", g.slide);
+    assert!(
+        close(g.slide.as_deref().unwrap().start_s, 1.95),
+        "{:?}",
+        g.slide
+    );
     let b = frames_of(&c.keyframes, 6)[0];
-    assert!(close(b.slide.unwrap().start_s, 2.9), "{:?}", b.slide);
+    assert!(
+        close(b.slide.as_deref().unwrap().start_s, 2.9),
+        "{:?}",
+        b.slide
+    );
     // Commands take no time.
     assert_notes_are(
         "instrument commands",

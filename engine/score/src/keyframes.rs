@@ -81,10 +81,12 @@ pub struct Keyframe {
     pub hz: f64,
     /// Press depth (0 for `move` and `release`).
     pub depth_mm: f64,
+    /// Boxed, as `vibrato`: most keyframes have neither, and a million-note score has three
+    /// million keyframes (64 bytes each instead of 128).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub slide: Option<SlidePath>,
+    pub slide: Option<Box<SlidePath>>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub vibrato: Option<KeyframeVibrato>,
+    pub vibrato: Option<Box<KeyframeVibrato>>,
 }
 
 /// Builds the keyframes of `timeline` on `instrument`. Problems (a pitch outside the
@@ -141,12 +143,12 @@ pub fn build(
         let previous_time = frames.last().map(|f| f.time_s);
         let vibrato = note.vibrato.and_then(|v| {
             vibrato_amplitude(instrument, note, v.depth_cents, diags).map(|amplitude_mm| {
-                KeyframeVibrato {
+                Box::new(KeyframeVibrato {
                     depth_cents: v.depth_cents,
                     rate_hz: v.rate_hz,
                     delay_s: v.delay_s,
                     amplitude_mm,
-                }
+                })
             })
         });
         let connected_from_previous =
@@ -196,13 +198,13 @@ pub fn build(
                 note: i,
                 hz: note.hz,
                 depth_mm: target.depth_mm,
-                slide: Some(SlidePath {
+                slide: Some(Box::new(SlidePath {
                     start_s: start,
                     duration_s: arrive - start,
                     from_mm: last.position_mm,
                     from_hz: prev.hz,
                     curve,
-                }),
+                })),
                 vibrato,
             });
         } else {
