@@ -1570,3 +1570,14 @@ fn sforzando_is_its_note_only_and_fp_falls_to_piano() {
         vec![49, 61, 112, 84, 96]
     );
 }
+
+#[test]
+fn a_sforzando_on_an_ornament_is_on_all_its_notes() {
+    // p (49) at t = 0 to f (96) at t = 1.5 s. The \prall on d (0.5 s) is three notes, at 0.5,
+    // 0.5625 and 0.625 s, all sforzando (112) and not ramped over; e at 1.0 s:
+    // 49 + 47 · 2/3 = 80.33 → 80.
+    assert_eq!(
+        velocities("c4\\p\\< d\\sfz\\prall e f\\f"),
+        vec![49, 112, 112, 112, 80, 96]
+    );
+}

@@ -982,7 +982,8 @@ impl<'a> Evaluator<'a> {
         order
     }
 
-    /// Counts one step of work; false (with an error, once) when the budget is spent.
+    /// Counts one step of work; false when the budget is spent: past [`MAX_STEPS`] with an
+    /// error, or [`STEPS_AFTER_AN_ERROR`] after the first error with a warning (once).
     fn step(&mut self, span: &Span) -> bool {
         self.steps += 1;
         if self.diags.len() > self.diags_seen {
@@ -1017,17 +1018,12 @@ impl<'a> Evaluator<'a> {
             .push("fix the errors and check again: the music after this point is checked then".into());
             return false;
         }
-        {
-            self.error(
-                span.clone(),
-                format!(
-                    "the score expands to more than {MAX_STEPS} steps after repeats and variables"
-                ),
-            )
-            .help
-            .push("check the \\repeat counts and variables around here".into());
-            self.stopped = true;
-        }
+        self.error(
+            span.clone(),
+            format!("the score expands to more than {MAX_STEPS} steps after repeats and variables"),
+        )
+        .help
+        .push("check the \\repeat counts and variables around here".into());
         false
     }
 

@@ -108,3 +108,37 @@ pub fn read_gains(path: &Path) -> Result<Gains, GainsFileError> {
         file: SourceFile::new(path.display().to_string(), text),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_streamed_write_that_fails_leaves_the_file_it_would_replace() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.json");
+        std::fs::write(&path, "before\n").unwrap();
+        // More than the buffer holds is written before the failure, so some reached the
+        // temporary file.
+        let err = write_atomic_with(&path, |out| {
+            out.write_all(&vec![b'x'; 1 << 17])?;
+            Err(std::io::Error::other("the writer gave up"))
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "the writer gave up");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "before\n");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "a temporary file was left behind: {left:?}");
+        // One that succeeds replaces it with everything written, in order.
+        write_atomic_with(&path, |out| {
+            for i in 0..100_000 {
+                writeln!(out, "{i}")?;
+            }
+            Ok(())
+        })
+        .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 100_000);
+        assert_eq!(text.lines().last(), Some("99999"));
+    }
+}
