@@ -1,7 +1,7 @@
 //! Stage 4: compiled scores as JSON (for tools) and as tables (for people).
 
 use std::fmt::Write as _;
-use std::io;
+use std::io::{self, Write as _};
 
 use serde::{Serialize, Serializer};
 
@@ -90,7 +90,7 @@ pub fn to_json(compiled: &Compiled) -> String {
     String::from_utf8(out).expect("serde_json writes UTF-8")
 }
 
-/// [`to_json`] written to `out` as it is made; `out` should be buffered.
+/// [`to_json`] written to `out` as it is made, 64 KiB at a time.
 pub fn write_json(compiled: &Compiled, out: &mut dyn io::Write) -> io::Result<()> {
     let p = &compiled.timeline;
     let info = &compiled.instrument;
@@ -110,8 +110,12 @@ pub fn write_json(compiled: &Compiled, out: &mut dyn io::Write) -> io::Result<()
         notes: JsonNotes(&p.notes),
         keyframes: &compiled.keyframes,
     };
-    serde_json::to_writer_pretty(&mut *out, &json).map_err(io::Error::from)?;
-    out.write_all(b"\n")
+    // serde_json writes a few bytes at a time (indentation, punctuation): into a buffer of a
+    // concrete type, where each is a copy, rather than a call through `dyn Write` each.
+    let mut buffered = io::BufWriter::with_capacity(1 << 16, out);
+    serde_json::to_writer_pretty(&mut buffered, &json).map_err(io::Error::from)?;
+    buffered.write_all(b"\n")?;
+    buffered.flush()
 }
 
 /// A readable listing: a header, the notes, then the keyframes.
@@ -121,8 +125,10 @@ pub fn to_table(compiled: &Compiled) -> String {
     String::from_utf8(out).expect("the table is UTF-8")
 }
 
-/// [`to_table`] written to `out` a line at a time; `out` should be buffered.
+/// [`to_table`] written to `out` as it is made, 64 KiB at a time.
 pub fn write_table(compiled: &Compiled, out: &mut dyn io::Write) -> io::Result<()> {
+    // `write!` writes each piece of a line on its own: into a buffer of a concrete type.
+    let out = &mut io::BufWriter::with_capacity(1 << 16, out);
     let p = &compiled.timeline;
     let info = &compiled.instrument;
     let title = p.title.as_deref().unwrap_or("(untitled)");
@@ -206,5 +212,5 @@ pub fn write_table(compiled: &Compiled, out: &mut dyn io::Write) -> io::Result<(
             detail
         )?;
     }
-    Ok(())
+    out.flush()
 }
