@@ -12,6 +12,15 @@ use servoscore_score::{Diagnostic, SourceFile};
 /// Writes `contents` to `path` atomically: into a temporary file in the same folder, flushed to
 /// disk, then renamed over `path`.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(path, |out| out.write_all(contents))
+}
+
+/// [`write_atomic`] of what `write` writes, as it writes it (through a buffer): a large output
+/// is never held in memory whole. Nothing replaces `path` when `write` fails.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -26,7 +35,11 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
         tmp.as_file()
             .set_permissions(std::fs::Permissions::from_mode(mode))?;
     }
-    tmp.write_all(contents)?;
+    {
+        let mut out = std::io::BufWriter::with_capacity(1 << 16, tmp.as_file_mut());
+        write(&mut out)?;
+        out.flush()?;
+    }
     tmp.as_file().sync_all()?;
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
@@ -254,5 +267,34 @@ mod tests {
         assert!(text.lines().all(|l| l.len() < 60), "{text}");
         let back: Joint = toml::from_str(&text).unwrap();
         assert_eq!(back, joint);
+    }
+
+    #[test]
+    fn a_streamed_write_that_fails_leaves_the_file_it_would_replace() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.json");
+        std::fs::write(&path, "before\n").unwrap();
+        // More than the buffer holds is written before the failure, so some reached the
+        // temporary file.
+        let err = write_atomic_with(&path, |out| {
+            out.write_all(&vec![b'x'; 1 << 17])?;
+            Err(std::io::Error::other("the writer gave up"))
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "the writer gave up");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "before\n");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "a temporary file was left behind: {left:?}");
+        // One that succeeds replaces it with everything written, in order.
+        write_atomic_with(&path, |out| {
+            for i in 0..100_000 {
+                writeln!(out, "{i}")?;
+            }
+            Ok(())
+        })
+        .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 100_000);
+        assert_eq!(text.lines().last(), Some("99999"));
     }
 }
