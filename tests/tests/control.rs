@@ -468,3 +468,61 @@ fn a_real_sigint_during_compare_stops_it_safely() {
         "no model from a stopped run"
     );
 }
+
+/// The study's own world (the `paper` preset: the arm as heavy as Table III reads): `compare`
+/// gives its table with what it could not play and why, and says what to do about it, instead
+/// of stopping at the first run that cannot follow.
+#[test]
+fn the_paper_world_is_compared_with_what_stopped_and_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml"))
+        .unwrap()
+        .replace("preset = \"datasheet\"", "preset = \"paper\"");
+    std::fs::write(dir.path().join("paper.toml"), rig).unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "identify",
+            "--rig",
+            "paper.toml",
+            "--seconds",
+            "6",
+            "-o",
+            "model.toml",
+        ],
+    );
+    assert_exit(&o, 0);
+    let mary = workspace_root().join("scores/mary.score");
+    let o = run_in(
+        dir.path(),
+        &[
+            "compare",
+            mary.to_str().unwrap(),
+            "--rig",
+            "paper.toml",
+            "--model",
+            "model.toml",
+            "--out",
+            "cmp",
+        ],
+    );
+    assert_exit(&o, 0);
+    let (out, err) = (text(&o.stdout), text(&o.stderr));
+    assert!(out.contains("| factory gains |"), "{out}");
+    assert!(
+        out.contains("yes: factory gains played to the end"),
+        "{out}"
+    );
+    // The PMM loop on that arm lags its goals by most of a second: stopped by the watchdog,
+    // with the lag and the three ways out.
+    assert!(out.contains("| PMM (stopped) |"), "{out}\n{err}");
+    assert!(
+        err.contains("lags a moving goal by") && err.contains("max_following_error_rad = 0"),
+        "{err}"
+    );
+    // No ωm gives feedforward gains inside the PWM limit on Mary's moves: said, not hidden.
+    assert!(out.contains("PMM + feedforward (not tuned)"), "{out}");
+    assert!(err.contains("could not be tuned"), "{err}");
+    let md = std::fs::read_to_string(dir.path().join("cmp/comparison.md")).unwrap();
+    assert!(md.contains("- [ ] PMM played to the end"), "{md}");
+}

@@ -188,13 +188,17 @@ pub enum StopReason {
     },
     /// A joint is further from its goal than the watchdog allows.
     #[error(
-        "joint {name} (#{joint}) is {error_rad:.3} rad from its goal, beyond the following-error limit {limit_rad} rad"
+        "joint {name} (#{joint}) is {error_rad:.3} rad from its goal, beyond the following-error limit {limit_rad} rad{}",
+        following_hint(*.lag_s)
     )]
     FollowingError {
         joint: usize,
         name: String,
         error_rad: f64,
         limit_rad: f64,
+        /// How far the joint's tuned loop lags a moving goal, s (its gains' `lag_s`; 0:
+        /// unknown).
+        lag_s: f64,
     },
     #[error("interrupted")]
     Interrupted,
@@ -235,6 +239,19 @@ impl Default for Watchdog {
             max_failed_cycles: 3,
             max_following_error_rad: Some(DEFAULT_MAX_FOLLOWING_ERROR_RAD),
         }
+    }
+}
+
+/// What to do about a following-error stop: a loop whose lag is a good part of a second is
+/// too slow for the motion (a heavy arm under gains held by its registers, the `paper` preset's
+/// world), otherwise the arm could not keep up.
+fn following_hint(lag_s: f64) -> String {
+    if lag_s > 0.05 {
+        format!(
+            "; its tuned loop lags a moving goal by {lag_s:.2} s (the gains' lag_s), too slow for this motion: play with feedforward (the goals are then sent that much early), slow the score down, or let the watchdog allow it with [control] max_following_error_rad = 0 in the rig file"
+        )
+    } else {
+        "; the arm could not keep up with its plan: check the joint's gains and load, or raise [control] max_following_error_rad in the rig file".to_string()
     }
 }
 
@@ -557,6 +574,9 @@ pub struct Session<'h, 's> {
     /// The gains' reference prefilters, applied to every position goal as it is sent.
     prefilter: GoalFilter,
     filtered: Vec<f64>,
+    /// Each joint's tuned loop lag (its gains' `lag_s`, 0 without), for what a following-error
+    /// stop says.
+    lags: Vec<f64>,
 }
 
 impl std::fmt::Debug for Session<'_, '_> {
@@ -596,6 +616,15 @@ impl<'h, 's> Session<'h, 's> {
             None => GoalFilter::default(),
         };
         let (has_audio, joints) = (info.has_audio, info.joints.len());
+        let lags = info
+            .joints
+            .iter()
+            .map(|j| {
+                gains
+                    .and_then(|g| g.joints.iter().find(|g| g.joint == j.name))
+                    .map_or(0.0, |g| g.lag_s)
+            })
+            .collect();
         let joint_names = info.joints.iter().map(|j| j.name.clone()).collect();
         Ok(Session {
             hardware,
@@ -618,6 +647,7 @@ impl<'h, 's> Session<'h, 's> {
             failed_in_a_row: 0,
             prefilter,
             filtered: Vec::with_capacity(joints),
+            lags,
         })
     }
 
@@ -813,6 +843,7 @@ impl<'h, 's> Session<'h, 's> {
                 name: name(&self.joint_names, joint),
                 error_rad,
                 limit_rad: limit,
+                lag_s: self.lags.get(joint).copied().unwrap_or(0.0),
             });
         }
         // Drain the sound of this cycle.

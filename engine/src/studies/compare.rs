@@ -60,7 +60,12 @@ impl Control {
 pub struct Run {
     pub control: Control,
     pub gains: Gains,
-    pub performed: Performed,
+    /// What was played (up to the stop, for a run that stopped); `None` where the tuner found
+    /// no gains for this world (`stopped` says why).
+    pub performed: Option<Performed>,
+    /// Why the run stopped safely before the end, with when, or why it could not be tuned: the
+    /// other runs still play, and the table says so.
+    pub stopped: Option<String>,
 }
 
 /// Why the comparison could not be made.
@@ -161,9 +166,25 @@ pub fn compare(
     let moves = largest_moves(source, rig, &plan_options)?;
     let mut runs = Vec::with_capacity(Control::ALL.len());
     for control in Control::ALL {
-        let gains = gains_for(control, model, &moves)?;
+        let gains = match gains_for(control, model, &moves) {
+            Ok(gains) => gains,
+            // A world whose arm no gains can play this way (the `paper` preset's, slow and
+            // heavy, under feedforward within the PWM limit) is a result too.
+            Err(CompareError::Tuning { tuner, reason }) => {
+                runs.push(Run {
+                    control,
+                    gains: Gains::default(),
+                    performed: None,
+                    stopped: Some(format!(
+                        "could not be tuned: the {tuner} tuner refused the model: {reason}"
+                    )),
+                });
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         progress(control);
-        let performed = perform::perform(
+        let played = perform::perform(
             source,
             rig,
             &PerformOptions {
@@ -171,11 +192,27 @@ pub fn compare(
                 feedforward: Some(control.feedforward()),
                 ..options.clone()
             },
-        )?;
+        );
+        // A run that stops safely (a watchdog's limit) is one result of the comparison, not
+        // the end of it; an interrupt still ends it.
+        let (performed, stopped) = match played {
+            Ok(performed) => (performed, None),
+            Err(PerformError::Stopped {
+                performed,
+                time_s,
+                reason,
+                ..
+            }) if !matches!(reason, crate::run::executor::StopReason::Interrupted) => (
+                *performed,
+                Some(format!("stopped safely at {time_s:.3} s: {reason}")),
+            ),
+            Err(e) => return Err(e.into()),
+        };
         runs.push(Run {
             control,
             gains,
-            performed,
+            performed: Some(performed),
+            stopped,
         });
     }
     Ok(runs)
@@ -183,22 +220,33 @@ pub fn compare(
 
 /// What the comparison must show (issue 6's targets), each with whether it holds.
 pub fn verdicts(runs: &[Run]) -> Vec<(String, bool)> {
+    let played: Vec<(String, bool)> = runs
+        .iter()
+        .map(|r| match &r.stopped {
+            None => (format!("{} played to the end", r.control.describe()), true),
+            Some(why) => (
+                format!("{} played to the end: it {why}", r.control.describe()),
+                false,
+            ),
+        })
+        .collect();
     let find = |c: Control| {
         runs.iter()
             .find(|r| r.control == c)
-            .map(|r| &r.performed.report)
+            .and_then(|r| r.performed.as_ref())
+            .map(|p| &p.report)
     };
     let (Some(factory), Some(pmm), Some(ff)) = (
         find(Control::Factory),
         find(Control::Pmm),
         find(Control::PmmFeedforward),
     ) else {
-        return Vec::new();
+        return played;
     };
     let together = |r: &crate::judge::report::Report| r.summary.notes - r.summary.separated;
     let mean = ff.summary.mean_abs_onset_ms.unwrap_or(f64::INFINITY);
     let worst = ff.summary.max_abs_onset_ms.unwrap_or(f64::INFINITY);
-    vec![
+    let mut verdicts = vec![
         (
             format!(
                 "PMM below the factory gains on both axes (y {:.2} < {:.2}, z {:.2} < {:.2})",
@@ -230,7 +278,9 @@ pub fn verdicts(runs: &[Run]) -> Vec<(String, bool)> {
             format!("PMM + feedforward worst onset error ≤ 50 ms ({worst:.1})"),
             worst <= 50.0,
         ),
-    ]
+    ];
+    verdicts.extend(played);
+    verdicts
 }
 
 /// The comparison as a Markdown table (also readable as plain text).
@@ -241,10 +291,21 @@ pub fn to_table(runs: &[Run]) -> String {
     );
     let ms = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1} ms"));
     for run in runs {
-        let r = &run.performed.report;
+        let Some(performed) = &run.performed else {
+            out.push_str(&format!(
+                "| {} (not tuned) | – | – | – | – | – | – |\n",
+                run.control.describe()
+            ));
+            continue;
+        };
+        let r = &performed.report;
+        let name = match &run.stopped {
+            Some(_) => format!("{} (stopped)", run.control.describe()),
+            None => run.control.describe().to_string(),
+        };
         out.push_str(&format!(
             "| {} | {:.2} mm·s^½ | {:.2} mm·s^½ | {} | {} | {} of {} | {} of {} |\n",
-            run.control.describe(),
+            name,
             r.error_norm_mm.y,
             r.error_norm_mm.z,
             ms(r.summary.mean_abs_onset_ms),

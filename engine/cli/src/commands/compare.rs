@@ -74,13 +74,19 @@ pub fn run(args: CompareArgs) -> Result<ExitCode> {
         Err(e) => anyhow::bail!("{e}"),
     };
     for run in &runs {
+        if let Some(why) = &run.stopped {
+            eprintln!("{}: {why}", run.control.describe());
+        }
+        let Some(performed) = &run.performed else {
+            continue;
+        };
         let gains_path = dir.join(format!("{}-gains.toml", run.control.name()));
         let text = servoscore::files::toml_for_people(&run.gains)
             .context("cannot write the gains as TOML")?;
         write_file(&gains_path, text.as_bytes())?;
         let title = format!(
             "{} ({})",
-            run.performed
+            performed
                 .compiled
                 .timeline
                 .title
@@ -88,10 +94,12 @@ pub fn run(args: CompareArgs) -> Result<ExitCode> {
                 .unwrap_or_else(|| name.clone()),
             run.control.describe()
         );
-        run.performed
-            .write_outputs(&dir.join(run.control.name()), &title)?;
+        performed.write_outputs(&dir.join(run.control.name()), &title)?;
     }
-    if let Some(run) = runs.iter().find(|r| r.control == Control::PmmFeedforward) {
+    if let Some(run) = runs
+        .iter()
+        .find(|r| r.control == Control::PmmFeedforward && r.performed.is_some())
+    {
         eprintln!("PMM + feedforward gains:");
         print_gains(&run.gains);
     }
