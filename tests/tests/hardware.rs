@@ -387,3 +387,53 @@ fn without_a_running_emulator_play_says_how_to_start_one() {
         text(&o.stderr)
     );
 }
+
+/// A scale search through the emulated bus finds the pitches where the simulator does and
+/// checks them within ±3 cents.
+#[test]
+fn calibrate_through_the_emulated_bus_finds_what_the_simulator_does() {
+    let _turn = lock_step_together();
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = Emulator::start(dir.path(), rig(), &["--lock-step"]);
+    let args = |out: &str| {
+        vec![
+            "calibrate".to_string(),
+            "--notes".into(),
+            "c4,e4,g4,c5".into(),
+            "-o".into(),
+            out.to_string(),
+        ]
+    };
+    let o = emulator
+        .servoscore(dir.path())
+        .args(args("emulated.toml"))
+        .args(["--rig", &rig()])
+        .output()
+        .unwrap();
+    assert_exit(&o, 0);
+    let emulated = text(&o.stderr) + &text(&o.stdout);
+    assert!(emulated.contains("check within ±3 cents"), "{emulated}");
+    let o = Command::new(servoscore_bin())
+        .current_dir(dir.path())
+        .args(args("simulated.toml"))
+        .output()
+        .unwrap();
+    assert_exit(&o, 0);
+    let simulated = text(&o.stderr) + &text(&o.stdout);
+    // "  C4     261.63 Hz  found at   78.06 mm   -0.9 cents …": the press positions.
+    let found = |log: &str| -> Vec<f64> {
+        log.lines()
+            .filter_map(|l| l.split("found at").nth(1))
+            .filter_map(|rest| rest.split_whitespace().next()?.parse().ok())
+            .collect()
+    };
+    let (e, s) = (found(&emulated), found(&simulated));
+    assert_eq!(e.len(), 4, "{emulated}");
+    assert_eq!(s.len(), 4, "{simulated}");
+    for (a, b) in e.iter().zip(&s) {
+        assert!(
+            (a - b).abs() < 0.5,
+            "{a} mm through the bus, {b} mm on the simulator"
+        );
+    }
+}

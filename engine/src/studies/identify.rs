@@ -518,7 +518,9 @@ fn usable_windows(windows: &[(usize, usize)], samples: usize) -> Vec<(usize, usi
 
 /// The windows of a record driven by `goals`: from each sample whose period began with a new
 /// goal (the step's transient, whose torque between samples is unknown, left to the window's
-/// free initial state) to the next.
+/// free initial state) to the next. (Starting each window two samples later, for a bus whose
+/// readings lag a cycle, made the fit much less certain on the simulator: the transient right
+/// after a step carries most of what the record says.)
 fn windows_between_steps(goals: &[f64]) -> Vec<(usize, usize)> {
     let mut starts: Vec<usize> = std::iter::once(0)
         .chain((1..goals.len()).filter(|&k| goals[k] != goals[k - 1]))
