@@ -79,6 +79,10 @@ pub struct NoteReport {
 pub struct ErrorNorm {
     pub y: f64,
     pub z: f64,
+    /// The same over the piece alone (score time t ≥ 0), without the lead-in from the rest
+    /// pose to the first note.
+    pub piece_y: f64,
+    pub piece_z: f64,
 }
 
 /// Totals over the notes.
@@ -255,11 +259,11 @@ pub fn analyse(
     tool: &Vector3<f64>,
 ) -> Report {
     let notes = judge_notes(compiled, &trajectory.frames, log, heard);
-    let (y, z) = error_norm(&trajectory.joints, log, arm, stem, tool);
+    let error_norm_mm = error_norm(&trajectory.joints, log, arm, stem, tool);
     let summary = summarise(&notes);
     Report {
         notes,
-        error_norm_mm: ErrorNorm { y, z },
+        error_norm_mm,
         duration_s: log.commanded.len() as f64 / log.rate_hz,
         wall_s: log.wall_s,
         summary,
@@ -483,8 +487,11 @@ pub fn to_table(report: &Report) -> String {
     }
     let _ = writeln!(
         out,
-        "error norm sqrt(∫(planned − measured)² dt): y {:.2} mm·s^½, z {:.2} mm·s^½",
-        report.error_norm_mm.y, report.error_norm_mm.z
+        "error norm sqrt(∫(planned − measured)² dt): y {:.2} mm·s^½, z {:.2} mm·s^½ (the piece alone, t ≥ 0: y {:.2}, z {:.2})",
+        report.error_norm_mm.y,
+        report.error_norm_mm.z,
+        report.error_norm_mm.piece_y,
+        report.error_norm_mm.piece_z
     );
     let _ = writeln!(
         out,
@@ -560,23 +567,37 @@ pub fn run_log_csv(log: &RunLog, arm: &RobotModel, path: &[(StemPoint, StemPoint
 /// The study's error norm of the fingertip path, sqrt(∫(planned − measured)² dt), along the
 /// stem (y) and along its normal (z), in mm·s^½, from the joint angles through forward
 /// kinematics. The reference is the plan (`planned`, one row per cycle as the log has them),
-/// not the goals sent: those run early when the goals are advanced.
+/// not the goals sent: those run early when the goals are advanced. Over the whole run (the
+/// 1.5 s lead-in included, as the study measured) and over the piece alone (t ≥ 0).
 pub fn error_norm(
     planned: &[Vec<f64>],
     log: &RunLog,
     arm: &RobotModel,
     stem: &Stem,
     tool: &nalgebra::Vector3<f64>,
-) -> (f64, f64) {
+) -> ErrorNorm {
     let dt = 1.0 / log.rate_hz;
-    let (mut y, mut z) = (0.0, 0.0);
-    for (planned, measured) in planned.iter().zip(&log.measured) {
+    let (mut y, mut z, mut piece_y, mut piece_z) = (0.0, 0.0, 0.0, 0.0);
+    for (k, (planned, measured)) in planned.iter().zip(&log.measured).enumerate() {
         let c = stem.coordinates(&arm.tool_position(planned, tool));
         let m = stem.coordinates(&arm.tool_position(measured, tool));
-        y += (c.position_mm - m.position_mm).powi(2) * dt;
-        z += (c.height_mm - m.height_mm).powi(2) * dt;
+        let (dy, dz) = (
+            (c.position_mm - m.position_mm).powi(2) * dt,
+            (c.height_mm - m.height_mm).powi(2) * dt,
+        );
+        y += dy;
+        z += dz;
+        if log.time_of(k) >= 0.0 {
+            piece_y += dy;
+            piece_z += dz;
+        }
     }
-    (y.sqrt(), z.sqrt())
+    ErrorNorm {
+        y: y.sqrt(),
+        z: z.sqrt(),
+        piece_y: piece_y.sqrt(),
+        piece_z: piece_z.sqrt(),
+    }
 }
 
 /// Why the outputs could not be written.

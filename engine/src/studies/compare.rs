@@ -286,14 +286,14 @@ pub fn verdicts(runs: &[Run]) -> Vec<(String, bool)> {
 /// The comparison as a Markdown table (also readable as plain text).
 pub fn to_table(runs: &[Run]) -> String {
     let mut out = String::from(
-        "| gains | error norm y | error norm z | onset mean | onset worst | run together | in tune |\n\
-         |---|---|---|---|---|---|---|\n",
+        "| gains | error norm y | error norm z | onset mean | onset worst | run together | in tune | y, t ≥ 0 | z, t ≥ 0 |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
     let ms = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1} ms"));
     for run in runs {
         let Some(performed) = &run.performed else {
             out.push_str(&format!(
-                "| {} (not tuned) | – | – | – | – | – | – |\n",
+                "| {} (not tuned) | – | – | – | – | – | – | – | – |\n",
                 run.control.describe()
             ));
             continue;
@@ -304,7 +304,7 @@ pub fn to_table(runs: &[Run]) -> String {
             None => run.control.describe().to_string(),
         };
         out.push_str(&format!(
-            "| {} | {:.2} mm·s^½ | {:.2} mm·s^½ | {} | {} | {} of {} | {} of {} |\n",
+            "| {} | {:.2} mm·s^½ | {:.2} mm·s^½ | {} | {} | {} of {} | {} of {} | {:.2} mm·s^½ | {:.2} mm·s^½ |\n",
             name,
             r.error_norm_mm.y,
             r.error_norm_mm.z,
@@ -313,7 +313,9 @@ pub fn to_table(runs: &[Run]) -> String {
             r.summary.notes - r.summary.separated,
             r.summary.notes,
             r.summary.in_tune,
-            r.summary.notes
+            r.summary.notes,
+            r.error_norm_mm.piece_y,
+            r.error_norm_mm.piece_z
         ));
     }
     out
