@@ -1376,6 +1376,48 @@ mod rig_tests {
             covered >= 15,
             "the standard errors cover the truth (within 3 se) on {covered} of 21\n{report}"
         );
+        // What the model is for: PMM gains tuned on it play Mary within 10 % of the y error
+        // norm of gains tuned on the true linearised mechanics (the same file, A, B, C
+        // replaced by the simulator's own).
+        let mut truth = run.model.clone();
+        for (i, (joint, m)) in run.joints.iter().zip(truth.joints.iter_mut()).enumerate() {
+            [m.a, m.b, m.c] = sim.linearised_mechanics(i, &joint.pose).unwrap();
+        }
+        let rig = rig("datasheet");
+        let mary = SourceFile::new(
+            "mary.score",
+            include_str!("../../../scores/mary.score").to_string(),
+        );
+        let plain = crate::perform::PerformOptions {
+            feedforward: Some(false),
+            ..Default::default()
+        };
+        let moves = crate::studies::compare::largest_moves(&mary, &rig, &plain).unwrap();
+        let y: Vec<f64> = [&run.model, &truth]
+            .iter()
+            .map(|model| {
+                let gains = crate::studies::compare::gains_for(
+                    crate::studies::compare::Control::Pmm,
+                    &model.model(),
+                    &moves,
+                )
+                .unwrap();
+                let options = crate::perform::PerformOptions {
+                    gains: Some(gains),
+                    ..plain.clone()
+                };
+                crate::perform::perform(&mary, &rig, &options)
+                    .unwrap()
+                    .report
+                    .error_norm_mm
+                    .y
+            })
+            .collect();
+        eprintln!(
+            "Mary, PMM: y {:.3} (identified) against {:.3} (truth)",
+            y[0], y[1]
+        );
+        assert!((y[0] - y[1]).abs() <= 0.1 * y[1], "{y:?}");
     }
 
     #[test]
