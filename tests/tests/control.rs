@@ -280,19 +280,13 @@ fn identify_then_compare_meets_the_targets_on_mary() {
     // The tuned gains hold a press where a short one lands: a scale search with them checks
     // within ±3 cents over the whole stem (with the matched, minutes-slow integrals of the
     // joints without a spring it checked 18 of 36 points beyond, down to −9.2 cents).
-    let o = run_in(
-        dir.path(),
-        &[
-            "calibrate",
-            "--gains",
-            "cmp/pmm-ff-gains.toml",
-            "-o",
-            "cal.toml",
-        ],
-    );
-    assert_exit(&o, 0);
-    let err = text(&o.stderr) + &text(&o.stdout);
-    assert!(err.contains("check within ±3 cents"), "{err}");
+    let search_checks_within_3_cents = |gains: &str, out: &str| {
+        let o = run_in(dir.path(), &["calibrate", "--gains", gains, "-o", out]);
+        assert_exit(&o, 0);
+        let err = text(&o.stderr) + &text(&o.stdout);
+        assert!(err.contains("check within ±3 cents"), "{gains}: {err}");
+    };
+    search_checks_within_3_cents("cmp/pmm-ff-gains.toml", "cal.toml");
     // The PMM gains are exact model matching on every joint: where the integral was raised
     // for load rejection (joints without a spring) or the plant is unstable (the elbow), a
     // prefilter keeps c1..c3 = δ1..δ3; the gains file says so per joint. A scale search with
@@ -338,19 +332,7 @@ fn identify_then_compare_meets_the_targets_on_mary() {
         "the joints without a spring are raised: {pmm:?}"
     );
     assert!(exact >= 5, "{exact} of 7 joints exact: {pmm:?}");
-    let o = run_in(
-        dir.path(),
-        &[
-            "calibrate",
-            "--gains",
-            "cmp/pmm-gains.toml",
-            "-o",
-            "cal-pmm.toml",
-        ],
-    );
-    assert_exit(&o, 0);
-    let err = text(&o.stderr) + &text(&o.stdout);
-    assert!(err.contains("check within ±3 cents"), "{err}");
+    search_checks_within_3_cents("cmp/pmm-gains.toml", "cal-pmm.toml");
 }
 
 #[test]
