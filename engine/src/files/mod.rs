@@ -145,12 +145,8 @@ pub enum GainsFileError {
 /// points at that joint's name in the file. So a gains file for another arm is refused when it
 /// is read, before anything is planned or moved.
 pub fn read_gains_for(path: &Path, joints: &[&str], rig: &str) -> Result<Gains, GainsFileError> {
-    let gains = read_gains(path)?;
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let place = |joint: &str| {
-        let needle = format!("\"{joint}\"");
-        text.find(&needle).map_or(0..0, |at| at..at + needle.len())
-    };
+    let (gains, text) = read_gains_and_text(path)?;
+    let place = |joint: &str| quoted_span(&text, joint);
     let invalid = |diagnostic: Diagnostic| GainsFileError::Invalid {
         diagnostic: Box::new(diagnostic),
         file: SourceFile::new(path.display().to_string(), text.clone()),
@@ -186,18 +182,33 @@ pub fn read_gains_for(path: &Path, joints: &[&str], rig: &str) -> Result<Gains, 
 /// Reads a gains file (what `servoscore tune` writes); its errors name the file, line and
 /// column.
 pub fn read_gains(path: &Path) -> Result<Gains, GainsFileError> {
+    read_gains_and_text(path).map(|(gains, _)| gains)
+}
+
+/// The span of the first `"name"` (with its quotes) in a TOML file's `text`, or 0..0: where a
+/// diagnostic about the table that names it points.
+pub fn quoted_span(text: &str, name: &str) -> std::ops::Range<usize> {
+    let needle = format!("\"{name}\"");
+    text.find(&needle).map_or(0..0, |at| at..at + needle.len())
+}
+
+/// [`read_gains`], and the file's text for diagnostics about what it holds.
+fn read_gains_and_text(path: &Path) -> Result<(Gains, String), GainsFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| GainsFileError::Read {
         path: path.to_path_buf(),
         reason: e.to_string(),
     })?;
-    toml::from_str(&text).map_err(|e| GainsFileError::Invalid {
-        diagnostic: Box::new(toml_diagnostic(
-            &e,
-            "gains file",
-            "a gains file lists [[joints]] tables with joint = \"l_arm_joint1\", kp, ki, kd (controller units: the register value / 128, / 65536, / 16)",
-        )),
-        file: SourceFile::new(path.display().to_string(), text),
-    })
+    match toml::from_str(&text) {
+        Ok(gains) => Ok((gains, text)),
+        Err(e) => Err(GainsFileError::Invalid {
+            diagnostic: Box::new(toml_diagnostic(
+                &e,
+                "gains file",
+                "a gains file lists [[joints]] tables with joint = \"l_arm_joint1\", kp, ki, kd (controller units: the register value / 128, / 65536, / 16)",
+            )),
+            file: SourceFile::new(path.display().to_string(), text),
+        }),
+    }
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@
 //!
 //! The session filters the goals as it sends them ([`GoalFilter::apply`]), so a score, a
 //! calibration's scale search and anything else that moves the arm are filtered alike, and a
-//! whole plan handed to the hardware in advance is filtered the same way ([`GoalFilter::run`]).
+//! whole plan handed to the hardware in advance is filtered the same way ([`GoalFilter::fresh`]).
 //!
 //! Invariants: a goal held still is reached exactly (F(0) = 1; the filter starts at rest at its
 //! first goal), and a filtered goal never leaves its joint's limits (it is clamped there:
@@ -93,13 +93,12 @@ impl GoalFilter {
         }
     }
 
-    /// `rows` of goals filtered as a fresh filter would send them, cycle by cycle.
-    pub fn run(&self, rows: &mut [Vec<f64>]) {
+    /// The same filters at rest, their state untouched: what goals sent from now on would go
+    /// through (a whole plan handed over before the first cycle).
+    pub fn fresh(&self) -> GoalFilter {
         let mut fresh = self.clone();
         fresh.restart();
-        for row in rows {
-            fresh.apply(row);
-        }
+        fresh
     }
 }
 
@@ -127,8 +126,7 @@ impl JointFilter {
         if let Some(problem) = filter.problem() {
             return Err(problem);
         }
-        let degree = |p: &[f64]| p.iter().rposition(|v| *v != 0.0).unwrap_or(0);
-        let n = degree(&filter.denominator);
+        let n = filter.order();
         if n > 6 {
             return Err(format!("its denominator has degree {n}, more than 6"));
         }
@@ -284,13 +282,16 @@ mod tests {
         let mut rows: Vec<Vec<f64>> = (0..100)
             .map(|k| vec![if k == 0 { 0.0 } else { 0.5 }, 0.25])
             .collect();
-        filter.run(&mut rows);
+        let mut fresh = filter.fresh();
+        for row in &mut rows {
+            fresh.apply(row);
+        }
         assert!(rows.iter().all(|r| r[0] <= 0.5 && r[1] == 0.25));
         assert!(
             rows.iter().any(|r| r[0] == 0.5),
             "the overshoot is clamped at the limit"
         );
-        // `run` leaves the session's own filter as it was: the same goals again.
+        // `fresh` leaves the session's own filter as it was: the same goals again.
         let mut again: Vec<Vec<f64>> = (0..100)
             .map(|k| vec![if k == 0 { 0.0 } else { 0.5 }, 0.25])
             .collect();

@@ -683,8 +683,7 @@ impl<'h, 's> Session<'h, 's> {
         let mut q = Vec::new();
         // The steps will send these goals through the session's prefilter from rest: so does
         // the plan.
-        let mut filter = self.prefilter.clone();
-        filter.restart();
+        let mut filter = self.prefilter.fresh();
         for (k, cycle) in plan.chunks_exact_mut(joints.max(1)).enumerate() {
             trajectory.goal_into(k, &mut q);
             filter.apply(&mut q);

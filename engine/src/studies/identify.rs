@@ -606,10 +606,7 @@ impl ModelFile {
                 ),
             );
         }
-        let place = |joint: &str| {
-            let needle = format!("\"{joint}\"");
-            text.find(&needle).map_or(0..0, |at| at..at + needle.len())
-        };
+        let place = |joint: &str| crate::files::quoted_span(text, joint);
         // The line `field = …` in the joint's tables (from its name to the next [[joints]]),
         // or the joint's name where the field is not written there.
         let field = |joint: &str, name: &str| {

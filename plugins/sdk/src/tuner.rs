@@ -119,6 +119,11 @@ pub struct Prefilter {
 }
 
 impl Prefilter {
+    /// The filter's order: its denominator's degree.
+    pub fn order(&self) -> usize {
+        degree(&self.denominator)
+    }
+
     /// Why the filter cannot be applied (not F(0) = 1, improper, not a number), or `None`.
     pub fn problem(&self) -> Option<String> {
         let (n, d) = (&self.numerator, &self.denominator);
@@ -129,12 +134,16 @@ impl Prefilter {
         if !(one(n) && one(d)) {
             return Some("numerator and denominator must both start with 1 (F(0) = 1)".into());
         }
-        let degree = |p: &[f64]| p.iter().rposition(|v| *v != 0.0).unwrap_or(0);
-        if degree(n) > degree(d) {
+        if degree(n) > self.order() {
             return Some("the numerator's degree is above the denominator's (improper)".into());
         }
         None
     }
+}
+
+/// A polynomial's degree (coefficients ascending; trailing zeros do not count).
+fn degree(p: &[f64]) -> usize {
+    p.iter().rposition(|v| *v != 0.0).unwrap_or(0)
 }
 
 /// How a joint's gains were designed (model matching).

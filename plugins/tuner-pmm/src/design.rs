@@ -89,12 +89,6 @@ pub struct Design {
     pub unstable_plant: bool,
     /// Ki was raised to Kp / [`Settings::max_integral_time_s`] (the matched one was slower).
     pub integral_raised: bool,
-    /// Where ωm was searched (`auto`): what bound it (the check the next faster ωm fails, or
-    /// the search range's end).
-    pub wm_bound: Option<String>,
-    /// c1..c3 of the tuned loop's 1/G_yr (feedback and prefilter), beside the reference's
-    /// δ1..δ3 in [`JointGains::design`].
-    pub loop_moments: [f64; 3],
 }
 
 /// The continuous gains and the hardware's for one ωm, with the first reason it does not
@@ -506,7 +500,7 @@ fn design_as(model: &JointModel, settings: &Settings) -> Result<Design, String> 
                     settings.structure.law()
                 ),
                 wm_rad_s: wm,
-                wm_bound: wm_bound.clone(),
+                wm_bound,
                 reference_moments: settings.reference.deltas(wm),
                 loop_moments,
                 integral_floor_s: settings.max_integral_time_s.filter(|_| e.integral_raised),
@@ -516,8 +510,6 @@ fn design_as(model: &JointModel, settings: &Settings) -> Result<Design, String> 
         feedforward: ff,
         unstable_plant: e.unstable_plant,
         integral_raised: e.integral_raised,
-        wm_bound,
-        loop_moments,
         plant,
     })
 }

@@ -459,6 +459,12 @@ pub fn realised_moments(plant: &Plant, g: &Pid, prefilter: Option<&Filter>) -> [
     [c[1], c[2], c[3]]
 }
 
+/// Ry + s·F_ff = Kd s² + Kp s + Ki + f1 s² + f2 s³: what PID on the error with feedforward
+/// on its goal applies to that goal (times 1/s).
+fn with_feedforward(g: &Pid, ff: [f64; 2]) -> Vec<f64> {
+    poly::add(&[g.ki, g.kp, g.kd], &[0.0, 0.0, ff[0], ff[1]])
+}
+
 /// The tuned loop's u/r with feedforward u_ff = f1 ṙ_f + f2 r̈_f on the goal the hardware is
 /// sent, r_f = F r (F = 1 without a prefilter): PID hardware gives
 /// u = Ry (r_f − y)/s + F_ff r_f, i.e. u/r = F (Ry + s F_ff)·den / (s·den + Ry·num).
@@ -468,8 +474,7 @@ fn control_with_feedforward(
     ff: [f64; 2],
     prefilter: Option<&Filter>,
 ) -> (Vec<f64>, Vec<f64>) {
-    let forward = poly::add(&[g.ki, g.kp, g.kd], &[0.0, 0.0, ff[0], ff[1]]);
-    let num = poly::mul(&plant.den, &forward);
+    let num = poly::mul(&plant.den, &with_feedforward(g, ff));
     let den = plant.loop_denominator(g);
     match prefilter {
         None => poly::cancel_s(&num, &den),
@@ -506,15 +511,13 @@ pub fn actuator_peak_following(
     seconds: f64,
     horizon: f64,
 ) -> Option<f64> {
-    let ry = [g.ki, g.kp, g.kd];
-    let forward = poly::add(&ry, &[0.0, 0.0, ff[0], ff[1]]);
     let reference = [1.0, d[0], d[1], d[2]];
     let (num, den) = if ff == [0.0, 0.0] {
         (plant.den.clone(), poly::mul(&plant.num, &reference))
     } else {
         (
-            poly::mul(&plant.den, &forward),
-            poly::mul(&poly::mul(&plant.num, &ry), &reference),
+            poly::mul(&plant.den, &with_feedforward(g, ff)),
+            poly::mul(&poly::mul(&plant.num, &[g.ki, g.kp, g.kd]), &reference),
         )
     };
     move_peak(&num, &den, size, seconds, horizon)
@@ -545,12 +548,11 @@ pub fn ramp_lag(plant: &Plant, g: &Pid, ff: [f64; 2], prefilter: Option<&Filter>
 
 /// [`ramp_lag`] of PID on the error with feedforward on the goal.
 fn pid_ramp_lag(plant: &Plant, g: &Pid, ff: [f64; 2]) -> f64 {
-    let forward = poly::add(
-        &reference_path(Structure::Pid, g),
-        &[0.0, 0.0, ff[0], ff[1]],
-    );
     let den = plant.loop_denominator(g);
-    let num = poly::add(&den, &poly::scale(&poly::mul(&plant.num, &forward), -1.0));
+    let num = poly::add(
+        &den,
+        &poly::scale(&poly::mul(&plant.num, &with_feedforward(g, ff)), -1.0),
+    );
     let (num, den) = poly::cancel_s(&num, &den);
     if den.is_empty() || den[0] == 0.0 {
         return 0.0;
