@@ -259,6 +259,37 @@ fn file_name_tag(args: &[&str]) -> String {
     tag.trim_end_matches('-').to_string()
 }
 
+/// Runs cargo with `args` in `dir`, a crate outside this workspace (a plugin scaffold, the MIDI
+/// example), building into `target`: offline when the registry cache has every dependency (CI
+/// has no network), else online. Panics with cargo's output when it fails.
+pub fn cargo_in(dir: &Path, target: &Path, args: &[&str]) {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let run = |offline: bool| {
+        let mut command = std::process::Command::new(&cargo);
+        command
+            .args(args)
+            .current_dir(dir)
+            .env("CARGO_TARGET_DIR", target)
+            // What the outer `cargo test` set is for the workspace, not for this crate.
+            .env_remove("RUSTFLAGS")
+            .env_remove("CARGO_ENCODED_RUSTFLAGS");
+        if offline {
+            command.arg("--offline");
+        }
+        command.output().expect("cargo runs")
+    };
+    let mut o = run(true);
+    if !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("offline") {
+        o = run(false);
+    }
+    assert!(
+        o.status.success(),
+        "cargo {args:?} in {} failed:\n{}",
+        dir.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
 /// What [`build_plugin`] was asked to build: the package and its extra rustc arguments.
 type BuildRequest = (String, Vec<String>);
 

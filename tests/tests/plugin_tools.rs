@@ -9,7 +9,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use servoscore_tests::{build_plugin, servoscore_bin, target_subdir, text, workspace_root};
+use servoscore_tests::{
+    build_plugin, cargo_in as cargo, servoscore_bin, target_subdir, text, workspace_root,
+};
 
 /// `servoscore ARGS` in `dir` with the plugin search path `plugin_path` (none: unset) and the
 /// per-user folder under `data_home`.
@@ -380,36 +382,6 @@ fn install_checks_then_copies_under_the_plugin_s_name() {
 }
 
 // ---------------------------------------------------------------- from zero to a played note
-
-/// Runs cargo in `dir` with the shared scaffold target folder: offline when the registry cache
-/// has every dependency (CI has no network), else online.
-fn cargo(dir: &Path, target: &Path, args: &[&str]) {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let run = |offline: bool| {
-        let mut command = Command::new(&cargo);
-        command
-            .args(args)
-            .current_dir(dir)
-            .env("CARGO_TARGET_DIR", target)
-            // What the outer `cargo test` set is for the workspace, not for this crate.
-            .env_remove("RUSTFLAGS")
-            .env_remove("CARGO_ENCODED_RUSTFLAGS");
-        if offline {
-            command.arg("--offline");
-        }
-        command.output().expect("cargo runs")
-    };
-    let mut o = run(true);
-    if !o.status.success() && text(&o.stderr).contains("offline") {
-        o = run(false);
-    }
-    assert!(
-        o.status.success(),
-        "cargo {args:?} in {} failed:\n{}",
-        dir.display(),
-        text(&o.stderr)
-    );
-}
 
 /// docs/plugins.md, "From zero to a played note", step by step, for each kind: scaffold in a
 /// folder outside the repository, build it, run its own test, check and install the library,
