@@ -152,6 +152,21 @@ pub struct MidiArgs {
     /// Ignore the sustain pedal (controller 64): notes end at their note-off.
     #[arg(long)]
     pub no_sustain: bool,
+    #[command(flatten)]
+    pub abc: AbcArgs,
+}
+
+/// Which tune and voice of an ABC file: `import`, and every command given an ABC file.
+#[derive(clap::Args, Clone, Default)]
+#[command(next_help_heading = "ABC files")]
+pub struct AbcArgs {
+    /// The tune: its X: number, or a part of its title (case ignored); default the first.
+    /// `servoscore import FILE.abc --list` lists them.
+    #[arg(long, value_name = "X")]
+    pub tune: Option<String>,
+    /// The voice (V:): its id, or its place counting from 1; default the first with notes.
+    #[arg(long, value_name = "V")]
+    pub voice: Option<String>,
 }
 
 impl MidiArgs {
@@ -175,6 +190,20 @@ impl MidiArgs {
         }
         if self.no_sustain {
             out.push("--no-sustain");
+        }
+        out
+    }
+}
+
+impl AbcArgs {
+    /// The ABC options given (for saying that they do not apply to another file).
+    pub fn given(&self) -> Vec<&'static str> {
+        let mut out = Vec::new();
+        if self.tune.is_some() {
+            out.push("--tune");
+        }
+        if self.voice.is_some() {
+            out.push("--voice");
         }
         out
     }
@@ -623,13 +652,16 @@ pub struct Ros2SimArgs {
 
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md."
+    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import tunes.abc --list\n  servoscore import tunes.abc --tune 12 -o tune12.score\n  servoscore play tunes.abc --tune 'Drowsy Maggie'\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md.\n\nAn ABC file's tune keeps its structure: repeats and endings stay repeats, key, metre and tempo\nchanges, ties, tuplets, grace notes, slurs, decorations and navigation marks are written in the\nscore's language; what could not be kept is counted in the header comment. See docs/import.md."
 )]
 pub struct ImportArgs {
-    /// The MIDI file (a Standard MIDI File, .mid, .midi, .kar, or RIFF .rmi; told by its first
-    /// bytes).
-    #[arg(value_name = "MIDI")]
+    /// The MIDI file (a Standard MIDI File, .mid, .midi, .kar, or RIFF .rmi) or ABC file (one or
+    /// many tunes); told by its content.
+    #[arg(value_name = "FILE")]
     pub file: PathBuf,
+    /// ABC: list the file's tunes (X: number, title, line) and import none.
+    #[arg(long)]
+    pub list: bool,
     /// Write the score here (atomically) instead of to standard output.
     #[arg(short = 'o', long = "output", value_name = "OUT")]
     pub output: Option<PathBuf>,

@@ -14,7 +14,8 @@ use servoscore_plugin_sdk::{Gains, Instrument};
 use servoscore_score::CompileOptions;
 
 use crate::args::{Common, MidiArgs};
-use crate::midi;
+use crate::{abc, midi};
+use servoscore_score::import::Format;
 
 /// The compile options `--transpose` and `--strict` give.
 pub fn compile_options(common: &Common) -> CompileOptions {
@@ -30,9 +31,9 @@ pub fn read_source(path: &Path, rig_path: Option<&Path>) -> Result<SourceFile> {
     read_score(path, rig_path, &MidiArgs::default(), false)
 }
 
-/// [`read_source`] with the MIDI options of the command line. A file is MIDI when it starts
-/// as one (`MThd`, RIFF `RMID`) or is named so (`.mid`, `.midi`, `.kar`, `.rmi`): it is
-/// imported with `midi`; with `transposing` (the compiler transposes the notes, `--transpose`)
+/// [`read_source`] with the MIDI and ABC options of the command line. A file is MIDI when it
+/// starts as one (`MThd`, RIFF `RMID`) or is named so (`.mid`, `.midi`, `.kar`, `.rmi`): it is
+/// imported with `midi`; a file whose content is ABC is imported with `midi.abc`; with `transposing` (the compiler transposes the notes, `--transpose`)
 /// the import leaves the range check to the compiler, which checks the transposed notes.
 pub fn read_score(
     path: &Path,
@@ -55,13 +56,32 @@ pub fn read_score(
         );
         return midi::midi_source(path, &bytes, options);
     }
-    let given = midi_args.given();
-    if !given.is_empty() {
-        eprintln!(
-            "warning: {} is not a MIDI file: {} apply only to MIDI files",
-            path.display(),
-            given.join(", ")
-        );
+    match abc::sniff(path, &bytes) {
+        Some(Format::Abc) => {
+            let given = midi_args.given();
+            if !given.is_empty() {
+                eprintln!(
+                    "warning: {} is an ABC file: {} apply only to MIDI files",
+                    path.display(),
+                    given.join(", ")
+                );
+            }
+            return abc::abc_source(path, &bytes, &midi_args.abc);
+        }
+        Some(Format::MusicXml | Format::Mxl) => return Err(abc::musicxml_not_read(path)),
+        None => {}
+    }
+    for (given, a_kind, kind) in [
+        (midi_args.given(), "a MIDI", "MIDI"),
+        (midi_args.abc.given(), "an ABC", "ABC"),
+    ] {
+        if !given.is_empty() {
+            eprintln!(
+                "warning: {} is not {a_kind} file: {} apply only to {kind} files",
+                path.display(),
+                given.join(", ")
+            );
+        }
     }
     let text = String::from_utf8(bytes).map_err(|e| {
         anyhow::anyhow!(

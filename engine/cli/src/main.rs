@@ -21,6 +21,7 @@ macro_rules! eprintln {
     ($($arg:tt)*) => { $crate::pipes::err(format_args!($($arg)*), true) };
 }
 
+mod abc;
 mod args;
 mod commands;
 mod common;

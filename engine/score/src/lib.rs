@@ -21,6 +21,7 @@ mod bars;
 pub mod diagnostic;
 pub mod eval;
 pub mod front_matter;
+pub mod import;
 pub mod keyframes;
 pub mod midi;
 pub mod output;

@@ -1155,7 +1155,7 @@ fn spell(key: i32, signature: &[i32; 7]) -> (usize, i32, &'static str) {
 
 /// `num/den` whole notes (den a power of two) as tied note values, largest first; `None` when
 /// that takes more than 16 values or needs a value shorter than a double-dotted 64th allows.
-fn note_values(mut num: u64, den: u64) -> Option<Vec<String>> {
+pub(crate) fn note_values(mut num: u64, den: u64) -> Option<Vec<String>> {
     if !den.is_power_of_two() || den > 256 {
         return None;
     }
@@ -1198,7 +1198,7 @@ fn gcd(mut a: u64, mut b: u64) -> u64 {
     a.max(1)
 }
 
-fn toml_string(text: &str) -> String {
+pub(crate) fn toml_string(text: &str) -> String {
     let mut s = String::from("\"");
     for c in text.chars() {
         match c {

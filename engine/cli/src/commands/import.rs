@@ -1,15 +1,32 @@
-//! `servoscore import`: a MIDI file's melody as a score you can read and edit.
+//! `servoscore import`: a MIDI or ABC file's melody as a score you can read and edit.
 
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use servoscore::SourceFile;
+use servoscore_score::Transpose;
+use servoscore_score::import::{self, Format};
 
 use crate::args::ImportArgs;
 use crate::common::instrument_range;
 use crate::common::{print_stdout, write_file};
 use crate::midi::{display_name, import_file, import_options};
+use crate::{abc, common};
 
 pub fn run(args: ImportArgs) -> Result<ExitCode> {
+    let bytes = std::fs::read(&args.file)
+        .with_context(|| format!("cannot read '{}'", args.file.display()))?;
+    match abc::sniff(&args.file, &bytes) {
+        Some(Format::Abc) if !crate::midi::is_midi_bytes(&bytes) => return run_abc(&args, &bytes),
+        Some(Format::MusicXml | Format::Mxl) => return Err(abc::musicxml_not_read(&args.file)),
+        _ => {}
+    }
+    if args.list {
+        anyhow::bail!(
+            "--list lists the tunes of an ABC file; '{}' is not one",
+            args.file.display()
+        );
+    }
     let options = import_options(
         &args.midi,
         display_name(&args.file),
@@ -47,6 +64,74 @@ pub fn run(args: ImportArgs) -> Result<ExitCode> {
         None => {
             eprintln!("imported {}: {summary}", args.file.display());
             print_stdout(&imported.score)?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// An ABC file: `--list` its tunes, or the chosen tune as a score (moved by `--transpose`:
+/// `auto` by the octaves that fit the rig's instrument, as the compiler would).
+fn run_abc(args: &ImportArgs, bytes: &[u8]) -> Result<ExitCode> {
+    let text = abc::text_of(bytes);
+    if args.list {
+        print_stdout(&abc::list(&text))?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut melody = abc::read_melody(&args.file, &text, &args.midi.abc)?;
+    let semitones = match args.transpose.unwrap_or_default() {
+        Transpose::None => 0,
+        Transpose::Semitones(n) => n,
+        Transpose::Auto => {
+            let (timeline, _) = servoscore_score::notes(&SourceFile::new(
+                display_name(&args.file),
+                import::write(&melody),
+            ));
+            let info = common::instrument_of(args.rig.as_deref())?.describe();
+            servoscore_score::keyframes::octave_shift_into_range(
+                &timeline.notes,
+                info.min_hz,
+                info.max_hz,
+            )
+            .map_err(|miss| {
+                anyhow::anyhow!(
+                    "--transpose auto cannot fit {} on the {}: it spans {:.0} semitones, the instrument {:.1}",
+                    melody.source,
+                    info.name,
+                    miss.highest_midi - miss.lowest_midi,
+                    12.0 * (info.max_hz / info.min_hz).log2()
+                )
+            })?
+        }
+    };
+    melody.transpose(semitones);
+    let score = import::write(&melody);
+    let notes = melody.pitches().count();
+    let summary = format!(
+        "{notes} notes from {}{}{}",
+        melody.source,
+        if melody.dropped.is_empty() {
+            String::new()
+        } else {
+            format!(" (dropped: {})", melody.dropped.join("; "))
+        },
+        if semitones != 0 {
+            format!("; transposed by {semitones:+}")
+        } else {
+            String::new()
+        }
+    );
+    match &args.output {
+        Some(out) => {
+            write_file(out, score.as_bytes())?;
+            eprintln!(
+                "imported {}: {summary}; wrote {}",
+                args.file.display(),
+                out.display()
+            );
+        }
+        None => {
+            eprintln!("imported {}: {summary}", args.file.display());
+            print_stdout(&score)?;
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,0 +1,280 @@
+//! ABC files as scores: `servoscore import` (with `--list` and `--tune`), and `compile`, `check`
+//! and `play` taking an ABC file directly, told by its content. The tunes in
+//! tests/data/abc/features.abc were written for these tests; the expected times are worked out
+//! by hand from the ABC standard (2.1) in the comments.
+
+use servoscore_score::import::{self, abc};
+use servoscore_tests::{assert_exit, run_in, text, workspace_root};
+use std::path::PathBuf;
+
+fn features() -> PathBuf {
+    workspace_root().join("tests/data/abc/features.abc")
+}
+
+/// (name, onset s, duration s) of every note `compile --format json` gives for `args`.
+fn compiled(args: &[&str]) -> Vec<(String, f64, f64)> {
+    let dir = tempfile::tempdir().unwrap();
+    let mut all = vec!["compile"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--format", "json"]);
+    let o = run_in(dir.path(), &all);
+    assert_exit(&o, 0);
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    json["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| {
+            (
+                n["name"].as_str().unwrap().to_string(),
+                n["start_s"].as_f64().unwrap(),
+                n["duration_s"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[track_caller]
+fn assert_onsets(notes: &[(String, f64, f64)], want: &[(&str, f64)]) {
+    let got: Vec<(&str, f64)> = notes.iter().map(|(n, s, _)| (n.as_str(), *s)).collect();
+    assert_eq!(got.len(), want.len(), "{got:?}");
+    for ((gn, gs), (wn, ws)) in got.iter().zip(want) {
+        assert!(gn == wn && (gs - ws).abs() < 1e-6, "{got:?}\nwant {want:?}");
+    }
+}
+
+#[test]
+fn a_tune_with_repeats_endings_tuplets_chords_and_graces_plays_as_the_standard_says() {
+    let file = features().display().to_string();
+    let notes = compiled(&[&file, "--tune", "1"]);
+    // Q:3/8=80: a dotted quarter is 0.75 s, an eighth 0.25 s. K:Ador has G major's F sharp.
+    // Bar 1: A>B (3/16 + 1/16), c, (3ded (three eighths in two), g.
+    let e = 0.25;
+    let t = 2.0 * e / 3.0;
+    let pass = |start: f64| {
+        vec![
+            ("A4", start),
+            ("B4", start + 1.5 * e),
+            ("C5", start + 2.0 * e),
+            ("D5", start + 3.0 * e),
+            ("E5", start + 3.0 * e + t),
+            ("D5", start + 3.0 * e + 2.0 * t),
+            ("G5", start + 5.0 * e),
+            // Bar 2: ^f2 g [ceg]2 (its top note) z.
+            ("F#5", start + 6.0 * e),
+            ("G5", start + 8.0 * e),
+            ("G5", start + 9.0 * e),
+        ]
+    };
+    let mut want = pass(0.0);
+    // Ending 1 (from 3.0 s): the grace note {g} on the beat, then a3- a2 tied, e.
+    want.extend([("G5", 12.0 * e), ("A5", 12.0 * e + 0.125), ("E5", 17.0 * e)]);
+    // The repeat goes back to |:, then ending 2: a3 !fermata!a3.
+    want.extend(pass(18.0 * e));
+    want.extend([("A5", 30.0 * e), ("A5", 33.0 * e)]);
+    assert_onsets(&notes, &want);
+    // The tie makes one note of a3- a2 (five eighths, less the grace note's time).
+    let tied = notes.iter().find(|n| n.0 == "A5").unwrap();
+    assert!((tied.2 - (5.0 * e - 0.125)).abs() < 1e-6, "{tied:?}");
+}
+
+#[test]
+fn an_accidental_holds_to_the_end_of_its_bar_and_broken_rhythm_and_pickups_are_read() {
+    let file = features().display().to_string();
+    // ^f f =f f | f4: F♯ F♯ F F | F (L:1/4 at 4=120: 0.5 s each).
+    let notes = compiled(&[&file, "--tune", "2"]);
+    assert_onsets(
+        &notes,
+        &[
+            ("F#5", 0.0),
+            ("F#5", 0.5),
+            ("F5", 1.0),
+            ("F5", 1.5),
+            ("F5", 2.0),
+        ],
+    );
+    // By a part of its title. d | B<c d>B | G4: the pickup, then B 1/16, c 3/16, d 3/16, B 1/16.
+    let notes = compiled(&[&file, "--tune", "broken RHYTHM"]);
+    let s = 0.125; // a sixteenth at 4=120
+    assert_onsets(
+        &notes,
+        &[
+            ("D5", 0.0),
+            ("B4", 2.0 * s),
+            ("C5", 3.0 * s),
+            ("D5", 6.0 * s),
+            ("B4", 9.0 * s),
+            ("G4", 10.0 * s),
+        ],
+    );
+    // The pickup is said as one: `--strict` finds nothing wrong with the bars.
+    let dir = tempfile::tempdir().unwrap();
+    let o = run_in(dir.path(), &["check", &file, "--tune", "3", "--strict"]);
+    assert_exit(&o, 0);
+}
+
+#[test]
+fn grace_notes_keep_their_own_octave_whatever_the_note_after_them() {
+    let file = features().display().to_string();
+    // A,2 {g}f2 {G}c2 {c'}C2: each grace note in another octave than the note it leads to.
+    let notes = compiled(&[&file, "--tune", "4"]);
+    let names: Vec<&str> = notes.iter().map(|n| n.0.as_str()).collect();
+    assert_eq!(names, ["A3", "G5", "F5", "G4", "C5", "C6", "C4"]);
+}
+
+#[test]
+fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = features().display().to_string();
+    let o = run_in(dir.path(), &["import", &file, "--list"]);
+    assert_exit(&o, 0);
+    let list = text(&o.stdout);
+    assert_eq!(list.lines().count(), 4, "{list}");
+    assert!(list.lines().next().unwrap().starts_with("X:1"), "{list}");
+    assert!(
+        list.contains("Accidentals hold to the end of the bar"),
+        "{list}"
+    );
+
+    let out = dir.path().join("features.score");
+    let o = run_in(
+        dir.path(),
+        &["import", &file, "--tune", "1", "-o", out.to_str().unwrap()],
+    );
+    assert_exit(&o, 0);
+    let score = std::fs::read_to_string(&out).unwrap();
+    // The structure is kept: a repeat with two endings, not unrolled; the key with its mode.
+    for kept in [
+        "|:",
+        ":|2",
+        "|1",
+        "\\key a \\dorian",
+        "\\tuplet 3/2",
+        "\\acciaccatura",
+        "~",
+    ] {
+        assert!(score.contains(kept), "{kept} in\n{score}");
+    }
+    assert!(
+        score.contains("2 × chord notes below the top note"),
+        "{score}"
+    );
+    // And it compiles as the ABC file does.
+    assert_eq!(
+        compiled(&[out.to_str().unwrap()]),
+        compiled(&[&file, "--tune", "1"])
+    );
+
+    // A tune that is not there: named, with the way to list them.
+    let o = run_in(dir.path(), &["import", &file, "--tune", "9"]);
+    assert_exit(&o, 1);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("no tune X:9") && err.contains("--list"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_abc_tune_plays_on_the_simulated_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = features().display().to_string();
+    let o = run_in(
+        dir.path(),
+        &["play", &file, "--tune", "3", "--out", "played"],
+    );
+    assert_exit(&o, 0);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("played/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["notes"].as_array().unwrap().len(), 6, "{report}");
+}
+
+#[test]
+fn a_score_file_is_not_taken_for_abc_and_abc_options_elsewhere_are_warned_of() {
+    let dir = tempfile::tempdir().unwrap();
+    let mary = workspace_root().join("scores/mary.score");
+    let o = run_in(
+        dir.path(),
+        &["check", mary.to_str().unwrap(), "--tune", "2"],
+    );
+    assert_exit(&o, 0);
+    assert!(
+        text(&o.stderr).contains("is not an ABC file: --tune apply only to ABC files"),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
+// ---------------------------------------------------------------- no panic on any input
+
+/// A small deterministic generator (xorshift), so that a failure is reproduced by its seed.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}
+
+/// Mutated ABC (characters deleted, duplicated, swapped for ABC's own symbols, lines cut and
+/// repeated) and random text: the reader, the writer and the compiler's front end return, never
+/// panic.
+#[test]
+fn mutated_and_random_abc_never_panics() {
+    let base = std::fs::read_to_string(features()).unwrap();
+    let symbols: Vec<char> = "|:[]()<>{}!+^_=,'/-~.0123456789zxZXABCDEFGabcdefgKLMQTVX%\\\"\n &"
+        .chars()
+        .collect();
+    let mut rng = Rng(0x5EED_ABC0_2026_1224);
+    for case in 0..1500 {
+        let mut chars: Vec<char> = base.chars().collect();
+        let edits = 1 + rng.below(12);
+        for _ in 0..edits {
+            if chars.is_empty() {
+                break;
+            }
+            let at = rng.below(chars.len());
+            match rng.below(4) {
+                0 => {
+                    chars.remove(at);
+                }
+                1 => chars.insert(at, chars[at]),
+                2 => chars[at] = symbols[rng.below(symbols.len())],
+                _ => {
+                    let end = (at + rng.below(40)).min(chars.len());
+                    let piece: Vec<char> = chars[at..end].to_vec();
+                    let times = rng.below(30);
+                    for _ in 0..times {
+                        chars.splice(at..at, piece.iter().copied());
+                    }
+                }
+            }
+        }
+        let text: String = if case % 10 == 9 {
+            (0..rng.below(400))
+                .map(|_| symbols[rng.below(symbols.len())])
+                .collect()
+        } else {
+            chars.into_iter().collect()
+        };
+        for tune in abc::tunes(&text) {
+            let options = abc::AbcOptions {
+                tune: (!tune.number.is_empty()).then(|| tune.number.clone()),
+                voice: None,
+                file_name: format!("case{case}.abc"),
+            };
+            if let Ok(melody) = abc::read(&text, &options) {
+                let score = import::write(&melody);
+                let source = servoscore_score::SourceFile::new(format!("case{case}"), score);
+                let _ = servoscore_score::notes(&source);
+            }
+        }
+    }
+}
