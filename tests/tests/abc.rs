@@ -67,15 +67,17 @@ fn a_tune_with_repeats_endings_tuplets_chords_and_graces_plays_as_the_standard_s
         ]
     };
     let mut want = pass(0.0);
-    // Ending 1 (from 3.0 s): the grace note {g} on the beat, then a3- a2 tied, e.
-    want.extend([("G5", 12.0 * e), ("A5", 12.0 * e + 0.125), ("E5", 17.0 * e)]);
+    // Ending 1 (from 3.0 s): the grace note {g} on the beat, a quarter of L (a 32nd, 0.0625 s)
+    // taken from the note after it, then a3- a2 tied, e.
+    let grace = e / 4.0;
+    want.extend([("G5", 12.0 * e), ("A5", 12.0 * e + grace), ("E5", 17.0 * e)]);
     // The repeat goes back to |:, then ending 2: a3 !fermata!a3.
     want.extend(pass(18.0 * e));
     want.extend([("A5", 30.0 * e), ("A5", 33.0 * e)]);
     assert_onsets(&notes, &want);
     // The tie makes one note of a3- a2 (five eighths, less the grace note's time).
     let tied = notes.iter().find(|n| n.0 == "A5").unwrap();
-    assert!((tied.2 - (5.0 * e - 0.125)).abs() < 1e-6, "{tied:?}");
+    assert!((tied.2 - (5.0 * e - grace)).abs() < 1e-6, "{tied:?}");
 }
 
 #[test]
@@ -123,13 +125,85 @@ fn grace_notes_keep_their_own_octave_whatever_the_note_after_them() {
 }
 
 #[test]
+fn an_accidental_holds_in_every_octave_unless_the_tune_says_otherwise() {
+    let file = features().display().to_string();
+    let names = |tune: &str| -> Vec<String> {
+        compiled(&[&file, "--tune", tune])
+            .into_iter()
+            .map(|n| n.0)
+            .collect()
+    };
+    // ^f F f F | F4: the sharp holds for F4 too (abc2midi's reading, %%propagate-accidentals
+    // pitch), and ends with the bar.
+    assert_eq!(names("5"), ["F#5", "F#4", "F#5", "F#4", "F4"]);
+    // %%propagate-accidentals octave: only F5 is sharpened.
+    assert_eq!(names("6"), ["F#5", "F4", "F#5", "F4", "F4"]);
+}
+
+#[test]
+fn a_repeat_plays_the_pickup_again_only_where_its_last_bar_leaves_room_for_it() {
+    let file = features().display().to_string();
+    let onsets = |tune: &str| -> Vec<(String, f64)> {
+        compiled(&[&file, "--tune", tune])
+            .into_iter()
+            .map(|n| (n.0, n.1))
+            .collect()
+    };
+    // d | AFD DFA | fdd d2 :| in 6/8: the last bar is short by the pickup, which completes it on
+    // the way back (an eighth is 0.25 s at the default 4=120): 11 notes, twice.
+    let seven = onsets("7");
+    assert_eq!(seven.len(), 22, "{seven:?}");
+    assert_eq!(seven[11], ("D5".to_string(), 3.0), "{seven:?}");
+    assert_eq!(seven[12], ("A4".to_string(), 3.25), "{seven:?}");
+    // … | fdd d3 :|: a full last bar, so the repeat goes back to the first full bar and the
+    // pickup is played once (the score says \partial).
+    let eight = onsets("8");
+    assert_eq!(eight.len(), 21, "{eight:?}");
+    assert_eq!(eight[11], ("A4".to_string(), 3.25), "{eight:?}");
+    let dir = tempfile::tempdir().unwrap();
+    for tune in ["7", "8"] {
+        let o = run_in(dir.path(), &["check", &file, "--tune", tune, "--strict"]);
+        assert_exit(&o, 0);
+    }
+}
+
+#[test]
+fn rolls_trills_and_mordents_are_played_not_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = features().display().to_string();
+    let o = run_in(dir.path(), &["import", &file, "--tune", "9"]);
+    assert_exit(&o, 0);
+    let score = text(&o.stdout);
+    // ~ (a roll, as abc2midi plays it: the note above as a grace of L/4 first), T, M, P.
+    for written in [
+        "\\acciaccatura a32 g4",
+        "g\\trill",
+        "g\\mordent",
+        "g\\prall",
+        "Nothing was dropped",
+    ] {
+        assert!(score.contains(written), "{written} in\n{score}");
+    }
+    let notes = compiled(&[&file, "--tune", "9"]);
+    assert_eq!((notes[0].0.as_str(), notes[0].1), ("A4", 0.0), "{notes:?}");
+    assert_eq!((notes[1].0.as_str(), notes[1].1), ("G4", 0.0625), "{notes:?}");
+    // The mordent: G F♯ G (F sharp in G major), from 1.0 s.
+    let mordent: Vec<&str> = notes
+        .iter()
+        .filter(|n| (1.0..1.5).contains(&n.1))
+        .map(|n| n.0.as_str())
+        .collect();
+    assert_eq!(mordent, ["G4", "F#4", "G4"], "{notes:?}");
+}
+
+#[test]
 fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
     let dir = tempfile::tempdir().unwrap();
     let file = features().display().to_string();
     let o = run_in(dir.path(), &["import", &file, "--list"]);
     assert_exit(&o, 0);
     let list = text(&o.stdout);
-    assert_eq!(list.lines().count(), 4, "{list}");
+    assert_eq!(list.lines().count(), 9, "{list}");
     assert!(list.lines().next().unwrap().starts_with("X:1"), "{list}");
     assert!(
         list.contains("Accidentals hold to the end of the bar"),
@@ -166,11 +240,11 @@ fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
     );
 
     // A tune that is not there: named, with the way to list them.
-    let o = run_in(dir.path(), &["import", &file, "--tune", "9"]);
+    let o = run_in(dir.path(), &["import", &file, "--tune", "99"]);
     assert_exit(&o, 1);
     let err = text(&o.stderr);
     assert!(
-        err.contains("no tune X:9") && err.contains("--list"),
+        err.contains("no tune X:99") && err.contains("--list"),
         "{err}"
     );
 }

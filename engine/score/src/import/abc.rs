@@ -1,6 +1,6 @@
 //! ABC (standard 2.1) tunes as a [`Melody`]: the header (X T C M L Q K, with modes and
 //! explicit accidentals), notes with octave marks and accidentals that hold to the end of the
-//! bar in their octave (ABC's rule), lengths and broken rhythm, tuplets `(3abc` and `(p:q:r`,
+//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` narrows it), lengths and broken rhythm, tuplets `(3abc` and `(p:q:r`,
 //! ties, slurs, chords (the top note), grace notes, rests `z x Z X`, bar lines, repeats and
 //! endings, inline fields, decorations (`.` `H` `L` `T` `!…!` `+…+`, the navigation marks among
 //! them), comments and `%%` directives, voices (one is chosen) and several tunes per file.
@@ -10,8 +10,31 @@
 
 use std::collections::HashMap;
 
-use super::{Bar, Dropped, Grace, ImportError, Item, Key, Marks, Melody, Mode, Nav, Pitch, Tempo};
+use super::{
+    Bar, Dropped, Grace, ImportError, Item, Key, Marks, Melody, Mode, Nav, Ornament, Pitch, Tempo,
+};
 use crate::theory::Frac;
+
+/// `%%propagate-accidentals`: which notes after an accidental in its bar it applies to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Propagate {
+    /// Only the note it is written on.
+    Not,
+    /// The same letter in the same octave.
+    Octave,
+    /// The same letter in every octave (the default).
+    Pitch,
+}
+
+impl Propagate {
+    fn word(self) -> &'static str {
+        match self {
+            Propagate::Not => "not",
+            Propagate::Octave => "octave",
+            Propagate::Pitch => "pitch",
+        }
+    }
+}
 
 /// Which tune and voice to read.
 #[derive(Debug, Clone, Default)]
@@ -131,8 +154,13 @@ struct Reader {
     meter: Option<(u32, u32)>,
     /// The signature's alteration of each letter (with K:'s explicit accidentals).
     signature: [i8; 7],
-    /// Accidentals written in this bar, by (letter, octave).
+    /// Accidentals written in this bar, by (letter, octave); the octave is 0 for all when they
+    /// hold in every octave (`propagate`).
     bar_accidentals: HashMap<(u8, i32), i8>,
+    /// Which later notes of the bar an accidental applies to.
+    propagate: Propagate,
+    /// A `~` (roll) waits for its note.
+    pending_roll: bool,
     /// The factor the next note's length takes from a broken rhythm before it.
     broken_next: Option<Frac>,
     /// Notes left in the open tuplet.
@@ -170,6 +198,8 @@ impl Reader {
             meter: None,
             signature: [0; 7],
             bar_accidentals: HashMap::new(),
+            propagate: Propagate::Pitch,
+            pending_roll: false,
             broken_next: None,
             tuplet_left: 0,
             chosen_voice: None,
@@ -208,6 +238,18 @@ impl Reader {
 
     fn line(&mut self, number: usize, raw: &str, in_header: &mut bool) {
         let line = raw.trim_end_matches(['\r', '\n']);
+        if let Some(value) = line.strip_prefix("%%propagate-accidentals") {
+            match value.trim() {
+                "not" => self.propagate = Propagate::Not,
+                "octave" => self.propagate = Propagate::Octave,
+                "pitch" => self.propagate = Propagate::Pitch,
+                other => self.melody.warnings.push(format!(
+                    "line {number}: %%propagate-accidentals {other}: expected not, octave or pitch; kept {}",
+                    self.propagate.word()
+                )),
+            }
+            return;
+        }
         if line.starts_with('%') {
             return;
         }
@@ -557,8 +599,24 @@ impl Reader {
                     self.decoration("coda");
                     i += 1;
                 }
-                '~' | 'T' | 'M' | 'P' | 'R' | 'u' | 'v' | 'J' => {
-                    self.dropped_here("ornaments and bowings (~ T M P u v)");
+                '~' => {
+                    self.decoration("roll");
+                    i += 1;
+                }
+                'T' => {
+                    self.decoration("trill");
+                    i += 1;
+                }
+                'M' => {
+                    self.decoration("lowermordent");
+                    i += 1;
+                }
+                'P' => {
+                    self.decoration("uppermordent");
+                    i += 1;
+                }
+                'R' | 'u' | 'v' | 'J' => {
+                    self.dropped_here("bowings and other symbols (u v R J)");
                     i += 1;
                 }
                 '[' if chars.get(i + 2) == Some(&':')
@@ -664,6 +722,26 @@ impl Reader {
             }
             "tenuto" => {
                 self.pending_marks.tenuto = true;
+                None
+            }
+            "trill" => {
+                self.pending_marks.ornament = Some(Ornament::Trill);
+                None
+            }
+            "lowermordent" | "mordent" => {
+                self.pending_marks.ornament = Some(Ornament::Mordent);
+                None
+            }
+            "uppermordent" | "pralltriller" => {
+                self.pending_marks.ornament = Some(Ornament::Prall);
+                None
+            }
+            "turn" => {
+                self.pending_marks.ornament = Some(Ornament::Turn);
+                None
+            }
+            "roll" => {
+                self.pending_roll = true;
                 None
             }
             "segno" | "S" => nav(Nav::Segno),
@@ -892,20 +970,32 @@ impl Reader {
         })
     }
 
-    /// The pitch of a parsed note under ABC's rule: an accidental holds for its letter in its
-    /// octave to the end of the bar (and over a tie).
+    /// Where the bar's accidental for a letter in an octave is kept: per octave, or one for
+    /// every octave (`None`: accidentals hold for their own note only).
+    fn accidental_key(&self, step: u8, octave: i32) -> Option<(u8, i32)> {
+        match self.propagate {
+            Propagate::Not => None,
+            Propagate::Octave => Some((step, octave)),
+            Propagate::Pitch => Some((step, 0)),
+        }
+    }
+
+    /// The pitch of a parsed note under ABC's rule: an accidental holds to the end of the bar
+    /// (and over a tie) for its letter in every octave, as abc2midi plays it and as
+    /// `%%propagate-accidentals pitch` says; `octave` or `not` narrow it.
     fn pitch_of(&mut self, n: &ParsedNote) -> Pitch {
+        let key = self.accidental_key(n.step, n.octave);
         let alter = match n.accidental {
             Some(a) => {
-                self.bar_accidentals.insert((n.step, n.octave), a);
+                if let Some(key) = key {
+                    self.bar_accidentals.insert(key, a);
+                }
                 a
             }
             None => match self.tied_from {
                 Some(p) if p.step == n.step && p.octave == n.octave => p.alter,
-                _ => self
-                    .bar_accidentals
-                    .get(&(n.step, n.octave))
-                    .copied()
+                _ => key
+                    .and_then(|key| self.bar_accidentals.get(&key).copied())
                     .unwrap_or(self.signature[n.step as usize]),
             },
         };
@@ -943,6 +1033,7 @@ impl Reader {
                 });
             }
             self.pending_marks = Marks::default();
+            self.pending_roll = false;
             self.broken_next = None;
             return;
         }
@@ -957,6 +1048,32 @@ impl Reader {
         };
         self.tied_from = None;
         let marks = std::mem::take(&mut self.pending_marks);
+        let mut grace = grace;
+        // `~`, the Irish roll: as abc2midi plays it, a cut (the note above, a grace note of a
+        // quarter of L) before the note. An explicit grace group takes its place.
+        if std::mem::take(&mut self.pending_roll)
+            && grace.is_empty()
+            && let Some(p) = pitch
+        {
+            let index = p.octave * 7 + i32::from(p.step) + 1;
+            let step = index.rem_euclid(7) as u8;
+            let octave = index.div_euclid(7);
+            let alter = self
+                .accidental_key(step, octave)
+                .and_then(|key| self.bar_accidentals.get(&key).copied())
+                .unwrap_or(self.signature[step as usize]);
+            grace.push(Grace {
+                pitch: Pitch {
+                    step,
+                    alter,
+                    octave,
+                },
+                length: self
+                    .unit
+                    .checked_mul(Frac { num: 1, den: 4 })
+                    .unwrap_or(Frac { num: 1, den: 32 }),
+            });
+        }
         let Some(length) = length.filter(|l| l.num > 0) else {
             self.dropped_here("notes of a length too fine to count");
             return;
@@ -1056,13 +1173,16 @@ impl Reader {
             rest: None,
             multiplier,
         };
-        let saved = self.bar_accidentals.get(&(top.step, top.octave)).copied();
+        let key = self.accidental_key(top.step, top.octave);
+        let saved = key.and_then(|key| self.bar_accidentals.get(&key).copied());
         self.emit_note(parsed, Vec::new());
         // The explicit spelling above must not become a bar accidental the chord did not write.
-        match saved {
-            Some(a) => self.bar_accidentals.insert((top.step, top.octave), a),
-            None => self.bar_accidentals.remove(&(top.step, top.octave)),
-        };
+        if let Some(key) = key {
+            match saved {
+                Some(a) => self.bar_accidentals.insert(key, a),
+                None => self.bar_accidentals.remove(&key),
+            };
+        }
         let _ = start;
     }
 
@@ -1095,10 +1215,15 @@ impl Reader {
                     match self.note_at(chars, i) {
                         Some(n) if n.rest.is_none() => {
                             let p = self.pitch_of(&n);
-                            grace.push(Grace {
-                                pitch: p,
-                                length: Frac { num: 1, den: 16 },
-                            });
+                            // The standard gives grace notes no time; abc2midi, the reference
+                            // player, gives each a quarter of its written length (L:1/8 → a
+                            // 32nd), taken from the note after it: so does the score.
+                            let length = self
+                                .unit
+                                .checked_mul(n.multiplier)
+                                .and_then(|l| l.checked_mul(Frac { num: 1, den: 4 }))
+                                .unwrap_or(Frac { num: 1, den: 32 });
+                            grace.push(Grace { pitch: p, length });
                         }
                         _ => {
                             self.warn(

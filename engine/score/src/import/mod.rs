@@ -93,6 +93,30 @@ pub struct Marks {
     pub tenuto: bool,
     pub accent: bool,
     pub fermata: bool,
+    /// A trill, mordent or turn, played as the language plays them (its notes by the key).
+    pub ornament: Option<Ornament>,
+}
+
+/// The ornaments the score language plays (docs/score-language.md §15).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ornament {
+    Trill,
+    /// Upper mordent (pralltriller): the note, the one above, the note.
+    Prall,
+    /// Lower mordent: the note, the one below, the note.
+    Mordent,
+    Turn,
+}
+
+impl Ornament {
+    pub fn command(self) -> &'static str {
+        match self {
+            Ornament::Trill => "\\trill",
+            Ornament::Prall => "\\prall",
+            Ornament::Mordent => "\\mordent",
+            Ornament::Turn => "\\turn",
+        }
+    }
 }
 
 /// One grace note before a note.

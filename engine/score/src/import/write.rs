@@ -36,6 +36,9 @@ struct Writer<'a> {
     after_note: bool,
     /// Whether a note has been written since the last bar line.
     bar_started: bool,
+    /// A `\partial` pickup bar is being written: after its bar line the length and octave are
+    /// written again, since a repeat that skips the pickup comes back there.
+    in_pickup: bool,
     /// A jump (D.C., D.S.) met in the middle of a bar: written after its bar line, where the
     /// language reads it (the printed mark stands at the bar line too).
     pending_jump: Option<Nav>,
@@ -67,6 +70,7 @@ impl<'a> Writer<'a> {
             bars_on_line: 0,
             after_note: false,
             bar_started: false,
+            in_pickup: false,
             pending_jump: None,
             ties,
             nav_kept,
@@ -97,6 +101,7 @@ impl<'a> Writer<'a> {
                 && let Some(partial) = self.pickups.get(&index).cloned()
             {
                 self.token(&format!("\\partial {partial}"));
+                self.in_pickup = true;
             }
             match item {
                 Item::Note {
@@ -154,6 +159,9 @@ impl<'a> Writer<'a> {
                 }
                 Item::Bar(bar) => {
                     self.bar(*bar, index + 1 == items.len());
+                    if std::mem::take(&mut self.in_pickup) {
+                        self.forget_sticky();
+                    }
                     if let Some(nav) = self.pending_jump.take() {
                         self.close_slur();
                         self.token(nav.command());
@@ -161,6 +169,7 @@ impl<'a> Writer<'a> {
                     }
                     if let Some(partial) = self.pickups.get(&index).cloned() {
                         self.token(&format!("\\partial {partial}"));
+                        self.in_pickup = true;
                     }
                 }
                 Item::Time { beats, unit } => {
@@ -361,6 +370,12 @@ impl<'a> Writer<'a> {
                     }
                 }
             }
+            if i == 0
+                && pitch.is_some()
+                && let Some(ornament) = marks.ornament
+            {
+                text.push_str(ornament.command());
+            }
             if i + 1 == count && marks.fermata {
                 text.push_str("\\fermata");
             }
@@ -421,22 +436,40 @@ struct Piece {
 /// tuplet of a note value (`1/12` → `\tuplet 3/2 { c8 }`).
 /// The pickup bars of `items`: the first bar of the piece, or the first bar after a section's
 /// sign (`|:` `:|` `||` `|]`, not an ending's) that a full bar (or nothing) comes before, when it
-/// is shorter than the metre in force. Each maps its first note to the `\partial` value: the
-/// piece's pickup is then played once when a repeat goes back to the start, and a section's is
-/// checked as the pickup it is (docs/score-language.md §10). A pickup no single note value
-/// writes (5/16) gets none: the bar check then judges it as it would without.
+/// is shorter than the metre in force. Each maps where its `\partial` goes (the piece's first
+/// item of music, or the section's sign) to the value it says: the bar is then checked as the
+/// pickup it is (docs/score-language.md §10).
+///
+/// With `\partial`, a repeat back to the piece's (or a section's) start plays the pickup once;
+/// without it, again. Which one the music means shows in the bar before that repeat: a full bar
+/// means once, a bar short by the pickup means that the pickup completes it (`d | … | fdd d2 :|`
+/// in 6/8), so no `\partial` is written then. After `|:` the pickup is inside the repeat and
+/// plays on every pass either way. A pickup that no single note value writes (5/16), or with a
+/// slur open across its bar line (which a pass without the pickup would close unopened), gets
+/// none: the bar check then judges it as it would without.
 fn pickups(items: &[Item]) -> HashMap<usize, String> {
-    let mut out = HashMap::new();
+    struct Candidate {
+        at: usize,
+        value: String,
+        /// Whether its section starts with `|:` (the repeat comes back to the pickup itself).
+        after_repeat_start: bool,
+        /// The index of its bar line.
+        bar: usize,
+    }
+    let mut candidates: Vec<Candidate> = Vec::new();
+    // Every bar line: its index, the sign, and whether the part before it is short.
+    let mut bars: Vec<(usize, Bar, bool)> = Vec::new();
     let mut meter: Option<Frac> = None;
     let mut factors: Vec<Frac> = Vec::new();
-    let mut fill = Frac::new(0, 1).expect("0/1");
+    let zero = Frac::new(0, 1).expect("0/1");
+    let mut fill = zero;
     let mut first_note: Option<usize> = None; // the bar's first item of music
     // Whether the bar now being filled may be a pickup, and whether what came before it was
     // whole (so it cannot be the second part of a bar a sign divides).
     let mut candidate = true;
     let mut before_whole = true;
     // The bar line that starts the section now being filled (none: the piece's start).
-    let mut section_sign: Option<usize> = None;
+    let mut section_sign: Option<(usize, Bar)> = None;
     let mut slur_open = false;
     for (index, item) in items.iter().enumerate() {
         // The first thing of the bar that belongs to its music (a slur or tuplet may open
@@ -468,19 +501,19 @@ fn pickups(items: &[Item]) -> HashMap<usize, String> {
             }
             Item::Bar(bar) => {
                 let empty = fill.num == 0;
-                // A slur open across the pickup's bar line would be closed on a pass that
-                // skips the pickup (a repeat back to the start): no `\partial` then.
-                if let (true, false, Some(meter), Some(note)) = (
-                    candidate && before_whole && !slur_open,
-                    empty,
-                    meter,
-                    first_note,
-                ) && fill.to_f64() < meter.to_f64()
+                let short = !empty && meter.is_some_and(|m| fill.to_f64() < m.to_f64());
+                bars.push((index, *bar, short));
+                if let (true, true, Some(note)) =
+                    (candidate && before_whole && !slur_open, short, first_note)
                     && let Some(values) = note_values(fill.num as u64, fill.den as u64)
                     && values.len() == 1
                 {
-                    // Said at the piece's first note, or right after the section's sign.
-                    out.insert(section_sign.unwrap_or(note), values[0].clone());
+                    candidates.push(Candidate {
+                        at: section_sign.map_or(note, |(sign, _)| sign),
+                        value: values[0].clone(),
+                        after_repeat_start: section_sign.is_some_and(|(_, b)| b.repeat_start),
+                        bar: index,
+                    });
                 }
                 let structural = bar.repeat_end
                     || bar.repeat_start
@@ -490,15 +523,29 @@ fn pickups(items: &[Item]) -> HashMap<usize, String> {
                 if !empty || structural {
                     before_whole = empty || meter.is_some_and(|m| fill == m);
                     candidate = structural && bar.ending.is_none();
-                    section_sign = candidate.then_some(index);
+                    section_sign = candidate.then_some((index, *bar));
                 }
-                fill = Frac::new(0, 1).expect("0/1");
+                fill = zero;
                 first_note = None;
             }
             _ => {}
         }
     }
-    out
+    candidates
+        .into_iter()
+        .filter(|c| {
+            if c.after_repeat_start {
+                return true;
+            }
+            // The first repeat back to this section (none if a `|:` comes first).
+            let back = bars
+                .iter()
+                .filter(|(i, _, _)| *i > c.bar)
+                .find(|(_, b, _)| b.repeat_end || b.repeat_start);
+            !matches!(back, Some((_, b, true)) if b.repeat_end)
+        })
+        .map(|c| (c.at, c.value))
+        .collect()
 }
 
 fn length_pieces(length: Frac) -> Option<Vec<Piece>> {
