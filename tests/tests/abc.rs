@@ -186,7 +186,11 @@ fn rolls_trills_and_mordents_are_played_not_dropped() {
     }
     let notes = compiled(&[&file, "--tune", "9"]);
     assert_eq!((notes[0].0.as_str(), notes[0].1), ("A4", 0.0), "{notes:?}");
-    assert_eq!((notes[1].0.as_str(), notes[1].1), ("G4", 0.0625), "{notes:?}");
+    assert_eq!(
+        (notes[1].0.as_str(), notes[1].1),
+        ("G4", 0.0625),
+        "{notes:?}"
+    );
     // The mordent: G F♯ G (F sharp in G major), from 1.0 s.
     let mordent: Vec<&str> = notes
         .iter()
@@ -197,13 +201,42 @@ fn rolls_trills_and_mordents_are_played_not_dropped() {
 }
 
 #[test]
+fn a_grace_group_waits_for_its_note_and_a_bar_line_s_fermata_lengthens_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = features().display().to_string();
+    // {c}vB2: the bowing between the grace group and its note does not lose the grace note.
+    let notes = compiled(&[&file, "--tune", "10"]);
+    let names: Vec<&str> = notes.iter().map(|n| n.0.as_str()).collect();
+    assert_eq!(names, ["C5", "B4", "A4", "G4"], "{notes:?}");
+    // H| is a fermata over the bar line: G4 keeps its written length (a half note, 1 s).
+    assert!((notes[3].2 - 1.0).abs() < 1e-6, "{notes:?}");
+    let o = run_in(dir.path(), &["import", &file, "--tune", "10"]);
+    assert!(
+        text(&o.stdout).contains("1 × fermatas on bar lines"),
+        "{}",
+        text(&o.stdout)
+    );
+}
+
+#[test]
+fn explicit_accidentals_written_onto_a_key_are_read() {
+    let file = features().display().to_string();
+    // K:Dmix=c: D mixolydian (F sharp, C natural); then K:D^g: D major with G sharp.
+    let names: Vec<String> = compiled(&[&file, "--tune", "11"])
+        .into_iter()
+        .map(|n| n.0)
+        .collect();
+    assert_eq!(names, ["F#4", "C4", "C5", "G#4", "C#4", "C#5"]);
+}
+
+#[test]
 fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
     let dir = tempfile::tempdir().unwrap();
     let file = features().display().to_string();
     let o = run_in(dir.path(), &["import", &file, "--list"]);
     assert_exit(&o, 0);
     let list = text(&o.stdout);
-    assert_eq!(list.lines().count(), 9, "{list}");
+    assert_eq!(list.lines().count(), 11, "{list}");
     assert!(list.lines().next().unwrap().starts_with("X:1"), "{list}");
     assert!(
         list.contains("Accidentals hold to the end of the bar"),

@@ -161,6 +161,8 @@ struct Reader {
     propagate: Propagate,
     /// A `~` (roll) waits for its note.
     pending_roll: bool,
+    /// Grace notes whose note has not come yet (a decoration stood between them).
+    pending_grace: Vec<Grace>,
     /// The factor the next note's length takes from a broken rhythm before it.
     broken_next: Option<Frac>,
     /// Notes left in the open tuplet.
@@ -200,6 +202,7 @@ impl Reader {
             bar_accidentals: HashMap::new(),
             propagate: Propagate::Pitch,
             pending_roll: false,
+            pending_grace: Vec::new(),
             broken_next: None,
             tuplet_left: 0,
             chosen_voice: None,
@@ -385,7 +388,41 @@ impl Reader {
 
     fn key_field(&mut self, line: usize, value: &str) {
         self.seen_key = true;
-        let mut words = value.split_whitespace().peekable();
+        // Explicit accidentals may be written onto the key (`K:Dmix=c`, `K:D^g`): apart.
+        let mut split: Vec<&str> = Vec::new();
+        for (n, word) in value.split_whitespace().enumerate() {
+            let cut = (n == 0 && word.starts_with(|c: char| ('A'..='G').contains(&c)))
+                .then(|| word.find(['^', '_', '=']))
+                .flatten()
+                .filter(|&at| at > 0);
+            match cut {
+                Some(at) => {
+                    split.push(&word[..at]);
+                    let mut rest = &word[at..];
+                    while !rest.is_empty() {
+                        let next = rest[1..].find(['^', '_', '=']).map_or(rest.len(), |i| {
+                            // `^^f`, `__b`: a double accidental stays whole.
+                            let i = i + 1;
+                            if rest[..i].chars().all(|c| "^_".contains(c)) {
+                                rest[i..]
+                                    .find(|c: char| c.is_ascii_alphabetic())
+                                    .map_or(rest.len(), |j| i + j + 1)
+                            } else {
+                                i
+                            }
+                        });
+                        split.push(&rest[..next]);
+                        rest = &rest[next..];
+                    }
+                }
+                None => split.push(word),
+            }
+        }
+        // A second K: before the first note (a header written twice) replaces the first.
+        if matches!(self.melody.items.last(), Some(Item::Key(_))) {
+            self.melody.items.pop();
+        }
+        let mut words = split.into_iter().peekable();
         let mut key = Key::C_MAJOR;
         let mut signature;
         let first = words.peek().copied().unwrap_or("");
@@ -849,6 +886,14 @@ impl Reader {
 
     fn bar(&mut self, bar: Bar, _is_line: bool) {
         self.bar_accidentals.clear();
+        if !std::mem::take(&mut self.pending_grace).is_empty() {
+            self.dropped_here("grace notes not followed by a note");
+        }
+        // `H|]`, `H::`: a fermata on the bar line, which abc2midi does not play either; left
+        // for the next note it would lengthen a note it was never written on.
+        if std::mem::take(&mut self.pending_marks.fermata) {
+            self.dropped_here("fermatas on bar lines");
+        }
         if self.tuplet_left > 0 {
             // A tuplet never crosses a bar line here: it ends short.
             self.tuplet_left = 0;
@@ -1049,6 +1094,12 @@ impl Reader {
         self.tied_from = None;
         let marks = std::mem::take(&mut self.pending_marks);
         let mut grace = grace;
+        let waiting = std::mem::take(&mut self.pending_grace);
+        if grace.is_empty() && pitch.is_some() {
+            grace = waiting;
+        } else if !waiting.is_empty() {
+            self.dropped_here("grace notes not followed by a note");
+        }
         // `~`, the Irish roll: as abc2midi plays it, a cut (the note above, a grace note of a
         // quarter of L) before the note. An explicit grace group takes its place.
         if std::mem::take(&mut self.pending_roll)
@@ -1255,12 +1306,15 @@ impl Reader {
             }
             *i = at;
         }
-        if !grace.is_empty() {
-            self.dropped_here("grace notes not followed by a note");
-        }
+        // A decoration or bowing may stand between them and their note (`{c}vB`): they wait
+        // for it; a bar line or a rest first drops them.
+        self.pending_grace = grace;
     }
 
     fn finish(mut self) -> Result<Melody, ImportError> {
+        if !std::mem::take(&mut self.pending_grace).is_empty() {
+            self.dropped.add("grace notes not followed by a note");
+        }
         if self.tuplet_left > 0 {
             self.push(Item::TupletEnd);
         }
