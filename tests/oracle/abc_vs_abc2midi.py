@@ -10,8 +10,8 @@ and from abc2midi's MIDI file (-NGUI) through servoscore's MIDI reader; compare 
 the share of notes that agree. Needs abc2midi (Debian: abcmidi) on PATH.
 
 The figures in docs/import.md: the ABC files of music21's corpus (pip download music21, unzip
-its music21/corpus), every tenth file in sorted order:
-  tests/oracle/abc_vs_abc2midi.py target/debug/servoscore $(find corpus -name '*.abc' | sort | awk 'NR%10==0')
+its music21/corpus), the first three tunes of every file:
+  tests/oracle/abc_vs_abc2midi.py target/debug/servoscore $(find corpus -name "*.abc" | sort)
 """
 import json, subprocess, sys, os, collections, difflib, tempfile
 TMP = tempfile.mkdtemp()
@@ -29,7 +29,12 @@ for f in files:
     for x in [l[2:].strip() for l in open(f, encoding="latin-1") if l.startswith("X:")][:3]:
         mid = os.path.join(TMP, "tune.mid")
         if os.path.exists(mid): os.remove(mid)
-        subprocess.run(["abc2midi", f, x, "-o", mid, "-NGUI"], capture_output=True)
+        # abc2midi swings a tune whose R: says hornpipe (a performance convention, not the
+        # notation): give it the file without R: lines.
+        plain = mid + ".abc"
+        with open(f, encoding="latin-1") as src, open(plain, "w", encoding="latin-1") as dst:
+            dst.write("".join(l for l in src if not l.startswith("R:")))
+        subprocess.run(["abc2midi", plain, x, "-o", mid, "-NGUI"], capture_output=True)
         if not os.path.exists(mid): fail["abc2midi wrote no file"] += 1; continue
         a = notes([f, "--tune", x]); b = notes([mid])
         if a is None or b is None: fail["abc" if a is None else "mid"] += 1; continue

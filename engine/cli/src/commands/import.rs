@@ -52,9 +52,14 @@ pub fn run(args: ImportArgs) -> Result<ExitCode> {
             String::new()
         }
     );
+    deliver(&args, &imported.score, &summary)
+}
+
+/// Writes the imported score to `-o` (atomically) or standard output, saying what was read.
+fn deliver(args: &ImportArgs, score: &str, summary: &str) -> Result<ExitCode> {
     match &args.output {
         Some(out) => {
-            write_file(out, imported.score.as_bytes())?;
+            write_file(out, score.as_bytes())?;
             eprintln!(
                 "imported {}: {summary}; wrote {}",
                 args.file.display(),
@@ -63,7 +68,7 @@ pub fn run(args: ImportArgs) -> Result<ExitCode> {
         }
         None => {
             eprintln!("imported {}: {summary}", args.file.display());
-            print_stdout(&imported.score)?;
+            print_stdout(score)?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -120,19 +125,5 @@ fn run_abc(args: &ImportArgs, bytes: &[u8]) -> Result<ExitCode> {
             String::new()
         }
     );
-    match &args.output {
-        Some(out) => {
-            write_file(out, score.as_bytes())?;
-            eprintln!(
-                "imported {}: {summary}; wrote {}",
-                args.file.display(),
-                out.display()
-            );
-        }
-        None => {
-            eprintln!("imported {}: {summary}", args.file.display());
-            print_stdout(&score)?;
-        }
-    }
-    Ok(ExitCode::SUCCESS)
+    deliver(args, &score, &summary)
 }

@@ -1,12 +1,15 @@
 //! ABC (standard 2.1) tunes as a [`Melody`]: the header (X T C M L Q K, with modes and
 //! explicit accidentals), notes with octave marks and accidentals that hold to the end of the
-//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` narrows it), lengths and broken rhythm, tuplets `(3abc` and `(p:q:r`,
-//! ties, slurs, chords (the top note), grace notes, rests `z x Z X`, bar lines, repeats and
-//! endings, inline fields, decorations (`.` `H` `L` `T` `!…!` `+…+`, the navigation marks among
-//! them), comments and `%%` directives, voices (one is chosen) and several tunes per file.
+//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` narrows that),
+//! lengths and broken rhythm, tuplets `(3abc` and `(p:q:r`, ties, slurs, chords (the top
+//! note), grace notes, rests `z x Z X`, bar lines, repeats and endings, inline fields,
+//! decorations (`.` `H` `L` `T` `M` `P` `~` `!…!` `+…+`, the ornaments and navigation marks
+//! among them), comments and `%%` directives, voices (one is chosen) and several tunes per
+//! file.
 //!
 //! Everything that cannot be kept is counted in the melody's `dropped`; a character that is no
-//! ABC is skipped with a warning naming its line and column.
+//! ABC is skipped with a warning naming its line and column. docs/import.md says what was
+//! measured against abc2midi.
 
 use std::collections::HashMap;
 
@@ -632,24 +635,15 @@ impl Reader {
                     self.push(Item::Nav(Nav::Segno));
                     i += 1;
                 }
-                'O' => {
-                    self.decoration("coda");
-                    i += 1;
-                }
-                '~' => {
-                    self.decoration("roll");
-                    i += 1;
-                }
-                'T' => {
-                    self.decoration("trill");
-                    i += 1;
-                }
-                'M' => {
-                    self.decoration("lowermordent");
-                    i += 1;
-                }
-                'P' => {
-                    self.decoration("uppermordent");
+                // The one-letter forms of long decorations (ABC 2.1 §4.14).
+                'O' | '~' | 'T' | 'M' | 'P' => {
+                    self.decoration(match c {
+                        'O' => "coda",
+                        '~' => "roll",
+                        'T' => "trill",
+                        'M' => "lowermordent",
+                        _ => "uppermordent",
+                    });
                     i += 1;
                 }
                 'R' | 'u' | 'v' | 'J' => {
