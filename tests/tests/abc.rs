@@ -230,13 +230,31 @@ fn explicit_accidentals_written_onto_a_key_are_read() {
 }
 
 #[test]
+fn bar_lines_run_together_are_one_and_a_jump_in_text_is_said_not_played() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = features().display().to_string();
+    // `|\` then `|` on the next line is one bar line; `|]:|` ends the section and repeats it.
+    let o = run_in(dir.path(), &["check", &file, "--tune", "12", "--strict"]);
+    assert_exit(&o, 0);
+    let notes = compiled(&[&file, "--tune", "12"]);
+    assert_eq!(notes.len(), 16, "{notes:?}");
+    assert_eq!((notes[8].0.as_str(), notes[8].1), ("C4", 4.0), "{notes:?}");
+    let o = run_in(dir.path(), &["import", &file, "--tune", "12"]);
+    let score = text(&o.stdout);
+    assert!(
+        score.contains("1 × jumps written as text") && !score.contains("\\dc"),
+        "{score}"
+    );
+}
+
+#[test]
 fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
     let dir = tempfile::tempdir().unwrap();
     let file = features().display().to_string();
     let o = run_in(dir.path(), &["import", &file, "--list"]);
     assert_exit(&o, 0);
     let list = text(&o.stdout);
-    assert_eq!(list.lines().count(), 11, "{list}");
+    assert_eq!(list.lines().count(), 12, "{list}");
     assert!(list.lines().next().unwrap().starts_with("X:1"), "{list}");
     assert!(
         list.contains("Accidentals hold to the end of the bar"),

@@ -590,10 +590,21 @@ impl Reader {
                     let end = chars[i + 1..].iter().position(|&c| c == '"');
                     match end {
                         Some(e) => {
-                            if chars[i + 1..i + 1 + e]
-                                .first()
-                                .is_some_and(|c| !"^_<>@".contains(*c))
-                            {
+                            let quoted: String = chars[i + 1..i + 1 + e].iter().collect();
+                            let annotation = quoted.starts_with(['^', '_', '<', '>', '@']);
+                            let words = if annotation {
+                                &quoted[1..]
+                            } else {
+                                &quoted[..]
+                            };
+                            // "D.C." written as text is text to the standard (and abc2midi
+                            // does not jump): said in the header, since a musician reading it
+                            // would jump (`!D.C.!` is the playable form).
+                            if nav_annotation(words).is_some() {
+                                self.dropped_here(
+                                    "jumps written as text (\"D.C.\", \"Fine\"): not played; !D.C.! and !fine! are",
+                                );
+                            } else if !annotation && !quoted.is_empty() {
                                 self.dropped_here("chord symbols");
                             }
                             i += e + 2;
@@ -850,6 +861,11 @@ impl Reader {
             }
             run.push(c);
             *i += 1;
+            // `]` closes a bar symbol: `|]:|` and `[|]:|` are two (the section's end, then
+            // the repeat), merged in `bar`.
+            if c == ']' {
+                break;
+            }
         }
         if run == ":" {
             self.warn(line, start + 1, "':' alone is no bar line; skipped");
@@ -892,6 +908,19 @@ impl Reader {
             // A tuplet never crosses a bar line here: it ends short.
             self.tuplet_left = 0;
             self.push(Item::TupletEnd);
+        }
+        // Two bar symbols with no music between (`|]:|`, `[|] |:`) are one bar line with both
+        // meanings; an ending keeps its own.
+        if self.reading()
+            && bar.ending.is_none()
+            && let Some(Item::Bar(last)) = self.melody.items.last_mut()
+            && last.ending.is_none()
+        {
+            last.repeat_end |= bar.repeat_end;
+            last.repeat_start |= bar.repeat_start;
+            last.double |= bar.double;
+            last.final_bar |= bar.final_bar;
+            return;
         }
         self.push(Item::Bar(bar));
     }
@@ -1353,6 +1382,41 @@ struct ParsedNote {
     /// `Some(false)` a rest, `Some(true)` a multi-bar rest.
     rest: Option<bool>,
     multiplier: Frac,
+}
+
+/// The navigation an annotation's words would name: `D.C.`, `Da Capo`, `D.S.`, `Dal Segno`, their
+/// "al Fine" and "al Coda" forms, and `Fine` (case, spaces and the last dot do not matter).
+fn nav_annotation(words: &str) -> Option<Nav> {
+    let plain: String = words
+        .to_lowercase()
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ");
+    let plain = plain.trim_end_matches('.');
+    let (jump, rest) = if let Some(rest) = plain
+        .strip_prefix("d.c")
+        .or_else(|| plain.strip_prefix("da capo"))
+    {
+        (Some(true), rest)
+    } else if let Some(rest) = plain
+        .strip_prefix("d.s")
+        .or_else(|| plain.strip_prefix("dal segno"))
+    {
+        (Some(false), rest)
+    } else {
+        (None, plain)
+    };
+    let rest = rest.trim_start_matches('.').trim();
+    match (jump, rest) {
+        (None, "fine") => Some(Nav::Fine),
+        (Some(true), "") => Some(Nav::Dc),
+        (Some(false), "") => Some(Nav::Ds),
+        (Some(true), "al fine") => Some(Nav::DcAlFine),
+        (Some(true), "al coda") => Some(Nav::DcAlCoda),
+        (Some(false), "al fine") => Some(Nav::DsAlFine),
+        (Some(false), "al coda") => Some(Nav::DsAlCoda),
+        _ => None,
+    }
 }
 
 fn letter_step(c: u8) -> Option<u8> {
