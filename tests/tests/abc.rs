@@ -248,13 +248,27 @@ fn bar_lines_run_together_are_one_and_a_jump_in_text_is_said_not_played() {
 }
 
 #[test]
+fn one_voice_is_chosen_by_its_id_or_its_place() {
+    let file = features().display().to_string();
+    let names = |extra: &[&str]| -> Vec<String> {
+        let mut args = vec![file.as_str(), "--tune", "13"];
+        args.extend_from_slice(extra);
+        compiled(&args).into_iter().map(|n| n.0).collect()
+    };
+    assert_eq!(names(&[]), ["C5", "D5", "E5", "F5"]);
+    assert_eq!(names(&["--voice", "2"]), ["C4", "D4", "E4", "F4"]);
+    assert_eq!(names(&["--voice", "low"]), ["C4", "D4", "E4", "F4"]);
+    assert_eq!(names(&["--voice", "top"]), ["C5", "D5", "E5", "F5"]);
+}
+
+#[test]
 fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
     let dir = tempfile::tempdir().unwrap();
     let file = features().display().to_string();
     let o = run_in(dir.path(), &["import", &file, "--list"]);
     assert_exit(&o, 0);
     let list = text(&o.stdout);
-    assert_eq!(list.lines().count(), 12, "{list}");
+    assert_eq!(list.lines().count(), 13, "{list}");
     assert!(list.lines().next().unwrap().starts_with("X:1"), "{list}");
     assert!(
         list.contains("Accidentals hold to the end of the bar"),

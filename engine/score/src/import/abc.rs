@@ -522,6 +522,19 @@ impl Reader {
         self.push(Item::Key(key));
     }
 
+    /// Whether the voice `id` is the one `--voice` asked for: by its id, or by its place among
+    /// the voices seen so far (counting from 1).
+    fn is_wanted(&self, id: &str) -> bool {
+        let Some(want) = &self.want_voice else {
+            return false;
+        };
+        let by_position = want
+            .parse::<usize>()
+            .ok()
+            .and_then(|n| self.voices_seen.get(n.wrapping_sub(1)));
+        want == id || by_position.is_some_and(|v| v == id)
+    }
+
     fn voice_field(&mut self, value: &str, header: bool) {
         let id = value.split_whitespace().next().unwrap_or("").to_string();
         if !self.voices_seen.contains(&id) {
@@ -529,16 +542,8 @@ impl Reader {
         }
         if self.chosen_voice.is_none() {
             match &self.want_voice {
-                Some(want) => {
-                    let by_position = want
-                        .parse::<usize>()
-                        .ok()
-                        .and_then(|n| self.voices_seen.get(n.wrapping_sub(1)))
-                        .cloned();
-                    if *want == id || by_position.as_deref() == Some(id.as_str()) {
-                        self.chosen_voice = Some(id.clone());
-                    }
-                }
+                Some(_) if self.is_wanted(&id) => self.chosen_voice = Some(id.clone()),
+                Some(_) => {}
                 None if header
                     || self
                         .melody
@@ -554,17 +559,8 @@ impl Reader {
                 // Not this one: until the wanted voice shows, read nothing.
                 self.chosen_voice = Some(String::from("\u{0}pending"));
             }
-        } else if self.chosen_voice.as_deref() == Some("\u{0}pending")
-            && let Some(want) = &self.want_voice
-        {
-            let by_position = want
-                .parse::<usize>()
-                .ok()
-                .and_then(|n| self.voices_seen.get(n.wrapping_sub(1)))
-                .cloned();
-            if *want == id || by_position.as_deref() == Some(id.as_str()) {
-                self.chosen_voice = Some(id.clone());
-            }
+        } else if self.chosen_voice.as_deref() == Some("\u{0}pending") && self.is_wanted(&id) {
+            self.chosen_voice = Some(id.clone());
         }
         if self.voice.as_deref() != Some(id.as_str())
             && !self.voices_seen.is_empty()
