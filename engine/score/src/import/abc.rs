@@ -1253,14 +1253,12 @@ impl Reader {
                 None => self.bar_accidentals.remove(&key),
             };
         }
-        let _ = start;
     }
 
     fn grace_group(&mut self, line: usize, chars: &[char], i: &mut usize) {
         let start = *i;
         *i += 1;
         let mut grace = Vec::new();
-        let mut acciaccatura = false;
         loop {
             match chars.get(*i) {
                 None => {
@@ -1275,10 +1273,9 @@ impl Reader {
                     *i += 1;
                     break;
                 }
-                Some('/') => {
-                    acciaccatura = true;
-                    *i += 1;
-                }
+                // `{/g}`: every ABC grace note is played as an acciaccatura (taken from the
+                // note after it, as abc2midi plays `{g}`), so the slash changes nothing.
+                Some('/') => *i += 1,
                 Some(' ') => *i += 1,
                 Some(_) => {
                     let at = *i;
@@ -1307,7 +1304,6 @@ impl Reader {
                 }
             }
         }
-        let _ = acciaccatura;
         // The grace notes go with the next note: parse it here if it follows at once.
         let mut j = *i;
         while chars.get(j) == Some(&' ') {
