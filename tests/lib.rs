@@ -81,6 +81,72 @@ pub fn assert_exit(o: &std::process::Output, code: i32) {
     );
 }
 
+/// A child process whose stdout and stderr are read as it runs (a chatty child, a run that
+/// warns every cycle, must never block on a full pipe while the test waits for something
+/// else).
+pub struct PipedChild {
+    child: std::process::Child,
+    stdout: std::thread::JoinHandle<Vec<u8>>,
+    stderr: std::thread::JoinHandle<Vec<u8>>,
+}
+
+impl PipedChild {
+    /// Starts `command` with its stdout and stderr piped and read.
+    pub fn spawn(command: &mut std::process::Command) -> PipedChild {
+        use std::io::Read;
+        fn drain(pipe: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+            std::thread::spawn(move || {
+                let mut bytes = Vec::new();
+                if let Some(mut pipe) = pipe {
+                    let _ = pipe.read_to_end(&mut bytes);
+                }
+                bytes
+            })
+        }
+        let mut child = command
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("start the child");
+        let (stdout, stderr) = (drain(child.stdout.take()), drain(child.stderr.take()));
+        PipedChild {
+            child,
+            stdout,
+            stderr,
+        }
+    }
+
+    /// Whether it has ended.
+    pub fn has_exited(&mut self) -> bool {
+        self.child.try_wait().expect("the child's status").is_some()
+    }
+
+    /// Waits for it at most `limit`; `Err` with what it wrote when it had to be killed: a run
+    /// that hangs fails its test instead of holding up the whole suite.
+    pub fn output_within(
+        mut self,
+        limit: std::time::Duration,
+    ) -> Result<std::process::Output, std::process::Output> {
+        let started = std::time::Instant::now();
+        let (status, in_time) = loop {
+            if let Some(status) = self.child.try_wait().expect("the child's status") {
+                break (status, true);
+            }
+            if started.elapsed() > limit {
+                let _ = self.child.kill();
+                break (self.child.wait().expect("the killed child's status"), false);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        let output = std::process::Output {
+            status,
+            stdout: self.stdout.join().unwrap_or_default(),
+            stderr: self.stderr.join().unwrap_or_default(),
+        };
+        if in_time { Ok(output) } else { Err(output) }
+    }
+}
+
 /// How bad an expected diagnostic is (the words used in annotations).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Level {

@@ -14,12 +14,12 @@
 //! --test safe_stop` (`cargo test --workspace` builds it).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::sync::{Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use servoscore_tests::{Emulator, assert_exit, servoscore_bin, text, workspace_root};
+use servoscore_tests::{Emulator, PipedChild, assert_exit, servoscore_bin, text, workspace_root};
 
 /// Two whole notes at 60 bpm: the finger presses for 4 s at a time, long enough to stop it
 /// while it presses however busy the machine.
@@ -48,15 +48,23 @@ enum Close {
     Hold,
 }
 
+/// How long a run may take to stop after its fault: the stop of a slow bus waits out at most a
+/// few cycles' timeouts, the lift (0.4 s) and its confirmation (1 s and one read); far more is
+/// a hang.
+const STOP_WITHIN: Duration = Duration::from_secs(120);
+
 /// The shipped Sciurus17 rig, written into `dir`, closing as `close` says, with a status
 /// timeout of 250 ms instead of 20 (four tries of 20 ms are too few for an emulator on a
-/// machine loaded to twice its cores, where a run may then not even start).
+/// machine loaded to twice its cores, where a run may then not even start), and a lateness
+/// limit of 3 s instead of 1 to match (a failed cycle now costs 4 × 250 ms; two may fail
+/// without a stop).
 fn rig(dir: &Path, close: Close) -> PathBuf {
     let text =
         std::fs::read_to_string(workspace_root().join("rigs/sciurus17-dynamixel.toml")).unwrap();
     let world = workspace_root().join("rigs/sim.toml");
     let mut changed = text
         .replacen("timeout_ms = 20 ", "timeout_ms = 250 ", 1)
+        .replacen("max_late_s = 1.0", "max_late_s = 3.0", 1)
         .replacen(
             "world = \"sim.toml\"",
             &format!("world = {:?}", world.display().to_string()),
@@ -66,6 +74,7 @@ fn rig(dir: &Path, close: Close) -> PathBuf {
         changed = changed.replacen("close = \"rest-hold\"", "close = \"hold\"", 1);
     }
     assert!(changed.contains("timeout_ms = 250") && changed.contains("rigs/sim.toml"));
+    assert!(changed.contains("max_late_s = 3.0"));
     assert!(matches!(close, Close::RestHold) || changed.contains("close = \"hold\""));
     let path = dir.join("rig.toml");
     std::fs::write(&path, changed).unwrap();
@@ -142,23 +151,21 @@ fn stop_while_pressing(dir: &Path, close: Close, fault: Fault<'_>) -> Result<Sto
     let rig = rig(dir, close);
     std::fs::write(dir.join("held.score"), HELD).unwrap();
     let mut emulator = Emulator::start(dir, &rig, &[]);
-    let mut child = Command::new(servoscore_bin())
-        .current_dir(dir)
-        .env("SERVOSCORE_EMULATOR", emulator.bus_file())
-        .args(["play", "held.score", "--out", "out", "--rig"])
-        .arg(&rig)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = PipedChild::spawn(
+        Command::new(servoscore_bin())
+            .current_dir(dir)
+            .env("SERVOSCORE_EMULATOR", emulator.bus_file())
+            .args(["play", "held.score", "--out", "out", "--rig"])
+            .arg(&rig),
+    );
     let started = Instant::now();
     let before = loop {
         let status = status(&emulator);
         if status.pressing && status.force_n > 1.0 {
             break status;
         }
-        if child.try_wait().unwrap().is_some() {
-            let o = child.wait_with_output().unwrap();
+        if child.has_exited() {
+            let o = child.output_within(STOP_WITHIN).unwrap_or_else(|o| o);
             return Err(format!(
                 "the run ended before the finger pressed ({}): {}",
                 o.status,
@@ -176,7 +183,12 @@ fn stop_while_pressing(dir: &Path, close: Close, fault: Fault<'_>) -> Result<Sto
         Fault::Inject(fault) => assert_eq!(emulator.command(&format!("fault {fault}")), "ok"),
         Fault::Kill => emulator.kill(),
     }
-    let o = child.wait_with_output().unwrap();
+    let o = child.output_within(STOP_WITHIN).unwrap_or_else(|o| {
+        panic!(
+            "play did not stop within {STOP_WITHIN:?} of the fault (killed):\n{}",
+            tail(&text(&o.stderr))
+        )
+    });
     let message = stop_message(&o);
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
@@ -206,6 +218,12 @@ fn stop_while_pressing(dir: &Path, close: Close, fault: Fault<'_>) -> Result<Sto
     };
     check_the_truth(&stopped);
     Ok(stopped)
+}
+
+/// The last lines of a long stderr (a slow bus warns every cycle).
+fn tail(stderr: &str) -> String {
+    let lines: Vec<&str> = stderr.lines().collect();
+    lines[lines.len().saturating_sub(20)..].join("\n")
 }
 
 /// The `error: …` line of a run that stopped safely (exit status 1).
@@ -323,6 +341,7 @@ fn scenario(close: Close, fault: Fault<'_>, expected: impl Fn(&Stopped) -> bool)
     for attempt in 0..ATTEMPTS {
         match stop_while_pressing(&dir.path().join(attempt.to_string()), close, fault) {
             Ok(stopped) if expected(&stopped) => {
+                eprintln!("attempt {}: {}", attempt + 1, stopped.message);
                 return Stopped {
                     _dir: Some(dir),
                     ..stopped
@@ -379,6 +398,17 @@ fn bad_crcs_mid_piece_lift_the_finger_clear_and_the_stop_says_it_is_not_confirme
 fn a_servo_that_answers_too_late_still_gets_the_lift_and_the_stop_claims_only_what_was_seen() {
     scenario(Close::Hold, Fault::Inject("12 slow delay_ms=1000"), |s| {
         s.state() != "not_lifted"
+    });
+}
+
+/// A servo 600 ms late with four tries of 250 ms: each try's answer comes during a later try,
+/// so the reads work, but each takes most of a second. No three cycles in a row fail; before
+/// the lateness watchdog such a run went on a second behind per cycle (a 9.6 s piece took
+/// 1,616 s, in CI). Now the loop that falls behind stops.
+#[test]
+fn a_servo_whose_late_answers_still_come_within_the_tries_stops_the_loop_that_falls_behind() {
+    scenario(Close::Hold, Fault::Inject("12 slow delay_ms=600"), |s| {
+        s.message.contains("behind its schedule") && s.state() != "not_lifted"
     });
 }
 

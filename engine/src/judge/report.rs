@@ -187,6 +187,8 @@ impl StopReport {
             FingerState::LiftedNotConfirmed { joints, .. } => {
                 ("lifted_not_confirmed", None, joints.clone())
             }
+            // A reading that may be late is no height of the finger.
+            FingerState::LiftedMeasuredLate { .. } => ("lifted_not_confirmed", None, Vec::new()),
             FingerState::NotLifted { height_mm, .. } => ("not_lifted", *height_mm, Vec::new()),
         };
         StopReport {

@@ -208,6 +208,15 @@ pub struct Control {
     /// (default 0.3); 0 turns the check off.
     #[serde(default = "default_following_error")]
     pub max_following_error_rad: f64,
+    /// How far behind its schedule a control cycle may end, s, before the run stops safely
+    /// (default 1.0; 0 turns the check off). Keep it above what `max_failed_cycles − 1` failed
+    /// cycles cost (a bus's timeout × tries each).
+    #[serde(default = "default_max_late")]
+    pub max_late_s: f64,
+}
+
+fn default_max_late() -> f64 {
+    crate::run::executor::DEFAULT_MAX_LATE_S
 }
 
 fn default_failed_cycles() -> u32 {
@@ -226,6 +235,8 @@ impl Control {
             max_following_error_rad: (self.max_following_error_rad > 0.0
                 && self.max_following_error_rad.is_finite())
             .then_some(self.max_following_error_rad),
+            max_late_s: (self.max_late_s > 0.0 && self.max_late_s.is_finite())
+                .then_some(self.max_late_s),
         }
     }
 }
@@ -240,6 +251,7 @@ impl Default for Control {
             feedforward: true,
             max_failed_cycles: default_failed_cycles(),
             max_following_error_rad: default_following_error(),
+            max_late_s: default_max_late(),
         }
     }
 }

@@ -116,6 +116,11 @@ pub enum FingerState {
     /// `joints` did not answer (empty when the hardware's error names none); `error` is the
     /// hardware's last one.
     LiftedNotConfirmed { joints: Vec<String>, error: String },
+    /// Every goal of the lift reached the hardware and the reads after it worked, but the stop
+    /// came from the bus (failed or late cycles), so their fingertip, `height_mm` above the
+    /// stem and short of [`CLEAR_MM`], may be a late answer to a request from before the lift:
+    /// nothing is claimed either way.
+    LiftedMeasuredLate { height_mm: f64 },
     /// The finger could not be lifted: the goals did not reach the hardware, or the fingertip
     /// was measured short of [`CLEAR_MM`] above the stem after the lift (`height_mm`, the last
     /// measurement); `why` says which.
@@ -137,6 +142,11 @@ impl std::fmt::Display for FingerState {
                 f,
                 "the finger was lifted but not confirmed: {} did not answer",
                 joint_list(joints)
+            ),
+            FingerState::LiftedMeasuredLate { height_mm } => write!(
+                f,
+                "the finger was lifted but not confirmed: after the lift the fingertip was measured {}, but the bus had failed or fallen behind, so that reading may answer a request from before the lift",
+                height_words(*height_mm)
             ),
             FingerState::NotLifted { why, .. } => {
                 write!(f, "the finger could not be lifted: {why}")
@@ -200,6 +210,18 @@ pub enum StopReason {
         /// unknown).
         lag_s: f64,
     },
+    /// The real-time loop ended a cycle whose hardware I/O worked `late_s` behind its
+    /// schedule, beyond the watchdog's `limit_s`: its goals reached the arm that late (and the
+    /// cycles after it would go at once, the piece played faster than planned to catch up), and
+    /// a measurement that took that long may answer an earlier request.
+    #[error(
+        "the control loop fell {late_s:.2} s behind its schedule (cycle {cycle}), beyond the limit {limit_s} s: a servo answering late or a machine too busy for the rate; check the bus and the warnings above, or raise [control] max_late_s in the rig file"
+    )]
+    Late {
+        cycle: usize,
+        late_s: f64,
+        limit_s: f64,
+    },
     #[error("interrupted")]
     Interrupted,
 }
@@ -216,8 +238,14 @@ impl StopReason {
             StopReason::Hardware { error, .. } => {
                 joints_named(&error.to_string(), names).first().copied()
             }
-            StopReason::Interrupted => None,
+            StopReason::Interrupted | StopReason::Late { .. } => None,
         }
+    }
+
+    /// Whether the stop came from the bus itself (a failed or a late cycle): its reads after
+    /// the stop may then be late answers to requests from before the lift.
+    fn bus_unreliable(&self) -> bool {
+        matches!(self, StopReason::Hardware { .. } | StopReason::Late { .. })
     }
 }
 
@@ -231,6 +259,11 @@ pub struct Watchdog {
     /// The largest |goal − measured| of a joint under a position goal, rad; beyond it the run
     /// stops (a stalled, blocked or runaway joint). `None`: not checked.
     pub max_following_error_rad: Option<f64>,
+    /// How far behind its schedule a real-time cycle may end (its hardware I/O having worked),
+    /// s; beyond it the run stops. `None`: not checked. Failed cycles are the other watchdog's:
+    /// the limit must be above what `max_failed_cycles − 1` failed cycles cost (their reads'
+    /// timeouts and retries), so that a cycle that fails alone does not stop the run.
+    pub max_late_s: Option<f64>,
 }
 
 impl Default for Watchdog {
@@ -238,9 +271,15 @@ impl Default for Watchdog {
         Watchdog {
             max_failed_cycles: 3,
             max_following_error_rad: Some(DEFAULT_MAX_FOLLOWING_ERROR_RAD),
+            max_late_s: Some(DEFAULT_MAX_LATE_S),
         }
     }
 }
+
+/// The default lateness limit, s: well above what two failed cycles of the shipped rigs cost
+/// (a Dynamixel bus's 4 × 20 ms, a ROS 2 robot's 3 × 100 ms of silence, each) and a busy
+/// machine's stalls, and short of a performance that has lost its time.
+pub const DEFAULT_MAX_LATE_S: f64 = 1.0;
 
 /// What to do about a following-error stop: a loop whose lag is a good part of a second is
 /// too slow for the motion (a heavy arm under gains held by its registers, the `paper` preset's
@@ -381,11 +420,14 @@ fn height_words(height_mm: f64) -> String {
 /// The safe stop's lift: from `hold` (the angles measured last) the finger is lifted over
 /// [`LIFT_S`], `held` joints kept where they are, every step written whatever the reads say
 /// (a failed write is tried again at the next step); then the states are read to confirm it.
-/// `names`: the joints' names, for the outcome.
+/// `names`: the joints' names, for the outcome. `bus_unreliable`: the stop came from the bus
+/// (see [`StopReason::bus_unreliable`]), so a measurement short of clear is not taken as the
+/// truth.
 #[allow(clippy::too_many_arguments)]
 fn lift_and_hold(
     hold: &[f64],
     held: &[usize],
+    bus_unreliable: bool,
     hardware: &mut dyn Hardware,
     safety: &Safety<'_>,
     clock: Clock,
@@ -454,7 +496,13 @@ fn lift_and_hold(
     let mut failed_reads = 0;
     let mut angles = vec![0.0; states.len()];
     goals_from(&lifted, goals);
+    // At most CONFIRM_S: counted in cycles on a simulated clock, on the wall clock on a real
+    // one too (a read that waits out its timeouts takes far longer than a period).
+    let confirm_until = Instant::now() + Duration::from_secs_f64(CONFIRM_S);
     for _ in 0..(CONFIRM_S * rate_hz).ceil().max(1.0) as usize {
+        if clock == Clock::RealTime && Instant::now() >= confirm_until {
+            break;
+        }
         match hardware.write_goals(goals) {
             Ok(()) => lifted_written = true,
             Err(e) => write_error = Some(e),
@@ -496,6 +544,9 @@ fn lift_and_hold(
     // before the lift took effect).
     match measured {
         Some(height_mm) if height_mm >= CLEAR_MM => FingerState::LiftedConfirmed { height_mm },
+        Some(height_mm) if bus_unreliable && lifted_written && failed_reads == 0 => {
+            FingerState::LiftedMeasuredLate { height_mm }
+        }
         Some(height_mm) if failed_reads == 0 => FingerState::NotLifted {
             why: format!(
                 "after the lift the fingertip was still measured {}{}",
@@ -800,7 +851,23 @@ impl<'h, 's> Session<'h, 's> {
             .write_goals(&self.goals)
             .and_then(|()| self.hardware.read_states(&mut self.states))
         {
-            Ok(_) => self.failed_in_a_row = 0,
+            Ok(_) => {
+                self.failed_in_a_row = 0;
+                if self.clock == Clock::RealTime
+                    && let Some(limit_s) = self.safety.watchdog.max_late_s
+                {
+                    let late_s = (self.deadlines.anchor().elapsed().as_secs_f64()
+                        - self.period.as_secs_f64() * cycle as f64)
+                        .max(0.0);
+                    if late_s > limit_s {
+                        return Err(StopReason::Late {
+                            cycle,
+                            late_s,
+                            limit_s,
+                        });
+                    }
+                }
+            }
             Err(error) => {
                 self.failed_in_a_row += 1;
                 if self.failed_in_a_row >= self.safety.watchdog.max_failed_cycles.max(1) {
@@ -900,6 +967,7 @@ impl<'h, 's> Session<'h, 's> {
         let finger = lift_and_hold(
             &hold,
             &held,
+            reason.bus_unreliable(),
             self.hardware,
             &self.safety,
             self.clock,
@@ -1493,5 +1561,103 @@ mod tests {
         );
         assert!(err.to_string().contains("interrupted"), "{err}");
         assert!(device.closed);
+    }
+
+    /// A one-joint real-time device whose reads, from read `slow_from` on, take `delay` each
+    /// and answer the position of read `slow_from` (a servo answering an earlier request).
+    struct Late {
+        slow_from: usize,
+        delay: Duration,
+        reads: usize,
+        position: f64,
+        stale: Option<f64>,
+    }
+
+    impl Hardware for Late {
+        fn describe(&self) -> HardwareInfo {
+            HardwareInfo {
+                simulated: false,
+                ..Flaky::new().describe()
+            }
+        }
+        fn open(&mut self) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn close(&mut self) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn set_gains(&mut self, _: &Gains) -> Result<(), HardwareError> {
+            Ok(())
+        }
+        fn write_goals(&mut self, goals: &[JointGoal]) -> Result<(), HardwareError> {
+            self.position = goals[0].position;
+            Ok(())
+        }
+        fn read_states(&mut self, states: &mut [JointState]) -> Result<usize, HardwareError> {
+            self.reads += 1;
+            states[0].position = if self.reads >= self.slow_from {
+                std::thread::sleep(self.delay);
+                *self.stale.get_or_insert(self.position)
+            } else {
+                self.position
+            };
+            Ok(1)
+        }
+    }
+
+    #[test]
+    fn a_loop_that_falls_behind_stops_and_a_late_reading_after_the_lift_is_not_taken_as_the_truth()
+    {
+        // Every read from the 20th on takes 100 ms at 100 Hz: the loop falls behind without
+        // end (however busy the machine) until the watchdog's 0.2 s stops it.
+        let mut device = Late {
+            slow_from: 20,
+            delay: Duration::from_millis(100),
+            reads: 0,
+            position: 0.0,
+            stale: None,
+        };
+        let safety = Safety {
+            watchdog: Watchdog {
+                max_late_s: Some(0.2),
+                ..Watchdog::default()
+            },
+            ..lifting()
+        };
+        let err = execute(&ramp(), &mut device, None, Clock::RealTime, &safety, None).unwrap_err();
+        let ExecError::SafeStop { reason, finger, .. } = &err else {
+            panic!("{err}")
+        };
+        let StopReason::Late {
+            cycle,
+            late_s,
+            limit_s,
+        } = *reason
+        else {
+            panic!("{err}")
+        };
+        assert!(cycle >= 20 && late_s > 0.2 && limit_s == 0.2, "{err}");
+        // The lift went out; the reads after it answer the pressing position (1.9 mm): not
+        // claimed as the finger's.
+        assert!((device.position - 0.5).abs() < 0.05, "{}", device.position);
+        assert!(
+            matches!(**finger, FingerState::LiftedMeasuredLate { height_mm } if (height_mm - 1.9).abs() < 1e-9),
+            "{err}"
+        );
+        assert!(
+            err.to_string().contains("the control loop fell ")
+                && err.to_string().ends_with(
+                    "the finger was lifted but not confirmed: after the lift the fingertip was measured 1.9 mm above the stem, but the bus had failed or fallen behind, so that reading may answer a request from before the lift"
+                ),
+            "{err}"
+        );
+        // The same device on the simulated clock has no lateness: the piece plays to its end.
+        let mut device = Late {
+            delay: Duration::ZERO,
+            ..device
+        };
+        device.reads = 0;
+        device.stale = None;
+        assert!(execute(&ramp(), &mut device, None, Clock::Simulated, &safety, None).is_ok());
     }
 }
