@@ -52,6 +52,19 @@ pub const ONSET_SEARCH_S: (f64, f64) = (0.100, 0.200);
 /// after a silence, s: a dying note's tail flickers across the threshold for a few ms, which is
 /// not a new note.
 pub const MIN_SILENCE_S: f64 = 0.005;
+/// In a room the previous note rings on through the gap before a note struck again: the level
+/// never reaches silence, but it falls when the finger lets go and rises at the press. A fall of
+/// this much below the previous note's held level where the plan releases and presses, then
+/// the rise, is the note struck again, dB. A held note's level in the simulated room is steady
+/// to a few tenths of a dB; the dip of a 25 ms gap is 3 dB with the reverberation as loud as
+/// the direct sound (`wet = 1`) and 4 dB at `wet = 0.5`.
+pub const ROOM_DIP_DB: f64 = 2.0;
+/// The level a note is held at, for the room rule, is its level over this long before its
+/// release, s.
+pub const ROOM_BEFORE_S: f64 = 0.050;
+/// The level the room rule reads is the RMS over this long (a pulse wave's period is a few
+/// milliseconds: shorter RMS ripples by several dB), s.
+pub const ROOM_LEVEL_S: f64 = 0.010;
 /// A note is in tune within this many cents (a trained ear hears about 5–10 cents).
 pub const IN_TUNE_CENTS: f64 = 10.0;
 
@@ -220,6 +233,82 @@ pub struct AdjustedNote {
 pub struct Heard {
     /// Score time of each estimate, s.
     pub track: Vec<PitchEstimate>,
+    /// The detector's settings the track was made with (none without audio): what the
+    /// score-informed search of each note uses too.
+    pub settings: Option<DetectorSettings>,
+}
+
+/// How far around a note's planned pitch the score-informed search looks, cents: less than an
+/// octave either way, so that it cannot land an octave off, and wide enough for an instrument
+/// a few semitones out.
+pub const NEAR_CENTS: f64 = 600.0;
+/// Two pitches this close are the same note, cents.
+const SAME_NOTE_CENTS: f64 = 50.0;
+/// How much clearer (NSDF) the score-informed period must be than the free tracker's to be
+/// taken instead of it: a genuinely periodic sound is as clear at its period as at twice it, so
+/// a tie keeps the free (shortest) period, and a note played an octave wrong stays wrong.
+const CLEARER_BY: f64 = 0.02;
+
+/// The score-informed listener of [`judge_notes`]: the run's audio searched near each note's
+/// planned pitch ([`servoscore_listen::PitchDetector::estimate_near`]), frame for frame with
+/// the free track.
+struct NearListener<'a> {
+    detector: servoscore_listen::PitchDetector,
+    audio: &'a [f32],
+    rate_hz: f64,
+    start_s: f64,
+    frame: Vec<f32>,
+}
+
+impl<'a> NearListener<'a> {
+    fn new(log: &'a RunLog, heard: &Heard) -> Option<NearListener<'a>> {
+        let detector = servoscore_listen::PitchDetector::new(heard.settings.clone()?).ok()?;
+        Some(NearListener {
+            frame: vec![0.0; detector.window()],
+            detector,
+            audio: &log.audio,
+            rate_hz: log.audio_rate_hz?,
+            start_s: log.start_s,
+        })
+    }
+
+    /// The estimate within `cents` of `expected_hz` of the frame the free track's estimate at
+    /// score time `time_s` describes.
+    fn near(&mut self, time_s: f64, expected_hz: f64, cents: f64) -> servoscore_listen::Estimate {
+        let centre = ((time_s - self.start_s) * self.rate_hz).round() as isize;
+        let start = centre - self.detector.centre() as isize;
+        for (i, x) in self.frame.iter_mut().enumerate() {
+            let k = start + i as isize;
+            *x = usize::try_from(k)
+                .ok()
+                .and_then(|k| self.audio.get(k))
+                .copied()
+                .unwrap_or(0.0);
+        }
+        // Each frame on its own: the streaming state belongs to the free track.
+        self.detector.reset();
+        self.detector.estimate_near(&self.frame, expected_hz, cents)
+    }
+}
+
+/// The pitch of one frame, score-informed: the free tracker's, unless the search near the
+/// planned pitch found a different period that is clearly clearer (an octave or a twelfth the
+/// free tracker took, or the previous note ringing on in a room over the new one), or the free
+/// tracker heard nothing. 0: unvoiced.
+fn informed_hz(free: &PitchEstimate, near: &servoscore_listen::Estimate) -> f64 {
+    match (free.hz > 0.0, near.voiced()) {
+        (_, false) => free.hz,
+        (false, true) => near.hz,
+        (true, true) => {
+            if cents(free.hz, near.hz).abs() >= SAME_NOTE_CENTS
+                && near.confidence >= free.confidence + CLEARER_BY
+            {
+                near.hz
+            } else {
+                free.hz
+            }
+        }
+    }
 }
 
 fn median(values: &mut [f64]) -> Option<f64> {
@@ -247,7 +336,10 @@ pub fn hear(log: &RunLog, instrument: &InstrumentInfo) -> Heard {
     for estimate in &mut track {
         estimate.time_s += log.start_s;
     }
-    Heard { track }
+    Heard {
+        track,
+        settings: Some(settings),
+    }
 }
 
 /// Analyses the run of `compiled`, whose audio gave `heard` ([`hear`]).
@@ -340,19 +432,59 @@ fn judge_notes(
     };
     let env_time = |i: usize| log.start_s + (i as f64 + 0.5) * env_dt;
     let env_index = |t: f64| ((t - log.start_s) / env_dt).floor().max(0.0) as usize;
+    // The level the room rule reads: the envelope's energy averaged over ROOM_LEVEL_S,
+    // centred, in dB.
+    let level = {
+        let half = ((ROOM_LEVEL_S / env_dt / 2.0).round() as usize).max(1);
+        let mut energy = Vec::with_capacity(envelope.len() + 1);
+        energy.push(0.0f64);
+        for &e in &envelope {
+            energy.push(energy.last().unwrap_or(&0.0) + f64::from(e) * f64::from(e));
+        }
+        (0..envelope.len())
+            .map(|k| {
+                let (a, b) = (k.saturating_sub(half), (k + half + 1).min(envelope.len()));
+                10.0 * ((energy[b] - energy[a]) / (b - a) as f64 + 1e-20).log10()
+            })
+            .collect::<Vec<f64>>()
+    };
+    let mut previous_held: Option<(f64, f64)> = None;
+    let mut listener = NearListener::new(log, heard);
+    let mut previous_target: Option<f64> = None;
     let mut previous_hz: Option<f64> = None;
     let mut reports = Vec::with_capacity(notes.len());
     for (i, note) in notes.iter().enumerate() {
         let target_hz = target[i].unwrap_or(note.hz);
         let onset = note.start_s;
         let end = release[i].unwrap_or(onset + note.duration_s * note.gate);
+        // The search near the planned pitch stops halfway to the previous note's, so that the
+        // previous note ringing on is not taken for this one.
+        let near_cents = match previous_target {
+            Some(before) if cents(target_hz, before).abs() >= 2.0 * SAME_NOTE_CENTS => {
+                (cents(target_hz, before).abs() / 2.0).clamp(2.0 * SAME_NOTE_CENTS, NEAR_CENTS)
+            }
+            _ => NEAR_CENTS,
+        };
+        // What was heard from the onset search's start to the note's end, each frame
+        // score-informed ([`informed_hz`]).
+        let heard_here: Vec<(f64, f64)> = heard
+            .track
+            .iter()
+            .filter(|e| e.time_s >= onset - ONSET_SEARCH_S.0 && e.time_s <= end)
+            .map(|e| {
+                let hz = match &mut listener {
+                    Some(l) => informed_hz(e, &l.near(e.time_s, target_hz, near_cents)),
+                    None => e.hz,
+                };
+                (e.time_s, hz)
+            })
+            .collect();
         // The pitch over the held part (or, for a very short note, all of it).
         let voiced_between = |from: f64, to: f64| -> Vec<f64> {
-            heard
-                .track
+            heard_here
                 .iter()
-                .filter(|e| e.hz > 0.0 && e.time_s >= from && e.time_s <= to)
-                .map(|e| e.hz)
+                .filter(|&&(t, hz)| hz > 0.0 && t >= from && t <= to)
+                .map(|&(_, hz)| hz)
                 .collect()
         };
         let mut held = voiced_between(onset + SETTLE_S, end - RELEASE_GUARD_S);
@@ -369,6 +501,16 @@ fn judge_notes(
                 && k >= quiet_hops
                 && envelope[k - quiet_hops..k].iter().all(|&e| e < threshold)
         });
+        let restruck = || {
+            struck_again_in_a_room(
+                &level,
+                previous_held,
+                release.get(i.wrapping_sub(1)).copied().flatten(),
+                onset,
+                end,
+                env_index,
+            )
+        };
         let (separated, heard_onset) = match (rise, measured_hz, previous_hz) {
             (Some(k), _, _) => {
                 // Interpolate the crossing within the hop.
@@ -376,20 +518,16 @@ fn judge_notes(
                 let x = (f64::from(threshold) - a) / (b - a).max(1e-12);
                 (true, Some(env_time(k - 1) + x * env_dt))
             }
+            (None, _, _) if let Some(k) = restruck() => (true, Some(env_time(k))),
             (None, Some(now), Some(before)) if cents(now, before).abs() >= LEGATO_CHANGE_CENTS => {
                 // Slurred: the note begins when the pitch crosses over to it.
                 let middle = (now * before).sqrt();
                 let upward = now > before;
-                let crossing = heard
-                    .track
+                let crossing = heard_here
                     .iter()
-                    .filter(|e| {
-                        e.hz > 0.0
-                            && e.time_s >= onset - ONSET_SEARCH_S.0
-                            && e.time_s <= onset + ONSET_SEARCH_S.1
-                    })
-                    .find(|e| (e.hz > middle) == upward)
-                    .map(|e| e.time_s);
+                    .filter(|&&(t, hz)| hz > 0.0 && t <= onset + ONSET_SEARCH_S.1)
+                    .find(|&&(_, hz)| (hz > middle) == upward)
+                    .map(|&(t, _)| t);
                 (true, crossing)
             }
             _ => (false, None),
@@ -397,6 +535,8 @@ fn judge_notes(
         if measured_hz.is_some() {
             previous_hz = measured_hz;
         }
+        previous_held = Some((onset + SETTLE_S, end - RELEASE_GUARD_S));
+        previous_target = Some(target_hz);
         reports.push(NoteReport {
             index: i + 1,
             line: note.line,
@@ -410,6 +550,42 @@ fn judge_notes(
         });
     }
     reports
+}
+
+/// Where a note whose sound never fell silent before it was struck again, as in a room: the
+/// index into `level` (the smoothed envelope in dB; `index` maps score time to it) where the
+/// level, having fallen at least [`ROOM_DIP_DB`] below the previous note's level just before
+/// its release (`held`: its held part, score times) between that note's planned `release` and this note's settling,
+/// rises back halfway (in dB) to that held level. `None` when the plan has no release before
+/// the note (a slur) or the level does not dip so: the finger did not let go and press again.
+fn struck_again_in_a_room(
+    level: &[f64],
+    held: Option<(f64, f64)>,
+    release: Option<f64>,
+    onset: f64,
+    end: f64,
+    index: impl Fn(f64) -> usize,
+) -> Option<usize> {
+    let (held, release) = (held?, release?);
+    // The level just before the release: a room's reverberation builds up over a held note.
+    let before_from = index((release - RELEASE_GUARD_S - ROOM_BEFORE_S).max(held.0));
+    let mut before: Vec<f64> = level
+        .get(before_from..index(held.1).min(level.len()))?
+        .to_vec();
+    let held_db = median(&mut before)?;
+    // The low: from the release (less a little: the sound fades as the finger lifts) until the
+    // press has settled.
+    let from = index(release - RELEASE_GUARD_S);
+    let to = index((onset + SETTLE_S).min(end)).min(level.len());
+    let (low_at, low_db) = (from..to)
+        .map(|k| (k, level[k]))
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    if held_db - low_db < ROOM_DIP_DB {
+        return None;
+    }
+    let halfway = (held_db + low_db) / 2.0;
+    let until = index((onset + ONSET_SEARCH_S.1).min(end)).min(level.len());
+    (low_at..until).find(|&k| level[k] >= halfway)
 }
 
 fn summarise(notes: &[NoteReport]) -> Summary {
@@ -708,4 +884,38 @@ pub fn write_outputs(
     .map_err(|e| fail(&path, e.to_string()))?;
     written.push(path);
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn free(hz: f64, confidence: f64) -> PitchEstimate {
+        PitchEstimate {
+            time_s: 0.0,
+            hz,
+            confidence,
+        }
+    }
+
+    fn near(hz: f64, confidence: f64) -> servoscore_listen::Estimate {
+        servoscore_listen::Estimate {
+            hz,
+            confidence,
+            candidate_hz: hz,
+        }
+    }
+
+    #[test]
+    fn the_score_informed_pitch_takes_the_clearer_period_and_keeps_a_tie_free() {
+        // The free tracker an octave up, less clear than the period near the plan: the plan's.
+        assert_eq!(informed_hz(&free(760.0, 0.80), &near(380.0, 0.95)), 380.0);
+        // As clear (a note really played an octave up is as periodic at twice its period):
+        // the free tracker's, so that a wrong note stays wrong.
+        assert_eq!(informed_hz(&free(760.0, 0.95), &near(380.0, 0.96)), 760.0);
+        // The same note either way; nothing near the plan; nothing free.
+        assert_eq!(informed_hz(&free(381.0, 0.9), &near(380.0, 0.99)), 381.0);
+        assert_eq!(informed_hz(&free(500.0, 0.9), &near(0.0, 0.3)), 500.0);
+        assert_eq!(informed_hz(&free(0.0, 0.2), &near(380.0, 0.9)), 380.0);
+    }
 }

@@ -39,6 +39,7 @@
 //! Without it the arm moves in free space and has no audio.
 
 pub mod otamatone;
+pub mod reverb;
 
 use nalgebra::Vector3;
 use serde::Deserialize;

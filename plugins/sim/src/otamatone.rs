@@ -14,9 +14,13 @@
 //! * **Sound.** 44.1 kHz, continuous phase (a slide glides, it never clicks): a band-limited
 //!   pulse wave (PolyBLEP, duty 0.35) through two formant resonators (the "mouth"), a little
 //!   breath noise, a short attack and release on the force gate.
+//! * **Room.** With a `reverb` table the sound reaches the microphone through a room
+//!   ([`crate::reverb`]): a seeded feedback-delay network with the table's rt60 and level.
 
 use nalgebra::Vector3;
 use serde::Deserialize;
+
+use crate::reverb::{Fdn, RoomReverb};
 
 /// Audio sample rate, Hz.
 pub const AUDIO_RATE_HZ: f64 = 44_100.0;
@@ -57,6 +61,10 @@ pub struct OtamatoneWorld {
     /// Output level of the sound (peak of the dry pulse wave).
     #[serde(default = "default_level")]
     pub level: f64,
+    /// The room the instrument plays in (`[hardware.config.otamatone.reverb]`); none: the
+    /// microphone hears the dry sound.
+    #[serde(default)]
+    pub reverb: Option<RoomReverb>,
 }
 
 fn default_head_hz() -> f64 {
@@ -94,6 +102,7 @@ pub struct Otamatone {
     along: Vector3<f64>,
     normal: Vector3<f64>,
     synth: Synth,
+    room: Option<Fdn>,
 }
 
 impl Otamatone {
@@ -121,12 +130,19 @@ impl Otamatone {
         {
             return Err("otamatone: length_mm, head_hz, a_mm and stiffness_n_per_mm must be positive, threshold_n not negative, level in 0..1".into());
         }
+        if let Some(room) = &config.reverb {
+            room.check()?;
+        }
         Ok(Otamatone {
             config: config.clone(),
             top,
             along,
             normal: normal.normalize(),
             synth: Synth::new(config.level),
+            room: config
+                .reverb
+                .as_ref()
+                .map(|room| Fdn::new(room, AUDIO_RATE_HZ)),
         })
     }
 
@@ -174,7 +190,11 @@ impl Otamatone {
         for (i, sample) in out.iter_mut().enumerate() {
             let x = (i as f64 + 0.5) / n.max(1) as f64;
             let on = if x < 0.5 { on0 } else { on1 };
-            *sample = self.synth.next(f0 + (f1 - f0) * x, on);
+            let dry = self.synth.next(f0 + (f1 - f0) * x, on);
+            *sample = match &mut self.room {
+                Some(room) => room.next(f64::from(dry)) as f32,
+                None => dry,
+            };
         }
     }
 }
