@@ -159,6 +159,7 @@ impl Stem {
             stiffness_n_per_mm: 1.0,
             threshold_n: self.threshold_mm,
             level: 0.0,
+            reverb: None,
         }
     }
 }
