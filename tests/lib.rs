@@ -59,6 +59,39 @@ pub fn run_in(dir: &Path, args: &[&str]) -> std::process::Output {
         .expect("run servoscore")
 }
 
+/// (name, onset s, duration s) of every note `servoscore compile ARGS --format json` gives, run
+/// in `dir`.
+pub fn compiled_notes(dir: &Path, args: &[&str]) -> Vec<(String, f64, f64)> {
+    let mut all = vec!["compile"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--format", "json"]);
+    let o = run_in(dir, &all);
+    assert_exit(&o, 0);
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).expect("compile's JSON");
+    json["notes"]
+        .as_array()
+        .expect("its notes")
+        .iter()
+        .map(|n| {
+            (
+                n["name"].as_str().unwrap_or_default().to_string(),
+                n["start_s"].as_f64().unwrap_or(f64::NAN),
+                n["duration_s"].as_f64().unwrap_or(f64::NAN),
+            )
+        })
+        .collect()
+}
+
+/// Asserts that `notes` ([`compiled_notes`]) are `want`: names in order, onsets within 1 µs.
+#[track_caller]
+pub fn assert_onsets(notes: &[(String, f64, f64)], want: &[(&str, f64)]) {
+    let got: Vec<(&str, f64)> = notes.iter().map(|(n, s, _)| (n.as_str(), *s)).collect();
+    assert_eq!(got.len(), want.len(), "{got:?}\nwant {want:?}");
+    for ((gn, gs), (wn, ws)) in got.iter().zip(want) {
+        assert!(gn == wn && (gs - ws).abs() < 1e-6, "{got:?}\nwant {want:?}");
+    }
+}
+
 /// Output bytes as text (lossy).
 pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
@@ -144,6 +177,24 @@ impl PipedChild {
             stderr: self.stderr.join().unwrap_or_default(),
         };
         if in_time { Ok(output) } else { Err(output) }
+    }
+}
+
+/// A small deterministic generator (xorshift), so that a fuzzing test's failure is reproduced
+/// by its seed.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+
+    /// A number below `n` (which must not be 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
     }
 }
 

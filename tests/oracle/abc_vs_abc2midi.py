@@ -49,3 +49,12 @@ for f in files:
                 if abs(ka[blk.a+i][1] - kb[blk.b+i][1]) <= 1: m += 1
         n = max(len(a), len(b)); tot += n; match += m; same += (m == n)
 print(f"tunes compared {tunes} (failed: {dict(fail)}); identical {same}; notes matched (pitch, onset ±1 ms) {match}/{tot} = {100*match/max(tot,1):.1f}%")
+
+# As a check (.ci/run): ORACLE_MIN_NOTES (per cent of notes that must agree) and
+# ORACLE_MIN_COMPARED (how many must have been compared) make a shortfall the exit status 1.
+min_notes = float(os.environ.get("ORACLE_MIN_NOTES", "0"))
+min_compared = int(os.environ.get("ORACLE_MIN_COMPARED", "0"))
+share = 100 * match / max(tot, 1)
+if share < min_notes or tunes < min_compared:
+    print(f"FAILED: {share:.1f}% of notes agree over {tunes} compared; wanted at least {min_notes}% over {min_compared}")
+    sys.exit(1)

@@ -4,49 +4,19 @@
 //! by hand from the ABC standard (2.1) in the comments.
 
 use servoscore_score::import::{self, abc};
-use servoscore_tests::{assert_exit, run_in, text, workspace_root};
+use servoscore_tests::{
+    Rng, assert_exit, assert_onsets, compiled_notes, run_in, text, workspace_root,
+};
 use std::path::PathBuf;
 
 fn features() -> PathBuf {
     workspace_root().join("tests/data/abc/features.abc")
 }
 
-/// (name, onset s, duration s) of every note `compile --format json` gives for `args`.
-fn compiled(args: &[&str]) -> Vec<(String, f64, f64)> {
-    let dir = tempfile::tempdir().unwrap();
-    let mut all = vec!["compile"];
-    all.extend_from_slice(args);
-    all.extend_from_slice(&["--format", "json"]);
-    let o = run_in(dir.path(), &all);
-    assert_exit(&o, 0);
-    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    json["notes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|n| {
-            (
-                n["name"].as_str().unwrap().to_string(),
-                n["start_s"].as_f64().unwrap(),
-                n["duration_s"].as_f64().unwrap(),
-            )
-        })
-        .collect()
-}
-
-#[track_caller]
-fn assert_onsets(notes: &[(String, f64, f64)], want: &[(&str, f64)]) {
-    let got: Vec<(&str, f64)> = notes.iter().map(|(n, s, _)| (n.as_str(), *s)).collect();
-    assert_eq!(got.len(), want.len(), "{got:?}");
-    for ((gn, gs), (wn, ws)) in got.iter().zip(want) {
-        assert!(gn == wn && (gs - ws).abs() < 1e-6, "{got:?}\nwant {want:?}");
-    }
-}
-
 #[test]
 fn a_tune_with_repeats_endings_tuplets_chords_and_graces_plays_as_the_standard_says() {
     let file = features().display().to_string();
-    let notes = compiled(&[&file, "--tune", "1"]);
+    let notes = compiled_notes(tempfile::tempdir().unwrap().path(), &[&file, "--tune", "1"]);
     // Q:3/8=80: a dotted quarter is 0.75 s, an eighth 0.25 s. K:Ador has G major's F sharp.
     // Bar 1: A>B (3/16 + 1/16), c, (3ded (three eighths in two), g.
     let e = 0.25;
@@ -84,7 +54,7 @@ fn a_tune_with_repeats_endings_tuplets_chords_and_graces_plays_as_the_standard_s
 fn an_accidental_holds_to_the_end_of_its_bar_and_broken_rhythm_and_pickups_are_read() {
     let file = features().display().to_string();
     // ^f f =f f | f4: F♯ F♯ F F | F (L:1/4 at 4=120: 0.5 s each).
-    let notes = compiled(&[&file, "--tune", "2"]);
+    let notes = compiled_notes(tempfile::tempdir().unwrap().path(), &[&file, "--tune", "2"]);
     assert_onsets(
         &notes,
         &[
@@ -96,7 +66,10 @@ fn an_accidental_holds_to_the_end_of_its_bar_and_broken_rhythm_and_pickups_are_r
         ],
     );
     // By a part of its title. d | B<c d>B | G4: the pickup, then B 1/16, c 3/16, d 3/16, B 1/16.
-    let notes = compiled(&[&file, "--tune", "broken RHYTHM"]);
+    let notes = compiled_notes(
+        tempfile::tempdir().unwrap().path(),
+        &[&file, "--tune", "broken RHYTHM"],
+    );
     let s = 0.125; // a sixteenth at 4=120
     assert_onsets(
         &notes,
@@ -119,7 +92,7 @@ fn an_accidental_holds_to_the_end_of_its_bar_and_broken_rhythm_and_pickups_are_r
 fn grace_notes_keep_their_own_octave_whatever_the_note_after_them() {
     let file = features().display().to_string();
     // A,2 {g}f2 {G}c2 {c'}C2: each grace note in another octave than the note it leads to.
-    let notes = compiled(&[&file, "--tune", "4"]);
+    let notes = compiled_notes(tempfile::tempdir().unwrap().path(), &[&file, "--tune", "4"]);
     let names: Vec<&str> = notes.iter().map(|n| n.0.as_str()).collect();
     assert_eq!(names, ["A3", "G5", "F5", "G4", "C5", "C6", "C4"]);
 }
@@ -128,10 +101,13 @@ fn grace_notes_keep_their_own_octave_whatever_the_note_after_them() {
 fn an_accidental_holds_in_every_octave_unless_the_tune_says_otherwise() {
     let file = features().display().to_string();
     let names = |tune: &str| -> Vec<String> {
-        compiled(&[&file, "--tune", tune])
-            .into_iter()
-            .map(|n| n.0)
-            .collect()
+        compiled_notes(
+            tempfile::tempdir().unwrap().path(),
+            &[&file, "--tune", tune],
+        )
+        .into_iter()
+        .map(|n| n.0)
+        .collect()
     };
     // ^f F f F | F4: the sharp holds for F4 too (abc2midi's reading, %%propagate-accidentals
     // pitch), and ends with the bar.
@@ -144,10 +120,13 @@ fn an_accidental_holds_in_every_octave_unless_the_tune_says_otherwise() {
 fn a_repeat_plays_the_pickup_again_only_where_its_last_bar_leaves_room_for_it() {
     let file = features().display().to_string();
     let onsets = |tune: &str| -> Vec<(String, f64)> {
-        compiled(&[&file, "--tune", tune])
-            .into_iter()
-            .map(|n| (n.0, n.1))
-            .collect()
+        compiled_notes(
+            tempfile::tempdir().unwrap().path(),
+            &[&file, "--tune", tune],
+        )
+        .into_iter()
+        .map(|n| (n.0, n.1))
+        .collect()
     };
     // d | AFD DFA | fdd d2 :| in 6/8: the last bar is short by the pickup, which completes it on
     // the way back (an eighth is 0.25 s at the default 4=120): 11 notes, twice.
@@ -184,7 +163,7 @@ fn rolls_trills_and_mordents_are_played_not_dropped() {
     ] {
         assert!(score.contains(written), "{written} in\n{score}");
     }
-    let notes = compiled(&[&file, "--tune", "9"]);
+    let notes = compiled_notes(tempfile::tempdir().unwrap().path(), &[&file, "--tune", "9"]);
     assert_eq!((notes[0].0.as_str(), notes[0].1), ("A4", 0.0), "{notes:?}");
     assert_eq!(
         (notes[1].0.as_str(), notes[1].1),
@@ -205,7 +184,10 @@ fn a_grace_group_waits_for_its_note_and_a_bar_line_s_fermata_lengthens_nothing()
     let dir = tempfile::tempdir().unwrap();
     let file = features().display().to_string();
     // {c}vB2: the bowing between the grace group and its note does not lose the grace note.
-    let notes = compiled(&[&file, "--tune", "10"]);
+    let notes = compiled_notes(
+        tempfile::tempdir().unwrap().path(),
+        &[&file, "--tune", "10"],
+    );
     let names: Vec<&str> = notes.iter().map(|n| n.0.as_str()).collect();
     assert_eq!(names, ["C5", "B4", "A4", "G4"], "{notes:?}");
     // H| is a fermata over the bar line: G4 keeps its written length (a half note, 1 s).
@@ -222,10 +204,13 @@ fn a_grace_group_waits_for_its_note_and_a_bar_line_s_fermata_lengthens_nothing()
 fn explicit_accidentals_written_onto_a_key_are_read() {
     let file = features().display().to_string();
     // K:Dmix=c: D mixolydian (F sharp, C natural); then K:D^g: D major with G sharp.
-    let names: Vec<String> = compiled(&[&file, "--tune", "11"])
-        .into_iter()
-        .map(|n| n.0)
-        .collect();
+    let names: Vec<String> = compiled_notes(
+        tempfile::tempdir().unwrap().path(),
+        &[&file, "--tune", "11"],
+    )
+    .into_iter()
+    .map(|n| n.0)
+    .collect();
     assert_eq!(names, ["F#4", "C4", "C5", "G#4", "C#4", "C#5"]);
 }
 
@@ -236,7 +221,10 @@ fn bar_lines_run_together_are_one_and_a_jump_in_text_is_said_not_played() {
     // `|\` then `|` on the next line is one bar line; `|]:|` ends the section and repeats it.
     let o = run_in(dir.path(), &["check", &file, "--tune", "12", "--strict"]);
     assert_exit(&o, 0);
-    let notes = compiled(&[&file, "--tune", "12"]);
+    let notes = compiled_notes(
+        tempfile::tempdir().unwrap().path(),
+        &[&file, "--tune", "12"],
+    );
     assert_eq!(notes.len(), 16, "{notes:?}");
     assert_eq!((notes[8].0.as_str(), notes[8].1), ("C4", 4.0), "{notes:?}");
     let o = run_in(dir.path(), &["import", &file, "--tune", "12"]);
@@ -253,7 +241,10 @@ fn one_voice_is_chosen_by_its_id_or_its_place() {
     let names = |extra: &[&str]| -> Vec<String> {
         let mut args = vec![file.as_str(), "--tune", "13"];
         args.extend_from_slice(extra);
-        compiled(&args).into_iter().map(|n| n.0).collect()
+        compiled_notes(tempfile::tempdir().unwrap().path(), &args)
+            .into_iter()
+            .map(|n| n.0)
+            .collect()
     };
     assert_eq!(names(&[]), ["C5", "D5", "E5", "F5"]);
     assert_eq!(names(&["--voice", "2"]), ["C4", "D4", "E4", "F4"]);
@@ -300,8 +291,11 @@ fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
     );
     // And it compiles as the ABC file does.
     assert_eq!(
-        compiled(&[out.to_str().unwrap()]),
-        compiled(&[&file, "--tune", "1"])
+        compiled_notes(
+            tempfile::tempdir().unwrap().path(),
+            &[out.to_str().unwrap()]
+        ),
+        compiled_notes(tempfile::tempdir().unwrap().path(), &[&file, "--tune", "1"])
     );
 
     // A tune that is not there: named, with the way to list them.
@@ -339,28 +333,15 @@ fn a_score_file_is_not_taken_for_abc_and_abc_options_elsewhere_are_warned_of() {
     );
     assert_exit(&o, 0);
     assert!(
-        text(&o.stderr).contains("is not an ABC file: --tune apply only to ABC files"),
+        text(&o.stderr).contains(
+            "is not an ABC or MusicXML file: --tune apply only to ABC and MusicXML files"
+        ),
         "{}",
         text(&o.stderr)
     );
 }
 
 // ---------------------------------------------------------------- no panic on any input
-
-/// A small deterministic generator (xorshift), so that a failure is reproduced by its seed.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-}
 
 /// Mutated ABC (characters deleted, duplicated, swapped for ABC's own symbols, lines cut and
 /// repeated) and random text: the reader, the writer and the compiler's front end return, never

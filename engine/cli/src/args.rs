@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use servoscore_score::Transpose;
+use servoscore_score::import::Format as FileFormat;
 
 #[derive(Parser)]
 #[command(
@@ -153,20 +154,30 @@ pub struct MidiArgs {
     #[arg(long)]
     pub no_sustain: bool,
     #[command(flatten)]
-    pub abc: AbcArgs,
+    pub notation: NotationArgs,
 }
 
-/// Which tune and voice of an ABC file: `import`, and every command given an ABC file.
+/// Which tune, part, voice and staff of an ABC or MusicXML file: `import`, and every command
+/// given one.
 #[derive(clap::Args, Clone, Default)]
-#[command(next_help_heading = "ABC files")]
-pub struct AbcArgs {
-    /// The tune: its X: number, or a part of its title (case ignored); default the first.
+#[command(next_help_heading = "ABC and MusicXML files")]
+pub struct NotationArgs {
+    /// ABC: the tune, its X: number or a part of its title (case ignored); default the first.
     /// `servoscore import FILE.abc --list` lists them.
     #[arg(long, value_name = "X")]
     pub tune: Option<String>,
-    /// The voice (V:): its id, or its place counting from 1; default the first with notes.
+    /// MusicXML: the part, its id (P1), its name (case ignored) or its place counting from 1;
+    /// default the first a melody instrument plays, else the first. `servoscore import
+    /// FILE.musicxml --list` lists them.
+    #[arg(long, value_name = "PART")]
+    pub part: Option<String>,
+    /// The voice: ABC's V: id or its place counting from 1, MusicXML's voice number; default
+    /// the first with notes.
     #[arg(long, value_name = "V")]
     pub voice: Option<String>,
+    /// MusicXML: the staff of a part on several (a keyboard's 1 or 2); default every staff.
+    #[arg(long, value_name = "N")]
+    pub staff: Option<u32>,
 }
 
 impl MidiArgs {
@@ -195,15 +206,24 @@ impl MidiArgs {
     }
 }
 
-impl AbcArgs {
-    /// The ABC options given (for saying that they do not apply to another file).
-    pub fn given(&self) -> Vec<&'static str> {
+impl NotationArgs {
+    /// The options given that do not apply to a file of `format` (every one for another kind
+    /// of file, `None`), for saying so.
+    pub fn given_but_not_for(&self, format: Option<FileFormat>) -> Vec<&'static str> {
+        let abc = matches!(format, Some(FileFormat::Abc));
+        let xml = matches!(format, Some(FileFormat::MusicXml | FileFormat::Mxl));
         let mut out = Vec::new();
-        if self.tune.is_some() {
+        if self.tune.is_some() && !abc {
             out.push("--tune");
         }
-        if self.voice.is_some() {
+        if self.part.is_some() && !xml {
+            out.push("--part");
+        }
+        if self.voice.is_some() && !abc && !xml {
             out.push("--voice");
+        }
+        if self.staff.is_some() && !xml {
+            out.push("--staff");
         }
         out
     }
@@ -652,14 +672,15 @@ pub struct Ros2SimArgs {
 
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import tunes.abc --list\n  servoscore import tunes.abc --tune 12 -o tune12.score\n  servoscore play tunes.abc --tune 'Drowsy Maggie'\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md.\n\nAn ABC file's tune keeps its structure: repeats and endings stay repeats, key, metre and tempo\nchanges, ties, tuplets, grace notes, slurs, decorations and navigation marks are written in the\nscore's language; what could not be kept is counted in the header comment. See docs/import.md."
+    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import tunes.abc --list\n  servoscore import tunes.abc --tune 12 -o tune12.score\n  servoscore play tunes.abc --tune 'Drowsy Maggie'\n  servoscore import chorale.musicxml --list\n  servoscore import chorale.mxl --part Soprano -o soprano.score\n  servoscore play sonata.musicxml --part 1 --staff 1\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md.\n\nAn ABC file's tune, or a MusicXML file's part (one voice, one staff or every staff of it), keeps\nits structure: repeats and endings stay repeats, key, metre and tempo changes, ties, tuplets,\ngrace notes, slurs, decorations and navigation marks are written in the score's language;\nchords keep their top note; what could not be kept is counted in the header comment. See\ndocs/import.md."
 )]
 pub struct ImportArgs {
-    /// The MIDI file (a Standard MIDI File, .mid, .midi, .kar, or RIFF .rmi) or ABC file (one or
-    /// many tunes); told by its content.
+    /// The MIDI file (a Standard MIDI File, .mid, .midi, .kar, or RIFF .rmi), ABC file (one or
+    /// many tunes) or MusicXML file (.musicxml, .xml, or compressed .mxl); told by its content.
     #[arg(value_name = "FILE")]
     pub file: PathBuf,
-    /// ABC: list the file's tunes (X: number, title, line) and import none.
+    /// ABC: list the file's tunes (X: number, title, line); MusicXML: its parts (place, id,
+    /// notes, name). Imports none.
     #[arg(long)]
     pub list: bool,
     /// Write the score here (atomically) instead of to standard output.

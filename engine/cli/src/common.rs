@@ -14,8 +14,7 @@ use servoscore_plugin_sdk::{Gains, Instrument};
 use servoscore_score::CompileOptions;
 
 use crate::args::{Common, MidiArgs};
-use crate::{abc, midi};
-use servoscore_score::import::Format;
+use crate::{midi, notation};
 
 /// The compile options `--transpose` and `--strict` give.
 pub fn compile_options(common: &Common) -> CompileOptions {
@@ -31,9 +30,10 @@ pub fn read_source(path: &Path, rig_path: Option<&Path>) -> Result<SourceFile> {
     read_score(path, rig_path, &MidiArgs::default(), false)
 }
 
-/// [`read_source`] with the MIDI and ABC options of the command line. A file is MIDI when it
+/// [`read_source`] with the MIDI, ABC and MusicXML options of the command line. A file is MIDI when it
 /// starts as one (`MThd`, RIFF `RMID`) or is named so (`.mid`, `.midi`, `.kar`, `.rmi`): it is
-/// imported with `midi`; a file whose content is ABC is imported with `midi.abc`; with `transposing` (the compiler transposes the notes, `--transpose`)
+/// imported with `midi`; a file whose content is ABC or MusicXML is imported with
+/// `midi.notation`; with `transposing` (the compiler transposes the notes, `--transpose`)
 /// the import leaves the range check to the compiler, which checks the transposed notes.
 pub fn read_score(
     path: &Path,
@@ -56,24 +56,24 @@ pub fn read_score(
         );
         return midi::midi_source(path, &bytes, options);
     }
-    match abc::sniff(path, &bytes) {
-        Some(Format::Abc) => {
-            let given = midi_args.given();
-            if !given.is_empty() {
-                eprintln!(
-                    "warning: {} is an ABC file: {} apply only to MIDI files",
-                    path.display(),
-                    given.join(", ")
-                );
-            }
-            return abc::abc_source(path, &bytes, &midi_args.abc);
+    if let Some(format) = notation::sniff(path, &bytes) {
+        let given = midi_args.given();
+        if !given.is_empty() {
+            eprintln!(
+                "warning: {} is not a MIDI file: {} apply only to MIDI files",
+                path.display(),
+                given.join(", ")
+            );
         }
-        Some(Format::MusicXml | Format::Mxl) => return Err(abc::musicxml_not_read(path)),
-        None => {}
+        return notation::notation_source(path, &bytes, format, &midi_args.notation);
     }
     for (given, a_kind, kind) in [
         (midi_args.given(), "a MIDI", "MIDI"),
-        (midi_args.abc.given(), "an ABC", "ABC"),
+        (
+            midi_args.notation.given_but_not_for(None),
+            "an ABC or MusicXML",
+            "ABC and MusicXML",
+        ),
     ] {
         if !given.is_empty() {
             eprintln!(

@@ -21,11 +21,11 @@ macro_rules! eprintln {
     ($($arg:tt)*) => { $crate::pipes::err(format_args!($($arg)*), true) };
 }
 
-mod abc;
 mod args;
 mod commands;
 mod common;
 mod midi;
+mod notation;
 mod pipes;
 
 use args::{Cli, Command};

@@ -1,4 +1,4 @@
-//! `servoscore import`: a MIDI or ABC file's melody as a score you can read and edit.
+//! `servoscore import`: a MIDI, ABC or MusicXML file's melody as a score you can read and edit.
 
 use std::process::ExitCode;
 
@@ -11,19 +11,19 @@ use crate::args::ImportArgs;
 use crate::common::instrument_range;
 use crate::common::{print_stdout, write_file};
 use crate::midi::{display_name, import_file, import_options};
-use crate::{abc, common};
+use crate::{common, notation};
 
 pub fn run(args: ImportArgs) -> Result<ExitCode> {
     let bytes = std::fs::read(&args.file)
         .with_context(|| format!("cannot read '{}'", args.file.display()))?;
-    match abc::sniff(&args.file, &bytes) {
-        Some(Format::Abc) if !crate::midi::is_midi_bytes(&bytes) => return run_abc(&args, &bytes),
-        Some(Format::MusicXml | Format::Mxl) => return Err(abc::musicxml_not_read(&args.file)),
-        _ => {}
+    if !crate::midi::is_midi_bytes(&bytes)
+        && let Some(format) = notation::sniff(&args.file, &bytes)
+    {
+        return run_notation(&args, &bytes, format);
     }
     if args.list {
         anyhow::bail!(
-            "--list lists the tunes of an ABC file; '{}' is not one",
+            "--list lists the tunes of an ABC file or the parts of a MusicXML file; '{}' is neither",
             args.file.display()
         );
     }
@@ -74,15 +74,23 @@ fn deliver(args: &ImportArgs, score: &str, summary: &str) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// An ABC file: `--list` its tunes, or the chosen tune as a score (moved by `--transpose`:
-/// `auto` by the octaves that fit the rig's instrument, as the compiler would).
-fn run_abc(args: &ImportArgs, bytes: &[u8]) -> Result<ExitCode> {
-    let text = abc::text_of(bytes);
+/// An ABC or MusicXML file: `--list` its tunes or parts, or the chosen one as a score (moved
+/// by `--transpose`: `auto` by the octaves that fit the rig's instrument, as the compiler
+/// would).
+fn run_notation(args: &ImportArgs, bytes: &[u8], format: Format) -> Result<ExitCode> {
     if args.list {
-        print_stdout(&abc::list(&text))?;
+        print_stdout(&notation::list(&args.file, bytes, format)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    let mut melody = abc::read_melody(&args.file, &text, &args.midi.abc)?;
+    let given = args.midi.given();
+    if !given.is_empty() {
+        eprintln!(
+            "warning: {} is not a MIDI file: {} apply only to MIDI files",
+            args.file.display(),
+            given.join(", ")
+        );
+    }
+    let mut melody = notation::read_melody(&args.file, bytes, format, &args.midi.notation)?;
     let semitones = match args.transpose.unwrap_or_default() {
         Transpose::None => 0,
         Transpose::Semitones(n) => n,

@@ -6,6 +6,7 @@
 //! it then goes through the normal stages, so `play tune.abc` is `play` of the imported score.
 
 pub mod abc;
+pub mod musicxml;
 
 mod write;
 
@@ -32,6 +33,12 @@ pub fn sniff(bytes: &[u8], name: &str) -> Option<Format> {
         return Some(Format::Mxl);
     }
     let head = &bytes[..bytes.len().min(4096)];
+    // UTF-16 (with its byte-order mark) is MusicXML's, never ABC's.
+    if head.starts_with(&[0xFF, 0xFE]) || head.starts_with(&[0xFE, 0xFF]) {
+        let text = musicxml::text_of(&head[..head.len() & !1]).unwrap_or_default();
+        return (text.contains("<score-partwise") || text.contains("<score-timewise"))
+            .then_some(Format::MusicXml);
+    }
     let text = String::from_utf8_lossy(head);
     let text = text.trim_start_matches('\u{feff}');
     if text.contains("<score-partwise") || text.contains("<score-timewise") {

@@ -1,0 +1,168 @@
+#!/usr/bin/env python3
+"""servoscore's MusicXML import against music21's reading, file by file (docs/import.md).
+
+Usage: tests/oracle/musicxml_vs_music21.py SERVOSCORE FILE.musicxml|FILE.mxl|@LIST ...
+
+For each file: the score servoscore imports, with its ornaments and grace notes taken out (they
+are played by servoscore's own rules, which music21 has no equivalent of), compiled; the part
+(and staff) servoscore chooses by default (from the import's header;
+music21 splits a part on two staves into two parts), voice
+1, tied notes as one (music21: the measure's first voice where it has voices), chords to their top note, grace
+notes left out of music21's (it gives them no time). A fermata holds its note twice as long in
+servoscore; music21's times are moved so. music21 expands the
+repeats (`expandRepeats`) and gives each note's time in seconds from its tempo marks
+(`secondsMap`, 120 a minute where there is none, as servoscore), at the sounding pitch
+(`toSoundingPitch`). Compared: each note's MIDI
+pitch and onset within 1 ms, aligned by pitch sequence. Prints the files compared, how many agree
+note for note, the share of notes that agree, and each file that does not agree with its first
+difference. Needs music21 (a venv: python3 -m venv v && v/bin/pip install music21).
+"""
+import json, os, subprocess, sys, re, difflib, collections, tempfile, warnings
+warnings.filterwarnings("ignore")
+from music21 import converter, chord, harmony, note as m21note
+
+TMP = tempfile.mkdtemp()
+S = sys.argv[1]; files = []
+for a in sys.argv[2:]:
+    # @LIST: the files named in LIST, one a line (names with spaces).
+    files += [l.rstrip("\n") for l in open(a[1:]) if l.strip()] if a.startswith("@") else [a]
+
+def ours(f):
+    p = subprocess.run([S, "import", f], capture_output=True, text=True)
+    if p.returncode != 0:
+        return None, p.stderr.strip().splitlines()[-1:]
+    m = re.search(r"% Imported from part (\d+) of .*? \(([^:)]+)(?::[^\n]*)?\), voice [^,.\n]+(?:, staff (\d+))?\.", p.stdout)
+    part = (int(m.group(1)) - 1, m.group(2), m.group(3)) if m else (0, None, None)
+    # Ornaments and grace notes aside: music21 plays neither, servoscore plays a trill as notes
+    # and a grace note in the time of the note after it (docs/score-language.md §14–15), by
+    # design. The imported score without them is compiled.
+    text = re.sub(r"\\(trill|prall|mordent|turn)\b", "", p.stdout)
+    text = re.sub(r"\\(acciaccatura|appoggiatura)\s+(\{[^}]*\}|\S+)", "", text)
+    plain = os.path.join(TMP, "imported.score")
+    with open(plain, "w") as out:
+        out.write(text)
+    p = subprocess.run([S, "compile", plain, "--transpose", "auto", "--format", "json"], capture_output=True, text=True)
+    if p.returncode != 0:
+        return None, [l for l in p.stderr.splitlines() if l.startswith("error")][:1]
+    d = json.loads(p.stdout)
+    # Grace notes (and the notes they take time from) are told by the score's \acciaccatura /
+    # \appoggiatura: servoscore's JSON notes carry the line and column; keep all, mark none.
+    ns = [(round(n["midi"]), n["start_s"]) for n in d["notes"]]
+    # --transpose auto moves by octaves: undo it from the first note's octave against the file.
+    return (part, ns, d.get("transposed_by", 0)), None
+
+def theirs(f, chosen):
+    place, pid, staff = chosen
+    s = converter.parse(f)
+    parts = list(s.parts)
+    # music21 splits a part on several staves into parts "P1-Staff1", "P1-Staff2".
+    wanted = [f"{pid}-Staff{staff}", pid] if staff else [pid]
+    part = next((p for w in wanted for p in parts if p.id == w), None)
+    if part is None:
+        if place >= len(parts):
+            return []
+        part = parts[place]
+    # What the part sounds: a transposing instrument's (or an octave-transposing voice's)
+    # written notes moved by its <transpose>, as servoscore reads them.
+    try:
+        part = part.toSoundingPitch()
+    except Exception:
+        pass
+    try:
+        part = part.expandRepeats()
+    except Exception:
+        pass
+    out = []
+    for el in part.flatten().secondsMap:
+        e = el["element"]
+        # Chord symbols (harmony) are not notes of the part.
+        if isinstance(e, harmony.ChordSymbol):
+            continue
+        if isinstance(e, (m21note.Note, chord.Chord)) and e.duration.isGrace:
+            continue
+        if isinstance(e, m21note.Note):
+            pitch = e.pitch.midi
+        elif isinstance(e, chord.Chord):
+            pitch = max(p.midi for p in e.pitches)
+        else:
+            continue
+        fermata = any(type(x).__name__ == "Fermata" for x in e.expressions)
+        out.append((pitch, el["offsetSeconds"], e, el["durationSeconds"] if fermata else 0.0))
+    # Voice 1: where a measure has voices, music21 keeps them as Voice streams; keep notes whose
+    # voice is the first (or that have none).
+    kept = []
+    for pitch, t, e, hold in out:
+        voice = e.activeSite if e.activeSite is not None and e.activeSite.classes[0] == "Voice" else None
+        if voice is not None and str(voice.id) not in ("1", "0"):
+            continue
+        tie = e.tie.type if getattr(e, "tie", None) is not None else None
+        kept.append((pitch, t, hold, tie))
+    kept.sort(key=lambda x: x[1])
+    # A note after a tie's start at the same pitch continues it, whether or not its own tie
+    # says so (<tie type="start"/> alone is enough for servoscore and for the standard).
+    joined = []
+    for k in kept:
+        if joined and joined[-1][3] in ("start", "continue") and joined[-1][0] == k[0]:
+            joined[-1] = (joined[-1][0], joined[-1][1], joined[-1][2], k[3])
+            continue
+        joined.append(k)
+    kept = [(p, t, h) for p, t, h, _ in joined]
+    # servoscore holds a note with a fermata twice its length (docs/score-language.md §15):
+    # the notes after it come that much later.
+    shifted, extra, held_at = [], 0.0, None
+    for pitch, t, hold in kept:
+        if held_at is not None and t > held_at[0] + 1e-9:
+            extra += held_at[1]; held_at = None
+        shifted.append((pitch, t + extra))
+        if hold > 0 and (held_at is None or hold > held_at[1]):
+            held_at = (t, hold)
+    kept = shifted
+    # A chord's notes at one time: the top.
+    merged = []
+    for pitch, t in kept:
+        if merged and abs(merged[-1][1] - t) < 1e-9:
+            merged[-1] = (max(merged[-1][0], pitch), t)
+        else:
+            merged.append((pitch, t))
+    return merged
+
+files_compared = same = total = matched = 0
+failed = collections.Counter(); differ = []
+for f in files:
+    got, why = ours(f)
+    if got is None:
+        failed["servoscore: " + (why[0][:80] if why else "?")] += 1; continue
+    part, a, moved = got
+    a = [(p - moved, t) for p, t in a]
+    try:
+        b = theirs(f, part)
+    except Exception as e:
+        failed["music21: " + type(e).__name__] += 1; continue
+    files_compared += 1
+    ka = [(p, round(t * 1000)) for p, t in a]; kb = [(p, round(t * 1000)) for p, t in b]
+    sm = difflib.SequenceMatcher(None, [k[0] for k in ka], [k[0] for k in kb], autojunk=False)
+    m = 0; first = None
+    for blk in sm.get_matching_blocks():
+        for i in range(blk.size):
+            if abs(ka[blk.a + i][1] - kb[blk.b + i][1]) <= 1:
+                m += 1
+            elif first is None:
+                first = (blk.a + i, ka[blk.a + i], kb[blk.b + i])
+    n = max(len(ka), len(kb)); total += n; matched += m
+    if m == n:
+        same += 1
+    else:
+        differ.append(f"{f}: {m}/{n}; servoscore {len(ka)} notes, music21 {len(kb)}; first onset difference {first}")
+print(f"files compared {files_compared} (not compared: {dict(failed)}); identical {same}; "
+      f"notes matched (pitch, onset ±1 ms) {matched}/{total} = {100 * matched / max(total, 1):.1f}%")
+for d in differ:
+    print("  " + d)
+
+# As a check (.ci/run): ORACLE_MIN_NOTES (per cent of notes that must agree) and
+# ORACLE_MIN_COMPARED (how many must have been compared) make a shortfall the exit status 1.
+min_notes = float(os.environ.get("ORACLE_MIN_NOTES", "0"))
+min_compared = int(os.environ.get("ORACLE_MIN_COMPARED", "0"))
+share = 100 * matched / max(total, 1)
+if share < min_notes or files_compared < min_compared:
+    print(f"FAILED: {share:.1f}% of notes agree over {files_compared} compared; wanted at least {min_notes}% over {min_compared}")
+    sys.exit(1)
