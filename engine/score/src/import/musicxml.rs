@@ -338,17 +338,6 @@ fn voice_staff(note: Node<'_, '_>) -> (String, u32) {
     )
 }
 
-/// The voice read by default: the first with a pitched note on the chosen staff.
-fn first_voice(measures: &[(Node<'_, '_>, Node<'_, '_>)], staff: Option<u32>) -> Option<String> {
-    measures
-        .iter()
-        .flat_map(|(_, music)| music.children())
-        .filter(|n| n.has_tag_name("note") && child(*n, "rest").is_none())
-        .map(voice_staff)
-        .find(|(_, s)| staff.is_none_or(|want| *s == want))
-        .map(|(v, _)| v)
-}
-
 /// A note value's name (`<type>`) in whole notes.
 fn type_length(name: &str) -> Option<Frac> {
     let den = match name {
@@ -380,6 +369,14 @@ fn dotted(length: Frac, dots: usize) -> Option<Frac> {
         total = total.checked_add(part)?;
     }
     Some(total)
+}
+
+/// Whether a note's `<notations>` hold a `<tag type="kind">`.
+fn marked(notations: &[Node<'_, '_>], tag: &str, kind: &str) -> bool {
+    notations.iter().any(|n| {
+        n.children()
+            .any(|t| t.has_tag_name(tag) && t.attribute("type") == Some(kind))
+    })
 }
 
 /// `a − b`.
@@ -775,10 +772,7 @@ impl Reader<'_> {
         let tie = node
             .children()
             .any(|n| n.has_tag_name("tie") && n.attribute("type") == Some("start"))
-            || notations.iter().any(|n| {
-                n.children()
-                    .any(|t| t.has_tag_name("tied") && t.attribute("type") == Some("start"))
-            });
+            || marked(&notations, "tied", "start");
         if is_chord {
             // Keep the top note of the chord.
             if let (Some(at), Some(p)) = (self.last_note, pitch)
@@ -833,14 +827,10 @@ impl Reader<'_> {
             Some(w) if (w.to_f64() - from_duration.to_f64()).abs() <= 0.05 * w.to_f64() => w,
             _ => from_duration,
         };
-        let slur_start = notations.iter().any(|n| {
-            n.children()
-                .any(|s| s.has_tag_name("slur") && s.attribute("type") == Some("start"))
-        });
-        let slur_stop = notations.iter().any(|n| {
-            n.children()
-                .any(|s| s.has_tag_name("slur") && s.attribute("type") == Some("stop"))
-        });
+        let (slur_start, slur_stop) = (
+            marked(&notations, "slur", "start"),
+            marked(&notations, "slur", "stop"),
+        );
         if slur_start && !self.slur_open && pitch.is_some() {
             self.push(Item::SlurStart)?;
             self.slur_open = true;
@@ -878,11 +868,7 @@ impl Reader<'_> {
             self.push(Item::SlurEnd)?;
             self.slur_open = false;
         }
-        let tuplet_stop = notations.iter().any(|n| {
-            n.children()
-                .any(|t| t.has_tag_name("tuplet") && t.attribute("type") == Some("stop"))
-        });
-        if tuplet_stop {
+        if marked(&notations, "tuplet", "stop") {
             self.close_tuplet()?;
         }
         Ok(())
@@ -1089,33 +1075,27 @@ pub fn read(text: &str, options: &MusicXmlOptions) -> Result<Melody, ImportError
             None => staves[0],
         })
     });
+    // The voices with notes on a staff (on any: `None`), in the order they first play.
+    let voices_on = |staff: Option<u32>| -> Vec<String> {
+        let mut voices: Vec<String> = Vec::new();
+        for (v, s) in &pitched {
+            if staff.is_none_or(|want| want == *s) && !voices.contains(v) {
+                voices.push(v.clone());
+            }
+        }
+        voices
+    };
+    let on_staff = |staff: Option<u32>| staff.map_or(String::new(), |s| format!(" on staff {s}"));
     // A voice asked for that the part does not have is refused, naming those it has (on the
     // staff asked for, or on any).
     if let Some(v) = &options.voice {
-        let mut voices: Vec<&String> = pitched
-            .iter()
-            .filter(|(_, s)| options.staff.is_none_or(|want| want == *s))
-            .map(|(v, _)| v)
-            .collect();
-        voices.dedup();
-        let mut unique: Vec<&String> = Vec::new();
-        for x in voices {
-            if !unique.contains(&x) {
-                unique.push(x);
-            }
-        }
-        if !unique.contains(&v) {
+        let voices = voices_on(options.staff);
+        if !voices.contains(v) {
             return Err(ImportError::Choice(format!(
                 "part {id} ({name}) of {} has no voice {v:?}{}; its voices are {}",
                 options.file_name,
-                options
-                    .staff
-                    .map_or(String::new(), |s| format!(" on staff {s}")),
-                unique
-                    .iter()
-                    .map(|x| x.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                on_staff(options.staff),
+                voices.join(", ")
             )));
         }
     }
@@ -1123,42 +1103,17 @@ pub fn read(text: &str, options: &MusicXmlOptions) -> Result<Melody, ImportError
         staff,
         ..options.clone()
     };
+    let voices = voices_on(options.staff);
     let voice = match &options.voice {
         Some(v) => v.clone(),
-        None => first_voice(&measures, options.staff).ok_or_else(|| {
+        None => voices.first().cloned().ok_or_else(|| {
             ImportError::Choice(format!(
                 "part {id} ({name}) of {} has no notes{}",
                 options.file_name,
-                options
-                    .staff
-                    .map_or(String::new(), |s| format!(" on staff {s}"))
+                on_staff(options.staff)
             ))
         })?,
     };
-    let voices: Vec<String> = {
-        let mut seen: Vec<String> = Vec::new();
-        for (v, s) in measures
-            .iter()
-            .flat_map(|(_, m)| m.children())
-            .filter(|n| n.has_tag_name("note"))
-            .map(voice_staff)
-        {
-            if options.staff.is_none_or(|want| want == s) && !seen.contains(&v) {
-                seen.push(v);
-            }
-        }
-        seen
-    };
-    if !voices.contains(&voice) {
-        return Err(ImportError::Choice(format!(
-            "part {id} ({name}) of {} has no voice {voice:?}{}; its voices are {}",
-            options.file_name,
-            options
-                .staff
-                .map_or(String::new(), |s| format!(" on staff {s}")),
-            voices.join(", ")
-        )));
-    }
     let mut reader = Reader {
         options,
         part: id.clone(),
