@@ -203,11 +203,27 @@ fn mxl(dir: &Path) -> PathBuf {
 }
 
 #[test]
-fn a_compressed_mxl_and_a_utf16_file_read_as_the_plain_file() {
+fn a_compressed_mxl_and_a_utf16_file_read_as_the_plain_file_and_the_mxl_plays() {
     let dir = tempfile::tempdir().unwrap();
     let plain = compiled(&[&features().display().to_string()]);
     let packed = mxl(dir.path());
     assert_eq!(compiled(&[&packed.display().to_string()]), plain);
+    // And it plays on the simulated rig, every note heard.
+    let o = run_in(
+        dir.path(),
+        &["play", &packed.display().to_string(), "--out", "played"],
+    );
+    assert_exit(&o, 0);
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("played/report.json")).unwrap(),
+    )
+    .unwrap();
+    let notes = report["notes"].as_array().unwrap();
+    assert_eq!(notes.len(), plain.len());
+    assert!(
+        notes.iter().all(|n| n["measured_hz"].as_f64().is_some()),
+        "{report}"
+    );
     // UTF-16 with its byte-order mark, as Finale writes.
     let utf16 = dir.path().join("features16.xml");
     let mut bytes = vec![0xFF, 0xFE];
