@@ -48,6 +48,16 @@ fn a_tune_with_repeats_endings_tuplets_chords_and_graces_plays_as_the_standard_s
     // The tie makes one note of a3- a2 (five eighths, less the grace note's time).
     let tied = notes.iter().find(|n| n.0 == "A5").unwrap();
     assert!((tied.2 - (5.0 * e - grace)).abs() < 1e-6, "{tied:?}");
+    // --priority lowest keeps the chord's bottom note, c, in both passes; nothing else moves.
+    let lowest = compiled_notes(
+        tempfile::tempdir().unwrap().path(),
+        &[&file, "--tune", "1", "--priority", "lowest"],
+    );
+    let mut want_lowest = want.clone();
+    for k in [9, 22] {
+        want_lowest[k].0 = "C5";
+    }
+    assert_onsets(&lowest, &want_lowest);
 }
 
 #[test]
@@ -286,7 +296,7 @@ fn import_lists_the_tunes_and_writes_the_chosen_one_with_what_it_dropped() {
         assert!(score.contains(kept), "{kept} in\n{score}");
     }
     assert!(
-        score.contains("2 × chord notes below the top note"),
+        score.contains("2 × chord note(s) below the top note"),
         "{score}"
     );
     // And it compiles as the ABC file does.
@@ -389,6 +399,7 @@ fn mutated_and_random_abc_never_panics() {
                 tune: (!tune.number.is_empty()).then(|| tune.number.clone()),
                 voice: None,
                 file_name: format!("case{case}.abc"),
+                priority: Default::default(),
             };
             if let Ok(melody) = abc::read(&text, &options) {
                 let score = import::write(&melody);

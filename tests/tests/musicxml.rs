@@ -108,6 +108,15 @@ fn list_names_the_parts_and_part_voice_and_staff_choose_the_music() {
     // bottom, top, middle), a forward (a rest) and D at 1.5 s.
     let piano = compiled(&[&file, "--part", "Piano"]);
     assert_onsets(&piano, &[("G5", 0.0), ("D5", 1.5)]);
+    // --priority keeps another note of the chord: the bottom C, or the one written last, E.
+    assert_onsets(
+        &compiled(&[&file, "--part", "Piano", "--priority", "lowest"]),
+        &[("C5", 0.0), ("D5", 1.5)],
+    );
+    assert_onsets(
+        &compiled(&[&file, "--part", "Piano", "--priority", "last"]),
+        &[("E5", 0.0), ("D5", 1.5)],
+    );
     // By place and by id, the same; voice 5 (staff 2) is the left hand's C4 whole note.
     assert_eq!(compiled(&[&file, "--part", "1"]), piano);
     assert_eq!(compiled(&[&file, "--part", "P1", "--staff", "1"]), piano);

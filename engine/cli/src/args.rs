@@ -144,7 +144,8 @@ pub struct MidiArgs {
     /// Format 2 files: which sequence to read (counting from 1); default the first with notes.
     #[arg(long, value_name = "N")]
     pub sequence: Option<usize>,
-    /// Which note plays when several sound at once.
+    /// Which note plays when several sound at once (MIDI), or which note of a chord is kept
+    /// (ABC, MusicXML).
     #[arg(long, value_enum, default_value_t = PriorityArg::Highest)]
     pub priority: PriorityArg,
     /// Let the automatic choice take channel 10 (drums) too.
@@ -672,7 +673,7 @@ pub struct Ros2SimArgs {
 
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import tunes.abc --list\n  servoscore import tunes.abc --tune 12 -o tune12.score\n  servoscore play tunes.abc --tune 'Drowsy Maggie'\n  servoscore import chorale.musicxml --list\n  servoscore import chorale.mxl --part Soprano -o soprano.score\n  servoscore play sonata.musicxml --part 1 --staff 1\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md.\n\nAn ABC file's tune, or a MusicXML file's part (one voice, one staff or every staff of it), keeps\nits structure: repeats and endings stay repeats, key, metre and tempo changes, ties, tuplets,\ngrace notes, slurs, decorations and navigation marks are written in the score's language;\nchords keep their top note; what could not be kept is counted in the header comment. See\ndocs/import.md."
+    after_help = "Examples:\n  servoscore import song.mid -o song.score\n  servoscore import song.mid --track 3 --channel 2 --priority last\n  servoscore import tunes.abc --list\n  servoscore import tunes.abc --tune 12 -o tune12.score\n  servoscore play tunes.abc --tune 'Drowsy Maggie'\n  servoscore import chorale.musicxml --list\n  servoscore import chorale.mxl --part Soprano -o soprano.score\n  servoscore play sonata.musicxml --part 1 --staff 1\n  servoscore import song.mid --transpose auto | less\n  servoscore play song.mid\n\nWithout -o the score is printed. The melody is chosen from the parts (a channel of a track):\ntrack names like melody, lead, vocal or solo, a higher mean pitch, less polyphony and more notes\ncount for a part; channel 10 (drums) is left out unless named. The parts, and what the skyline\ndropped or shortened, are in the score's header comment. Repairs of a damaged file are printed\nas warnings naming the track, the byte offset and the time. See docs/midi.md.\n\nAn ABC file's tune, or a MusicXML file's part (one voice, one staff or every staff of it), keeps\nits structure: repeats and endings stay repeats, key, metre and tempo changes, ties, tuplets,\ngrace notes, slurs, decorations and navigation marks are written in the score's language;\nchords keep their top note (--priority lowest or last: another); what could not be kept is counted in the header comment. See\ndocs/import.md."
 )]
 pub struct ImportArgs {
     /// The MIDI file (a Standard MIDI File, .mid, .midi, .kar, or RIFF .rmi), ABC file (one or

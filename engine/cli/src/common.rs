@@ -57,15 +57,7 @@ pub fn read_score(
         return midi::midi_source(path, &bytes, options);
     }
     if let Some(format) = notation::sniff(path, &bytes) {
-        let given = midi_args.given();
-        if !given.is_empty() {
-            eprintln!(
-                "warning: {} is not a MIDI file: {} apply only to MIDI files",
-                path.display(),
-                given.join(", ")
-            );
-        }
-        return notation::notation_source(path, &bytes, format, &midi_args.notation);
+        return notation::notation_source(path, &bytes, format, midi_args);
     }
     for (given, a_kind, kind) in [
         (midi_args.given(), "a MIDI", "MIDI"),

@@ -44,11 +44,7 @@ pub fn import_options(
             track: args.track,
             channel: args.channel,
             include_drums: args.drums,
-            priority: match args.priority {
-                PriorityArg::Highest => smf::Priority::Highest,
-                PriorityArg::Lowest => smf::Priority::Lowest,
-                PriorityArg::Last => smf::Priority::Last,
-            },
+            priority: priority(args.priority),
             transpose: match transpose {
                 Transpose::None => smf::Transpose::None,
                 Transpose::Auto => smf::Transpose::Auto,
@@ -112,4 +108,13 @@ pub fn display_name(path: &Path) -> String {
         || path.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
     )
+}
+
+/// `--priority` as the importers take it (MIDI's skyline, ABC's and MusicXML's chords).
+pub fn priority(arg: PriorityArg) -> smf::Priority {
+    match arg {
+        PriorityArg::Highest => smf::Priority::Highest,
+        PriorityArg::Lowest => smf::Priority::Lowest,
+        PriorityArg::Last => smf::Priority::Last,
+    }
 }

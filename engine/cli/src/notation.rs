@@ -8,7 +8,7 @@ use anyhow::Result;
 use servoscore::SourceFile;
 use servoscore_score::import::{self, Format, Melody, abc, musicxml};
 
-use crate::args::NotationArgs;
+use crate::args::MidiArgs;
 use crate::midi::display_name;
 
 /// What the content of `bytes` (read from `path`) is, when it is a format `import` reads:
@@ -41,8 +41,22 @@ pub fn read_melody(
     path: &Path,
     bytes: &[u8],
     format: Format,
-    args: &NotationArgs,
+    midi_args: &MidiArgs,
 ) -> Result<Melody> {
+    let args = &midi_args.notation;
+    // `--priority` chooses a chord's note here too; the rest of MIDI's options do not apply.
+    let midi_only: Vec<&str> = midi_args
+        .given()
+        .into_iter()
+        .filter(|o| *o != "--priority")
+        .collect();
+    if !midi_only.is_empty() {
+        eprintln!(
+            "warning: {} is not a MIDI file: {} apply only to MIDI files",
+            path.display(),
+            midi_only.join(", ")
+        );
+    }
     let given = args.given_but_not_for(Some(format));
     if !given.is_empty() {
         eprintln!(
@@ -63,6 +77,7 @@ pub fn read_melody(
                 tune: args.tune.clone(),
                 voice: args.voice.clone(),
                 file_name: display_name(path),
+                priority: crate::midi::priority(midi_args.priority),
             },
         ),
         Format::MusicXml | Format::Mxl => musicxml::read(
@@ -72,6 +87,7 @@ pub fn read_melody(
                 voice: args.voice.clone(),
                 staff: args.staff,
                 file_name: display_name(path),
+                priority: crate::midi::priority(midi_args.priority),
             },
         ),
     }
@@ -88,9 +104,9 @@ pub fn notation_source(
     path: &Path,
     bytes: &[u8],
     format: Format,
-    args: &NotationArgs,
+    midi_args: &MidiArgs,
 ) -> Result<SourceFile> {
-    let melody = read_melody(path, bytes, format, args)?;
+    let melody = read_melody(path, bytes, format, midi_args)?;
     Ok(SourceFile::new(
         format!("{} (as imported)", path.display()),
         import::write(&melody),

@@ -88,6 +88,7 @@ fn bench_import(c: &mut Criterion) {
                     tune: Some(tune.number.clone()),
                     voice: None,
                     file_name: "bench.abc".into(),
+                    priority: Default::default(),
                 };
                 let melody = abc::read(&abc_text, &options).unwrap();
                 black_box(import::write(&melody));

@@ -82,15 +82,7 @@ fn run_notation(args: &ImportArgs, bytes: &[u8], format: Format) -> Result<ExitC
         print_stdout(&notation::list(&args.file, bytes, format)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    let given = args.midi.given();
-    if !given.is_empty() {
-        eprintln!(
-            "warning: {} is not a MIDI file: {} apply only to MIDI files",
-            args.file.display(),
-            given.join(", ")
-        );
-    }
-    let mut melody = notation::read_melody(&args.file, bytes, format, &args.midi.notation)?;
+    let mut melody = notation::read_melody(&args.file, bytes, format, &args.midi)?;
     let semitones = match args.transpose.unwrap_or_default() {
         Transpose::None => 0,
         Transpose::Semitones(n) => n,

@@ -48,6 +48,8 @@ pub struct AbcOptions {
     pub voice: Option<String>,
     /// The file's name, for the header comment.
     pub file_name: String,
+    /// Which note of a chord `[CEG]` is kept.
+    pub priority: super::Priority,
 }
 
 /// One tune of a file, for `--list`.
@@ -150,6 +152,8 @@ pub fn read(text: &str, options: &AbcOptions) -> Result<Melody, ImportError> {
 
 struct Reader {
     melody: Melody,
+    /// Which note of a chord is kept.
+    priority: super::Priority,
     dropped: Dropped,
     seen_key: bool,
     unit: Frac,
@@ -212,6 +216,7 @@ impl Reader {
             voice: None,
             voices_seen: Vec::new(),
             want_voice: options.voice.clone(),
+            priority: options.priority,
             tied_from: None,
             pending_marks: Marks::default(),
             coda_seen: false,
@@ -1227,10 +1232,17 @@ impl Reader {
         let Some(&(_, first_length)) = notes.first() else {
             return;
         };
-        let top = notes.iter().map(|(p, _)| *p).max_by_key(|p| p.midi());
+        let priority = self.priority;
+        let top = notes.iter().map(|(p, _)| *p).reduce(|kept, candidate| {
+            if super::chord_prefers(priority, kept, candidate) {
+                candidate
+            } else {
+                kept
+            }
+        });
         if notes.len() > 1 && self.reading() {
             for _ in 1..notes.len() {
-                self.dropped.add("chord notes below the top note");
+                self.dropped.add(super::chord_dropped(priority));
             }
         }
         let Some(top) = top else { return };

@@ -354,7 +354,7 @@ pub struct Melody {
     /// Where it came from, for the header: "tune X:3 of tunes.abc", "part P1 (Flute)".
     pub source: String,
     pub items: Vec<Item>,
-    /// What was dropped, one line each ("12 chord notes below the top note").
+    /// What was dropped, one line each ("12 × chord note(s) below the top note").
     pub dropped: Vec<String>,
     /// Problems with a place: "measure 12: …", "line 4, column 7: …".
     pub warnings: Vec<String>,
@@ -423,6 +423,28 @@ pub enum ImportError {
     },
     #[error("{0}")]
     Choice(String),
+}
+
+/// Which note of a chord the melody keeps (`--priority`, as for MIDI files): the top one by
+/// default.
+pub use servoscore_midi::Priority;
+
+/// Whether `candidate`, written after `kept` in the same chord, is the note to keep instead.
+pub(crate) fn chord_prefers(priority: Priority, kept: Pitch, candidate: Pitch) -> bool {
+    match priority {
+        Priority::Highest => candidate.midi() > kept.midi(),
+        Priority::Lowest => candidate.midi() < kept.midi(),
+        Priority::Last => true,
+    }
+}
+
+/// What the header says of the chord notes a `priority` left out.
+pub(crate) fn chord_dropped(priority: Priority) -> &'static str {
+    match priority {
+        Priority::Highest => "chord note(s) below the top note",
+        Priority::Lowest => "chord note(s) above the bottom note",
+        Priority::Last => "chord note(s) before the last one written",
+    }
 }
 
 /// The most notes one import keeps (the compiler's own bound applies after).

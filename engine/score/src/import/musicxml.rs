@@ -50,6 +50,8 @@ pub struct MusicXmlOptions {
     /// The staff (`<staff>`, a keyboard part's 1 or 2); default every staff of the voice.
     pub staff: Option<u32>,
     pub file_name: String,
+    /// Which note of a chord is kept.
+    pub priority: super::Priority,
 }
 
 /// One part of a score, as `import --list` shows it.
@@ -774,7 +776,7 @@ impl Reader<'_> {
             .any(|n| n.has_tag_name("tie") && n.attribute("type") == Some("start"))
             || marked(&notations, "tied", "start");
         if is_chord {
-            // Keep the top note of the chord.
+            // Keep the chord's note `priority` says (the top one by default).
             if let (Some(at), Some(p)) = (self.last_note, pitch)
                 && let Some(Item::Note {
                     pitch: Some(kept),
@@ -783,12 +785,13 @@ impl Reader<'_> {
                     ..
                 }) = self.items.get_mut(at)
             {
-                if p.midi() > kept.midi() {
+                if super::chord_prefers(self.options.priority, *kept, p) {
                     *kept = p;
                     *kept_tie = tie;
                 }
                 kept_marks.fermata |= marks.fermata;
-                self.dropped.add("chord note(s) below the top note");
+                self.dropped
+                    .add(super::chord_dropped(self.options.priority));
             }
             return Ok(());
         }
