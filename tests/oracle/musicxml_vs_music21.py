@@ -22,6 +22,8 @@ warnings.filterwarnings("ignore")
 from music21 import converter, chord, harmony, note as m21note
 
 TMP = tempfile.mkdtemp()
+# Files whose repeats music21 could not expand (its ExpanderException: "badly formed repeats").
+unexpanded = set()
 S = sys.argv[1]; files = []
 for a in sys.argv[2:]:
     # @LIST: the files named in LIST, one a line (names with spaces).
@@ -70,8 +72,9 @@ def theirs(f, chosen):
         pass
     try:
         part = part.expandRepeats()
-    except Exception:
-        pass
+    except Exception as e:
+        # Compared unexpanded, and said so in the file's line.
+        unexpanded.add(f)
     out = []
     for el in part.flatten().secondsMap:
         e = el["element"]
@@ -152,7 +155,8 @@ for f in files:
     if m == n:
         same += 1
     else:
-        differ.append(f"{f}: {m}/{n}; servoscore {len(ka)} notes, music21 {len(kb)}; first onset difference {first}")
+        note = "; music21 could not expand its repeats" if f in unexpanded else ""
+        differ.append(f"{f}: {m}/{n}; servoscore {len(ka)} notes, music21 {len(kb)}; first onset difference {first}{note}")
 print(f"files compared {files_compared} (not compared: {dict(failed)}); identical {same}; "
       f"notes matched (pitch, onset ±1 ms) {matched}/{total} = {100 * matched / max(total, 1):.1f}%")
 for d in differ:
