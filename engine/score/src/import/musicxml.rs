@@ -362,15 +362,14 @@ fn type_length(name: &str) -> Option<Frac> {
     Frac::new(1, den)
 }
 
-/// `length` with `dots` dots.
+/// `length` with `dots` dots: the language's own rule (a dotted whole note's length, as a
+/// factor), so that a breve or a long, which no score note value names, is dotted alike.
 fn dotted(length: Frac, dots: usize) -> Option<Frac> {
-    let mut total = length;
-    let mut part = length;
-    for _ in 0..dots.min(4) {
-        part = part.checked_mul(Frac::new(1, 2)?)?;
-        total = total.checked_add(part)?;
-    }
-    Some(total)
+    let factor = crate::theory::note_value_length(crate::syntax::ast::NoteValue {
+        denominator: 1,
+        dots: dots.min(4) as u32,
+    });
+    length.checked_mul(factor)
 }
 
 /// Whether a note's `<notations>` hold a `<tag type="kind">`.
