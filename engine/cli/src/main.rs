@@ -73,7 +73,28 @@ fn init_log() {
     }
 }
 
+/// Keeps the heap's freed memory for the next allocation instead of handing each large block
+/// back to the kernel. glibc serves every block of 128 KiB or more with its own mmap and
+/// unmaps it on free, so a score's stages (the parser's token queue, the syntax tree, the
+/// notes, the keyframes) each fault in fresh zeroed pages where the stage before freed as many:
+/// a third of `check`'s page faults on 10,000 notes (2,115 → 1,448). Blocks from 32 MiB still
+/// get their own mapping, so a million-note compile's largest buffers are returned as before.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory_for_reuse() {
+    const THRESHOLD: libc::c_int = 32 << 20;
+    // SAFETY: mallopt only sets allocator parameters; it is called before any other thread
+    // exists. A refusal (0) leaves glibc's defaults, which are correct, only slower.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, THRESHOLD);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, THRESHOLD);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory_for_reuse() {}
+
 fn main() -> ExitCode {
+    keep_freed_memory_for_reuse();
     init_log();
     let cli = Cli::parse();
     match run(cli.command) {

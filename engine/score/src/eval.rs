@@ -53,7 +53,8 @@ pub enum Approach {
 }
 
 /// When and how a slide moves the pitch from the previous note to this one.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(test, derive(serde::Serialize))]
 pub struct SlideShape {
     /// When the pitch starts to move, in seconds from the start of the piece.
     pub start_s: f64,
@@ -62,7 +63,8 @@ pub struct SlideShape {
 }
 
 /// Vibrato of one note.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(test, derive(serde::Serialize))]
 pub struct Vibrato {
     /// Peak deviation either side of the pitch, in cents.
     pub depth_cents: f64,

@@ -14,7 +14,6 @@
 //! it (the trajectory stage rejects passages that are too fast). The first `move` may have a
 //! negative time: the finger gets into place before the first beat.
 
-use serde::Serialize;
 use servoscore_plugin_sdk::pitch::note_name;
 use servoscore_plugin_sdk::{
     ArgValue as SdkArg, CommandArg, Instrument, InstrumentCommand, InstrumentError, InstrumentInfo,
@@ -25,8 +24,9 @@ use crate::diagnostic::Diagnostic;
 use crate::eval::{Approach, Note, TimedCommand, Timeline};
 use crate::syntax::ast::{self, SlideCurve};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(test, derive(serde::Serialize))]
+#[cfg_attr(test, serde(rename_all = "lowercase"))]
 pub enum Action {
     Move,
     Press,
@@ -46,7 +46,8 @@ impl Action {
 }
 
 /// How a `slide` keyframe gets to its position.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(test, derive(serde::Serialize))]
 pub struct SlidePath {
     /// When the finger starts moving from `from_mm`.
     pub start_s: f64,
@@ -58,7 +59,8 @@ pub struct SlidePath {
 }
 
 /// Vibrato to add on top of a held position.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(test, derive(serde::Serialize))]
 pub struct KeyframeVibrato {
     pub depth_cents: f64,
     pub rate_hz: f64,
@@ -69,7 +71,8 @@ pub struct KeyframeVibrato {
 }
 
 /// One keyframe of the finger.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(test, derive(serde::Serialize))]
 pub struct Keyframe {
     pub time_s: f64,
     pub action: Action,
@@ -83,9 +86,9 @@ pub struct Keyframe {
     pub depth_mm: f64,
     /// Boxed, as `vibrato`: most keyframes have neither, and a million-note score has three
     /// million keyframes (64 bytes each instead of 128).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(test, serde(skip_serializing_if = "Option::is_none"))]
     pub slide: Option<Box<SlidePath>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(test, serde(skip_serializing_if = "Option::is_none"))]
     pub vibrato: Option<Box<KeyframeVibrato>>,
 }
 

@@ -12,7 +12,7 @@ pub fn run(args: CheckArgs) -> Result<ExitCode> {
     let mut instrument = instrument(&common)?;
     let mut failed = false;
     let mut warnings = 0;
-    for file in &files {
+    for (i, file) in files.iter().enumerate() {
         let source = read_score(
             file,
             common.rig.as_deref(),
@@ -25,7 +25,9 @@ pub fn run(args: CheckArgs) -> Result<ExitCode> {
         warnings += outcome.diagnostics.iter().filter(|d| !d.is_error()).count();
         failed |= outcome.has_errors();
         // Each file starts with a fresh instrument: commands in one score do not leak.
-        instrument = crate::common::instrument(&common)?;
+        if i + 1 < files.len() {
+            instrument = crate::common::instrument(&common)?;
+        }
     }
     if !failed {
         eprintln!(

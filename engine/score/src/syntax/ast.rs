@@ -379,8 +379,9 @@ pub enum SlideTime {
     Seconds(f64),
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(test, derive(serde::Serialize))]
+#[cfg_attr(test, serde(rename_all = "lowercase"))]
 pub enum SlideCurve {
     /// Constant speed in pitch (cents per second).
     Linear,
