@@ -321,3 +321,152 @@ fn pitch_gives_clear_errors_for_missing_and_broken_wav_files() {
         text(&o.stderr)
     );
 }
+
+/// A recording made in a room: `seconds` of each part, the notes at `amplitude`, with a DC
+/// offset and mains hum whose 3rd harmonic (150.4 Hz) sits beside D3 (146.8 Hz).
+fn room_recording(parts: &[(Option<f64>, f64)], amplitude: f64, rate: u32) -> Vec<f64> {
+    let r = f64::from(rate);
+    let mut out = Vec::new();
+    for &(hz, seconds) in parts {
+        for i in 0..(seconds * r) as usize {
+            let t = i as f64 / r;
+            out.push(hz.map_or(0.0, |hz| {
+                (1..=6)
+                    .map(|k| {
+                        amplitude / k as f64 * (std::f64::consts::TAU * hz * k as f64 * t).sin()
+                    })
+                    .sum()
+            }));
+        }
+    }
+    for (i, x) in out.iter_mut().enumerate() {
+        let t = i as f64 / r;
+        let w = std::f64::consts::TAU * 50.13 * t;
+        *x += 0.02 + 0.0005 * w.sin() + 0.0025 * (3.0 * w + 1.0).sin();
+    }
+    out
+}
+
+#[test]
+fn pitch_takes_a_room_s_hum_dc_and_level_out_and_names_clipping() {
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("room.wav");
+    let parts = [
+        (None, 1.0),
+        (Some(146.83), 1.0),
+        (None, 0.6),
+        (Some(220.0), 1.0),
+        (None, 1.0),
+    ];
+    std::fs::write(
+        &wav,
+        wav_bytes(&room_recording(&parts, 0.01, 44_100), 44_100, 1, 16),
+    )
+    .unwrap();
+    let silent = |t: f64| t < 0.95 || (2.1..2.55).contains(&t) || t > 3.7;
+    let track = |extra: &[&str]| {
+        let csv = dir.path().join("room.csv");
+        let mut args = vec![
+            "pitch",
+            wav.to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = run_in(dir.path(), &args);
+        assert_exit(&o, 0);
+        (
+            rows(&std::fs::read_to_string(&csv).unwrap()),
+            text(&o.stderr),
+        )
+    };
+    // As recorded, the hum is heard as a note in the silences.
+    let (raw, _) = track(&["--raw"]);
+    let hum_heard = raw
+        .iter()
+        .filter(|(t, f, ..)| silent(*t) && *f > 0.0)
+        .count();
+    assert!(
+        hum_heard > 100,
+        "{hum_heard} voiced rows in the raw silences"
+    );
+    // Through the front end: the silences are silent and both notes are heard in tune.
+    let (rows, stderr) = track(&[]);
+    assert!(stderr.contains("mains hum at 50.1"), "{stderr}");
+    assert!(stderr.contains("DC +0.0200 removed"), "{stderr}");
+    for (t, f, n, _) in &rows {
+        if silent(*t) {
+            assert_eq!(*f, 0.0, "at {t} s the room was heard as {f} Hz\n{stderr}");
+        }
+        for (from, to, hz, name) in [(1.1, 1.9, 146.83, "D3"), (2.7, 3.5, 220.0, "A3")] {
+            if (from..to).contains(t) {
+                assert!((1200.0 * (f / hz).log2()).abs() < 3.0, "at {t} s: {f} Hz");
+                assert_eq!(n, name);
+            }
+        }
+    }
+    // A recording that clips is named with the time.
+    let loud = dir.path().join("loud.wav");
+    let mut clipped = tone(440.0, 44_100);
+    for x in &mut clipped[(0.8 * 44_100.0) as usize..(0.9 * 44_100.0) as usize] {
+        *x = (*x * 4.0).clamp(-1.0, 1.0);
+    }
+    std::fs::write(&loud, wav_bytes(&clipped, 44_100, 1, 16)).unwrap();
+    let o = run_in(dir.path(), &["pitch", loud.to_str().unwrap()]);
+    assert_exit(&o, 0);
+    let stderr = text(&o.stderr);
+    assert!(
+        stderr.contains("warning:") && stderr.contains("clipped") && stderr.contains("at 0.80 s"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn pitch_listens_over_the_range_it_is_given() {
+    // A bassoon's D2 (73.4 Hz) is below the otamatone's range: unheard by default, heard with
+    // --min-hz.
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("d2.wav");
+    std::fs::write(&wav, wav_bytes(&tone(73.42, 44_100), 44_100, 1, 16)).unwrap();
+    let csv = dir.path().join("d2.csv");
+    let heard = |extra: &[&str]| {
+        let mut args = vec![
+            "pitch",
+            wav.to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = run_in(dir.path(), &args);
+        assert_exit(&o, 0);
+        rows(&std::fs::read_to_string(&csv).unwrap())
+            .into_iter()
+            .filter(|(t, ..)| (0.7..1.3).contains(t))
+            .map(|(_, f, n, _)| (f, n))
+            .collect::<Vec<_>>()
+    };
+    assert!(heard(&[]).iter().all(|(_, n)| n != "D2"));
+    let low = heard(&["--min-hz", "55", "--max-hz", "700"]);
+    assert!(
+        low.iter()
+            .all(|(f, n)| n == "D2" && (1200.0 * (f / 73.42).log2()).abs() < 2.0),
+        "{low:?}"
+    );
+    let o = run_in(
+        dir.path(),
+        &[
+            "pitch",
+            wav.to_str().unwrap(),
+            "--min-hz",
+            "800",
+            "--max-hz",
+            "400",
+        ],
+    );
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("--min-hz 800 and --max-hz 400"),
+        "{}",
+        text(&o.stderr)
+    );
+}

@@ -484,6 +484,17 @@ pub struct PitchArgs {
     /// Listen over the range of this rig's instrument (default: the built-in rig's otamatone).
     #[arg(long, value_name = "RIG")]
     pub rig: Option<PathBuf>,
+    /// The lowest fundamental to listen for, Hz (instead of the instrument's range; e.g. 55
+    /// for a bassoon, 125 for a viola's C3 less a margin).
+    #[arg(long, value_name = "HZ")]
+    pub min_hz: Option<f64>,
+    /// The highest fundamental to listen for, Hz (instead of the instrument's range).
+    #[arg(long, value_name = "HZ")]
+    pub max_hz: Option<f64>,
+    /// Analyse the samples as they are: no DC removal, no hum cancelling, no level change
+    /// (by default a recording goes through the microphone front end first, docs/microphone.md).
+    #[arg(long)]
+    pub raw: bool,
 }
 
 #[derive(clap::Args)]

@@ -96,6 +96,7 @@
 //! scores a detector on them; `engine/listen/benches/pitch.rs` prints the table (see
 //! `docs/pitch-detection.md`).
 
+pub mod front_end;
 #[cfg(any(test, feature = "labelled"))]
 pub mod labelled;
 

@@ -136,6 +136,10 @@ pub struct Report {
     /// the samples it dropped (overruns) and how often the audio was put back on its time line.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub microphone: Option<crate::run::microphone::MicrophoneStats>,
+    /// What the microphone front end found in the run's audio and did to it before listening
+    /// (DC, mains hum, level, clipping); absent when the run heard no microphone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub front_end: Option<servoscore_listen::front_end::Findings>,
     /// On a real-time clock: when the run's first cycle started, the time of sample 0 of
     /// performance.wav, as `CLOCK_MONOTONIC` ns (to line the recording up with another
     /// program's, e.g. the emulator's `click`).
@@ -236,6 +240,17 @@ pub struct Heard {
     /// The detector's settings the track was made with (none without audio): what the
     /// score-informed search of each note uses too.
     pub settings: Option<DetectorSettings>,
+    /// Audio from a microphone, through the front end (its DC, its room's mains hum and its
+    /// level put right): what was listened to. `None`: the run's own audio was (a simulator's
+    /// or a hardware plugin's sound, which has none of a room's faults).
+    pub conditioned: Option<servoscore_listen::front_end::Conditioned>,
+}
+
+impl Heard {
+    /// The samples that were listened to: the conditioned ones, or the run's own.
+    pub fn audio<'a>(&'a self, log: &'a RunLog) -> &'a [f32] {
+        self.conditioned.as_ref().map_or(&log.audio, |c| &c.samples)
+    }
 }
 
 /// How far around a note's planned pitch the score-informed search looks, cents: less than an
@@ -261,12 +276,12 @@ struct NearListener<'a> {
 }
 
 impl<'a> NearListener<'a> {
-    fn new(log: &'a RunLog, heard: &Heard) -> Option<NearListener<'a>> {
+    fn new(log: &'a RunLog, heard: &'a Heard) -> Option<NearListener<'a>> {
         let detector = servoscore_listen::PitchDetector::new(heard.settings.clone()?).ok()?;
         Some(NearListener {
             frame: vec![0.0; detector.window()],
             detector,
-            audio: &log.audio,
+            audio: heard.audio(log),
             rate_hz: log.audio_rate_hz?,
             start_s: log.start_s,
         })
@@ -330,15 +345,28 @@ pub fn hear(log: &RunLog, instrument: &InstrumentInfo) -> Heard {
     let Some(rate) = log.audio_rate_hz else {
         return Heard::default();
     };
-    let settings = DetectorSettings::for_instrument(rate, instrument.min_hz, instrument.max_hz);
-    let mut track = servoscore_listen::pitch_track(&log.audio, rate, PITCH_HOP_S, &settings)
-        .unwrap_or_default();
+    let mut settings = DetectorSettings::for_instrument(rate, instrument.min_hz, instrument.max_hz);
+    // A microphone's audio goes through the front end; the silence gate then sits above what
+    // is left of the room.
+    let conditioned = log
+        .microphone
+        .is_some()
+        .then(|| servoscore_listen::front_end::condition_recording(&log.audio, rate));
+    if let Some(c) = &conditioned {
+        settings.min_rms = c.findings.min_rms(settings.min_rms);
+    }
+    let audio = conditioned
+        .as_ref()
+        .map_or(&log.audio[..], |c| &c.samples[..]);
+    let mut track =
+        servoscore_listen::pitch_track(audio, rate, PITCH_HOP_S, &settings).unwrap_or_default();
     for estimate in &mut track {
         estimate.time_s += log.start_s;
     }
     Heard {
         track,
         settings: Some(settings),
+        conditioned,
     }
 }
 
@@ -363,6 +391,7 @@ pub fn analyse(
         summary,
         max_jitter_ms: log.max_jitter_s * 1000.0,
         microphone: log.microphone.clone(),
+        front_end: heard.conditioned.as_ref().map(|c| c.findings.clone()),
         audio_start_monotonic_ns: log.first_cycle_monotonic_ns,
         timing: log.lateness.summary().map(|jitter| Timing {
             jitter,
@@ -422,7 +451,7 @@ fn judge_notes(
     let (envelope, env_dt, threshold) = match log.audio_rate_hz {
         Some(rate) if !log.audio.is_empty() => {
             let hop = (rate / 1000.0).round().max(1.0) as usize;
-            let envelope = audio::rms_envelope(&log.audio, hop);
+            let envelope = audio::rms_envelope(heard.audio(log), hop);
             let mut sorted = envelope.clone();
             sorted.sort_by(f32::total_cmp);
             let loud = sorted[(sorted.len() * 95 / 100).min(sorted.len() - 1)];
@@ -678,6 +707,12 @@ pub fn to_table(report: &Report) -> String {
         report.wall_s,
         report.duration_s / report.wall_s.max(1e-9)
     );
+    if let Some(f) = &report.front_end {
+        let _ = writeln!(out, "microphone {}", f.summary());
+        if let Some(warning) = f.clipping_warning() {
+            let _ = writeln!(out, "warning: the microphone: {warning}");
+        }
+    }
     if let Some(t) = &report.timing {
         let _ = writeln!(
             out,

@@ -12,11 +12,18 @@
 //! [`NUDGE_EVERY`] cycles), one more than [`JUMP_S`] off
 //! (samples lost upstream) at once, by silence or by dropping its first samples; both are
 //! counted.
+//!
+//! The microphone hears the room as well as the instrument. The last [`ROOM_S`] of the settling
+//! audio, before the arm has moved, is the room alone: its DC offset, noise and mains hum are
+//! measured there ([`servoscore_listen::front_end::measure_room`]), and every chunk after it goes
+//! through a [`FrontEnd`] that takes them out. The run keeps both: the audio as recorded (for
+//! `performance.wav`) and as heard (what the scale search listens to).
 //! Nothing here allocates once the buffers are made.
 
 use std::time::{Duration, Instant};
 
 use servoscore_capture::{Capture, CaptureConfig, CaptureError};
+use servoscore_listen::front_end::{FrontEnd, RoomNoise, measure_room};
 
 /// How far a chunk's place may stray from its time before it is moved back, s: a sample a
 /// cycle up to [`JUMP_S`], at once beyond.
@@ -33,6 +40,9 @@ pub const NUDGE_EVERY: u32 = 10;
 /// Audio the capture must have delivered before the first cycle (its time estimate needs a
 /// few callbacks), s.
 const SETTLE_S: f64 = 2.0;
+
+/// The room is measured on the last this much of the settling audio, s.
+pub const ROOM_S: f64 = 1.5;
 
 /// How long a running input may stay silent (no samples at all) before the run stops, s.
 const SILENT_TIMEOUT_S: f64 = 2.0;
@@ -83,12 +93,19 @@ pub struct MicrophoneStats {
     /// Silence put in, and samples dropped, to keep the audio on its time (at the heard rate).
     pub padded_samples: u64,
     pub dropped_samples: u64,
+    /// The room before the run: its DC, noise floor and mains hum (what the front end takes out
+    /// of the audio heard live).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub room: Option<RoomNoise>,
 }
 
 /// An open microphone.
 pub struct Microphone {
     capture: Capture,
     chunk: Vec<f32>,
+    /// The chunk through the front end.
+    heard: Vec<f32>,
+    front_end: FrontEnd,
     /// The first cycle's start: sample 0 of the run.
     first_cycle: Option<Instant>,
     /// When samples last came.
@@ -115,10 +132,16 @@ impl Microphone {
         let capture = servoscore_capture::open(config)?;
         let format = capture.format().clone();
         let rate = capture.rate();
+        let chunk_capacity = (f64::from(rate) * config.buffer_s.max(0.05)).ceil() as usize + 1;
         let mut microphone = Microphone {
             // A read returns at most what the capture's ring holds: no growth in the loop.
-            chunk: Vec::with_capacity(
-                (f64::from(rate) * config.buffer_s.max(0.05)).ceil() as usize + 1,
+            chunk: Vec::with_capacity(chunk_capacity),
+            heard: Vec::with_capacity(chunk_capacity),
+            front_end: FrontEnd::new(
+                f64::from(rate),
+                &measure_room(&[], f64::from(rate)),
+                0,
+                false,
             ),
             first_cycle: None,
             last_audio: Instant::now(),
@@ -136,11 +159,18 @@ impl Microphone {
         let began = Instant::now();
         let mut heard = 0usize;
         let mut flowing_since: Option<Instant> = None;
+        // The settling audio's last ROOM_S: the room alone.
+        let room_len = (ROOM_S * f64::from(rate)) as usize;
+        let mut room = std::collections::VecDeque::with_capacity(room_len + chunk_capacity);
         loop {
             microphone.chunk.clear();
             if let Some(info) = microphone.capture.read(&mut microphone.chunk)? {
                 heard += info.len;
                 flowing_since.get_or_insert_with(Instant::now);
+                room.extend(microphone.chunk.iter().copied());
+                while room.len() > room_len {
+                    room.pop_front();
+                }
             }
             match flowing_since {
                 Some(t) if t.elapsed().as_secs_f64() >= SETTLE_S && heard > 0 => break,
@@ -153,6 +183,11 @@ impl Microphone {
                 _ => std::thread::sleep(Duration::from_millis(5)),
             }
         }
+        let room: Vec<f32> = room.into();
+        let measured = measure_room(&room, f64::from(rate));
+        // The front end's first sample is the one after the room's last.
+        microphone.front_end = FrontEnd::new(f64::from(rate), &measured, room.len() as i64, false);
+        microphone.stats.room = Some(measured);
         microphone.last_audio = Instant::now();
         Ok(microphone)
     }
@@ -168,11 +203,20 @@ impl Microphone {
     }
 
     /// Appends the audio that arrived since the last call to `audio` (the run's, sample 0 at
-    /// the first cycle), each chunk where its time puts it. Before [`start`](Self::start) the
-    /// audio is read and dropped (so that the capture's ring does not overflow).
-    pub fn drain(&mut self, audio: &mut Vec<f32>) -> Result<(), CaptureError> {
+    /// the first cycle), each chunk where its time puts it, and the same through the front end
+    /// to `heard`. Before [`start`](Self::start) the audio is read (through the front end, which
+    /// follows the room's hum on every sample) and dropped, so that the capture's ring does not
+    /// overflow.
+    pub fn drain(
+        &mut self,
+        audio: &mut Vec<f32>,
+        heard: &mut Vec<f32>,
+    ) -> Result<(), CaptureError> {
         self.chunk.clear();
         let info = self.capture.read(&mut self.chunk)?;
+        self.heard.clear();
+        self.heard.extend_from_slice(&self.chunk);
+        self.front_end.process(&mut self.heard);
         self.stats.overruns = self.capture.overruns();
         // The count only: the last error's text is copied when the stats are asked for.
         self.stats.driver_errors = self.capture.recovered_error_count();
@@ -210,6 +254,7 @@ impl Microphone {
         }
         let skip = if correction > 0 {
             audio.resize(audio.len() + correction as usize, 0.0);
+            heard.resize(heard.len() + correction as usize, 0.0);
             if counted {
                 self.stats.padded_samples += correction as u64;
             }
@@ -223,6 +268,7 @@ impl Microphone {
         };
         if skip < self.chunk.len() {
             audio.extend_from_slice(&self.chunk[skip..]);
+            heard.extend_from_slice(&self.heard[skip..]);
         }
         Ok(())
     }

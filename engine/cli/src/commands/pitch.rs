@@ -19,9 +19,36 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
     );
     let rate = f64::from(rate);
     let info = instrument_of(args.rig.as_deref())?.describe();
-    let settings =
-        servoscore_listen::DetectorSettings::for_instrument(rate, info.min_hz, info.max_hz);
-    let track = servoscore_listen::pitch_track(&samples, rate, 0.010, &settings)
+    let mut settings = match (args.min_hz, args.max_hz) {
+        (None, None) => {
+            servoscore_listen::DetectorSettings::for_instrument(rate, info.min_hz, info.max_hz)
+        }
+        (low, high) => {
+            let low = low.unwrap_or(info.min_hz);
+            let high = high.unwrap_or(info.max_hz);
+            anyhow::ensure!(
+                low.is_finite() && high.is_finite() && 0.0 < low && low < high && high < rate / 4.0,
+                "--min-hz {low} and --max-hz {high} do not make a range to listen over: give 0 < min < max < {} Hz (a quarter of the recording's rate)",
+                rate / 4.0
+            );
+            servoscore_listen::DetectorSettings::for_range(rate, low, high)
+        }
+    };
+    // A recording made in a room: its DC, its mains hum and its level put right first, and the
+    // silence gate set above what is left of the room.
+    let conditioned =
+        (!args.raw).then(|| servoscore_listen::front_end::condition_recording(&samples, rate));
+    if let Some(c) = &conditioned {
+        eprintln!("{}: {}", file.display(), c.findings.summary());
+        if let Some(warning) = c.findings.clipping_warning() {
+            eprintln!("warning: {}: {warning}", file.display());
+        }
+        settings.min_rms = c.findings.min_rms(settings.min_rms);
+    }
+    let heard = conditioned
+        .as_ref()
+        .map_or(&samples[..], |c| &c.samples[..]);
+    let track = servoscore_listen::pitch_track(heard, rate, 0.010, &settings)
         .map_err(|e| anyhow::anyhow!("cannot analyse '{}': {e}", file.display()))?;
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
     let mut table = String::from("time_s,hz,note,cents,confidence\n");
