@@ -4,16 +4,29 @@
 Usage: tests/oracle/abc_vs_abc2midi.py SERVOSCORE FILE.abc ...
 
 For each file, up to its first three tunes: compile the tune with servoscore from the ABC file,
-and from abc2midi's MIDI file (-NGUI) through servoscore's MIDI reader; compare each note's pitch
-(allowing the octave shift of --transpose auto) and onset (from each file's first note) within
-1 ms, aligned by pitch sequence. Prints the tunes compared, how many agree note for note, and
-the share of notes that agree. Needs abc2midi (Debian: abcmidi) on PATH.
+and from abc2midi's MIDI file (-NGUI) through servoscore's MIDI reader; align the two note
+sequences by pitch (allowing the octave shift of --transpose auto) and count the notes that agree
+in two ways (tests/oracle/agreement.py): locally (pitch, and the interval to the next note within
+1 ms) and in onset (pitch, and the onset from each file's first note within 1 ms). Prints the
+tunes compared, how many agree note for note, both shares of notes, and each tune that differs
+with its first local difference. Needs abc2midi (Debian: abcmidi) on PATH.
+
+As a check (.ci/run): ORACLE_MIN_NOTES is the per cent of notes that must agree locally,
+ORACLE_MIN_ONSETS (optional) the per cent that must agree in onset, ORACLE_MIN_COMPARED how many
+tunes must have been compared; a shortfall is exit status 1. ORACLE_MIN_NOTES takes the local
+figure because it counts each difference once, where it is: a length that differs in bar 2
+costs the onset figure every later note of the tune, so the onset figure mostly says how early
+in a tune its first difference falls, and a threshold on it moves with the sample rather than
+with the importer. The local figure still falls for every kind of error the onset figure sees
+(a wrong length, pitch, tempo, a note or a section played on one side only), once per note it
+touches.
 
 The figures in docs/import.md: the ABC files of music21's corpus (pip download music21, unzip
 its music21/corpus), the first three tunes of every file:
   tests/oracle/abc_vs_abc2midi.py target/debug/servoscore $(find corpus -name "*.abc" | sort)
 """
-import json, subprocess, sys, os, collections, difflib, tempfile
+import json, subprocess, sys, os, collections, tempfile
+from agreement import compare, threshold_failure
 TMP = tempfile.mkdtemp()
 S = sys.argv[1]; files = sys.argv[2:]
 def notes(args):
@@ -24,7 +37,7 @@ def notes(args):
     if not ns: return ns
     t0 = ns[0][1]
     return [(p_, s - t0, dd) for p_, s, dd in ns]
-tot = match = tunes = same = 0; fail = collections.Counter()
+tot = match = local = tunes = same = 0; fail = collections.Counter(); differ = []
 for f in files:
     for x in [l[2:].strip() for l in open(f, encoding="latin-1") if l.startswith("X:")][:3]:
         mid = os.path.join(TMP, "tune.mid")
@@ -40,21 +53,19 @@ for f in files:
         if a is None or b is None: fail["abc" if a is None else "mid"] += 1; continue
         tunes += 1
         shift = (b[0][0] - a[0][0]) if a and b and (b[0][0]-a[0][0]) % 12 == 0 else 0
-        ka = [(p+shift, round(s*1000)) for p, s, _ in a]; kb = [(p, round(s*1000)) for p, s, _ in b]
-        # onsets within 1 ms: quantise both to 1 ms and allow ±1 by matching on pitch with a tolerance pass
-        sm = difflib.SequenceMatcher(None, [k[0] for k in ka], [k[0] for k in kb], autojunk=False)
-        m = 0
-        for blk in sm.get_matching_blocks():
-            for i in range(blk.size):
-                if abs(ka[blk.a+i][1] - kb[blk.b+i][1]) <= 1: m += 1
-        n = max(len(a), len(b)); tot += n; match += m; same += (m == n)
-print(f"tunes compared {tunes} (failed: {dict(fail)}); identical {same}; notes matched (pitch, onset ±1 ms) {match}/{tot} = {100*match/max(tot,1):.1f}%")
+        n, m, l, _, first = compare([(p + shift, s) for p, s, _ in a], [(p, s) for p, s, _ in b])
+        tot += n; match += m; local += l; same += (m == n and l == n)
+        if l < n or m < n:
+            differ.append(f"{f} X:{x}: local {l}/{n}, onset {m}/{n}; servoscore {len(a)} notes, "
+                          f"abc2midi {len(b)}; first local difference (index, (pitch, ms) each) {first}")
+share = 100 * local / max(tot, 1); onsets = 100 * match / max(tot, 1)
+print(f"tunes compared {tunes} (failed: {dict(fail)}); identical {same}; notes that agree locally "
+      f"(pitch, interval to the next ±1 ms) {local}/{tot} = {share:.1f}%; in onset (pitch, onset ±1 ms) "
+      f"{match}/{tot} = {onsets:.1f}%")
+for d in differ:
+    print("  " + d)
 
-# As a check (.ci/run): ORACLE_MIN_NOTES (per cent of notes that must agree) and
-# ORACLE_MIN_COMPARED (how many must have been compared) make a shortfall the exit status 1.
-min_notes = float(os.environ.get("ORACLE_MIN_NOTES", "0"))
-min_compared = int(os.environ.get("ORACLE_MIN_COMPARED", "0"))
-share = 100 * match / max(tot, 1)
-if share < min_notes or tunes < min_compared:
-    print(f"FAILED: {share:.1f}% of notes agree over {tunes} compared; wanted at least {min_notes}% over {min_compared}")
+verdict = threshold_failure(share, onsets, tunes, os.environ)
+if verdict:
+    print(verdict)
     sys.exit(1)

@@ -12,14 +12,30 @@ notes left out of music21's (it gives them no time). A fermata holds its note tw
 servoscore; music21's times are moved so. music21 expands the
 repeats (`expandRepeats`) and gives each note's time in seconds from its tempo marks
 (`secondsMap`, 120 a minute where there is none, as servoscore), at the sounding pitch
-(`toSoundingPitch`). Compared: each note's MIDI
-pitch and onset within 1 ms, aligned by pitch sequence. Prints the files compared, how many agree
-note for note, the share of notes that agree, and each file that does not agree with its first
-difference. Needs music21 (a venv: python3 -m venv v && v/bin/pip install music21).
+(`toSoundingPitch`). The two note sequences are aligned by MIDI pitch and the
+notes that agree counted in two ways (tests/oracle/agreement.py): locally (pitch, and the
+interval to the next note within 1 ms) and in onset (pitch, and the onset within 1 ms). Prints
+the files compared, how many agree note for note, both shares of notes, and each file that does
+not agree with its first difference of each kind. Needs music21 (a venv: python3 -m venv v &&
+v/bin/pip install music21).
+
+As a check (.ci/run): ORACLE_MIN_NOTES is the per cent of notes that must agree locally,
+ORACLE_MIN_ONSETS (optional) the per cent that must agree in onset, ORACLE_MIN_COMPARED how many
+files must have been compared; a shortfall is exit status 1. ORACLE_MIN_NOTES takes the local
+figure because it counts each difference once, where it is: one tempo or length read otherwise
+early in a movement costs the onset figure every later note, so that figure says more about
+where a file's first difference falls than about how many notes were read right. The local
+figure still falls for every error the onset figure sees (a wrong length, pitch or tempo, a
+section played on one side only), once per note it touches.
+
+The figures in docs/import.md: every MusicXML file of music21's corpus (.mxl, .xml, .musicxml)
+but three of every four Bach chorales, one file a line in LIST:
+  tests/oracle/musicxml_vs_music21.py target/debug/servoscore @LIST
 """
-import json, os, subprocess, sys, re, difflib, collections, tempfile, warnings
+import json, os, subprocess, sys, re, collections, tempfile, warnings
 warnings.filterwarnings("ignore")
 from music21 import converter, chord, harmony, note as m21note
+from agreement import compare, threshold_failure
 
 TMP = tempfile.mkdtemp()
 # Files whose repeats music21 could not expand (its ExpanderException: "badly formed repeats").
@@ -129,7 +145,7 @@ def theirs(f, chosen):
             merged.append((pitch, t))
     return merged
 
-files_compared = same = total = matched = 0
+files_compared = same = total = matched = local = 0
 failed = collections.Counter(); differ = []
 for f in files:
     got, why = ours(f)
@@ -142,31 +158,22 @@ for f in files:
     except Exception as e:
         failed["music21: " + type(e).__name__] += 1; continue
     files_compared += 1
-    ka = [(p, round(t * 1000)) for p, t in a]; kb = [(p, round(t * 1000)) for p, t in b]
-    sm = difflib.SequenceMatcher(None, [k[0] for k in ka], [k[0] for k in kb], autojunk=False)
-    m = 0; first = None
-    for blk in sm.get_matching_blocks():
-        for i in range(blk.size):
-            if abs(ka[blk.a + i][1] - kb[blk.b + i][1]) <= 1:
-                m += 1
-            elif first is None:
-                first = (blk.a + i, ka[blk.a + i], kb[blk.b + i])
-    n = max(len(ka), len(kb)); total += n; matched += m
-    if m == n:
+    n, m, l, first, first_local = compare(a, b)
+    total += n; matched += m; local += l
+    if m == n and l == n:
         same += 1
     else:
         note = "; music21 could not expand its repeats" if f in unexpanded else ""
-        differ.append(f"{f}: {m}/{n}; servoscore {len(ka)} notes, music21 {len(kb)}; first onset difference {first}{note}")
+        differ.append(f"{f}: local {l}/{n}, onset {m}/{n}; servoscore {len(a)} notes, music21 {len(b)}; "
+                      f"first local difference {first_local}; first onset difference {first}{note}")
+share = 100 * local / max(total, 1); onsets = 100 * matched / max(total, 1)
 print(f"files compared {files_compared} (not compared: {dict(failed)}); identical {same}; "
-      f"notes matched (pitch, onset ±1 ms) {matched}/{total} = {100 * matched / max(total, 1):.1f}%")
+      f"notes that agree locally (pitch, interval to the next ±1 ms) {local}/{total} = {share:.1f}%; "
+      f"in onset (pitch, onset ±1 ms) {matched}/{total} = {onsets:.1f}%")
 for d in differ:
     print("  " + d)
 
-# As a check (.ci/run): ORACLE_MIN_NOTES (per cent of notes that must agree) and
-# ORACLE_MIN_COMPARED (how many must have been compared) make a shortfall the exit status 1.
-min_notes = float(os.environ.get("ORACLE_MIN_NOTES", "0"))
-min_compared = int(os.environ.get("ORACLE_MIN_COMPARED", "0"))
-share = 100 * matched / max(total, 1)
-if share < min_notes or files_compared < min_compared:
-    print(f"FAILED: {share:.1f}% of notes agree over {files_compared} compared; wanted at least {min_notes}% over {min_compared}")
+verdict = threshold_failure(share, onsets, files_compared, os.environ)
+if verdict:
+    print(verdict)
     sys.exit(1)
