@@ -282,6 +282,58 @@ fn a_timewise_score_reads_part_by_part_with_divisions_that_change() {
     );
 }
 
+/// Metric modulations: `quarter = dotted quarter` makes the new dotted quarter last what the
+/// quarter lasted, `dotted quarter = half` the new half what the dotted quarter lasted.
+const MODULATION: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
+<score-partwise version="4.0">
+  <part-list><score-part id="P1"><part-name>Voice</part-name></score-part></part-list>
+  <part id="P1">
+    <measure number="1">
+      <attributes><divisions>2</divisions><time><beats>2</beats><beat-type>4</beat-type></time></attributes>
+      <direction><direction-type><metronome><beat-unit>quarter</beat-unit><per-minute>60</per-minute></metronome></direction-type></direction>
+      <note><pitch><step>C</step><octave>5</octave></pitch><duration>2</duration><type>quarter</type></note>
+      <note><pitch><step>D</step><octave>5</octave></pitch><duration>2</duration><type>quarter</type></note>
+    </measure>
+    <measure number="2">
+      <attributes><time><beats>6</beats><beat-type>8</beat-type></time></attributes>
+      <direction><direction-type><metronome><beat-unit>quarter</beat-unit><beat-unit>quarter</beat-unit><beat-unit-dot/></metronome></direction-type></direction>
+      <note><pitch><step>E</step><octave>5</octave></pitch><duration>3</duration><type>quarter</type><dot/></note>
+      <note><pitch><step>F</step><octave>5</octave></pitch><duration>3</duration><type>quarter</type><dot/></note>
+    </measure>
+    <measure number="3">
+      <attributes><time><beats>2</beats><beat-type>4</beat-type></time></attributes>
+      <direction><direction-type><metronome><beat-unit>quarter</beat-unit><beat-unit-dot/><beat-unit>half</beat-unit></metronome></direction-type></direction>
+      <note><pitch><step>G</step><octave>5</octave></pitch><duration>2</duration><type>quarter</type></note>
+      <note><pitch><step>A</step><octave>5</octave></pitch><duration>2</duration><type>quarter</type></note>
+    </measure>
+  </part>
+</score-partwise>"#;
+
+#[test]
+fn a_metric_modulation_relates_the_new_beat_to_the_tempo_in_force() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("modulation.musicxml"), MODULATION).unwrap();
+    // Bar 1: a quarter is 1 s. Bar 2: a dotted quarter is 1 s (a quarter 2/3 s). Bar 3: a half
+    // is what the dotted quarter was, 1 s, so a quarter is 0.5 s.
+    assert_onsets(
+        &compiled_notes(dir.path(), &["modulation.musicxml"]),
+        &[
+            ("C5", 0.0),
+            ("D5", 1.0),
+            ("E5", 2.0),
+            ("F5", 3.0),
+            ("G5", 4.0),
+            ("A5", 4.5),
+        ],
+    );
+    let o = run_in(dir.path(), &["import", "modulation.musicxml"]);
+    assert_exit(&o, 0);
+    let score = text(&o.stdout);
+    for tempo in ["\\tempo 4=60", "\\tempo 4.=60", "\\tempo 2=60"] {
+        assert!(score.contains(tempo), "no {tempo} in:\n{score}");
+    }
+}
+
 #[test]
 fn bad_xml_is_an_error_with_its_place_and_bad_notes_are_warnings_naming_the_measure() {
     let dir = tempfile::tempdir().unwrap();

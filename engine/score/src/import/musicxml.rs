@@ -420,6 +420,9 @@ struct Reader<'o> {
     navs: HashSet<Nav>,
     /// The previous measure's right bar line, written with the next measure's left one.
     bar_pending: Option<Bar>,
+    /// The tempo in force (120 quarters a minute until one is given, as the language's
+    /// default), which a metric modulation relates its new beat to.
+    tempo: Tempo,
 }
 
 impl Reader<'_> {
@@ -584,21 +587,8 @@ impl Reader<'_> {
                     _ => {}
                 },
                 "metronome" => {
-                    let unit = child_text(kind, "beat-unit").and_then(type_length);
-                    let dots = kind
-                        .children()
-                        .filter(|n| n.has_tag_name("beat-unit-dot"))
-                        .count();
-                    let per_minute = child_text(kind, "per-minute").and_then(|p| {
-                        p.trim_start_matches(['c', 'a', '.', ' '])
-                            .parse::<f64>()
-                            .ok()
-                    });
-                    if let (Some(unit), Some(per_minute)) = (unit, per_minute)
-                        && let Some(beat) = dotted(unit, dots)
-                        && per_minute > 0.0
-                    {
-                        self.push(Item::Tempo(Tempo { beat, per_minute }))?;
+                    if let Some(tempo) = self.metronome(kind) {
+                        self.set_tempo(tempo)?;
                         tempo_given = true;
                     }
                 }
@@ -629,6 +619,58 @@ impl Reader<'_> {
         self.navigation(navs)
     }
 
+    /// A `<metronome>`'s tempo: a beat unit (with its dots) and a number a minute, or a metric
+    /// modulation, two beat units and no number (`quarter = dotted quarter`: the second unit
+    /// now lasts what the first lasted in the tempo in force, as music21 reads it too).
+    fn metronome(&mut self, kind: Node<'_, '_>) -> Option<Tempo> {
+        let mut units: Vec<(Option<Frac>, usize)> = Vec::new();
+        for n in kind.children().filter(Node::is_element) {
+            match n.tag_name().name() {
+                "beat-unit" => units.push((n.text().map(str::trim).and_then(type_length), 0)),
+                "beat-unit-dot" => {
+                    if let Some(last) = units.last_mut() {
+                        last.1 += 1;
+                    }
+                }
+                _ => {}
+            }
+        }
+        let units: Option<Vec<Frac>> = units
+            .into_iter()
+            .map(|(unit, dots)| unit.and_then(|u| dotted(u, dots)))
+            .collect();
+        let per_minute = child_text(kind, "per-minute").and_then(|p| {
+            p.trim_start_matches(['c', 'a', '.', ' '])
+                .parse::<f64>()
+                .ok()
+        });
+        match (units.as_deref(), per_minute) {
+            (Some(&[beat]), Some(per_minute)) if per_minute > 0.0 => {
+                Some(Tempo { beat, per_minute })
+            }
+            (Some(&[from, to]), None) => {
+                // Whole notes a minute now, over the first unit: how many of the first unit
+                // (and so of the second) a minute.
+                let whole = self.tempo.per_minute * self.tempo.beat.to_f64();
+                let per_minute = whole / from.to_f64();
+                (per_minute.is_finite() && per_minute > 0.0).then_some(Tempo {
+                    beat: to,
+                    per_minute,
+                })
+            }
+            _ => {
+                self.dropped.add("metronome mark without a tempo");
+                None
+            }
+        }
+    }
+
+    /// A tempo from here on, and the tempo in force (a metric modulation is relative to it).
+    fn set_tempo(&mut self, tempo: Tempo) -> Result<(), ImportError> {
+        self.tempo = tempo;
+        self.push(Item::Tempo(tempo))
+    }
+
     /// A `<sound>`: its tempo (unless the direction's metronome gave one) and navigation.
     fn sound(
         &mut self,
@@ -641,7 +683,7 @@ impl Reader<'_> {
             && per_minute > 0.0
             && let Some(beat) = Frac::new(1, 4)
         {
-            self.push(Item::Tempo(Tempo { beat, per_minute }))?;
+            self.set_tempo(Tempo { beat, per_minute })?;
         }
         for (attribute, nav) in [
             ("segno", Nav::Segno),
@@ -1139,6 +1181,10 @@ pub fn read(text: &str, options: &MusicXmlOptions) -> Result<Melody, ImportError
         last_note: None,
         navs: HashSet::new(),
         bar_pending: None,
+        tempo: Tempo {
+            beat: Frac::new(1, 4).expect("1/4"),
+            per_minute: 120.0,
+        },
     };
     for (measure, music) in &measures {
         reader.measure(*measure, *music)?;
