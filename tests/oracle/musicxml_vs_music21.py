@@ -6,8 +6,8 @@ Usage: tests/oracle/musicxml_vs_music21.py SERVOSCORE FILE.musicxml|FILE.mxl|@LI
 For each file: the score servoscore imports, with its ornaments and grace notes taken out (they
 are played by servoscore's own rules, which music21 has no equivalent of), compiled; the part
 (and staff) servoscore chooses by default (from the import's header;
-music21 splits a part on two staves into two parts), voice
-1, tied notes as one (music21: the measure's first voice where it has voices), chords to their top note, grace
+music21 splits a part on two staves into two parts) and its voice (music21: that voice, else
+the measure's first, where a measure has voices), tied notes as one, chords to their top note, grace
 notes left out of music21's (it gives them no time). A fermata holds its note twice as long in
 servoscore; music21's times are moved so. music21 expands the
 repeats (`expandRepeats`) and gives each note's time in seconds from its tempo marks
@@ -49,8 +49,8 @@ def ours(f):
     p = subprocess.run([S, "import", f], capture_output=True, text=True)
     if p.returncode != 0:
         return None, p.stderr.strip().splitlines()[-1:]
-    m = re.search(r"% Imported from part (\d+) of .*? \(([^:)]+)(?::[^\n]*)?\), voice [^,.\n]+(?:, staff (\d+))?\.", p.stdout)
-    part = (int(m.group(1)) - 1, m.group(2), m.group(3)) if m else (0, None, None)
+    m = re.search(r"% Imported from part (\d+) of .*? \(([^:)]+)(?::[^\n]*)?\), voice ([^,.\n]+)(?:, staff (\d+))?\.", p.stdout)
+    part = (int(m.group(1)) - 1, m.group(2), m.group(4), m.group(3)) if m else (0, None, None, "1")
     # Ornaments and grace notes aside: music21 plays neither, servoscore plays a trill as notes
     # and a grace note in the time of the note after it (docs/score-language.md §14–15), by
     # design. The imported score without them is compiled.
@@ -70,7 +70,7 @@ def ours(f):
     return (part, ns, d.get("transposed_by", 0)), None
 
 def theirs(f, chosen):
-    place, pid, staff = chosen
+    place, pid, staff, voice = chosen
     s = converter.parse(f)
     parts = list(s.parts)
     # music21 splits a part on several staves into parts "P1-Staff1", "P1-Staff2".
@@ -80,6 +80,17 @@ def theirs(f, chosen):
         if place >= len(parts):
             return []
         part = parts[place]
+    # The voice servoscore read: where a measure has voices, music21 keeps them as Voice
+    # streams (flatten() then forgets which a note was in); keep the one with servoscore's
+    # voice number, else the measure's first, and take the others out. An exporter's hidden
+    # voice (the notes of a trill written out for playback, print-object="no") goes with them.
+    for measure in list(part.recurse().getElementsByClass("Measure")):
+        voices = list(measure.voices)
+        if voices:
+            keep = next((v for v in voices if str(v.id) == voice), voices[0])
+            for v in voices:
+                if v is not keep:
+                    measure.remove(v)
     # What the part sounds: a transposing instrument's (or an octave-transposing voice's)
     # written notes moved by its <transpose>, as servoscore reads them.
     try:
@@ -103,26 +114,30 @@ def theirs(f, chosen):
             pitch = e.pitch.midi
         elif isinstance(e, chord.Chord):
             pitch = max(p.midi for p in e.pitches)
+        elif isinstance(e, m21note.Rest):
+            # A rest is no note, but servoscore holds one with a fermata too (r8\fermata).
+            pitch = None
         else:
             continue
         fermata = any(type(x).__name__ == "Fermata" for x in e.expressions)
+        if pitch is None and not fermata:
+            continue
         out.append((pitch, el["offsetSeconds"], e, el["durationSeconds"] if fermata else 0.0))
-    # Voice 1: where a measure has voices, music21 keeps them as Voice streams; keep notes whose
-    # voice is the first (or that have none).
     kept = []
     for pitch, t, e, hold in out:
-        voice = e.activeSite if e.activeSite is not None and e.activeSite.classes[0] == "Voice" else None
-        if voice is not None and str(voice.id) not in ("1", "0"):
-            continue
         tie = e.tie.type if getattr(e, "tie", None) is not None else None
         kept.append((pitch, t, hold, tie))
     kept.sort(key=lambda x: x[1])
     # A note after a tie's start at the same pitch continues it, whether or not its own tie
-    # says so (<tie type="start"/> alone is enough for servoscore and for the standard).
+    # says so (<tie type="start"/> alone is enough for servoscore and for the standard). A
+    # fermata on a tied note's later part holds that part (servoscore's `e2.~ e\fermata`).
     joined = []
     for k in kept:
+        if k[0] is None:
+            joined.append(k)
+            continue
         if joined and joined[-1][3] in ("start", "continue") and joined[-1][0] == k[0]:
-            joined[-1] = (joined[-1][0], joined[-1][1], joined[-1][2], k[3])
+            joined[-1] = (joined[-1][0], joined[-1][1], joined[-1][2] + k[2], k[3])
             continue
         joined.append(k)
     kept = [(p, t, h) for p, t, h, _ in joined]
@@ -132,7 +147,8 @@ def theirs(f, chosen):
     for pitch, t, hold in kept:
         if held_at is not None and t > held_at[0] + 1e-9:
             extra += held_at[1]; held_at = None
-        shifted.append((pitch, t + extra))
+        if pitch is not None:
+            shifted.append((pitch, t + extra))
         if hold > 0 and (held_at is None or hold > held_at[1]):
             held_at = (t, hold)
     kept = shifted
