@@ -334,6 +334,40 @@ fn a_metric_modulation_relates_the_new_beat_to_the_tempo_in_force() {
     }
 }
 
+/// A tied note whose second half is under a "Fine" that no D.C. uses (the Trecento Sanctus
+/// Gratiosus, measure 89): the mark is not written, so it does not part the tie.
+const FINE_IN_A_TIE: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
+<score-partwise version="4.0">
+  <part-list><score-part id="P1"><part-name>Voice</part-name></score-part></part-list>
+  <part id="P1">
+    <measure number="1">
+      <attributes><divisions>1</divisions><time><beats>4</beats><beat-type>4</beat-type></time></attributes>
+      <note><pitch><step>C</step><octave>5</octave></pitch><duration>4</duration><tie type="start"/><type>whole</type><notations><tied type="start"/></notations></note>
+    </measure>
+    <measure number="2">
+      <direction><direction-type><words>Fine</words></direction-type></direction>
+      <note><pitch><step>C</step><octave>5</octave></pitch><duration>4</duration><tie type="stop"/><type>whole</type><notations><tied type="stop"/></notations></note>
+    </measure>
+    <measure number="3">
+      <note><pitch><step>D</step><octave>5</octave></pitch><duration>4</duration><type>whole</type></note>
+    </measure>
+  </part>
+</score-partwise>"#;
+
+#[test]
+fn a_navigation_mark_that_is_not_written_does_not_part_a_tie() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("fine.musicxml"), FINE_IN_A_TIE).unwrap();
+    let notes = compiled_notes(dir.path(), &["fine.musicxml"]);
+    assert_onsets(&notes, &[("C5", 0.0), ("D5", 4.0)]);
+    assert!((notes[0].2 - 4.0).abs() < 1e-6, "{notes:?}");
+    let o = run_in(dir.path(), &["import", "fine.musicxml"]);
+    assert_exit(&o, 0);
+    let score = text(&o.stdout);
+    assert!(score.contains("\\fine with no D.C. or D.S."), "{score}");
+    assert!(!score.contains("tie(s) to no note"), "{score}");
+}
+
 #[test]
 fn bad_xml_is_an_error_with_its_place_and_bad_notes_are_warnings_naming_the_measure() {
     let dir = tempfile::tempdir().unwrap();

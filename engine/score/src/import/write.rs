@@ -56,8 +56,8 @@ struct Writer<'a> {
 impl<'a> Writer<'a> {
     fn new(melody: &'a Melody) -> Writer<'a> {
         let mut dropped = Vec::new();
-        let ties = kept_ties(&melody.items, &mut dropped);
         let nav_kept = kept_navigation(&melody.items, &mut dropped);
+        let ties = kept_ties(&melody.items, &nav_kept, &mut dropped);
         let pickups = pickups(&melody.items);
         Writer {
             melody,
@@ -601,8 +601,13 @@ fn tempo_text(beat: Frac, per_minute: f64) -> Option<String> {
 }
 
 /// The ties the language can write: to the next note, of the same pitch, with no repeat sign,
-/// ending or navigation mark between them.
-fn kept_ties(items: &[Item], dropped: &mut Vec<String>) -> HashSet<usize> {
+/// ending or written navigation mark between them (a mark that is not written, such as a
+/// `\fine` that no jump uses, does not part a tied note).
+fn kept_ties(
+    items: &[Item],
+    navs: &HashMap<usize, Nav>,
+    dropped: &mut Vec<String>,
+) -> HashSet<usize> {
     let mut kept = HashSet::new();
     let mut lost = 0;
     for (i, item) in items.iter().enumerate() {
@@ -615,14 +620,14 @@ fn kept_ties(items: &[Item], dropped: &mut Vec<String>) -> HashSet<usize> {
             continue;
         };
         let mut ok = false;
-        for next in &items[i + 1..] {
+        for (j, next) in items.iter().enumerate().skip(i + 1) {
             match next {
                 Item::Note { pitch, .. } => {
                     ok = pitch.is_some_and(|q| q.midi() == p.midi());
                     break;
                 }
                 Item::Bar(b) if b.repeat_end || b.repeat_start || b.ending.is_some() => break,
-                Item::Nav(_) => break,
+                Item::Nav(_) if navs.contains_key(&j) => break,
                 _ => {}
             }
         }
