@@ -5,11 +5,12 @@ Usage: tests/oracle/abc_vs_abc2midi.py SERVOSCORE FILE.abc ...
 
 For each file, up to its first three tunes: compile the tune with servoscore from the ABC file,
 and from abc2midi's MIDI file (-NGUI) through servoscore's MIDI reader; align the two note
-sequences by pitch (allowing the octave shift of --transpose auto) and count the notes that agree
-in two ways (tests/oracle/agreement.py): locally (pitch, and the interval to the next note within
-1 ms) and in onset (pitch, and the onset from each file's first note within 1 ms). Prints the
-tunes compared, how many agree note for note, both shares of notes, and each tune that differs
-with its first local difference. Needs abc2midi (Debian: abcmidi) on PATH.
+sequences by pitch (allowing the octave shift of --transpose auto) and count the notes that
+agree in two ways (tests/oracle/agreement.py): locally (pitch, and the interval to the next note
+both sides have within 1 ms) and in onset (pitch, and the onset from each file's first note
+within 1 ms). Prints the tunes compared, how many agree note for note, both shares of notes, and
+each tune that differs with its first local difference. Needs abc2midi (Debian: abcmidi) on
+PATH.
 
 As a check (.ci/run): ORACLE_MIN_NOTES is the per cent of notes that must agree locally,
 ORACLE_MIN_ONSETS (optional) the per cent that must agree in onset, ORACLE_MIN_COMPARED how many
@@ -60,7 +61,7 @@ for f in files:
                           f"abc2midi {len(b)}; first local difference (index, (pitch, ms) each) {first}")
 share = 100 * local / max(tot, 1); onsets = 100 * match / max(tot, 1)
 print(f"tunes compared {tunes} (failed: {dict(fail)}); identical {same}; notes that agree locally "
-      f"(pitch, interval to the next ±1 ms) {local}/{tot} = {share:.1f}%; in onset (pitch, onset ±1 ms) "
+      f"(pitch, interval to the next paired note ±1 ms) {local}/{tot} = {share:.1f}%; in onset (pitch, onset ±1 ms) "
       f"{match}/{tot} = {onsets:.1f}%")
 for d in differ:
     print("  " + d)

@@ -8,11 +8,10 @@ agrees with nothing. Each note is counted once, out of the longer side's count:
 - absolute: a paired note whose onset (from each side's first note) is the partner's within
   1 ms. One length that differs early moves every later onset, so every later note counts as
   wrong: this figure says where a piece stays in step, not how many notes are right.
-- local: a paired note whose interval to the next note of its own side (its inter-onset
-  interval) is the partner's within 1 ms, and whose next note is the partner's next note (the
-  pair after it in the same block). The last note of both sides agrees when it is paired. One
-  length that differs counts once, at the note it belongs to; a note played in one side only
-  counts once, and so does the note before it (whose interval now ends elsewhere).
+- local: a paired note whose interval to the next paired note (the next note both sides have)
+  is the partner's within 1 ms; the last pair agrees. One length that differs counts once, at
+  the note it belongs to; a note (or a section) played in one side only counts once per note,
+  and once more where its time moves the paired note before it.
 
 Onsets are compared in whole milliseconds (rounded), as the absolute figure always was, so a
 MIDI file's tick (about 1 ms at 120 a minute) does not count as a difference.
@@ -26,28 +25,23 @@ def compare(a, b):
     ka = [(p, round(t * 1000)) for p, t in a]
     kb = [(p, round(t * 1000)) for p, t in b]
     sm = difflib.SequenceMatcher(None, [k[0] for k in ka], [k[0] for k in kb], autojunk=False)
+    pairs = [(blk.a + k, blk.b + k) for blk in sm.get_matching_blocks() for k in range(blk.size)]
     absolute = local = 0
     first_abs = first_local = None
-    for blk in sm.get_matching_blocks():
-        for k in range(blk.size):
-            i, j = blk.a + k, blk.b + k
-            if abs(ka[i][1] - kb[j][1]) <= 1:
-                absolute += 1
-            elif first_abs is None:
-                first_abs = (i, ka[i], kb[j])
-            last_a, last_b = i + 1 == len(ka), j + 1 == len(kb)
-            if last_a and last_b:
-                ok = True
-            elif k + 1 < blk.size:
-                ok = abs((ka[i + 1][1] - ka[i][1]) - (kb[j + 1][1] - kb[j][1])) <= 1
-            else:
-                # The block ends here: the next notes are not partners (one side has a note
-                # the other does not), so the interval ends at different notes.
-                ok = False
-            if ok:
-                local += 1
-            elif first_local is None:
-                first_local = (i, ka[i], kb[j])
+    for n, (i, j) in enumerate(pairs):
+        if abs(ka[i][1] - kb[j][1]) <= 1:
+            absolute += 1
+        elif first_abs is None:
+            first_abs = (i, ka[i], kb[j])
+        if n + 1 == len(pairs):
+            ok = True
+        else:
+            i2, j2 = pairs[n + 1]
+            ok = abs((ka[i2][1] - ka[i][1]) - (kb[j2][1] - kb[j][1])) <= 1
+        if ok:
+            local += 1
+        elif first_local is None:
+            first_local = (i, ka[i], kb[j])
     return max(len(ka), len(kb)), absolute, local, first_abs, first_local
 
 

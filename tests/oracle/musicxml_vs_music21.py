@@ -5,19 +5,18 @@ Usage: tests/oracle/musicxml_vs_music21.py SERVOSCORE FILE.musicxml|FILE.mxl|@LI
 
 For each file: the score servoscore imports, with its ornaments and grace notes taken out (they
 are played by servoscore's own rules, which music21 has no equivalent of), compiled; the part
-(and staff) servoscore chooses by default (from the import's header;
-music21 splits a part on two staves into two parts) and its voice (music21: that voice, else
-the measure's first, where a measure has voices), tied notes as one, chords to their top note, grace
-notes left out of music21's (it gives them no time). A fermata holds its note twice as long in
-servoscore; music21's times are moved so. music21 expands the
-repeats (`expandRepeats`) and gives each note's time in seconds from its tempo marks
-(`secondsMap`, 120 a minute where there is none, as servoscore), at the sounding pitch
-(`toSoundingPitch`). The two note sequences are aligned by MIDI pitch and the
-notes that agree counted in two ways (tests/oracle/agreement.py): locally (pitch, and the
-interval to the next note within 1 ms) and in onset (pitch, and the onset within 1 ms). Prints
-the files compared, how many agree note for note, both shares of notes, and each file that does
-not agree with its first difference of each kind. Needs music21 (a venv: python3 -m venv v &&
-v/bin/pip install music21).
+(and staff) servoscore chooses by default (from the import's header; music21 splits a part on
+two staves into two parts) and its voice (music21: that voice, else the measure's first, where a
+measure has voices), tied notes as one, chords to their top note, grace notes left out of
+music21's (it gives them no time). A fermata holds its note twice as long in servoscore
+(a rest too, and a tied note's part it is on); music21's times are moved so. music21 expands the repeats (`expandRepeats`) and gives each
+note's time in seconds from its tempo marks (`secondsMap`, 120 a minute where there is none, as
+servoscore), at the sounding pitch (`toSoundingPitch`). The two note sequences are aligned by
+MIDI pitch and the notes that agree counted in two ways (tests/oracle/agreement.py): locally
+(pitch, and the interval to the next note both sides have within 1 ms) and in onset (pitch, and
+the onset within 1 ms). Prints the files compared, how many agree note for note, both shares of
+notes, and each file that does not agree with its first difference of each kind. Needs music21
+(a venv: python3 -m venv v && v/bin/pip install music21).
 
 As a check (.ci/run): ORACLE_MIN_NOTES is the per cent of notes that must agree locally,
 ORACLE_MIN_ONSETS (optional) the per cent that must agree in onset, ORACLE_MIN_COMPARED how many
@@ -184,7 +183,7 @@ for f in files:
                       f"first local difference {first_local}; first onset difference {first}{note}")
 share = 100 * local / max(total, 1); onsets = 100 * matched / max(total, 1)
 print(f"files compared {files_compared} (not compared: {dict(failed)}); identical {same}; "
-      f"notes that agree locally (pitch, interval to the next ±1 ms) {local}/{total} = {share:.1f}%; "
+      f"notes that agree locally (pitch, interval to the next paired note ±1 ms) {local}/{total} = {share:.1f}%; "
       f"in onset (pitch, onset ±1 ms) {matched}/{total} = {onsets:.1f}%")
 for d in differ:
     print("  " + d)
