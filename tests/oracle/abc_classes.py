@@ -1,0 +1,102 @@
+#!/usr/bin/env python3
+"""The ABC tunes where servoscore and abc2midi differ, sorted into classes by taking each known
+difference out of both inputs in turn (docs/import.md, "ABC: what was measured").
+
+Usage: tests/oracle/abc_classes.py SERVOSCORE FILE.abc ...
+
+For each file, up to its first three tunes (as tests/oracle/abc_vs_abc2midi.py): the notes that
+agree locally (tests/oracle/agreement.py) with the file as it is, then with one more rewrite of
+the same text given to both readers at each step, cumulatively:
+
+  1. a Q: with no beat (Q:80) written Q:1/4=80, abc2midi's reading (servoscore's is 80 of L);
+  2. decorations right after broken rhythm taken out ((f>.e) becomes (f>e): abc2midi plays the
+     pair even when the second note is decorated);
+  3. ornaments taken out (T ~ M P, !trill! !roll! !mordent! !turn! and their kin: abc2midi
+     starts a trill on the note above, servoscore on the note);
+  4. grace notes taken out ({g}, {/g}: abc2midi crushes an acciaccatura to 10 ms, servoscore
+     gives each grace note a quarter of L);
+  5. fermatas taken out (H, !fermata!: servoscore holds the note twice as long, abc2midi not).
+
+A step's gain is the notes it brings into agreement: the notes that differ by that class alone.
+Prints each step's figure and gain, then each tune that still differs after the last step.
+Rewrites touch tune bodies only: not header fields, comments, quoted strings or inline fields.
+"""
+import json, os, re, subprocess, sys, tempfile
+from agreement import compare
+
+TMP = tempfile.mkdtemp()
+S = sys.argv[1]; files = sys.argv[2:]
+FIELD = re.compile(r"^[A-Za-z+]:")
+PROTECT = re.compile(r'("[^"]*"|\[[A-Za-z]:[^\]]*\]|%.*$)')
+ORNAMENTS = re.compile(r"[T~MP]|!(?:trill|trill\(|trill\)|roll|mordent|lowermordent|uppermordent|"
+                       r"pralltriller|turn|invertedturn|turnx|invertedturnx|shake)!")
+
+def body(fn):
+    def rewrite(line):
+        if FIELD.match(line) or line.startswith("%"):
+            return line
+        parts = PROTECT.split(line)
+        return "".join(p if i % 2 else fn(p) for i, p in enumerate(parts))
+    return rewrite
+
+def tempo(line):
+    return re.sub(r"^Q:\s*(\d+)\s*$", r"Q:1/4=\1", line)
+
+STEPS = [
+    ("as written", lambda l: l),
+    ("Q: with no beat read as quarters", tempo),
+    ("decorations after broken rhythm out", body(lambda s: re.sub(r"([<>]+)((?:\.|![^!]*!|[~HLMOPSTuv])+)", r"\1", s))),
+    ("ornaments out", body(lambda s: ORNAMENTS.sub("", s))),
+    ("grace notes out", body(lambda s: re.sub(r"\{[^}]*\}", "", s))),
+    ("fermatas out", body(lambda s: re.sub(r"H|!fermata!|!invertedfermata!", "", s))),
+]
+
+def notes(args):
+    p = subprocess.run([S, "compile", *args, "--transpose", "auto", "--format", "json"], capture_output=True, text=True)
+    if p.returncode != 0:
+        return None
+    ns = [(round(n["midi"]), n["start_s"]) for n in json.loads(p.stdout)["notes"]]
+    return [(q, t - ns[0][1]) for q, t in ns] if ns else ns
+
+def local(lines, x):
+    src = os.path.join(TMP, "tune.abc"); mid = os.path.join(TMP, "tune.mid")
+    with open(src, "w", encoding="latin-1") as out:
+        out.write("\n".join(l for l in lines if not l.startswith("R:")) + "\n")
+    if os.path.exists(mid):
+        os.remove(mid)
+    subprocess.run(["abc2midi", src, x, "-o", mid, "-NGUI"], capture_output=True)
+    a = notes([src, "--tune", x]) if os.path.exists(mid) else None
+    b = notes([mid]) if a is not None else None
+    if a is None or b is None:
+        return None
+    shift = (b[0][0] - a[0][0]) if a and b and (b[0][0] - a[0][0]) % 12 == 0 else 0
+    n, _, l, _, first = compare([(p + shift, t) for p, t in a], b)
+    return n, l, first
+
+totals = [[0, 0] for _ in STEPS]; left = []
+for f in files:
+    lines = open(f, encoding="latin-1").read().split("\n")
+    for x in [l[2:].strip() for l in lines if l.startswith("X:")][:3]:
+        text = lines; results = []
+        for _, fn in STEPS:
+            text = [fn(l) for l in text]
+            results.append(local(text, x))
+            if results[0] is not None and results[0][0] == results[0][1]:
+                # Identical as written: no step is asked about it.
+                results *= len(STEPS)
+                break
+        if results[0] is None or any(r is None for r in results):
+            continue
+        for k, (n, l, _) in enumerate(results):
+            totals[k][0] += n; totals[k][1] += l
+        n, l, first = results[-1]
+        if l < n:
+            left.append(f"{f} X:{x}: {n - l} of {n} notes differ after every step; first {first}")
+prev = None
+for (name, _), (n, l) in zip(STEPS, totals):
+    gain = "" if prev is None else f" (gain {l - prev} notes)"
+    print(f"{name}: {l}/{n} = {100 * l / max(n, 1):.2f}% agree locally, {n - l} differ{gain}")
+    prev = l
+print(f"{len(left)} tunes still differ:")
+for line in left:
+    print("  " + line)
