@@ -127,6 +127,27 @@ fn an_accidental_holds_in_every_octave_unless_the_tune_says_otherwise() {
 }
 
 #[test]
+fn midi_nobarlines_makes_an_accidental_the_note_s_own_until_midi_barlines() {
+    // Josquin's La Deploration in music21's corpus: no bar lines, and %%MIDI nobarlines so that
+    // a flat is for its note alone (abc2midi's directive for early music).
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("early.abc"),
+        "X:1\nT:No bar lines\n%%MIDI nobarlines\nM:4/4\nL:1/4\nK:C\n^f F f F F4\n\
+         %%MIDI barlines\n^f F f F |]\n",
+    )
+    .unwrap();
+    let names: Vec<String> = compiled_notes(dir.path(), &["early.abc"])
+        .into_iter()
+        .map(|n| n.0)
+        .collect();
+    assert_eq!(
+        names,
+        ["F#5", "F4", "F5", "F4", "F4", "F#5", "F#4", "F#5", "F#4"]
+    );
+}
+
+#[test]
 fn a_repeat_plays_the_pickup_again_only_where_its_last_bar_leaves_room_for_it() {
     let file = features().display().to_string();
     let onsets = |tune: &str| -> Vec<(String, f64)> {

@@ -1,6 +1,7 @@
 //! ABC (standard 2.1) tunes as a [`Melody`]: the header (X T C M L Q K, with modes and
 //! explicit accidentals), notes with octave marks and accidentals that hold to the end of the
-//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` narrows that),
+//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` and abc2midi's
+//! `%%MIDI nobarlines` narrow that),
 //! lengths and broken rhythm, tuplets `(3abc` and `(p:q:r`, ties, slurs, chords (the top
 //! note), grace notes, rests `z x Z X`, bar lines, repeats and endings, inline fields,
 //! decorations (`.` `H` `L` `T` `M` `P` `~` `!…!` `+…+`, the ornaments and navigation marks
@@ -258,6 +259,16 @@ impl Reader {
                     "line {number}: %%propagate-accidentals {other}: expected not, octave or pitch; kept {}",
                     self.propagate.word()
                 )),
+            }
+            return;
+        }
+        // abc2midi's `%%MIDI nobarlines` (early music without bar lines): an accidental is for
+        // the note it is written on only, until `%%MIDI barlines`.
+        if let Some(value) = line.strip_prefix("%%MIDI") {
+            match value.split_whitespace().next() {
+                Some("nobarlines") => self.propagate = Propagate::Not,
+                Some("barlines") => self.propagate = Propagate::Pitch,
+                _ => {}
             }
             return;
         }
