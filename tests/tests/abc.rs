@@ -148,6 +148,29 @@ fn midi_nobarlines_makes_an_accidental_the_note_s_own_until_midi_barlines() {
 }
 
 #[test]
+fn header_fields_after_a_header_voice_are_the_tune_s() {
+    // Aird's Airs book 6, X:1003: V:1 and V:2 declared in the header, then Q: and K:. They
+    // are the tune's, not the last-named voice's: voice 1 has the tempo and the key.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("voices.abc"),
+        "X:1\nT:Header voices\nM:C|\nL:1/8\nV:1\nV:2 merge\nQ:1/2=100\nK:G\n\
+         [V:1] gfed cBAG|\n[V:2] x8|\n",
+    )
+    .unwrap();
+    let notes = compiled_notes(dir.path(), &["voices.abc"]);
+    // A half is 0.6 s at 2=100: an eighth 0.15 s.
+    assert_eq!(notes.len(), 8, "{notes:?}");
+    assert!((notes[1].1 - 0.15).abs() < 1e-6, "{notes:?}");
+    assert_eq!(notes[1].0, "F#5", "{notes:?}");
+    let o = run_in(dir.path(), &["import", "voices.abc"]);
+    assert_exit(&o, 0);
+    let score = text(&o.stdout);
+    assert!(score.contains("\\tempo 2=100"), "{score}");
+    assert!(score.contains("\\key g \\major"), "{score}");
+}
+
+#[test]
 fn a_repeat_plays_the_pickup_again_only_where_its_last_bar_leaves_room_for_it() {
     let file = features().display().to_string();
     let onsets = |tune: &str| -> Vec<(String, f64)> {

@@ -177,6 +177,9 @@ struct Reader {
     tuplet_left: u32,
     /// The voice read, once known, and the voice the text is in now.
     chosen_voice: Option<String>,
+    /// A header field is being read: what it gives (a tempo, a key, a metre) is the tune's,
+    /// whichever voice a `V:` in the header named last.
+    header_field: bool,
     voice: Option<String>,
     voices_seen: Vec<String>,
     want_voice: Option<String>,
@@ -214,6 +217,7 @@ impl Reader {
             broken_next: None,
             tuplet_left: 0,
             chosen_voice: None,
+            header_field: false,
             voice: None,
             voices_seen: Vec::new(),
             want_voice: options.voice.clone(),
@@ -243,7 +247,7 @@ impl Reader {
     }
 
     fn push(&mut self, item: Item) {
-        if self.reading() {
+        if self.header_field || self.reading() {
             self.melody.items.push(item);
         }
     }
@@ -282,7 +286,9 @@ impl Reader {
         if is_field {
             let name = line.as_bytes()[0] as char;
             let value = strip_comment(&line[2..]);
+            self.header_field = *in_header;
             self.field(number, name, value, *in_header);
+            self.header_field = false;
             if name == 'K' {
                 *in_header = false;
             }
