@@ -8,16 +8,20 @@ For each file, up to its first three tunes (as tests/oracle/abc_vs_abc2midi.py):
 agree locally (tests/oracle/agreement.py) with the file as it is, then with one more rewrite of
 the same text given to both readers at each step, cumulatively:
 
-  1. a Q: with no beat (Q:80) written Q:1/4=80, abc2midi's reading (servoscore's is 80 of L);
-  2. decorations right after broken rhythm taken out ((f>.e) becomes (f>e): abc2midi plays the
+  1. the invisible bar line [|] (ABC 2.1, 4.8) written | (abc2midi takes [|] for a chord, says
+     "Malformed note", and crushes what follows into chords);
+  2. a Q: with no beat (Q:80) written Q:1/4=80, abc2midi's reading (servoscore's is 80 of L);
+  3. decorations right after broken rhythm taken out ((f>.e) becomes (f>e): abc2midi plays the
      pair even when the second note is decorated);
-  3. ornaments taken out (T ~ M P, !trill! !roll! !mordent! !turn! and their kin: abc2midi
+  4. ornaments taken out (T ~ M P, !trill! !roll! !mordent! !turn! and their kin: abc2midi
      starts a trill on the note above, servoscore on the note);
-  4. grace notes taken out ({g}, {/g}: abc2midi crushes an acciaccatura to 10 ms, servoscore
+  5. grace notes taken out ({g}, {/g}: abc2midi crushes an acciaccatura to 10 ms, servoscore
      gives each grace note a quarter of L);
-  5. fermatas taken out (H, !fermata!: servoscore holds the note twice as long, abc2midi not).
+  6. fermatas taken out (H, !fermata!: servoscore holds the note twice as long, abc2midi not);
+  7. navigation marks taken out (!D.C.! !D.S.! !fine! !coda! !segno! O S: servoscore jumps,
+     abc2midi plays a tune straight through).
 
-A step's gain is the notes it brings into agreement: the notes that differ by that class alone.
+A step's gain is how many fewer notes differ after it: the notes that differ by that class alone.
 Prints each step's figure and gain, then each tune that still differs after the last step.
 Rewrites touch tune bodies only: not header fields, comments, quoted strings or inline fields.
 """
@@ -39,16 +43,26 @@ def body(fn):
         return "".join(p if i % 2 else fn(p) for i, p in enumerate(parts))
     return rewrite
 
+def after_broken(line):
+    # Past chord symbols and annotations ("4") too: (c>"4".e) becomes (c>"4"e).
+    if FIELD.match(line) or line.startswith("%"):
+        return line
+    keep_quotes = lambda m: m.group(1) + "".join(re.findall(r'"[^"]*"', m.group(2)))
+    return re.sub(r'([<>]+)((?:"[^"]*"|\.|![^!]*!|[~HLMOPSTuv])+)', keep_quotes, line)
+
 def tempo(line):
     return re.sub(r"^Q:\s*(\d+)\s*$", r"Q:1/4=\1", line)
 
 STEPS = [
     ("as written", lambda l: l),
+    ("invisible bar lines [|] written |", body(lambda s: s.replace("[|]", "|"))),
     ("Q: with no beat read as quarters", tempo),
-    ("decorations after broken rhythm out", body(lambda s: re.sub(r"([<>]+)((?:\.|![^!]*!|[~HLMOPSTuv])+)", r"\1", s))),
+    ("decorations after broken rhythm out", after_broken),
     ("ornaments out", body(lambda s: ORNAMENTS.sub("", s))),
     ("grace notes out", body(lambda s: re.sub(r"\{[^}]*\}", "", s))),
     ("fermatas out", body(lambda s: re.sub(r"H|!fermata!|!invertedfermata!", "", s))),
+    ("jumps out", body(lambda s: re.sub(r"!(?:D\.C\.|D\.S\.|dacapo|dalsegno|fine|coda|segno|"
+                                           r"D\.C\.alfine|D\.C\.alcoda|D\.S\.alfine|D\.S\.alcoda)!|[OS]", "", s))),
 ]
 
 def notes(args):
@@ -94,9 +108,11 @@ for f in files:
             left.append(f"{f} X:{x}: {n - l} of {n} notes differ after every step; first {first}")
 prev = None
 for (name, _), (n, l) in zip(STEPS, totals):
-    gain = "" if prev is None else f" (gain {l - prev} notes)"
+    # A step that takes notes out (ornaments, grace notes) changes the count: its gain is how
+    # many fewer notes differ.
+    gain = "" if prev is None else f" ({prev - (n - l)} fewer)"
     print(f"{name}: {l}/{n} = {100 * l / max(n, 1):.2f}% agree locally, {n - l} differ{gain}")
-    prev = l
+    prev = n - l
 print(f"{len(left)} tunes still differ:")
 for line in left:
     print("  " + line)
