@@ -28,7 +28,10 @@ figure still falls for every error the onset figure sees (a wrong length, pitch 
 section played on one side only), once per note it touches.
 
 The figures in docs/import.md: every MusicXML file of music21's corpus (.mxl, .xml, .musicxml)
-but three of every four Bach chorales, one file a line in LIST:
+but three of every four Bach chorales, one file a line in LIST (names have spaces):
+  { find corpus \( -name "*.mxl" -o -name "*.xml" -o -name "*.musicxml" \) -not -path "*/bach/*"
+    find corpus/bach \( -name "*.mxl" -o -name "*.xml" -o -name "*.musicxml" \) | sort | awk 'NR % 4 == 0'
+  } > LIST
   tests/oracle/musicxml_vs_music21.py target/debug/servoscore @LIST
 """
 import json, os, subprocess, sys, re, collections, tempfile, warnings
