@@ -11,19 +11,25 @@ the same text given to both readers at each step, cumulatively:
   1. the invisible bar line [|] (ABC 2.1, 4.8) written | (abc2midi takes [|] for a chord, says
      "Malformed note", and crushes what follows into chords);
   2. a Q: with no beat (Q:80) written Q:1/4=80, abc2midi's reading (servoscore's is 80 of L);
-  3. decorations right after broken rhythm taken out ((f>.e) becomes (f>e): abc2midi plays the
-     pair even when the second note is decorated);
-  4. ornaments taken out (T ~ M P, !trill! !roll! !mordent! !turn! and their kin: abc2midi
+  3. decorations on either note of a broken rhythm taken out ((f>.e) becomes (f>e), .g>f
+     becomes g>f: abc2midi plays the pair even when either note is decorated);
+  4. chords written as their last note, the top one as chords are written ([A2c2] becomes c2:
+     abc2midi starts a chord's notes 10 ms apart, so its MIDI file reads as separate notes);
+  5. ornaments taken out (T ~ M P, !trill! !roll! !mordent! !turn! and their kin: abc2midi
      starts a trill on the note above, servoscore on the note);
-  5. grace notes taken out ({g}, {/g}: abc2midi crushes an acciaccatura to 10 ms, servoscore
+  6. grace notes taken out ({g}, {/g}: abc2midi crushes an acciaccatura to 10 ms, servoscore
      gives each grace note a quarter of L);
-  6. fermatas taken out (H, !fermata!: servoscore holds the note twice as long, abc2midi not);
-  7. navigation marks taken out (!D.C.! !D.S.! !fine! !coda! !segno! O S: servoscore jumps,
+  7. fermatas taken out (H, !fermata!: servoscore holds the note twice as long, abc2midi not);
+  8. navigation marks taken out (!D.C.! !D.S.! !fine! !coda! !segno! O S: servoscore jumps,
      abc2midi plays a tune straight through).
 
-A step's gain is how many fewer notes differ after it: the notes that differ by that class alone.
-Prints each step's figure and gain, then each tune that still differs after the last step.
-Rewrites touch tune bodies only: not header fields, comments, quoted strings or inline fields.
+A step's gain is how many fewer notes differ after it (a note two classes touch counts at the
+first of them, so the gains depend on the order). Prints each step's figure and gain, then each
+tune that still differs after the last step. The rewrites touch tune bodies only (not header
+fields, comments, quoted strings or inline fields), but for step 2's Q: lines.
+
+The figures in docs/import.md: the ABC files of music21's corpus, as for abc_vs_abc2midi.py:
+  tests/oracle/abc_classes.py target/debug/servoscore $(find corpus -name "*.abc" | sort)
 """
 import json, os, re, subprocess, sys, tempfile
 from agreement import compare
@@ -48,7 +54,16 @@ def after_broken(line):
     if FIELD.match(line) or line.startswith("%"):
         return line
     keep_quotes = lambda m: m.group(1) + "".join(re.findall(r'"[^"]*"', m.group(2)))
-    return re.sub(r'([<>]+)((?:"[^"]*"|\.|![^!]*!|[~HLMOPSTuv])+)', keep_quotes, line)
+    line = re.sub(r'([<>]+)((?:"[^"]*"|\.|![^!]*!|[~HLMOPSTuv])+)', keep_quotes, line)
+    # And before the first note of the pair: .g>f becomes g>f.
+    return re.sub(r"(?:\.|![^!]*!|[~HLMOPSTuv])+([=^_]*[A-Ga-g][,']*[0-9/]*[<>])", r"\1", line)
+
+CHORD = re.compile(r"\[((?:[=^_]*[A-Ga-g][,']*[0-9/]*[ -]*)+)\]([0-9/]*)")
+NOTE = re.compile(r"[=^_]*[A-Ga-g][,']*[0-9/]*")
+
+def last_note(m):
+    # [A2c2] becomes c2, [Ac]2 becomes c2: the top note, as written low to high.
+    return NOTE.findall(m.group(1))[-1] + m.group(2)
 
 def tempo(line):
     return re.sub(r"^Q:\s*(\d+)\s*$", r"Q:1/4=\1", line)
@@ -57,7 +72,8 @@ STEPS = [
     ("as written", lambda l: l),
     ("invisible bar lines [|] written |", body(lambda s: s.replace("[|]", "|"))),
     ("Q: with no beat read as quarters", tempo),
-    ("decorations after broken rhythm out", after_broken),
+    ("decorations on a broken pair out", after_broken),
+    ("chords to their last note", body(lambda s: CHORD.sub(last_note, s))),
     ("ornaments out", body(lambda s: ORNAMENTS.sub("", s))),
     ("grace notes out", body(lambda s: re.sub(r"\{[^}]*\}", "", s))),
     ("fermatas out", body(lambda s: re.sub(r"H|!fermata!|!invertedfermata!", "", s))),
