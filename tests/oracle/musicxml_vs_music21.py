@@ -5,21 +5,39 @@ Usage: tests/oracle/musicxml_vs_music21.py SERVOSCORE FILE.musicxml|FILE.mxl|@LI
 
 For each file: the score servoscore imports, with its ornaments and grace notes taken out (they
 are played by servoscore's own rules, which music21 has no equivalent of), compiled; the part
-(and staff) servoscore chooses by default (from the import's header;
-music21 splits a part on two staves into two parts), voice
-1, tied notes as one (music21: the measure's first voice where it has voices), chords to their top note, grace
-notes left out of music21's (it gives them no time). A fermata holds its note twice as long in
-servoscore; music21's times are moved so. music21 expands the
-repeats (`expandRepeats`) and gives each note's time in seconds from its tempo marks
-(`secondsMap`, 120 a minute where there is none, as servoscore), at the sounding pitch
-(`toSoundingPitch`). Compared: each note's MIDI
-pitch and onset within 1 ms, aligned by pitch sequence. Prints the files compared, how many agree
-note for note, the share of notes that agree, and each file that does not agree with its first
-difference. Needs music21 (a venv: python3 -m venv v && v/bin/pip install music21).
+(and staff) servoscore chooses by default (from the import's header; music21 splits a part on
+two staves into two parts) and its voice (music21: that voice, else the measure's first, where a
+measure has voices), tied notes as one, chords to their top note, grace notes left out of
+music21's (it gives them no time). A fermata holds its note twice as long in servoscore
+(a rest too, and a tied note's part it is on); music21's times are moved so. music21 expands the repeats (`expandRepeats`) and gives each
+note's time in seconds from its tempo marks (`secondsMap`, 120 a minute where there is none, as
+servoscore), at the sounding pitch (`toSoundingPitch`). The two note sequences are aligned by
+MIDI pitch and the notes that agree counted in two ways (tests/oracle/agreement.py): locally
+(pitch, and the interval to the next note both sides have within 1 ms) and in onset (pitch, and
+the onset within 1 ms). Prints the files compared, how many agree note for note, both shares of
+notes, and each file that does not agree with its first difference of each kind. Needs music21
+(a venv: python3 -m venv v && v/bin/pip install music21).
+
+As a check (.ci/run): ORACLE_MIN_NOTES is the per cent of notes that must agree locally,
+ORACLE_MIN_ONSETS (optional) the per cent that must agree in onset, ORACLE_MIN_COMPARED how many
+files must have been compared; a shortfall is exit status 1. ORACLE_MIN_NOTES takes the local
+figure because it counts each difference once, where it is: one tempo or length read otherwise
+early in a movement costs the onset figure every later note, so that figure says more about
+where a file's first difference falls than about how many notes were read right. The local
+figure still falls for every error the onset figure sees (a wrong length, pitch or tempo, a
+section played on one side only), once per note it touches.
+
+The figures in docs/import.md: every MusicXML file of music21's corpus (.mxl, .xml, .musicxml)
+but three of every four Bach chorales, one file a line in LIST (names have spaces):
+  { find corpus \( -name "*.mxl" -o -name "*.xml" -o -name "*.musicxml" \) -not -path "*/bach/*"
+    find corpus/bach \( -name "*.mxl" -o -name "*.xml" -o -name "*.musicxml" \) | sort | awk 'NR % 4 == 0'
+  } > LIST
+  tests/oracle/musicxml_vs_music21.py target/debug/servoscore @LIST
 """
-import json, os, subprocess, sys, re, difflib, collections, tempfile, warnings
+import json, os, subprocess, sys, re, collections, tempfile, warnings
 warnings.filterwarnings("ignore")
 from music21 import converter, chord, harmony, note as m21note
+from agreement import compare, threshold_failure
 
 TMP = tempfile.mkdtemp()
 # Files whose repeats music21 could not expand (its ExpanderException: "badly formed repeats").
@@ -33,8 +51,8 @@ def ours(f):
     p = subprocess.run([S, "import", f], capture_output=True, text=True)
     if p.returncode != 0:
         return None, p.stderr.strip().splitlines()[-1:]
-    m = re.search(r"% Imported from part (\d+) of .*? \(([^:)]+)(?::[^\n]*)?\), voice [^,.\n]+(?:, staff (\d+))?\.", p.stdout)
-    part = (int(m.group(1)) - 1, m.group(2), m.group(3)) if m else (0, None, None)
+    m = re.search(r"% Imported from part (\d+) of .*? \(([^:)]+)(?::[^\n]*)?\), voice ([^,.\n]+)(?:, staff (\d+))?\.", p.stdout)
+    part = (int(m.group(1)) - 1, m.group(2), m.group(4), m.group(3)) if m else (0, None, None, "1")
     # Ornaments and grace notes aside: music21 plays neither, servoscore plays a trill as notes
     # and a grace note in the time of the note after it (docs/score-language.md §14–15), by
     # design. The imported score without them is compiled.
@@ -54,7 +72,7 @@ def ours(f):
     return (part, ns, d.get("transposed_by", 0)), None
 
 def theirs(f, chosen):
-    place, pid, staff = chosen
+    place, pid, staff, voice = chosen
     s = converter.parse(f)
     parts = list(s.parts)
     # music21 splits a part on several staves into parts "P1-Staff1", "P1-Staff2".
@@ -64,6 +82,17 @@ def theirs(f, chosen):
         if place >= len(parts):
             return []
         part = parts[place]
+    # The voice servoscore read: where a measure has voices, music21 keeps them as Voice
+    # streams (flatten() then forgets which a note was in); keep the one with servoscore's
+    # voice number, else the measure's first, and take the others out. An exporter's hidden
+    # voice (the notes of a trill written out for playback, print-object="no") goes with them.
+    for measure in list(part.recurse().getElementsByClass("Measure")):
+        voices = list(measure.voices)
+        if voices:
+            keep = next((v for v in voices if str(v.id) == voice), voices[0])
+            for v in voices:
+                if v is not keep:
+                    measure.remove(v)
     # What the part sounds: a transposing instrument's (or an octave-transposing voice's)
     # written notes moved by its <transpose>, as servoscore reads them.
     try:
@@ -87,26 +116,30 @@ def theirs(f, chosen):
             pitch = e.pitch.midi
         elif isinstance(e, chord.Chord):
             pitch = max(p.midi for p in e.pitches)
+        elif isinstance(e, m21note.Rest):
+            # A rest is no note, but servoscore holds one with a fermata too (r8\fermata).
+            pitch = None
         else:
             continue
         fermata = any(type(x).__name__ == "Fermata" for x in e.expressions)
+        if pitch is None and not fermata:
+            continue
         out.append((pitch, el["offsetSeconds"], e, el["durationSeconds"] if fermata else 0.0))
-    # Voice 1: where a measure has voices, music21 keeps them as Voice streams; keep notes whose
-    # voice is the first (or that have none).
     kept = []
     for pitch, t, e, hold in out:
-        voice = e.activeSite if e.activeSite is not None and e.activeSite.classes[0] == "Voice" else None
-        if voice is not None and str(voice.id) not in ("1", "0"):
-            continue
         tie = e.tie.type if getattr(e, "tie", None) is not None else None
         kept.append((pitch, t, hold, tie))
     kept.sort(key=lambda x: x[1])
     # A note after a tie's start at the same pitch continues it, whether or not its own tie
-    # says so (<tie type="start"/> alone is enough for servoscore and for the standard).
+    # says so (<tie type="start"/> alone is enough for servoscore and for the standard). A
+    # fermata on a tied note's later part holds that part (servoscore's `e2.~ e\fermata`).
     joined = []
     for k in kept:
+        if k[0] is None:
+            joined.append(k)
+            continue
         if joined and joined[-1][3] in ("start", "continue") and joined[-1][0] == k[0]:
-            joined[-1] = (joined[-1][0], joined[-1][1], joined[-1][2], k[3])
+            joined[-1] = (joined[-1][0], joined[-1][1], joined[-1][2] + k[2], k[3])
             continue
         joined.append(k)
     kept = [(p, t, h) for p, t, h, _ in joined]
@@ -116,7 +149,8 @@ def theirs(f, chosen):
     for pitch, t, hold in kept:
         if held_at is not None and t > held_at[0] + 1e-9:
             extra += held_at[1]; held_at = None
-        shifted.append((pitch, t + extra))
+        if pitch is not None:
+            shifted.append((pitch, t + extra))
         if hold > 0 and (held_at is None or hold > held_at[1]):
             held_at = (t, hold)
     kept = shifted
@@ -129,7 +163,7 @@ def theirs(f, chosen):
             merged.append((pitch, t))
     return merged
 
-files_compared = same = total = matched = 0
+files_compared = same = total = matched = local = 0
 failed = collections.Counter(); differ = []
 for f in files:
     got, why = ours(f)
@@ -142,31 +176,22 @@ for f in files:
     except Exception as e:
         failed["music21: " + type(e).__name__] += 1; continue
     files_compared += 1
-    ka = [(p, round(t * 1000)) for p, t in a]; kb = [(p, round(t * 1000)) for p, t in b]
-    sm = difflib.SequenceMatcher(None, [k[0] for k in ka], [k[0] for k in kb], autojunk=False)
-    m = 0; first = None
-    for blk in sm.get_matching_blocks():
-        for i in range(blk.size):
-            if abs(ka[blk.a + i][1] - kb[blk.b + i][1]) <= 1:
-                m += 1
-            elif first is None:
-                first = (blk.a + i, ka[blk.a + i], kb[blk.b + i])
-    n = max(len(ka), len(kb)); total += n; matched += m
-    if m == n:
+    n, m, l, first, first_local = compare(a, b)
+    total += n; matched += m; local += l
+    if m == n and l == n:
         same += 1
     else:
         note = "; music21 could not expand its repeats" if f in unexpanded else ""
-        differ.append(f"{f}: {m}/{n}; servoscore {len(ka)} notes, music21 {len(kb)}; first onset difference {first}{note}")
+        differ.append(f"{f}: local {l}/{n}, onset {m}/{n}; servoscore {len(a)} notes, music21 {len(b)}; "
+                      f"first local difference {first_local}; first onset difference {first}{note}")
+share = 100 * local / max(total, 1); onsets = 100 * matched / max(total, 1)
 print(f"files compared {files_compared} (not compared: {dict(failed)}); identical {same}; "
-      f"notes matched (pitch, onset ±1 ms) {matched}/{total} = {100 * matched / max(total, 1):.1f}%")
+      f"notes that agree locally (pitch, interval to the next paired note ±1 ms) {local}/{total} = {share:.1f}%; "
+      f"in onset (pitch, onset ±1 ms) {matched}/{total} = {onsets:.1f}%")
 for d in differ:
     print("  " + d)
 
-# As a check (.ci/run): ORACLE_MIN_NOTES (per cent of notes that must agree) and
-# ORACLE_MIN_COMPARED (how many must have been compared) make a shortfall the exit status 1.
-min_notes = float(os.environ.get("ORACLE_MIN_NOTES", "0"))
-min_compared = int(os.environ.get("ORACLE_MIN_COMPARED", "0"))
-share = 100 * matched / max(total, 1)
-if share < min_notes or files_compared < min_compared:
-    print(f"FAILED: {share:.1f}% of notes agree over {files_compared} compared; wanted at least {min_notes}% over {min_compared}")
+verdict = threshold_failure(share, onsets, files_compared, os.environ)
+if verdict:
+    print(verdict)
     sys.exit(1)

@@ -1,6 +1,7 @@
 //! ABC (standard 2.1) tunes as a [`Melody`]: the header (X T C M L Q K, with modes and
 //! explicit accidentals), notes with octave marks and accidentals that hold to the end of the
-//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` narrows that),
+//! bar (in every octave, as abc2midi plays them; `%%propagate-accidentals` and abc2midi's
+//! `%%MIDI nobarlines` narrow that),
 //! lengths and broken rhythm, tuplets `(3abc` and `(p:q:r`, ties, slurs, chords (the top
 //! note), grace notes, rests `z x Z X`, bar lines, repeats and endings, inline fields,
 //! decorations (`.` `H` `L` `T` `M` `P` `~` `!…!` `+…+`, the ornaments and navigation marks
@@ -176,6 +177,9 @@ struct Reader {
     tuplet_left: u32,
     /// The voice read, once known, and the voice the text is in now.
     chosen_voice: Option<String>,
+    /// A header field is being read: what it gives (a tempo, a key, a metre) is the tune's,
+    /// whichever voice a `V:` in the header named last.
+    header_field: bool,
     voice: Option<String>,
     voices_seen: Vec<String>,
     want_voice: Option<String>,
@@ -213,6 +217,7 @@ impl Reader {
             broken_next: None,
             tuplet_left: 0,
             chosen_voice: None,
+            header_field: false,
             voice: None,
             voices_seen: Vec::new(),
             want_voice: options.voice.clone(),
@@ -242,7 +247,7 @@ impl Reader {
     }
 
     fn push(&mut self, item: Item) {
-        if self.reading() {
+        if self.header_field || self.reading() {
             self.melody.items.push(item);
         }
     }
@@ -261,6 +266,16 @@ impl Reader {
             }
             return;
         }
+        // abc2midi's `%%MIDI nobarlines` (early music without bar lines): an accidental is for
+        // the note it is written on only, until `%%MIDI barlines`.
+        if let Some(value) = line.strip_prefix("%%MIDI") {
+            match value.split_whitespace().next() {
+                Some("nobarlines") => self.propagate = Propagate::Not,
+                Some("barlines") => self.propagate = Propagate::Pitch,
+                _ => {}
+            }
+            return;
+        }
         if line.starts_with('%') {
             return;
         }
@@ -271,7 +286,9 @@ impl Reader {
         if is_field {
             let name = line.as_bytes()[0] as char;
             let value = strip_comment(&line[2..]);
+            self.header_field = *in_header;
             self.field(number, name, value, *in_header);
+            self.header_field = false;
             if name == 'K' {
                 *in_header = false;
             }
