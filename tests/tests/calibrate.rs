@@ -446,6 +446,27 @@ fn pitch_listens_over_the_range_it_is_given() {
             .collect::<Vec<_>>()
     };
     assert!(heard(&[]).iter().all(|(_, n)| n != "D2"));
+    for low in [
+        heard(&["--instrument", "bassoon"]),
+        heard(&["--instrument", "Voice", "--min-hz", "60"]),
+    ] {
+        assert!(
+            low.iter()
+                .all(|(f, n)| n == "D2" && (1200.0 * (f / 73.42).log2()).abs() < 2.0),
+            "{low:?}"
+        );
+    }
+    let o = run_in(
+        dir.path(),
+        &["pitch", wav.to_str().unwrap(), "--instrument", "kazoo"],
+    );
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr)
+            .contains("no such instrument family; the families are otamatone, voice, violin"),
+        "{}",
+        text(&o.stderr)
+    );
     let low = heard(&["--min-hz", "55", "--max-hz", "700"]);
     assert!(
         low.iter()

@@ -484,8 +484,13 @@ pub struct PitchArgs {
     /// Listen over the range of this rig's instrument (default: the built-in rig's otamatone).
     #[arg(long, value_name = "RIG")]
     pub rig: Option<PathBuf>,
-    /// The lowest fundamental to listen for, Hz (instead of the instrument's range; e.g. 55
-    /// for a bassoon, 125 for a viola's C3 less a margin).
+    /// Listen over this instrument family's range instead of the rig's instrument: otamatone,
+    /// voice, violin, viola, cello, double-bass, flute, oboe, clarinet, bassoon, saxophone,
+    /// trumpet.
+    #[arg(long, value_name = "NAME")]
+    pub instrument: Option<String>,
+    /// The lowest fundamental to listen for, Hz (instead of the instrument's; e.g. 55 for a
+    /// bassoon's B♭1).
     #[arg(long, value_name = "HZ")]
     pub min_hz: Option<f64>,
     /// The highest fundamental to listen for, Hz (instead of the instrument's range).

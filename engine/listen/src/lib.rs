@@ -125,6 +125,44 @@ const ABOVE_RANGE_FRACTION: f64 = 0.97;
 /// Hz); the simulated one 142–1157 Hz, and an uncalibrated robot plays up to ~60 cents off:
 /// [`DetectorSettings::for_instrument`] of D3–D6.
 pub const OTAMATONE_RANGE_HZ: (f64, f64) = (140.0, 1300.0);
+/// The ranges of instrument families a recording may hold (their fundamentals, lowest to
+/// highest written note, Hz), for [`DetectorSettings::for_instrument`]: `servoscore pitch
+/// --instrument NAME`. Standard ranges; an instrument's own extremes may reach past them, which
+/// `--min-hz` and `--max-hz` cover.
+pub const INSTRUMENT_FAMILIES: &[(&str, f64, f64, &str)] = &[
+    (
+        "otamatone",
+        146.83,
+        1174.66,
+        "D3–D6, the built-in nominal instrument",
+    ),
+    ("voice", 82.41, 1046.50, "E2–C6, bass to soprano"),
+    ("violin", 196.00, 2637.02, "G3–E7"),
+    ("viola", 130.81, 1396.91, "C3–F6"),
+    ("cello", 65.41, 987.77, "C2–B5"),
+    ("double-bass", 41.20, 392.00, "E1–G4"),
+    ("flute", 261.63, 2093.00, "C4–C7"),
+    ("oboe", 233.08, 1760.00, "B♭3–A6"),
+    ("clarinet", 146.83, 1568.0, "D3–G6 (B♭ clarinet, sounding)"),
+    ("bassoon", 58.27, 622.25, "B♭1–E♭5"),
+    (
+        "saxophone",
+        103.83,
+        880.00,
+        "A♭2–A5 (tenor and alto, sounding)",
+    ),
+    ("trumpet", 164.81, 1046.50, "E3–C6 (B♭ trumpet, sounding)"),
+];
+
+/// An instrument family of [`INSTRUMENT_FAMILIES`] by name: its lowest and highest
+/// fundamentals, Hz.
+pub fn instrument_family(name: &str) -> Option<(f64, f64)> {
+    INSTRUMENT_FAMILIES
+        .iter()
+        .find(|(n, ..)| n.eq_ignore_ascii_case(name))
+        .map(|&(_, low, high, _)| (low, high))
+}
+
 /// How far beyond an instrument's range the detector searches, cents: an uncalibrated robot
 /// plays up to ~60 cents off ([`DetectorSettings::for_instrument`]).
 pub const INSTRUMENT_MARGIN_CENTS: f64 = 60.0;

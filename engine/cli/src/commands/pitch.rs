@@ -18,14 +18,27 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
         file.display()
     );
     let rate = f64::from(rate);
-    let info = instrument_of(args.rig.as_deref())?.describe();
-    let mut settings = match (args.min_hz, args.max_hz) {
-        (None, None) => {
-            servoscore_listen::DetectorSettings::for_instrument(rate, info.min_hz, info.max_hz)
+    let (min_hz, max_hz) = match &args.instrument {
+        None => {
+            let info = instrument_of(args.rig.as_deref())?.describe();
+            (info.min_hz, info.max_hz)
         }
+        Some(name) => servoscore_listen::instrument_family(name).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--instrument {name}: no such instrument family; the families are {} (or give --min-hz and --max-hz)",
+                servoscore_listen::INSTRUMENT_FAMILIES
+                    .iter()
+                    .map(|(n, ..)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?,
+    };
+    let mut settings = match (args.min_hz, args.max_hz) {
+        (None, None) => servoscore_listen::DetectorSettings::for_instrument(rate, min_hz, max_hz),
         (low, high) => {
-            let low = low.unwrap_or(info.min_hz);
-            let high = high.unwrap_or(info.max_hz);
+            let low = low.unwrap_or(min_hz);
+            let high = high.unwrap_or(max_hz);
             anyhow::ensure!(
                 low.is_finite() && high.is_finite() && 0.0 < low && low < high && high < rate / 4.0,
                 "--min-hz {low} and --max-hz {high} do not make a range to listen over: give 0 < min < max < {} Hz (a quarter of the recording's rate)",
