@@ -9,6 +9,8 @@ mod common;
 
 use std::time::{Duration, Instant};
 
+use servoscore_tests::PipedChild;
+
 use common::check_keyframe_invariants;
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
@@ -427,55 +429,46 @@ impl ChildRun {
     }
 }
 
-/// Starts the child on `text`.
-fn spawn_child(text: &str, mode: &str) -> (std::process::Child, tempfile::NamedTempFile) {
+/// Starts the child on `text`; its output is read as it comes (a chatty child never blocks
+/// on a full pipe).
+fn spawn_child(text: &str, mode: &str) -> (PipedChild, tempfile::NamedTempFile) {
     let mut input = tempfile::NamedTempFile::new().unwrap();
     std::io::Write::write_all(&mut input, text.as_bytes()).unwrap();
-    let child = std::process::Command::new(std::env::current_exe().unwrap())
-        .args([
-            "child",
-            "--exact",
-            "--ignored",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .env(CHILD_INPUT, input.path())
-        .env(CHILD_MODE, mode)
-        .env("RUST_BACKTRACE", "0")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start the test executable as a child");
+    let child = PipedChild::spawn(
+        std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "child",
+                "--exact",
+                "--ignored",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env(CHILD_INPUT, input.path())
+            .env(CHILD_MODE, mode)
+            .env("RUST_BACKTRACE", "0"),
+    );
     (child, input)
 }
 
 /// Waits for children started together, killing those still running after `limit`.
 fn wait_children(
-    children: Vec<(std::process::Child, tempfile::NamedTempFile)>,
+    children: Vec<(PipedChild, tempfile::NamedTempFile)>,
     limit: Duration,
 ) -> Vec<ChildRun> {
     let started = Instant::now();
     let mut children: Vec<_> = children.into_iter().map(|(c, f)| (c, f, None)).collect();
-    loop {
+    while started.elapsed() <= limit {
         let mut running = false;
         for (child, _, done) in &mut children {
             if done.is_none() {
-                match child.try_wait().unwrap() {
-                    Some(status) => *done = Some((Some(status), started.elapsed())),
-                    None => running = true,
+                if child.has_exited() {
+                    *done = Some(started.elapsed());
+                } else {
+                    running = true;
                 }
             }
         }
         if !running {
-            break;
-        }
-        if started.elapsed() > limit {
-            for (child, _, done) in &mut children {
-                if done.is_none() {
-                    let _ = child.kill();
-                    *done = Some((None, started.elapsed()));
-                }
-            }
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -483,8 +476,12 @@ fn wait_children(
     children
         .into_iter()
         .map(|(child, _input, done)| {
-            let (status, elapsed) = done.expect("every child is done or killed");
-            let out = child.wait_with_output().unwrap();
+            // Done: its output at once; still running: killed, with what it wrote.
+            let (status, out) = match child.output_within(Duration::ZERO) {
+                Ok(out) => (Some(out.status), out),
+                Err(out) => (None, out),
+            };
+            let elapsed = done.unwrap_or_else(|| started.elapsed());
             let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
             ChildRun {
                 status,
