@@ -322,6 +322,25 @@ fn pitch_gives_clear_errors_for_missing_and_broken_wav_files() {
     );
 }
 
+/// `servoscore pitch WAV --csv … EXTRA` in `dir`, which must succeed: its CSV rows and what it
+/// printed on stderr.
+fn pitch_csv(dir: &Path, wav: &Path, extra: &[&str]) -> (Vec<(f64, f64, String, String)>, String) {
+    let csv = dir.join("pitch.csv");
+    let mut args = vec![
+        "pitch",
+        wav.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = run_in(dir, &args);
+    assert_exit(&o, 0);
+    (
+        rows(&std::fs::read_to_string(&csv).unwrap()),
+        text(&o.stderr),
+    )
+}
+
 /// A recording made in a room: `seconds` of each part, the notes at `amplitude`, with a DC
 /// offset and mains hum whose 3rd harmonic (150.4 Hz) sits beside D3 (146.8 Hz).
 fn room_recording(parts: &[(Option<f64>, f64)], amplitude: f64, rate: u32) -> Vec<f64> {
@@ -364,22 +383,7 @@ fn pitch_takes_a_room_s_hum_dc_and_level_out_and_names_clipping() {
     )
     .unwrap();
     let silent = |t: f64| t < 0.95 || (2.1..2.55).contains(&t) || t > 3.7;
-    let track = |extra: &[&str]| {
-        let csv = dir.path().join("room.csv");
-        let mut args = vec![
-            "pitch",
-            wav.to_str().unwrap(),
-            "--csv",
-            csv.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let o = run_in(dir.path(), &args);
-        assert_exit(&o, 0);
-        (
-            rows(&std::fs::read_to_string(&csv).unwrap()),
-            text(&o.stderr),
-        )
-    };
+    let track = |extra: &[&str]| pitch_csv(dir.path(), &wav, extra);
     // As recorded, the hum is heard as a note in the silences.
     let (raw, _) = track(&["--raw"]);
     let hum_heard = raw
@@ -428,18 +432,9 @@ fn pitch_listens_over_the_range_it_is_given() {
     let dir = tempfile::tempdir().unwrap();
     let wav = dir.path().join("d2.wav");
     std::fs::write(&wav, wav_bytes(&tone(73.42, 44_100), 44_100, 1, 16)).unwrap();
-    let csv = dir.path().join("d2.csv");
     let heard = |extra: &[&str]| {
-        let mut args = vec![
-            "pitch",
-            wav.to_str().unwrap(),
-            "--csv",
-            csv.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let o = run_in(dir.path(), &args);
-        assert_exit(&o, 0);
-        rows(&std::fs::read_to_string(&csv).unwrap())
+        pitch_csv(dir.path(), &wav, extra)
+            .0
             .into_iter()
             .filter(|(t, ..)| (0.7..1.3).contains(t))
             .map(|(_, f, n, _)| (f, n))

@@ -471,16 +471,32 @@ pub fn clipping(samples: &[f32], rate: f64) -> Vec<Clip> {
 /// The loud level of `samples`: the 95th percentile of their RMS over 10 ms stretches (a
 /// recording's loud notes, not its one loudest click).
 pub fn loud_level(samples: &[f32], rate: f64) -> f64 {
-    let hop = ((0.010 * rate).round() as usize).max(1);
-    let mut levels: Vec<f64> = samples
-        .chunks(hop)
-        .map(|c| (c.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / c.len() as f64).sqrt())
-        .collect();
+    let mut levels = levels(samples, ((0.010 * rate).round() as usize).max(1));
     if levels.is_empty() {
         return 0.0;
     }
     levels.sort_by(f64::total_cmp);
     levels[((levels.len() - 1) as f64 * 0.95).round() as usize]
+}
+
+/// The RMS of `samples` about their mean (0 for none).
+fn deviation(samples: &[f32]) -> f64 {
+    if samples.is_empty() {
+        return 0.0;
+    }
+    let n = samples.len() as f64;
+    let mean = samples.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+    (samples
+        .iter()
+        .map(|&x| (f64::from(x) - mean).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt()
+}
+
+/// The level of each `hop` samples: their RMS about their own mean (a DC offset is not sound).
+fn levels(samples: &[f32], hop: usize) -> Vec<f64> {
+    samples.chunks(hop).map(deviation).collect()
 }
 
 /// The gain that brings the loud level of `samples` to [`TARGET_LEVEL`]: at least 1 (a loud
@@ -500,18 +516,7 @@ pub fn level_gain(samples: &[f32], rate: f64) -> f64 {
 /// never pauses yields nothing. A sample range.
 pub fn quiet_stretch(samples: &[f32], rate: f64) -> std::ops::Range<usize> {
     let hop = ((0.050 * rate).round() as usize).max(1);
-    let levels: Vec<f64> = samples
-        .chunks(hop)
-        .map(|c| {
-            let n = c.len() as f64;
-            let mean = c.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
-            (c.iter()
-                .map(|&x| (f64::from(x) - mean).powi(2))
-                .sum::<f64>()
-                / n)
-                .sqrt()
-        })
-        .collect();
+    let levels = levels(samples, hop);
     if levels.is_empty() {
         return 0..0;
     }
@@ -650,11 +655,7 @@ pub fn condition_recording(samples: &[f32], rate: f64) -> Conditioned {
         }
     }
     let left = &filtered[quiet];
-    let residual_rms = if left.is_empty() {
-        0.0
-    } else {
-        (left.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / left.len() as f64).sqrt()
-    };
+    let residual_rms = deviation(left);
     Conditioned {
         samples: filtered,
         findings: Findings {
