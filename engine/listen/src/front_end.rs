@@ -273,6 +273,8 @@ struct Canceller {
     /// e^{jωn} at the next sample, and e^{±jω} a sample (the sign: the direction).
     phasor: (f64, f64),
     step: (f64, f64),
+    /// ±ω, rad a sample.
+    w: f64,
     /// The hum is `weights.0 · cos ωn + weights.1 · sin ωn`.
     weights: (f64, f64),
 }
@@ -332,6 +334,7 @@ impl FrontEnd {
                     Canceller {
                         phasor: (start.cos(), start.sin()),
                         step: (w.cos(), if backward { -w.sin() } else { w.sin() }),
+                        w: if backward { -w } else { w },
                         // A cos(ωn + φ) = A cos φ · cos ωn − A sin φ · sin ωn.
                         weights: (
                             amplitude * h.phase_rad.cos(),
@@ -376,6 +379,17 @@ impl FrontEnd {
             self.run(now, adapt);
             self.block_len = (self.block_len + n) % self.block;
             rest = later;
+        }
+    }
+
+    /// Moves on by `samples` that will not be filtered (a gap put into the audio in their
+    /// place): the hum went on meanwhile, and its model must be where the hum is.
+    pub fn skip(&mut self, samples: u64) {
+        for c in &mut self.cancellers {
+            let turn = c.w * samples as f64;
+            let (re, im) = c.phasor;
+            let (cos, sin) = (turn.cos(), turn.sin());
+            c.phasor = (re * cos - im * sin, re * sin + im * cos);
         }
     }
 
@@ -803,6 +817,42 @@ mod tests {
             (last.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / last.len() as f64).sqrt();
         assert!(rms < 0.2 * input_rms, "{rms} of {input_rms}");
         assert!(!input.is_empty());
+    }
+
+    #[test]
+    fn after_a_gap_the_hum_s_model_is_where_the_hum_is() {
+        let mut quiet = noise(12, (2.0 * RATE) as usize, 3e-4);
+        add_hum(&mut quiet, 50.13, &[(3, -40.0)]);
+        let room = measure_room(&quiet, RATE);
+        let mut hum = vec![0.0f32; (2.0 * RATE) as usize];
+        add_hum(&mut hum, 50.13, &[(3, -40.0)]);
+        let (before, after) = hum.split_at_mut(RATE as usize);
+        // 1,000 samples never came between the two halves (a device's gap).
+        let after = &mut after[1000..];
+        let mut front_end = FrontEnd::new(RATE, &room, 0, false);
+        front_end.process(before);
+        front_end.skip(1000);
+        front_end.process(after);
+        let first = &after[..(0.1 * RATE) as usize];
+        assert!(
+            20.0 * deviation(first).log10() < -60.0,
+            "{}",
+            20.0 * deviation(first).log10()
+        );
+        // Without the skip the model is 1,000 samples out of phase, and the hum comes through.
+        let mut again = vec![0.0f32; (2.0 * RATE) as usize];
+        add_hum(&mut again, 50.13, &[(3, -40.0)]);
+        let (before, after) = again.split_at_mut(RATE as usize);
+        let after = &mut after[1000..];
+        let mut unaware = FrontEnd::new(RATE, &room, 0, false);
+        unaware.process(before);
+        unaware.process(after);
+        let first = &after[..(0.1 * RATE) as usize];
+        assert!(
+            20.0 * deviation(first).log10() > -50.0,
+            "{}",
+            20.0 * deviation(first).log10()
+        );
     }
 
     #[test]

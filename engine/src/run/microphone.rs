@@ -214,9 +214,6 @@ impl Microphone {
     ) -> Result<(), CaptureError> {
         self.chunk.clear();
         let info = self.capture.read(&mut self.chunk)?;
-        self.heard.clear();
-        self.heard.extend_from_slice(&self.chunk);
-        self.front_end.process(&mut self.heard);
         self.stats.overruns = self.capture.overruns();
         // The count only: the last error's text is copied when the stats are asked for.
         self.stats.driver_errors = self.capture.recovered_error_count();
@@ -229,6 +226,8 @@ impl Microphone {
             });
         }
         let (Some(info), Some(first_cycle)) = (info, self.first_cycle) else {
+            // Through the front end all the same: it follows the room's hum on every sample.
+            self.hear_chunk(0);
             return Ok(());
         };
         let rate = self.rate_hz();
@@ -252,6 +251,13 @@ impl Microphone {
         if counted && correction.abs() > 1 {
             self.stats.realigned += 1;
         }
+        // A gap (not the first chunk's place: what came before it was heard, then dropped)
+        // stands for audio that never came: the hum went on through it.
+        self.hear_chunk(if have > 0 {
+            correction.max(0) as u64
+        } else {
+            0
+        });
         let skip = if correction > 0 {
             audio.resize(audio.len() + correction as usize, 0.0);
             heard.resize(heard.len() + correction as usize, 0.0);
@@ -271,6 +277,14 @@ impl Microphone {
             heard.extend_from_slice(&self.heard[skip..]);
         }
         Ok(())
+    }
+
+    /// The chunk through the front end, into `heard`, after `gap` samples that never came.
+    fn hear_chunk(&mut self, gap: u64) {
+        self.front_end.skip(gap);
+        self.heard.clear();
+        self.heard.extend_from_slice(&self.chunk);
+        self.front_end.process(&mut self.heard);
     }
 
     /// What it did so far.
