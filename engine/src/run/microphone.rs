@@ -184,9 +184,29 @@ impl Microphone {
             }
         }
         let room: Vec<f32> = room.into();
-        let measured = measure_room(&room, f64::from(rate));
+        // The measurement takes a while (0.35 s in a debug build): on a thread of its own,
+        // while this one goes on reading the capture every 5 ms as the run will, so that the
+        // stream keeps the pace its time estimate was made on; what comes meanwhile is kept,
+        // to go through the front end after it, in order.
+        let mut meanwhile: Vec<f32> = Vec::new();
+        let measured = std::thread::scope(|scope| {
+            let measuring = scope.spawn(|| measure_room(&room, f64::from(rate)));
+            while !measuring.is_finished() {
+                microphone.chunk.clear();
+                if microphone.capture.read(&mut microphone.chunk)?.is_some() {
+                    meanwhile.extend_from_slice(&microphone.chunk);
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            Ok::<_, CaptureError>(
+                measuring
+                    .join()
+                    .expect("the room's measurement does not panic"),
+            )
+        })?;
         // The front end's first sample is the one after the room's last.
         microphone.front_end = FrontEnd::new(f64::from(rate), &measured, room.len() as i64, false);
+        microphone.front_end.process(&mut meanwhile);
         microphone.stats.room = Some(measured);
         microphone.last_audio = Instant::now();
         Ok(microphone)
