@@ -9,9 +9,8 @@
 //! someone last left the gain knob, and when that was too high, the loud notes **clip**. The
 //! simulator's sound has none of this; a recording made in a room has all of it.
 //!
-//! * [`measure_room`] looks at audio in which the instrument is silent: the seconds a
-//!   microphone settles before a run (the control loop's microphone), or the
-//!   longest quiet stretch of a recording ([`quiet_stretch`]). It returns the DC offset, the
+//! * [`measure_room`] looks at audio in which the instrument is silent: the longest quiet
+//!   stretch of a recording ([`quiet_stretch`]; a run's lead-in). It returns the DC offset, the
 //!   noise floor, and the hum. For 50 and for 60 Hz, the mains frequency is refined within
 //!   ±[`MAINS_DRIFT_HZ`] by the summed power of its first [`HUM_HARMONICS`] harmonics. A
 //!   harmonic is hum when it stands [`HUM_PROMINENCE_DB`] above the spectrum 3–8 Hz either side

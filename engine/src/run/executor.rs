@@ -64,10 +64,6 @@ pub struct RunLog {
     pub failed_cycles: Vec<usize>,
     /// The hardware's audio input over the run (sample 0 at the first cycle's start), if any.
     pub audio: Vec<f32>,
-    /// The microphone's audio through its front end as it came (the room's DC and mains hum,
-    /// measured while the instrument was silent, taken out), sample for sample beside `audio`;
-    /// empty when the audio is the hardware's own. What the run listens to live.
-    pub heard_audio: Vec<f32>,
     pub audio_rate_hz: Option<f64>,
     /// What the rig's microphone did, when the audio came from it (not from the hardware).
     pub microphone: Option<MicrophoneStats>,
@@ -77,15 +73,6 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// The audio listened to live: the microphone's through its front end, or the hardware's.
-    pub fn listened(&self) -> &[f32] {
-        if self.heard_audio.is_empty() {
-            &self.audio
-        } else {
-            &self.heard_audio
-        }
-    }
-
     /// Score time of cycle `cycle`'s command, s (its measurement is one period later).
     pub fn time_of(&self, cycle: usize) -> f64 {
         self.start_s + cycle as f64 / self.rate_hz
@@ -775,10 +762,10 @@ impl<'h, 's> Session<'h, 's> {
             self.log.lateness.reserve(cycles);
         }
         if let Some(m) = &self.microphone {
-            let samples = (m.rate_hz() * cycles as f64 / self.log.rate_hz) as usize;
-            let margin = m.rate_hz() as usize;
-            self.log.audio.reserve(samples + margin);
-            self.log.heard_audio.reserve(samples + margin);
+            let samples = m.rate_hz() * cycles as f64 / self.log.rate_hz;
+            self.log
+                .audio
+                .reserve(samples as usize + m.rate_hz() as usize);
         }
     }
 
@@ -946,7 +933,7 @@ impl<'h, 's> Session<'h, 's> {
             }
         }
         if let Some(m) = &mut self.microphone {
-            m.drain(&mut self.log.audio, &mut self.log.heard_audio)
+            m.drain(&mut self.log.audio)
                 .map_err(|e| StopReason::Hardware {
                     error: HardwareError::Other(format!("the rig's microphone: {e}")),
                     cycles: 1,

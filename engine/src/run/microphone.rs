@@ -12,18 +12,11 @@
 //! [`NUDGE_EVERY`] cycles), one more than [`JUMP_S`] off
 //! (samples lost upstream) at once, by silence or by dropping its first samples; both are
 //! counted.
-//!
-//! The microphone hears the room as well as the instrument. The last [`ROOM_S`] of the settling
-//! audio, before the arm has moved, is the room alone: its DC offset, noise and mains hum are
-//! measured there ([`servoscore_listen::front_end::measure_room`]), and every chunk after it goes
-//! through a [`FrontEnd`] that takes them out. The run keeps both: the audio as recorded (for
-//! `performance.wav`) and as heard (what the scale search listens to).
 //! Nothing here allocates once the buffers are made.
 
 use std::time::{Duration, Instant};
 
 use servoscore_capture::{Capture, CaptureConfig, CaptureError};
-use servoscore_listen::front_end::{FrontEnd, RoomNoise, measure_room};
 
 /// How far a chunk's place may stray from its time before it is moved back, s: a sample a
 /// cycle up to [`JUMP_S`], at once beyond.
@@ -40,9 +33,6 @@ pub const NUDGE_EVERY: u32 = 10;
 /// Audio the capture must have delivered before the first cycle (its time estimate needs a
 /// few callbacks), s.
 const SETTLE_S: f64 = 2.0;
-
-/// The room is measured on the last this much of the settling audio, s.
-pub const ROOM_S: f64 = 1.5;
 
 /// How long a running input may stay silent (no samples at all) before the run stops, s.
 const SILENT_TIMEOUT_S: f64 = 2.0;
@@ -93,19 +83,12 @@ pub struct MicrophoneStats {
     /// Silence put in, and samples dropped, to keep the audio on its time (at the heard rate).
     pub padded_samples: u64,
     pub dropped_samples: u64,
-    /// The room before the run: its DC, noise floor and mains hum (what the front end takes out
-    /// of the audio heard live).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub room: Option<RoomNoise>,
 }
 
 /// An open microphone.
 pub struct Microphone {
     capture: Capture,
     chunk: Vec<f32>,
-    /// The chunk through the front end.
-    heard: Vec<f32>,
-    front_end: FrontEnd,
     /// The first cycle's start: sample 0 of the run.
     first_cycle: Option<Instant>,
     /// When samples last came.
@@ -132,16 +115,10 @@ impl Microphone {
         let capture = servoscore_capture::open(config)?;
         let format = capture.format().clone();
         let rate = capture.rate();
-        let chunk_capacity = (f64::from(rate) * config.buffer_s.max(0.05)).ceil() as usize + 1;
         let mut microphone = Microphone {
             // A read returns at most what the capture's ring holds: no growth in the loop.
-            chunk: Vec::with_capacity(chunk_capacity),
-            heard: Vec::with_capacity(chunk_capacity),
-            front_end: FrontEnd::new(
-                f64::from(rate),
-                &measure_room(&[], f64::from(rate)),
-                0,
-                false,
+            chunk: Vec::with_capacity(
+                (f64::from(rate) * config.buffer_s.max(0.05)).ceil() as usize + 1,
             ),
             first_cycle: None,
             last_audio: Instant::now(),
@@ -159,18 +136,11 @@ impl Microphone {
         let began = Instant::now();
         let mut heard = 0usize;
         let mut flowing_since: Option<Instant> = None;
-        // The settling audio's last ROOM_S: the room alone.
-        let room_len = (ROOM_S * f64::from(rate)) as usize;
-        let mut room = std::collections::VecDeque::with_capacity(room_len + chunk_capacity);
         loop {
             microphone.chunk.clear();
             if let Some(info) = microphone.capture.read(&mut microphone.chunk)? {
                 heard += info.len;
                 flowing_since.get_or_insert_with(Instant::now);
-                room.extend(microphone.chunk.iter().copied());
-                while room.len() > room_len {
-                    room.pop_front();
-                }
             }
             match flowing_since {
                 Some(t) if t.elapsed().as_secs_f64() >= SETTLE_S && heard > 0 => break,
@@ -183,31 +153,6 @@ impl Microphone {
                 _ => std::thread::sleep(Duration::from_millis(5)),
             }
         }
-        let room: Vec<f32> = room.into();
-        // The measurement takes a while (0.35 s in a debug build): on a thread of its own,
-        // while this one goes on reading the capture every 5 ms as the run will, so that the
-        // stream keeps the pace its time estimate was made on; what comes meanwhile is kept,
-        // to go through the front end after it, in order.
-        let mut meanwhile: Vec<f32> = Vec::new();
-        let measured = std::thread::scope(|scope| {
-            let measuring = scope.spawn(|| measure_room(&room, f64::from(rate)));
-            while !measuring.is_finished() {
-                microphone.chunk.clear();
-                if microphone.capture.read(&mut microphone.chunk)?.is_some() {
-                    meanwhile.extend_from_slice(&microphone.chunk);
-                }
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            Ok::<_, CaptureError>(
-                measuring
-                    .join()
-                    .expect("the room's measurement does not panic"),
-            )
-        })?;
-        // The front end's first sample is the one after the room's last.
-        microphone.front_end = FrontEnd::new(f64::from(rate), &measured, room.len() as i64, false);
-        microphone.front_end.process(&mut meanwhile);
-        microphone.stats.room = Some(measured);
         microphone.last_audio = Instant::now();
         Ok(microphone)
     }
@@ -223,15 +168,9 @@ impl Microphone {
     }
 
     /// Appends the audio that arrived since the last call to `audio` (the run's, sample 0 at
-    /// the first cycle), each chunk where its time puts it, and the same through the front end
-    /// to `heard`. Before [`start`](Self::start) the audio is read (through the front end, which
-    /// follows the room's hum on every sample) and dropped, so that the capture's ring does not
-    /// overflow.
-    pub fn drain(
-        &mut self,
-        audio: &mut Vec<f32>,
-        heard: &mut Vec<f32>,
-    ) -> Result<(), CaptureError> {
+    /// the first cycle), each chunk where its time puts it. Before [`start`](Self::start) the
+    /// audio is read and dropped (so that the capture's ring does not overflow).
+    pub fn drain(&mut self, audio: &mut Vec<f32>) -> Result<(), CaptureError> {
         self.chunk.clear();
         let info = self.capture.read(&mut self.chunk)?;
         self.stats.overruns = self.capture.overruns();
@@ -246,8 +185,6 @@ impl Microphone {
             });
         }
         let (Some(info), Some(first_cycle)) = (info, self.first_cycle) else {
-            // Through the front end all the same: it follows the room's hum on every sample.
-            self.hear_chunk(0);
             return Ok(());
         };
         let rate = self.rate_hz();
@@ -271,16 +208,8 @@ impl Microphone {
         if counted && correction.abs() > 1 {
             self.stats.realigned += 1;
         }
-        // A gap (not the first chunk's place: what came before it was heard, then dropped)
-        // stands for audio that never came: the hum went on through it.
-        self.hear_chunk(if have > 0 {
-            correction.max(0) as u64
-        } else {
-            0
-        });
         let skip = if correction > 0 {
             audio.resize(audio.len() + correction as usize, 0.0);
-            heard.resize(heard.len() + correction as usize, 0.0);
             if counted {
                 self.stats.padded_samples += correction as u64;
             }
@@ -294,17 +223,8 @@ impl Microphone {
         };
         if skip < self.chunk.len() {
             audio.extend_from_slice(&self.chunk[skip..]);
-            heard.extend_from_slice(&self.heard[skip..]);
         }
         Ok(())
-    }
-
-    /// The chunk through the front end, into `heard`, after `gap` samples that never came.
-    fn hear_chunk(&mut self, gap: u64) {
-        self.front_end.skip(gap);
-        self.heard.clear();
-        self.heard.extend_from_slice(&self.chunk);
-        self.front_end.process(&mut self.heard);
     }
 
     /// What it did so far.

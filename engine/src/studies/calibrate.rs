@@ -453,8 +453,7 @@ impl Finger<'_, '_, '_> {
                 *sum += q / n;
             }
         }
-        let listened = log.listened();
-        let audio = &listened[audio_from.min(listened.len())..audio_to.min(listened.len())];
+        let audio = &log.audio[audio_from.min(log.audio.len())..audio_to.min(log.audio.len())];
         let window = self.detector.window();
         let hop = (window / 2).max(1);
         let mut voiced = Vec::new();
