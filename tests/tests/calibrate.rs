@@ -444,6 +444,7 @@ fn pitch_listens_over_the_range_it_is_given() {
     for low in [
         heard(&["--instrument", "bassoon"]),
         heard(&["--instrument", "Voice", "--min-hz", "60"]),
+        heard(&["--min-hz", "55", "--max-hz", "700"]),
     ] {
         assert!(
             low.iter()
@@ -461,12 +462,6 @@ fn pitch_listens_over_the_range_it_is_given() {
             .contains("no such instrument family; the families are otamatone, voice, violin"),
         "{}",
         text(&o.stderr)
-    );
-    let low = heard(&["--min-hz", "55", "--max-hz", "700"]);
-    assert!(
-        low.iter()
-            .all(|(f, n)| n == "D2" && (1200.0 * (f / 73.42).log2()).abs() < 2.0),
-        "{low:?}"
     );
     let o = run_in(
         dir.path(),
