@@ -93,6 +93,63 @@ fn keep_freed_memory_for_reuse() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn keep_freed_memory_for_reuse() {}
 
+/// Lets a batch command's heap come in transparent huge pages (2 MiB) where the kernel gives
+/// them on request (`madvise` mode, a common default). Every fresh 4 KiB page costs a fault
+/// and a zeroing: on the 2-core VM this project is measured on, touching 6 MiB took 6.2 ms in
+/// small pages and 1.3 ms in huge ones, and `check` of 10,000 notes spent a third of its time
+/// in the kernel on 1,363 faults (275 with this; 10.7 → 8.1 ms whole process). The heap is
+/// grown once by 64 MiB of address space (not memory: pages come when touched) and that range
+/// is marked; what the heap grows beyond it stays in small pages. Not for the commands that
+/// drive a robot: a huge-page fault may compact memory first, a pause a control loop must not
+/// take.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn heap_in_huge_pages() {
+    const HUGE: usize = 2 << 20;
+    const RESERVE: usize = 64 << 20;
+    const PROBE: usize = 16 << 20;
+    // SAFETY: mallopt, malloc, free, sbrk(0) (which only reads the break) and madvise on
+    // memory the allocator owns but has not handed out: MADV_HUGEPAGE changes how its pages
+    // are backed, never their contents. Any refusal leaves small pages, which are correct.
+    unsafe {
+        // The heap keeps RESERVE of free space past its top whenever it grows (and trims
+        // only beyond it, M_TRIM_THRESHOLD being smaller), so the range marked stays mapped.
+        if libc::mallopt(libc::M_TOP_PAD, RESERVE as libc::c_int) == 0 {
+            return;
+        }
+        // A block larger than the heap's free space makes it grow now. Growing, the heap
+        // writes its new end's header past the block, before the range can be marked: that
+        // one page keeps its 2 MiB in small pages, so the block is made large enough (below
+        // M_MMAP_THRESHOLD, or it would be mapped on its own) to put it past what most
+        // scores use.
+        let probe = libc::malloc(PROBE);
+        if probe.is_null() {
+            return;
+        }
+        libc::free(probe);
+        // (Freeing it may have trimmed the heap's end back to the reserve.)
+        let start = (probe as usize).next_multiple_of(HUGE);
+        let end = libc::sbrk(0) as usize;
+        // Only where the block came from the heap's end (brk), as it does in the main arena.
+        let from_heap = (probe as usize) < end && end - (probe as usize) <= RESERVE + PROBE + HUGE;
+        if from_heap && end > start + HUGE {
+            let len = (end - start) / HUGE * HUGE;
+            if libc::madvise(start as *mut libc::c_void, len, libc::MADV_HUGEPAGE) == 0 {
+                // The heap hands out its free end from the bottom: a block kept to the end of
+                // the process fills the small pages below the marked range (up to 2 MiB of
+                // address space, one page of it touched), so what comes next starts in it.
+                let below = start - probe as usize;
+                if below > 64 {
+                    // (black_box: an allocation never used may otherwise be optimised away.)
+                    std::hint::black_box(libc::malloc(below - 32));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn heap_in_huge_pages() {}
+
 fn main() -> ExitCode {
     keep_freed_memory_for_reuse();
     init_log();
@@ -108,6 +165,12 @@ fn main() -> ExitCode {
 
 fn run(command: Command) -> Result<ExitCode> {
     use commands::*;
+    if matches!(
+        command,
+        Command::Check(_) | Command::Compile(_) | Command::Import(_) | Command::Export(_)
+    ) {
+        heap_in_huge_pages();
+    }
     match command {
         Command::Check(args) => check::run(args),
         Command::Compile(args) => compile::run(args),

@@ -155,6 +155,9 @@ pub fn evaluate(
     diags: &mut Vec<Diagnostic>,
 ) -> Timeline {
     let mut ev = Evaluator::new(header, source, diags);
+    // About one note per top-level item is the usual shape: reserving that much spares the
+    // copies of a growing vector of tens of thousands of notes (repeats may add more).
+    ev.notes.reserve(score.items.len());
     ev.sequence(&score.items);
     ev.finish()
 }

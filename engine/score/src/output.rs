@@ -199,6 +199,56 @@ struct JsonWriter<'o> {
     buf: Vec<u8>,
     /// One entry per open object or array: whether it has a member yet.
     open: Vec<bool>,
+    numbers: NumberCache,
+}
+
+/// The text of numbers written lately, by their bits. A melody's notes repeat a few pitches,
+/// lengths, gates and press positions thousands of times, and formatting a float is the
+/// writer's costliest step: a hit copies the text instead.
+struct NumberCache {
+    slots: Box<[NumberText; NumberCache::SLOTS]>,
+}
+
+#[derive(Clone, Copy)]
+struct NumberText {
+    /// `f64::to_bits` of the value; NaN's bits (never cached) mark an empty slot.
+    bits: u64,
+    len: u8,
+    text: [u8; 32],
+}
+
+impl NumberCache {
+    const SLOTS: usize = 64;
+
+    fn new() -> NumberCache {
+        let empty = NumberText {
+            bits: f64::NAN.to_bits(),
+            len: 0,
+            text: [0; 32],
+        };
+        NumberCache {
+            slots: Box::new([empty; NumberCache::SLOTS]),
+        }
+    }
+
+    /// Writes finite `value` as serde_json does (the shortest text that reads back the same).
+    fn write(&mut self, value: f64, buf: &mut Vec<u8>) {
+        let bits = value.to_bits();
+        // Fibonacci hashing: the top six bits of the product pick the slot.
+        let slot = &mut self.slots[(bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 58) as usize];
+        if slot.bits != bits {
+            let mut digits = zmij::Buffer::new();
+            let text = digits.format_finite(value).as_bytes();
+            if text.len() > slot.text.len() {
+                buf.extend_from_slice(text);
+                return;
+            }
+            slot.text[..text.len()].copy_from_slice(text);
+            slot.len = text.len() as u8;
+            slot.bits = bits;
+        }
+        buf.extend_from_slice(&slot.text[..slot.len as usize]);
+    }
 }
 
 /// Enough for one note or keyframe past the 64 KiB mark without growing the buffer.
@@ -210,17 +260,22 @@ impl<'o> JsonWriter<'o> {
             out,
             buf: Vec::with_capacity(FLUSH_AT + 4096),
             open: Vec::new(),
+            numbers: NumberCache::new(),
         }
     }
 
     /// A new line indented to the current depth.
     fn newline(&mut self) {
-        const SPACES: &[u8] = &[b' '; 64];
-        self.buf.push(b'\n');
+        // The line break and the indent of any depth up to 31 in one copy.
+        const BREAK: &[u8; 63] =
+            b"\n                                                              ";
         let mut indent = 2 * self.open.len();
+        let first = indent.min(BREAK.len() - 1);
+        self.buf.extend_from_slice(&BREAK[..1 + first]);
+        indent -= first;
         while indent > 0 {
-            let n = indent.min(SPACES.len());
-            self.buf.extend_from_slice(&SPACES[..n]);
+            let n = indent.min(BREAK.len() - 1);
+            self.buf.extend_from_slice(&BREAK[1..1 + n]);
             indent -= n;
         }
     }
@@ -277,9 +332,7 @@ impl<'o> JsonWriter<'o> {
 
     fn number(&mut self, value: f64) {
         if value.is_finite() {
-            let mut digits = zmij::Buffer::new();
-            self.buf
-                .extend_from_slice(digits.format_finite(value).as_bytes());
+            self.numbers.write(value, &mut self.buf);
         } else {
             self.buf.extend_from_slice(b"null");
         }
@@ -570,5 +623,34 @@ mod tests {
         let json = to_json(&c);
         assert_eq!(json, oracle(&c));
         assert!(json.contains("\"position_mm\": null"));
+    }
+
+    #[test]
+    fn a_number_written_again_is_written_as_the_first_time() {
+        // 64 slots, 3,000 values seen many times in a scrambled order: every slot is taken
+        // by many values in turn, so hits, misses and replacements all happen.
+        let values: Vec<f64> = (0..3000)
+            .map(|i| match i % 5 {
+                0 => i as f64,
+                1 => (i as f64).sqrt() * 1e-7,
+                2 => -(i as f64) / 7.0,
+                3 => 1e300 / (i as f64 + 1.0),
+                _ => 440.0 * 2f64.powf((i % 97) as f64 / 12.0),
+            })
+            .collect();
+        let mut out = Vec::new();
+        let mut w = JsonWriter::new(&mut out);
+        let mut expected = String::new();
+        let mut k = 7usize;
+        for _ in 0..30_000 {
+            k = (k * 1_103_515_245 + 12_345) % 2_147_483_648;
+            let v = values[k % values.len()];
+            w.number(v);
+            w.buf.push(b' ');
+            expected.push_str(&serde_json::to_string(&v).unwrap());
+            expected.push(' ');
+        }
+        w.finish().unwrap();
+        assert_eq!(String::from_utf8(out).unwrap(), expected);
     }
 }

@@ -65,6 +65,11 @@ pub fn parse(text: &str) -> (Score, Vec<Diagnostic>) {
 /// as well; this scan only keeps pest from recursing that deep in the first place.
 fn too_deep(text: &str) -> Option<Span> {
     let bytes = text.as_bytes();
+    // Nesting deeper than the limit needs more opening braces than the limit: a count, which
+    // is many times cheaper than the two scans below, settles almost every real score.
+    if bytes.iter().filter(|&&b| b == b'{').count() <= MAX_NESTING {
+        return None;
+    }
     for percent_is_comment in [true, false] {
         let mut depth = 0usize;
         let mut in_comment = false;
