@@ -481,3 +481,96 @@ fn pitch_listens_over_the_range_it_is_given() {
         text(&o.stderr)
     );
 }
+
+/// Half a second of silence, then each of `notes` (Hz, seconds) as a tone of the harmonic
+/// `amplitudes` (the fundamental first), then half a second of silence.
+fn melody_recording(notes: &[(f64, f64)], amplitudes: &[f64], rate: u32) -> Vec<f64> {
+    let r = f64::from(rate);
+    let silence = vec![0.0; (0.5 * r) as usize];
+    let mut out = silence.clone();
+    for &(hz, seconds) in notes {
+        out.extend((0..(seconds * r) as usize).map(|i| {
+            let w = std::f64::consts::TAU * hz * i as f64 / r;
+            amplitudes
+                .iter()
+                .enumerate()
+                .map(|(k, a)| 0.2 * a * ((k + 1) as f64 * w).sin())
+                .sum::<f64>()
+        }));
+    }
+    out.extend(silence);
+    out
+}
+
+#[test]
+fn pitch_with_a_score_hears_each_note_near_its_pitch_and_a_wrong_note_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let score = dir.path().join("ced.score");
+    std::fs::write(&score, "+++\ntempo = \"4=120\"\n+++\no4 c4 d e\n").unwrap();
+    // Played with D#4 for the D: reported a semitone sharp, not put right by the score.
+    let wav = dir.path().join("wrong.wav");
+    let played = [(261.63, 0.5), (311.13, 0.5), (329.63, 0.5)];
+    let samples = melody_recording(&played, &[1.0, 0.5, 0.25], 44_100);
+    std::fs::write(&wav, wav_bytes(&samples, 44_100, 1, 16)).unwrap();
+    let args = ["--score", score.to_str().unwrap(), "--score-at", "0.5"];
+    let (track, err) = pitch_csv(dir.path(), &wav, &args);
+    assert!(
+        err.contains("3 notes, 2 heard within 50 cents of the score, 1 not")
+            && err.contains("note 2 D4 at 0.50 s: heard D#4 (+100 cents)"),
+        "{err}"
+    );
+    let held: Vec<&str> = track
+        .iter()
+        .filter(|(t, ..)| (1.1..1.4).contains(t))
+        .map(|(_, _, n, _)| n.as_str())
+        .collect();
+    assert!(
+        !held.is_empty() && held.iter().all(|&n| n == "D#4"),
+        "{held:?}"
+    );
+    // An E4 whose second harmonic is far stronger than its fundamental: the free tracker takes
+    // it an octave up, the search near the score's E4 finds its clearer period.
+    let score = dir.path().join("e.score");
+    std::fs::write(&score, "+++\ntempo = \"4=60\"\n+++\no4 e4\n").unwrap();
+    let wav = dir.path().join("e4.wav");
+    let samples = melody_recording(&[(329.63, 1.0)], &[0.05, 1.0, 0.15, 0.4, 0.1], 44_100);
+    std::fs::write(&wav, wav_bytes(&samples, 44_100, 1, 16)).unwrap();
+    let held = |extra: &[&str]| -> Vec<String> {
+        pitch_csv(dir.path(), &wav, extra)
+            .0
+            .into_iter()
+            .filter(|(t, ..)| (0.6..1.4).contains(t))
+            .map(|(.., n, _)| n)
+            .collect()
+    };
+    let free = held(&[]);
+    assert!(free.iter().all(|n| n == "E5"), "{free:?}");
+    let args = ["--score", score.to_str().unwrap(), "--score-at", "0.5"];
+    let informed = held(&args);
+    assert!(
+        informed.len() == free.len() && informed.iter().all(|n| n == "E4"),
+        "{informed:?}"
+    );
+    // A score that does not compile is refused, naming it; --score-at needs --score.
+    std::fs::write(&score, "o4 c4 q9\n").unwrap();
+    let o = run_in(
+        dir.path(),
+        &[
+            "pitch",
+            wav.to_str().unwrap(),
+            "--score",
+            score.to_str().unwrap(),
+        ],
+    );
+    assert_exit(&o, 1);
+    assert!(
+        text(&o.stderr).contains("the score has errors (above); fix them"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run_in(
+        dir.path(),
+        &["pitch", wav.to_str().unwrap(), "--score-at", "1"],
+    );
+    assert_ne!(o.status.code(), Some(0));
+}

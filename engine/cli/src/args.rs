@@ -68,7 +68,7 @@ pub enum Command {
     Tune(TuneArgs),
     /// Print the pitch track of a recording (WAV), to check an instrument by ear and by numbers.
     #[command(
-        after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
+        after_help = "Examples:\n  servoscore pitch out/mary/performance.wav\n  servoscore pitch take1.wav --csv take1.csv --plot take1.svg\n  servoscore pitch take1.wav --score scores/mary.score --score-at 1.5\n\nWith --score the track is score-informed (each note searched near its written pitch, so the\nprevious note ringing on or an octave is not taken for it; a wrong note is still heard wrong)\nand each note's held pitch is judged against the score on standard error.\nOne estimate every 10 ms (time at the centre of the analysis window); hz is 0 when unvoiced.\nReads 8/16/24/32-bit integer and 32-bit float WAV, mono or stereo (mixed down), any sample rate.\nThe CSV has the header time_s,hz,note,cents,confidence (note and cents empty when unvoiced)."
     )]
     Pitch(PitchArgs),
     /// List the audio input devices (microphones) with their sample rates and channels.
@@ -500,6 +500,18 @@ pub struct PitchArgs {
     /// (by default a recording goes through the microphone front end first, docs/microphone.md).
     #[arg(long)]
     pub raw: bool,
+    /// The score the recording plays (any format `check` reads: .score, MIDI, ABC, MusicXML):
+    /// listen score-informed, each note searched near its written pitch, and judge each note.
+    #[arg(long, value_name = "SCORE")]
+    pub score: Option<PathBuf>,
+    /// Where in the recording the score's time 0 is, s (with --score).
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 0.0,
+        requires = "score"
+    )]
+    pub score_at: f64,
 }
 
 #[derive(clap::Args)]

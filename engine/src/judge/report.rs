@@ -276,15 +276,32 @@ struct NearListener<'a> {
 }
 
 impl<'a> NearListener<'a> {
-    fn new(log: &'a RunLog, heard: &'a Heard) -> Option<NearListener<'a>> {
-        let detector = servoscore_listen::PitchDetector::new(heard.settings.clone()?).ok()?;
+    /// Listens to `audio` (at `rate_hz`; its sample 0 at score time `start_s`) as `settings`
+    /// say; `None` where the settings make no detector.
+    fn new(
+        settings: DetectorSettings,
+        audio: &'a [f32],
+        rate_hz: f64,
+        start_s: f64,
+    ) -> Option<NearListener<'a>> {
+        let detector = servoscore_listen::PitchDetector::new(settings).ok()?;
         Some(NearListener {
             frame: vec![0.0; detector.window()],
             detector,
-            audio: heard.audio(log),
-            rate_hz: log.audio_rate_hz?,
-            start_s: log.start_s,
+            audio,
+            rate_hz,
+            start_s,
         })
+    }
+
+    /// The listener of a run's audio as `heard` analysed it.
+    fn of_run(log: &'a RunLog, heard: &'a Heard) -> Option<NearListener<'a>> {
+        NearListener::new(
+            heard.settings.clone()?,
+            heard.audio(log),
+            log.audio_rate_hz?,
+            log.start_s,
+        )
     }
 
     /// The estimate within `cents` of `expected_hz` of the frame the free track's estimate at
@@ -324,6 +341,99 @@ fn informed_hz(free: &PitchEstimate, near: &servoscore_listen::Estimate) -> f64 
             }
         }
     }
+}
+
+/// How far from a note's planned pitch (`target_hz`) its score-informed search looks, cents:
+/// [`NEAR_CENTS`], or halfway to the previous note's planned pitch where that is closer, so
+/// that the previous note ringing on is not taken for this one.
+fn near_cents(target_hz: f64, previous_target_hz: Option<f64>) -> f64 {
+    match previous_target_hz {
+        Some(before) if cents(target_hz, before).abs() >= 2.0 * SAME_NOTE_CENTS => {
+            (cents(target_hz, before).abs() / 2.0).clamp(2.0 * SAME_NOTE_CENTS, NEAR_CENTS)
+        }
+        _ => NEAR_CENTS,
+    }
+}
+
+/// The pitch a note was held at: the median of the voiced `(time, hz)` of `heard` over its
+/// held part, from [`SETTLE_S`] after its `onset` to [`RELEASE_GUARD_S`] before its `end`
+/// (or, for a note too short for that, over all of it).
+fn held_hz(heard: &[(f64, f64)], onset: f64, end: f64) -> Option<f64> {
+    let voiced_between = |from: f64, to: f64| -> Vec<f64> {
+        heard
+            .iter()
+            .filter(|&&(t, hz)| hz > 0.0 && t >= from && t <= to)
+            .map(|&(_, hz)| hz)
+            .collect()
+    };
+    let mut held = voiced_between(onset + SETTLE_S, end - RELEASE_GUARD_S);
+    if held.is_empty() {
+        held = voiced_between(onset, end);
+    }
+    median(&mut held)
+}
+
+/// A note of a score, where a recording of it should hold it: score times, s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExpectedNote {
+    pub start_s: f64,
+    pub end_s: f64,
+    pub hz: f64,
+}
+
+/// What a recording of a score was heard to play, each note judged from the free `track` made
+/// score-informed ([`informed_hz`]): the track itself (the estimates from a little before each
+/// note starts, [`ONSET_SEARCH_S`], to its end decided with the search near its pitch; the
+/// others as they were) and each note's held pitch ([`held_hz`]; `None`: not heard). `audio`
+/// at `rate_hz` is what `track` was made of with `settings`; the score's time 0 is at
+/// `score_at_s` in it. For `servoscore pitch --score`.
+pub fn informed_recording(
+    track: &[PitchEstimate],
+    audio: &[f32],
+    rate_hz: f64,
+    settings: &DetectorSettings,
+    notes: &[ExpectedNote],
+    score_at_s: f64,
+) -> (Vec<PitchEstimate>, Vec<Option<f64>>) {
+    let mut informed = track.to_vec();
+    let Some(mut listener) = NearListener::new(settings.clone(), audio, rate_hz, -score_at_s)
+    else {
+        return (informed, vec![None; notes.len()]);
+    };
+    let mut order: Vec<usize> = (0..notes.len()).collect();
+    order.sort_by(|&a, &b| notes[a].start_s.total_cmp(&notes[b].start_s));
+    // Each estimate belongs to the latest note whose search has begun, while that note lasts.
+    let mut next = 0;
+    let mut current: Option<usize> = None;
+    let mut previous_target: Option<f64> = None;
+    let mut current_cents = NEAR_CENTS;
+    let mut heard: Vec<Vec<(f64, f64)>> = vec![Vec::new(); notes.len()];
+    for estimate in &mut informed {
+        let t = estimate.time_s - score_at_s;
+        while next < order.len() && notes[order[next]].start_s - ONSET_SEARCH_S.0 <= t {
+            let note = &notes[order[next]];
+            previous_target = current.map(|i| notes[i].hz).or(previous_target);
+            current_cents = near_cents(note.hz, previous_target);
+            current = Some(order[next]);
+            next += 1;
+        }
+        let Some(i) = current.filter(|&i| t <= notes[i].end_s) else {
+            continue;
+        };
+        let near = listener.near(t, notes[i].hz, current_cents);
+        let hz = informed_hz(estimate, &near);
+        if hz != estimate.hz {
+            estimate.confidence = near.confidence;
+            estimate.hz = hz;
+        }
+        heard[i].push((t, hz));
+    }
+    let held = notes
+        .iter()
+        .zip(&heard)
+        .map(|(note, heard)| held_hz(heard, note.start_s, note.end_s))
+        .collect();
+    (informed, held)
 }
 
 fn median(values: &mut [f64]) -> Option<f64> {
@@ -478,7 +588,7 @@ fn judge_notes(
             .collect::<Vec<f64>>()
     };
     let mut previous_held: Option<(f64, f64)> = None;
-    let mut listener = NearListener::new(log, heard);
+    let mut listener = NearListener::of_run(log, heard);
     let mut previous_target: Option<f64> = None;
     let mut previous_hz: Option<f64> = None;
     let mut reports = Vec::with_capacity(notes.len());
@@ -486,14 +596,7 @@ fn judge_notes(
         let target_hz = target[i].unwrap_or(note.hz);
         let onset = note.start_s;
         let end = release[i].unwrap_or(onset + note.duration_s * note.gate);
-        // The search near the planned pitch stops halfway to the previous note's, so that the
-        // previous note ringing on is not taken for this one.
-        let near_cents = match previous_target {
-            Some(before) if cents(target_hz, before).abs() >= 2.0 * SAME_NOTE_CENTS => {
-                (cents(target_hz, before).abs() / 2.0).clamp(2.0 * SAME_NOTE_CENTS, NEAR_CENTS)
-            }
-            _ => NEAR_CENTS,
-        };
+        let near_cents = near_cents(target_hz, previous_target);
         // What was heard from the onset search's start to the note's end, each frame
         // score-informed ([`informed_hz`]).
         let heard_here: Vec<(f64, f64)> = heard
@@ -508,19 +611,7 @@ fn judge_notes(
                 (e.time_s, hz)
             })
             .collect();
-        // The pitch over the held part (or, for a very short note, all of it).
-        let voiced_between = |from: f64, to: f64| -> Vec<f64> {
-            heard_here
-                .iter()
-                .filter(|&&(t, hz)| hz > 0.0 && t >= from && t <= to)
-                .map(|&(_, hz)| hz)
-                .collect()
-        };
-        let mut held = voiced_between(onset + SETTLE_S, end - RELEASE_GUARD_S);
-        if held.is_empty() {
-            held = voiced_between(onset, end);
-        }
-        let measured_hz = median(&mut held);
+        let measured_hz = held_hz(&heard_here, onset, end);
         // A rise of the level near the onset: the note was struck after a silence.
         let from = env_index(onset - ONSET_SEARCH_S.0).max(1);
         let to = env_index((onset + ONSET_SEARCH_S.1).min(end)).min(envelope.len());

@@ -6,8 +6,9 @@ use std::process::ExitCode;
 use anyhow::Result;
 use servoscore_plugin_sdk::pitch::{hz_to_midi, note_name};
 
-use crate::args::PitchArgs;
-use crate::common::{instrument_of, print_stdout, write_file};
+use crate::args::{MidiArgs, PitchArgs};
+use crate::common::{instrument_of, print_stdout, read_score, report, write_file};
+use servoscore::judge::report::{ExpectedNote, PITCH_HOP_S, informed_recording};
 
 pub fn run(args: PitchArgs) -> Result<ExitCode> {
     let (file, csv, plot) = (&args.file, args.csv.as_deref(), args.plot.as_deref());
@@ -61,8 +62,18 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
     let heard = conditioned
         .as_ref()
         .map_or(&samples[..], |c| &c.samples[..]);
-    let track = servoscore_listen::pitch_track(heard, rate, 0.010, &settings)
+    let track = servoscore_listen::pitch_track(heard, rate, PITCH_HOP_S, &settings)
         .map_err(|e| anyhow::anyhow!("cannot analyse '{}': {e}", file.display()))?;
+    let track = match &args.score {
+        None => track,
+        Some(score) => {
+            let notes = expected_notes(score)?;
+            let (informed, held) =
+                informed_recording(&track, heard, rate, &settings, &notes, args.score_at);
+            eprintln!("{}", judged(score, &notes, &held));
+            informed
+        }
+    };
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
     let mut table = String::from("time_s,hz,note,cents,confidence\n");
     for e in &track {
@@ -112,4 +123,75 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
         }
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The notes of the score at `path` (any format `check` reads), as a recording should hold
+/// them: each for its written length.
+fn expected_notes(path: &std::path::Path) -> Result<Vec<ExpectedNote>> {
+    // No instrument range check: the recording may be of any instrument.
+    let source = read_score(path, None, &MidiArgs::default(), true)?;
+    let (timeline, diagnostics) = servoscore_score::notes(&source);
+    report(&source, &diagnostics);
+    anyhow::ensure!(
+        !servoscore_score::diagnostic::has_errors(&diagnostics),
+        "--score {}: the score has errors (above); fix them and listen again",
+        path.display()
+    );
+    anyhow::ensure!(
+        !timeline.notes.is_empty(),
+        "--score {}: the score plays no notes",
+        path.display()
+    );
+    Ok(timeline
+        .notes
+        .iter()
+        .map(|n| ExpectedNote {
+            start_s: n.start_s,
+            end_s: n.start_s + n.duration_s,
+            hz: n.hz,
+        })
+        .collect())
+}
+
+/// Each note's held pitch against the score, in a few lines: how many were in tune, and the
+/// ones that were not (at most ten named).
+fn judged(score: &std::path::Path, notes: &[ExpectedNote], held: &[Option<f64>]) -> String {
+    const SHOWN: usize = 10;
+    let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
+    let name = |hz: f64| note_name(hz_to_midi(hz, a4).round());
+    let mut in_tune = 0;
+    let mut off = Vec::new();
+    for (i, (note, heard)) in notes.iter().zip(held).enumerate() {
+        let line = match heard {
+            Some(hz) => {
+                let c = servoscore_plugin_sdk::pitch::cents(*hz, note.hz);
+                if c.abs() < 50.0 {
+                    in_tune += 1;
+                    continue;
+                }
+                format!("heard {} ({c:+.0} cents)", name(*hz))
+            }
+            None => "not heard".to_string(),
+        };
+        off.push(format!(
+            "  note {} {} at {:.2} s: {line}",
+            i + 1,
+            name(note.hz),
+            note.start_s
+        ));
+    }
+    let mut text = format!(
+        "{}: {} notes, {in_tune} heard within 50 cents of the score, {} not",
+        score.display(),
+        notes.len(),
+        off.len()
+    );
+    for line in off.iter().take(SHOWN) {
+        text.push('\n');
+        text.push_str(line);
+    }
+    if off.len() > SHOWN {
+        let _ = write!(text, "\n  … and {} more", off.len() - SHOWN);
+    }
+    text
 }
