@@ -574,3 +574,37 @@ fn pitch_with_a_score_hears_each_note_near_its_pitch_and_a_wrong_note_wrong() {
     );
     assert_ne!(o.status.code(), Some(0));
 }
+
+#[test]
+fn pitch_writes_where_notes_begin() {
+    // Three notes without gaps, the third an octave up, then silence: three onsets, none where
+    // the sound stops.
+    let dir = tempfile::tempdir().unwrap();
+    let wav = dir.path().join("three.wav");
+    let played = [(261.63, 0.5), (311.13, 0.5), (523.25, 0.5)];
+    let samples = melody_recording(&played, &[1.0, 0.5, 0.25], 44_100);
+    std::fs::write(&wav, wav_bytes(&samples, 44_100, 1, 16)).unwrap();
+    let csv = dir.path().join("onsets.csv");
+    let o = run_in(
+        dir.path(),
+        &[
+            "pitch",
+            wav.to_str().unwrap(),
+            "--onsets",
+            csv.to_str().unwrap(),
+        ],
+    );
+    assert_exit(&o, 0);
+    assert!(text(&o.stderr).contains("3 onsets"), "{}", text(&o.stderr));
+    let text_csv = std::fs::read_to_string(&csv).unwrap();
+    let onsets: Vec<f64> = text_csv
+        .lines()
+        .skip(1)
+        .map(|l| l.parse().unwrap())
+        .collect();
+    assert_eq!(text_csv.lines().next(), Some("onset_s"));
+    assert_eq!(onsets.len(), 3, "{onsets:?}");
+    for (found, truth) in onsets.iter().zip([0.5, 1.0, 1.5]) {
+        assert!((found - truth).abs() < 0.010, "{onsets:?}");
+    }
+}

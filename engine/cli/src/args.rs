@@ -512,6 +512,10 @@ pub struct PitchArgs {
         requires = "score"
     )]
     pub score_at: f64,
+    /// Also write where notes begin as CSV here (onset_s): attacks from the spectral flux,
+    /// slurred changes from the pitch track (docs/pitch-detection.md, "Onsets").
+    #[arg(long, value_name = "OUT")]
+    pub onsets: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

@@ -55,8 +55,11 @@ pub const CLIP_GAP_S: f64 = 0.1;
 /// The loud level a quiet recording is brought up to, RMS (−20 dBFS).
 pub const TARGET_LEVEL: f64 = 0.1;
 /// How far above what is left of the room (its conditioned quiet stretch) the detector's
-/// silence gate is set, dB.
-pub const GATE_ABOVE_ROOM_DB: f64 = 12.0;
+/// silence gate is set, dB: above the level a quiet frame reaches (a 15 ms frame of steady
+/// noise varies by a few tenths of a dB), below a note 10 dB over a steady noise floor
+/// (10.4 dB above it, noise included). At 12 dB such notes were all called silent: 11.9 % of
+/// frames heard on the SoundFont set at 10 dB SNR, against 92.6 % without the front end.
+pub const GATE_ABOVE_ROOM_DB: f64 = 6.0;
 /// The most a recording is amplified by (+60 dB): beyond that it is noise, not a quiet
 /// instrument.
 pub const MAX_GAIN: f64 = 1000.0;

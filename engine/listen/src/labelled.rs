@@ -145,7 +145,12 @@ impl Piece {
     pub fn render(self) -> Signal {
         let seed = self.seed();
         let notes = self.notes();
-        render(self.name(), seed, &notes)
+        let mut signal = render(self.name(), seed, &notes);
+        if self == Piece::PidSteps {
+            // One sound, a new target every 0.5 s.
+            signal.onsets_s = (0..8).map(|k| 0.2 + 0.5 * f64::from(k)).collect();
+        }
+        signal
     }
 
     fn notes(self) -> Vec<Note> {
@@ -300,6 +305,9 @@ pub struct Signal {
     pub samples: Vec<f32>,
     /// One frame every [`FRAME_S`], frame `k` centred on sample `k · FRAME_HOP`.
     pub truth: Vec<TruthFrame>,
+    /// Where each note begins, s: every note's start, and in `pid_steps` every new target
+    /// (slurred changes, no attack).
+    pub onsets_s: Vec<f64>,
     /// Seeds the noise.
     pub seed: u64,
 }
@@ -659,8 +667,60 @@ fn render(name: &'static str, seed: u64, notes: &[Note]) -> Signal {
         name,
         samples: samples.iter().map(|&x| (x * gain) as f32).collect(),
         truth,
+        onsets_s: notes.iter().map(|note| note.start_s).collect(),
         seed,
     }
+}
+
+/// `samples` as heard in a room: convolved with a seeded impulse response, the direct sound
+/// (1) then, after 8 ms, Gaussian noise decaying by 60 dB in `rt60_s`, scaled to carry `wet²`
+/// times the direct sound's energy (the same meaning as the simulator's `reverb.wet`). Cut
+/// where it has decayed by 60 dB; the result is as long as the input.
+pub fn in_room(samples: &[f32], rt60_s: f64, wet: f64, seed: u64) -> Vec<f32> {
+    let predelay = (0.008 * RATE_HZ).round() as usize;
+    let tail = (rt60_s * RATE_HZ).round() as usize;
+    let mut rng = Rng::new(seed ^ 0x0000_7007_0000_0000);
+    let mut response = vec![0.0f64; predelay + tail];
+    response[0] = 1.0;
+    let decay = (-6.907_755_278_982_137 / (rt60_s * RATE_HZ)).exp(); // 10^-3 in amplitude
+    let mut amplitude = 1.0;
+    for r in &mut response[predelay..] {
+        *r = amplitude * rng.gaussian();
+        amplitude *= decay;
+    }
+    let energy: f64 = response[predelay..].iter().map(|r| r * r).sum();
+    let scale = wet / energy.max(1e-300).sqrt();
+    for r in &mut response[predelay..] {
+        *r *= scale;
+    }
+    let n = (samples.len() + response.len()).next_power_of_two();
+    let mut planner = realfft::RealFftPlanner::<f64>::new();
+    let forward = planner.plan_fft_forward(n);
+    let inverse = planner.plan_fft_inverse(n);
+    let spectrum_of = |x: &mut Vec<f64>| {
+        x.resize(n, 0.0);
+        let mut spectrum = forward.make_output_vec();
+        forward
+            .process(x, &mut spectrum)
+            .expect("buffers made for this plan");
+        spectrum
+    };
+    let mut signal: Vec<f64> = samples.iter().map(|&x| f64::from(x)).collect();
+    let a = spectrum_of(&mut signal);
+    let b = spectrum_of(&mut response);
+    let mut product: Vec<_> = a.iter().zip(&b).map(|(x, y)| x * y).collect();
+    // Real signals: the DC and Nyquist bins are real (rounding leaves a trace of imaginary).
+    for bin in [0, product.len() - 1] {
+        product[bin].im = 0.0;
+    }
+    let mut out = inverse.make_output_vec();
+    inverse
+        .process(&mut product, &mut out)
+        .expect("buffers made for this plan");
+    out[..samples.len()]
+        .iter()
+        .map(|&x| (x / n as f64) as f32)
+        .collect()
 }
 
 /// A small seeded generator (splitmix64), so the set needs no dependency.

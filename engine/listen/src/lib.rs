@@ -99,6 +99,7 @@
 pub mod front_end;
 #[cfg(any(test, feature = "labelled"))]
 pub mod labelled;
+pub mod onset;
 
 #[cfg(test)]
 mod tests;

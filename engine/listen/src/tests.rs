@@ -756,3 +756,73 @@ fn an_instruments_settings_are_its_range_widened_and_rounded_out() {
     let s = DetectorSettings::for_instrument(44_100.0, 523.25, 2093.0);
     assert_eq!((s.min_hz, s.max_hz), (500.0, 2200.0));
 }
+
+/// The onsets (and, for the slurred `pid_steps`, the note changes) of the pieces with notes,
+/// pooled: mir_eval's F-measure with its 50 ms window.
+fn onset_scores(room: Option<f64>, condition: Condition) -> onset::OnsetScores {
+    let settings = DetectorSettings::otamatone(RATE_HZ);
+    let (mut found, mut truth) = (Vec::new(), Vec::new());
+    // Each piece's times shifted apart so that pooling keeps them separate.
+    for (k, piece) in [
+        Piece::Notes,
+        Piece::RangeSteps,
+        Piece::Onsets,
+        Piece::PidSteps,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let signal = piece.render();
+        let mut samples = signal.with(condition);
+        if let Some(rt60) = room {
+            samples = labelled::in_room(&samples, rt60, 1.0, k as u64);
+        }
+        let track: Vec<(f64, f64)> = pitch_track(&samples, RATE_HZ, 0.010, &settings)
+            .unwrap()
+            .iter()
+            .map(|e| (e.time_s, e.hz))
+            .collect();
+        let detected = onset::note_changes(&onset::onsets(&samples, RATE_HZ), &track, 50.0, 0.05);
+        let offset = 100.0 * k as f64;
+        found.extend(detected.iter().map(|t| t + offset));
+        truth.extend(signal.onsets_s.iter().map(|t| t + offset));
+    }
+    onset::score_onsets(&found, &truth, onset::MATCH_WINDOW_S)
+}
+
+#[test]
+fn onsets_and_note_changes_are_found_dry_in_noise_and_in_a_room() {
+    // Measured: 1.000, 0.956, 0.915, 0.956, 0.887 (docs/pitch-detection.md, "Onsets").
+    for (room, condition, goal) in [
+        (None, Condition::Clean, 0.97),
+        (Some(0.8), Condition::Clean, 0.92),
+        (Some(1.5), Condition::Clean, 0.88),
+        (None, Condition::Snr(20.0), 0.92),
+        (None, Condition::Snr(10.0), 0.83),
+    ] {
+        let s = onset_scores(room, condition);
+        println!("room {room:?}, {}: {s:?}", condition.label());
+        assert!(
+            s.f_measure >= goal,
+            "room {room:?}, {}: F {:.3} < {goal} ({s:?})",
+            condition.label(),
+            s.f_measure
+        );
+    }
+}
+
+#[test]
+fn the_room_rings_on_with_the_energy_asked_for() {
+    let signal = Piece::Notes.render();
+    let wet = labelled::in_room(&signal.samples, 0.8, 1.0, 3);
+    assert_eq!(wet.len(), signal.samples.len());
+    let energy = |x: &[f32]| x.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>();
+    // The last note has ended 0.2 s before the signal does: dry, its last 0.15 s are
+    // silent; in the room they still ring.
+    let tail = signal.samples.len() - (0.15 * RATE_HZ) as usize;
+    assert!(energy(&signal.samples[tail..]) < 1e-9);
+    assert!(energy(&wet[tail..]) > 1e-4, "{}", energy(&wet[tail..]));
+    // Over the whole piece, reverberation and direct sound carry about equal energy.
+    let ratio = energy(&wet) / energy(&signal.samples);
+    assert!((1.5..2.6).contains(&ratio), "{ratio}");
+}

@@ -74,6 +74,29 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
             informed
         }
     };
+    if let Some(path) = &args.onsets {
+        let pitches: Vec<(f64, f64)> = track.iter().map(|e| (e.time_s, e.hz)).collect();
+        let flux = servoscore_listen::onset::onsets(heard, rate);
+        let onsets = servoscore_listen::onset::note_changes(
+            &flux,
+            &pitches,
+            servoscore::judge::report::LEGATO_CHANGE_CENTS,
+            servoscore_listen::onset::MATCH_WINDOW_S,
+        );
+        let mut csv = String::from("onset_s\n");
+        for t in &onsets {
+            let _ = writeln!(csv, "{t:.4}");
+        }
+        write_file(path, csv.as_bytes())?;
+        eprintln!(
+            "{}: {} onsets ({} attacks, {} slurred changes) in {}",
+            file.display(),
+            onsets.len(),
+            flux.len(),
+            onsets.len() - flux.len(),
+            path.display()
+        );
+    }
     let a4 = servoscore_plugin_sdk::pitch::DEFAULT_A4_HZ;
     let mut table = String::from("time_s,hz,note,cents,confidence\n");
     for e in &track {
