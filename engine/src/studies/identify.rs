@@ -169,13 +169,23 @@ struct Prepared<'a> {
 /// or unstable M), whose simulation over a whole record would drift away. `fixed_a` fixes a.
 /// Returns (a, a·offset, the model's output, the squared residual); samples outside every
 /// window are not fitted (the model's output there is the measurement).
+///
+/// The projections are orthogonal (Gram–Schmidt, each twice), never through normal
+/// equations: where the joint is unstable (C < 0) a window's responses to the input, to the
+/// offset and to its initial angle grow alike and are nearly parallel, and ⟨u, v⟩ −
+/// ⟨u, F⟩ (FᵀF)⁻¹ ⟨F, v⟩ lost so many digits to cancellation that the residual's rounding
+/// noise swamped the search's finite-difference Jacobian: on the datasheet elbow
+/// (C ≈ −38 /s²) Levenberg–Marquardt crawled and ran out of iterations at B 3× the truth,
+/// its cost still 60 % above the minimum's.
 fn solve(b: f64, c: f64, record: &Prepared<'_>, fixed_a: Option<f64>) -> (f64, f64, Vec<f64>, f64) {
     let (phi, gamma) = discretise(1.0, b, c, record.dt);
     let output = record.output;
-    // Per window: responses r0 (to the input), r1 (to a unit offset), f1, f2 (free).
-    let mut per_window = Vec::with_capacity(record.windows.len());
-    let mut normal: Matrix2<f64> = Matrix2::zeros();
-    let mut rhs: Vector2<f64> = Vector2::zeros();
+    // Over all windows, each off its own free responses: the responses to the input (r0) and
+    // to a unit offset (r1), and the output.
+    let total: usize = record.windows.iter().map(|(s, e)| e - s).sum();
+    let mut p0 = Vec::with_capacity(total);
+    let mut p1 = Vec::with_capacity(total);
+    let mut py = Vec::with_capacity(total);
     for &(s, e) in &record.windows {
         let n = e - s;
         let mut r = [
@@ -206,68 +216,107 @@ fn solve(b: f64, c: f64, record: &Prepared<'_>, fixed_a: Option<f64>) -> (f64, f
                 r.push(x[0]);
             }
         }
-        let y = &output[s..e];
-        let dot = |u: &[f64], v: &[f64]| u.iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
-        let g = Matrix2::new(
-            dot(&r[2], &r[2]),
-            dot(&r[2], &r[3]),
-            dot(&r[3], &r[2]),
-            dot(&r[3], &r[3]),
-        );
-        let g_inv = (g + Matrix2::identity() * (g.trace() * 1e-12 + f64::MIN_POSITIVE))
-            .try_inverse()
-            .unwrap_or_else(Matrix2::zeros);
-        // ⟨P u, P v⟩ with P the projection off the free responses.
-        let fu = |u: &[f64]| Vector2::new(dot(&r[2], u), dot(&r[3], u));
-        let pdot = |u: &[f64], v: &[f64]| dot(u, v) - fu(u).dot(&(g_inv * fu(v)));
-        let y_shifted: Vec<f64> = match fixed_a {
-            Some(a) => y.iter().zip(&r[0]).map(|(y, r0)| y - a * r0).collect(),
-            None => y.to_vec(),
-        };
-        normal[(0, 0)] += pdot(&r[0], &r[0]);
-        normal[(0, 1)] += pdot(&r[0], &r[1]);
-        normal[(1, 0)] += pdot(&r[1], &r[0]);
-        normal[(1, 1)] += pdot(&r[1], &r[1]);
-        rhs[0] += pdot(&r[0], &y_shifted);
-        rhs[1] += pdot(&r[1], &y_shifted);
-        per_window.push((r, g_inv));
+        let [r0, r1, f1, f2] = r;
+        let mut free = Vec::with_capacity(2);
+        extend_basis(&mut free, f1);
+        extend_basis(&mut free, f2);
+        for (mut v, out) in [
+            (r0, &mut p0),
+            (r1, &mut p1),
+            (output[s..e].to_vec(), &mut py),
+        ] {
+            project_off(&mut v, &free);
+            out.extend_from_slice(&v);
+        }
     }
+    // The shared linear part, by least squares on the projected columns (a QR of them).
     let (a, ad) = match fixed_a {
         Some(a) => {
-            let ad = if normal[(1, 1)] > 0.0 {
-                rhs[1] / normal[(1, 1)]
-            } else {
-                0.0
-            };
-            (a, ad)
+            let target: Vec<f64> = py.iter().zip(&p0).map(|(y, r0)| y - a * r0).collect();
+            let n1 = dot(&p1, &p1);
+            (
+                a,
+                if n1 > 0.0 {
+                    dot(&p1, &target) / n1
+                } else {
+                    0.0
+                },
+            )
         }
         None => {
-            let ridge = normal.trace() * 1e-12 + f64::MIN_POSITIVE;
-            let coef: Vector2<f64> = (normal + Matrix2::<f64>::identity() * ridge)
-                .try_inverse()
-                .map_or(Vector2::zeros(), |m| m * rhs);
-            (coef[0], coef[1])
+            let mut basis = Vec::with_capacity(2);
+            let r11 = extend_basis(&mut basis, p0.clone());
+            // The offset's column less its part along the input's: r12 that part, r22 the rest.
+            let r12 = basis.first().map_or(0.0, |q| dot(q, &p1));
+            let r22 = extend_basis(&mut basis, p1.clone());
+            let mut rest = py.clone();
+            let mut z = [0.0; 2];
+            for (z, q) in z.iter_mut().zip(&basis) {
+                *z = dot(q, &rest);
+                axpy(-*z, q, &mut rest);
+            }
+            match (r11, r22) {
+                (Some(r11), Some(r22)) => {
+                    let ad = z[1] / r22;
+                    ((z[0] - r12 * ad) / r11, ad)
+                }
+                (Some(r11), None) => (z[0] / r11, 0.0),
+                (None, Some(r22)) => (0.0, z[0] / r22),
+                (None, None) => (0.0, 0.0),
+            }
         }
     };
-    // Outside every window the model is the measurement (no residual).
+    // The residual y − model within the windows: the output less the forced response, off
+    // the free responses.
     let mut model = output.to_vec();
     let mut ssr = 0.0;
-    for (&(s, e), (r, g_inv)) in record.windows.iter().zip(&per_window) {
-        let forced: Vec<f64> = (0..e - s).map(|k| a * r[0][k] + ad * r[1][k]).collect();
-        let rest: Vec<f64> = output[s..e]
-            .iter()
-            .zip(&forced)
-            .map(|(y, f)| y - f)
-            .collect();
-        let dot = |u: &[f64], v: &[f64]| u.iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
-        let x = g_inv * Vector2::new(dot(&r[2], &rest), dot(&r[3], &rest));
-        for k in 0..e - s {
-            let m = forced[k] + x[0] * r[2][k] + x[1] * r[3][k];
-            ssr += (m - output[s + k]).powi(2);
-            model[s + k] = m;
+    let mut k = 0;
+    for &(s, e) in &record.windows {
+        for (m, y) in model[s..e].iter_mut().zip(&output[s..e]) {
+            let residual = py[k] - a * p0[k] - ad * p1[k];
+            ssr += residual * residual;
+            *m = y - residual;
+            k += 1;
         }
     }
     (a, ad, model, ssr)
+}
+
+fn dot(u: &[f64], v: &[f64]) -> f64 {
+    u.iter().zip(v).map(|(a, b)| a * b).sum()
+}
+
+/// v += α u.
+fn axpy(alpha: f64, u: &[f64], v: &mut [f64]) {
+    for (v, u) in v.iter_mut().zip(u) {
+        *v += alpha * u;
+    }
+}
+
+/// `v` less its part in the span of the orthonormal `basis` (modified Gram–Schmidt, twice: one
+/// pass can leave a part of order ε‖v‖ / ‖P v‖ behind where `v` lies almost in the span).
+fn project_off(v: &mut [f64], basis: &[Vec<f64>]) {
+    for _ in 0..2 {
+        for q in basis {
+            let d = dot(q, v);
+            axpy(-d, q, v);
+        }
+    }
+}
+
+/// Adds `v`, made orthogonal to the orthonormal `basis` and normalised, to it and returns its
+/// norm after the projection; `None` (nothing added) where nothing of `v` is left beyond
+/// rounding.
+fn extend_basis(basis: &mut Vec<Vec<f64>>, mut v: Vec<f64>) -> Option<f64> {
+    let before = dot(&v, &v).sqrt();
+    project_off(&mut v, basis);
+    let norm = dot(&v, &v).sqrt();
+    if !(norm > 1e-12 * before && norm > f64::MIN_POSITIVE) {
+        return None;
+    }
+    v.iter_mut().for_each(|x| *x /= norm);
+    basis.push(v);
+    Some(norm)
 }
 
 /// Fits M(s) = A/(s² + B s + C) to `input` (torque held over each period) and `output` (angle
@@ -364,10 +413,12 @@ pub fn fit_windows(
         }
     }
 
-    // Levenberg–Marquardt on (ln b, c), the linear part projected out.
+    // Levenberg–Marquardt on (ln b, c), the linear part projected out. A step is taken only
+    // within a decade beyond the grid (B 10⁻³ to 10⁴ /s, |C| up to 10⁵ /s²), shorter steps
+    // tried otherwise (the matrix exponential of B = 10⁴⁴ /s does not finish).
+    let inside = |q: [f64; 2]| (1e-3f64.ln()..=1e4f64.ln()).contains(&q[0]) && q[1].abs() <= 1e5;
     let (mut p, mut ssr) = best;
     let mut lambda = 1e-2;
-    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
     for _ in 0..60 {
         let r = residual(p);
         let columns: Vec<Vec<f64>> = (0..2)
@@ -396,11 +447,20 @@ pub fn fit_windows(
         let mut improved = false;
         for _ in 0..20 {
             let damped = jtj + Matrix2::from_diagonal(&jtj.diagonal()) * lambda;
-            let Some(step) = damped.try_inverse().map(|m| -(m * jtr)) else {
+            let Some(mut step) = damped.try_inverse().map(|m| -(m * jtr)) else {
                 lambda *= 10.0;
                 continue;
             };
+            // At most a factor e in B a step: where the cost hardly depends on B the
+            // Gauss–Newton step is far too long (from B = 0.01 /s it asked for 10¹² /s).
+            if step[0].abs() > 1.0 {
+                step /= step[0].abs();
+            }
             let q = [p[0] + step[0], p[1] + step[1]];
+            if !inside(q) {
+                lambda *= 4.0;
+                continue;
+            }
             let s = cost(q);
             if s < ssr {
                 let gain = (ssr - s) / ssr.max(f64::MIN_POSITIVE);
@@ -1325,11 +1385,6 @@ mod rig_tests {
         let mut report = String::new();
         let mut worst: f64 = 0.0;
         let mut covered = 0;
-        // The elbow: A and C about 10 % low, B 2.6× the simulator's own. The elbow shares the
-        // forearm's weight with the shoulder (∂τ₁/∂q₄ = ∂τ₄/∂q₄ there), whose servo gives as
-        // the elbow moves; compensating that coupling through the arm model did not remove it.
-        // Left open in issue 18's note.
-        const KNOWN_GAP: &str = "l_arm_joint4";
         for (i, j) in run.joints.iter().enumerate() {
             let truth = sim.linearised_mechanics(i, &j.pose).unwrap();
             let fitted = [j.fit.a, j.fit.b, j.fit.c];
@@ -1343,15 +1398,10 @@ mod rig_tests {
             ];
             for k in 0..3 {
                 let error = (fitted[k] - truth[k]).abs() / scale[k];
-                if j.joint == KNOWN_GAP {
-                    // Not yet: see KNOWN_GAP. Still bounded, so that a change for the worse shows.
-                    assert!(error < 2.0, "{} {}: {error}", j.joint, ["A", "B", "C"][k]);
-                } else {
-                    // Within 5 %, or within 2.5 standard errors where the record's noise
-                    // does not resolve 5 % (a wrist's A and B: about ±3 % at 30 s).
-                    let resolved = (fitted[k] - truth[k]).abs() / (2.5 * se[k]).max(1e-300);
-                    worst = worst.max(error.min(0.05 * resolved));
-                }
+                // Within 5 %, or within 2.5 standard errors where the record's noise does not
+                // resolve 5 % (a wrist's A and B: about ±3 % at 30 s).
+                let resolved = (fitted[k] - truth[k]).abs() / (2.5 * se[k]).max(1e-300);
+                worst = worst.max(error.min(0.05 * resolved));
                 if (fitted[k] - truth[k]).abs() <= 3.0 * se[k] || error < 0.01 {
                     covered += 1;
                 }
