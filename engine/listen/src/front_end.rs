@@ -56,10 +56,11 @@ pub const CLIP_GAP_S: f64 = 0.1;
 pub const TARGET_LEVEL: f64 = 0.1;
 /// How far above what is left of the room (its conditioned quiet stretch) the detector's
 /// silence gate is set, dB: above the level a quiet frame reaches (a 15 ms frame of steady
-/// noise varies by a few tenths of a dB), below a note 10 dB over a steady noise floor
-/// (10.4 dB above it, noise included). At 12 dB such notes were all called silent: 11.9 % of
-/// frames heard on the SoundFont set at 10 dB SNR, against 92.6 % without the front end.
-pub const GATE_ABOVE_ROOM_DB: f64 = 6.0;
+/// noise varies by a few tenths of a dB), below most frames of notes 10 dB over a steady noise
+/// floor (on average 10.4 dB above it, noise included; softer at their starts and ends). On
+/// the SoundFont set at 10 dB SNR (docs/pitch-detection.md) RPA50 was 11.9 % with this at 12 dB,
+/// 83.9 % at 6 dB and 90.2 % at 3 dB, against 92.6 % without the front end.
+pub const GATE_ABOVE_ROOM_DB: f64 = 3.0;
 /// The most a recording is amplified by (+60 dB): beyond that it is noise, not a quiet
 /// instrument.
 pub const MAX_GAIN: f64 = 1000.0;
