@@ -70,6 +70,8 @@ pub const DELTA: f64 = 0.3;
 pub const MIN_GAP_S: f64 = 0.050;
 /// Onsets within this of the truth count as found, s (mir_eval's default window).
 pub const MATCH_WINDOW_S: f64 = 0.050;
+/// How long a slurred change's new pitch must hold to count as a note change ([`note_changes`]), s.
+pub const NOTE_CHANGE_HOLD_S: f64 = 0.050;
 /// How long after an onset or a note change the pitch may still move (overshoot, settle)
 /// without that being a change of note, s.
 pub const GLIDE_SETTLE_S: f64 = 0.250;

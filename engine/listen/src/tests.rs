@@ -782,7 +782,12 @@ fn onset_scores(room: Option<f64>, condition: Condition) -> onset::OnsetScores {
             .iter()
             .map(|e| (e.time_s, e.hz))
             .collect();
-        let detected = onset::note_changes(&onset::onsets(&samples, RATE_HZ), &track, 50.0, 0.05);
+        let detected = onset::note_changes(
+            &onset::onsets(&samples, RATE_HZ),
+            &track,
+            50.0,
+            onset::NOTE_CHANGE_HOLD_S,
+        );
         let offset = 100.0 * k as f64;
         found.extend(detected.iter().map(|t| t + offset));
         truth.extend(signal.onsets_s.iter().map(|t| t + offset));

@@ -81,7 +81,7 @@ pub fn run(args: PitchArgs) -> Result<ExitCode> {
             &flux,
             &pitches,
             servoscore::judge::report::LEGATO_CHANGE_CENTS,
-            servoscore_listen::onset::MATCH_WINDOW_S,
+            servoscore_listen::onset::NOTE_CHANGE_HOLD_S,
         );
         let mut csv = String::from("onset_s\n");
         for t in &onsets {
