@@ -110,11 +110,32 @@ impl SourceFile {
 
     /// The 1-based line and column (in characters) of byte `offset`.
     pub fn line_col(&self, offset: usize) -> (usize, usize) {
+        self.line_col_near(offset, &mut 0)
+    }
+
+    /// [`line_col`](Self::line_col) for offsets looked up mostly in order, as a score's notes
+    /// are: `line_hint` (0-based, updated) is where the last lookup was, and that line and the
+    /// next are tried before a search of the whole file.
+    pub fn line_col_near(&self, offset: usize, line_hint: &mut usize) -> (usize, usize) {
         // An offset inside the byte order mark is the start of line 1.
         let offset = self
             .floor_char_boundary(offset.min(self.text.len()))
             .max(self.line_starts[0]);
-        let line = self.line_starts.partition_point(|&s| s <= offset) - 1;
+        let on = |line: usize| {
+            self.line_starts.get(line).is_some_and(|&s| s <= offset)
+                && self
+                    .line_starts
+                    .get(line + 1)
+                    .is_none_or(|&next| offset < next)
+        };
+        let line = if on(*line_hint) {
+            *line_hint
+        } else if on(*line_hint + 1) {
+            *line_hint + 1
+        } else {
+            self.line_starts.partition_point(|&s| s <= offset) - 1
+        };
+        *line_hint = line;
         let start = self.line_starts[line];
         let col = if self.ascii {
             offset - start + 1
@@ -255,6 +276,42 @@ mod tests {
         assert_eq!(f.line_col(8), (2, 5)); // after the two-byte é
         assert_eq!(f.line_text(2), "cdé f");
         assert_eq!(f.line_col(100), (3, 1));
+    }
+
+    #[test]
+    fn a_lookup_near_the_last_one_finds_the_same_line_and_column() {
+        let text = "c4 d\n\ne é f\ng a b c' d\n\n\nlast";
+        let f = SourceFile::new("near.score", text);
+        // By counting, independently of the line table.
+        let expected = |offset: usize| {
+            let before = &text[..offset];
+            let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+            (
+                before.matches('\n').count() + 1,
+                text[line_start..offset].chars().count() + 1,
+            )
+        };
+        let offsets: Vec<usize> = (0..=text.len())
+            .filter(|&o| text.is_char_boundary(o))
+            .collect();
+        // Forwards (the usual order), backwards, and jumping about, with one hint throughout.
+        let mut jumping = offsets.clone();
+        jumping.sort_by_key(|&o| (o * 7919) % 37);
+        let mut hint = 0;
+        for order in [
+            offsets.clone(),
+            offsets.iter().rev().copied().collect(),
+            jumping,
+        ] {
+            for offset in order {
+                assert_eq!(
+                    f.line_col_near(offset, &mut hint),
+                    expected(offset),
+                    "{offset}"
+                );
+                assert_eq!(f.line_col(offset), expected(offset), "{offset}");
+            }
+        }
     }
 
     #[test]

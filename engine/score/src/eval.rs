@@ -332,6 +332,8 @@ fn describe_tempo(whole_per_s: f64, beat: ast::NoteValue) -> String {
 
 struct Evaluator<'a> {
     source: &'a SourceFile,
+    /// The line of the last note placed (0-based), where the next is looked up first.
+    line_hint: usize,
     diags: &'a mut Vec<Diagnostic>,
     a4_hz: f64,
     title: Option<String>,
@@ -473,6 +475,7 @@ impl<'a> Evaluator<'a> {
         let diags_seen = diags.len();
         Evaluator {
             source,
+            line_hint: 0,
             diags,
             a4_hz: header.a4_hz,
             title: header.title.clone(),
@@ -1524,7 +1527,7 @@ impl<'a> Evaluator<'a> {
         } else {
             self.gate
         };
-        let (line, col) = self.source.line_col(span.start);
+        let (line, col) = self.source.line_col_near(span.start, &mut self.line_hint);
         if self.notes.len() >= MAX_NOTES {
             self.error(
                 span,

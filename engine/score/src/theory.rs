@@ -226,10 +226,13 @@ impl Frac {
         // The common case fits in 64 bits, where division is several times cheaper.
         if let (Ok(n), Ok(d)) = (i64::try_from(num), i64::try_from(den)) {
             let g = gcd64(n.unsigned_abs(), d.unsigned_abs()) as i64;
+            // Most fractions a score makes are already in lowest terms (1/4, 3/8): skip the
+            // two divisions, each tens of cycles.
+            let (n, d) = if g == 1 { (n, d) } else { (n / g, d / g) };
             let sign = if d < 0 { -1 } else { 1 };
             return Some(Frac {
-                num: (n / g).checked_mul(sign)?,
-                den: (d / g).checked_mul(sign)?,
+                num: n.checked_mul(sign)?,
+                den: d.checked_mul(sign)?,
             });
         }
         let g = gcd(num.unsigned_abs(), den.unsigned_abs()) as i128;
@@ -311,6 +314,28 @@ pub fn describe_in_beats(length: Frac, unit: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fractions_are_in_lowest_terms_with_a_positive_denominator() {
+        fn euclid(a: i128, b: i128) -> i128 {
+            if b == 0 { a.abs() } else { euclid(b, a % b) }
+        }
+        for num in -40i128..=40 {
+            for den in (-40i128..=40).filter(|&d| d != 0) {
+                let f = Frac::new(num, den).unwrap();
+                let g = euclid(num, den).max(1) * den.signum();
+                assert_eq!(
+                    (f.num as i128, f.den as i128),
+                    (num / g, den / g),
+                    "{num}/{den}"
+                );
+            }
+        }
+        assert_eq!(Frac::new(3, 0), None);
+        // Beyond 64 bits on the way in, in lowest terms after.
+        let big = 1i128 << 70;
+        assert_eq!(Frac::new(3 * big, 4 * big), Frac::new(3, 4));
+    }
 
     fn key(letter: u8, accidental: i32, mode: Mode) -> [i32; 7] {
         key_signature(&KeyMark {
