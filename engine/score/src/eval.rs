@@ -358,6 +358,8 @@ struct Evaluator<'a> {
     transpose: i32,
     /// Duration factor of the enclosing tuplets.
     tuplet: Frac,
+    /// The last note value, tuplet and the exact length they gave (`None`: too complex).
+    last_whole: Option<(ast::NoteValue, Frac, Option<Frac>)>,
 
     time_s: f64,
 
@@ -497,6 +499,7 @@ impl<'a> Evaluator<'a> {
             ornament: header.ornament,
             transpose: 0,
             tuplet: Frac::ONE,
+            last_whole: None,
             time_s: 0.0,
             bars: BarCheck::new(),
             octave_at: None,
@@ -1261,10 +1264,20 @@ impl<'a> Evaluator<'a> {
         }
         match self.length {
             Length::Value(value) => {
-                let plain = theory::note_value_length(value);
-                let whole = plain.checked_mul(self.tuplet);
+                // Most notes keep the length and the tuplet of the note before.
+                let whole = match self.last_whole {
+                    Some((v, tuplet, whole)) if v == value && tuplet == self.tuplet => whole,
+                    _ => {
+                        let whole = theory::note_value_length(value).checked_mul(self.tuplet);
+                        self.last_whole = Some((value, self.tuplet, whole));
+                        whole
+                    }
+                };
                 // Too complex to count exactly (the bar check is skipped): time it in floats.
-                let w = whole.map_or_else(|| plain.to_f64() * self.tuplet_f64, Frac::to_f64);
+                let w = whole.map_or_else(
+                    || theory::note_value_length(value).to_f64() * self.tuplet_f64,
+                    Frac::to_f64,
+                );
                 let seconds = self.tempo.advance(w);
                 if seconds > 0.0 {
                     let whole_per_s = w / seconds;
