@@ -142,56 +142,106 @@ pub fn measure_room(quiet: &[f32], rate: f64) -> RoomNoise {
     }
 }
 
-/// The sine at `hz` in `x` (its mean `dc` taken off), through a Hann window: its amplitude and
-/// its (cosine) phase at `x`'s first sample. A single-bin DFT, exact at any frequency, not only
-/// at the FFT's bins.
-fn phasor_at(x: &[f32], dc: f64, hz: f64, rate: f64) -> (f64, f64) {
-    let n = x.len();
-    let w = TAU * hz / rate;
-    // e^{−jωi} by rotation (renormalised now and then: its length drifts by ε a step).
-    let (step_re, step_im) = (w.cos(), -w.sin());
-    let (mut rot_re, mut rot_im) = (1.0f64, 0.0f64);
-    let hann_step = (TAU / n as f64).cos();
-    let (mut re, mut im, mut window_sum) = (0.0, 0.0, 0.0);
-    // cos(2πi/n) by the same recurrence: c[i+1] = 2 cos(2π/n) c[i] − c[i−1].
-    let (mut c_prev, mut c) = (hann_step, 1.0f64);
-    for (i, &v) in x.iter().enumerate() {
-        let hann = 0.5 - 0.5 * c;
-        let next = 2.0 * hann_step * c - c_prev;
-        (c_prev, c) = (c, next);
-        let v = (f64::from(v) - dc) * hann;
-        window_sum += hann;
-        re += v * rot_re;
-        im += v * rot_im;
-        (rot_re, rot_im) = (
-            rot_re * step_re - rot_im * step_im,
-            rot_re * step_im + rot_im * step_re,
-        );
-        if i % 1024 == 1023 {
-            let length = rot_re.hypot(rot_im);
-            (rot_re, rot_im) = (rot_re / length, rot_im / length);
-        }
-    }
-    let scale = 2.0 / window_sum.max(f64::MIN_POSITIVE);
-    ((re * scale).hypot(im * scale), im.atan2(re))
+/// `x` with its mean `dc` taken off, through a Hann window: the signal whose sines the hum
+/// search measures, at a thousand frequencies or so, made once.
+struct Windowed {
+    samples: Vec<f64>,
+    window_sum: f64,
 }
 
+/// Frequencies measured together in one pass over the audio (a vector register's worth).
+const LANES: usize = 4;
+/// The rotations are renormalised after each block of this many samples: their length drifts
+/// by ε a step.
+const RENORMALISE_EVERY: usize = 1024;
+
+impl Windowed {
+    fn new(x: &[f32], dc: f64) -> Windowed {
+        let n = x.len();
+        let hann_step = (TAU / n as f64).cos();
+        // cos(2πi/n) by the recurrence c[i+1] = 2 cos(2π/n) c[i] − c[i−1].
+        let (mut c_prev, mut c) = (hann_step, 1.0f64);
+        let mut window_sum = 0.0;
+        let samples = x
+            .iter()
+            .map(|&v| {
+                let hann = 0.5 - 0.5 * c;
+                let next = 2.0 * hann_step * c - c_prev;
+                (c_prev, c) = (c, next);
+                window_sum += hann;
+                (f64::from(v) - dc) * hann
+            })
+            .collect();
+        Windowed {
+            samples,
+            window_sum,
+        }
+    }
+
+    /// The sine at each of `hz`: its amplitude and its (cosine) phase at the first sample. A
+    /// single-bin DFT, exact at any frequency, not only at the FFT's bins; [`LANES`]
+    /// frequencies a pass.
+    fn phasors(&self, hz: &[f64], rate: f64) -> Vec<(f64, f64)> {
+        let scale = 2.0 / self.window_sum.max(f64::MIN_POSITIVE);
+        let mut out = Vec::with_capacity(hz.len());
+        for group in hz.chunks(LANES) {
+            // e^{−jωi} by rotation; lanes past the group's end turn at 0 Hz, unread.
+            let (mut step_re, mut step_im) = ([1.0f64; LANES], [0.0f64; LANES]);
+            for (k, &f) in group.iter().enumerate() {
+                let w = TAU * f / rate;
+                (step_re[k], step_im[k]) = (w.cos(), -w.sin());
+            }
+            let (mut rot_re, mut rot_im) = ([1.0f64; LANES], [0.0f64; LANES]);
+            let (mut re, mut im) = ([0.0f64; LANES], [0.0f64; LANES]);
+            for block in self.samples.chunks(RENORMALISE_EVERY) {
+                for &v in block {
+                    for k in 0..LANES {
+                        re[k] += v * rot_re[k];
+                        im[k] += v * rot_im[k];
+                        (rot_re[k], rot_im[k]) = (
+                            rot_re[k] * step_re[k] - rot_im[k] * step_im[k],
+                            rot_re[k] * step_im[k] + rot_im[k] * step_re[k],
+                        );
+                    }
+                }
+                if block.len() == RENORMALISE_EVERY {
+                    for k in 0..LANES {
+                        let length = rot_re[k].hypot(rot_im[k]);
+                        (rot_re[k], rot_im[k]) = (rot_re[k] / length, rot_im[k] / length);
+                    }
+                }
+            }
+            out.extend(
+                (0..group.len())
+                    .map(|k| ((re[k] * scale).hypot(im[k] * scale), im[k].atan2(re[k]))),
+            );
+        }
+        out
+    }
+
+    fn amplitudes(&self, hz: &[f64], rate: f64) -> impl Iterator<Item = f64> {
+        self.phasors(hz, rate)
+            .into_iter()
+            .map(|(amplitude, _)| amplitude)
+    }
+}
+
+/// The amplitude of the sine at `hz` in `x` (its mean `dc` taken off), through a Hann window.
+#[cfg(test)]
 fn amplitude_at(x: &[f32], dc: f64, hz: f64, rate: f64) -> f64 {
-    phasor_at(x, dc, hz, rate).0
+    Windowed::new(x, dc).phasors(&[hz], rate)[0].0
 }
 
 /// The hum of one mains frequency: the frequency refined by the summed power of its harmonics,
 /// then the harmonics that stand out.
-fn hum_near(x: &[f32], dc: f64, nominal: f64, rate: f64) -> Option<Hum> {
+fn hum_near(x: &Windowed, nominal: f64, rate: f64) -> Option<Hum> {
     let nyquist = rate / 2.0;
     let harmonics: Vec<u32> = (1..=HUM_HARMONICS)
         .filter(|&h| f64::from(h) * (nominal + MAINS_DRIFT_HZ) + 6.0 < nyquist)
         .collect();
     let power_at = |f: f64| -> f64 {
-        harmonics
-            .iter()
-            .map(|&h| amplitude_at(x, dc, f64::from(h) * f, rate).powi(2))
-            .sum()
+        let at: Vec<f64> = harmonics.iter().map(|&h| f64::from(h) * f).collect();
+        x.amplitudes(&at, rate).map(|a| a.powi(2)).sum()
     };
     // A grid 0.05 Hz apart, then three parabolas through the log power about the best point
     // (each a step five times finer): a hum harmonic's model must sit within a few hundredths
@@ -226,18 +276,19 @@ fn hum_near(x: &[f32], dc: f64, nominal: f64, rate: f64) -> Option<Hum> {
     }
     let mains_hz = best.0;
     let prominence = 10f64.powf(HUM_PROMINENCE_DB / 10.0);
+    let at: Vec<f64> = harmonics.iter().map(|&h| f64::from(h) * mains_hz).collect();
+    let levels = x.phasors(&at, rate);
     let found: Vec<HumHarmonic> = harmonics
         .iter()
-        .filter_map(|&h| {
-            let f = f64::from(h) * mains_hz;
-            let (level, phase_rad) = phasor_at(x, dc, f, rate);
+        .zip(at)
+        .zip(levels)
+        .filter_map(|((&h, f), (level, phase_rad))| {
             // The mean power 3–8 Hz either side: steadier than a median of so few.
-            let beside = [3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+            let beside: Vec<f64> = [3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
                 .iter()
                 .flat_map(|d| [f - d, f + d])
-                .map(|g| amplitude_at(x, dc, g, rate).powi(2))
-                .sum::<f64>()
-                / 12.0;
+                .collect();
+            let beside = x.amplitudes(&beside, rate).map(|a| a.powi(2)).sum::<f64>() / 12.0;
             let dbfs = 20.0 * level.log10();
             (level.powi(2) >= prominence * beside && dbfs >= HUM_FLOOR_DBFS).then_some(
                 HumHarmonic {
@@ -262,9 +313,10 @@ fn find_hum(x: &[f32], dc: f64, rate: f64) -> Option<Hum> {
             .map(|h| 10f64.powf(h.dbfs / 10.0))
             .sum()
     };
+    let windowed = Windowed::new(x, dc);
     MAINS_HZ
         .iter()
-        .filter_map(|&nominal| hum_near(x, dc, nominal, rate))
+        .filter_map(|&nominal| hum_near(&windowed, nominal, rate))
         .max_by(|a, b| power(a).total_cmp(&power(b)))
 }
 
@@ -744,6 +796,44 @@ mod tests {
         add_hum(&mut american, 59.9, &[(1, -45.0), (3, -50.0)]);
         let hum = measure_room(&american, RATE).hum.expect("hum found");
         assert!((hum.mains_hz - 59.9).abs() < 0.03, "{hum:?}");
+    }
+
+    #[test]
+    fn the_phasors_taken_together_are_each_frequency_s_windowed_dft() {
+        // Direct sums with cos and sin at every sample, against the rotations taken four
+        // frequencies a pass (here 7: a group of four, then a group of three).
+        let x: Vec<f32> = noise(7, 5000, 0.3)
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + 0.2 * (TAU * 150.3 * i as f64 / RATE + 0.4).cos() as f32 + 0.1)
+            .collect();
+        let dc = 0.1;
+        let hz = [50.0, 150.3, 151.0, 433.3, 1000.0, 2.5, 7000.0];
+        let windowed = Windowed::new(&x, dc);
+        let n = x.len() as f64;
+        for (&f, (amplitude, phase)) in hz.iter().zip(windowed.phasors(&hz, RATE)) {
+            let (mut re, mut im, mut window_sum) = (0.0, 0.0, 0.0);
+            for (i, &v) in x.iter().enumerate() {
+                let hann = 0.5 - 0.5 * (TAU * i as f64 / n).cos();
+                let w = TAU * f * i as f64 / RATE;
+                re += (f64::from(v) - dc) * hann * w.cos();
+                im -= (f64::from(v) - dc) * hann * w.sin();
+                window_sum += hann;
+            }
+            let want = 2.0 * re.hypot(im) / window_sum;
+            assert!(
+                (amplitude - want).abs() <= 1e-9 * want.max(1e-3),
+                "{f} Hz: {amplitude} against {want}"
+            );
+            assert!(
+                (phase - im.atan2(re)).abs() <= 1e-7,
+                "{f} Hz: phase {phase}"
+            );
+        }
+        // The tone itself, at its amplitude and phase.
+        let (amplitude, phase) = windowed.phasors(&[150.3], RATE)[0];
+        assert!((amplitude - 0.2).abs() < 0.01, "{amplitude}");
+        assert!((phase - 0.4).abs() < 0.05, "{phase}");
     }
 
     #[test]
