@@ -122,6 +122,61 @@ fn a_failed_calibration_leaves_the_previous_file_intact() {
     assert_eq!(std::fs::read_to_string(&cal).unwrap(), previous);
 }
 
+/// A real room's microphone picks up mains hum. The scale search hears the room before its
+/// first press and listens through the front end: with hum 16 dB under full scale (without the
+/// front end, at this level, no press was heard as sounding and nothing was found) it finds
+/// what it finds in a clean room.
+#[test]
+fn the_scale_search_hears_through_mains_hum_as_in_a_clean_room() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = std::fs::read_to_string(workspace_root().join("rigs/sim.toml")).unwrap();
+    let humming = rig.replacen(
+        "\n[robot]\n",
+        "\n[hardware.config.otamatone.mains]\nhz = 50.03\nharmonics_dbfs = [-16, -22, -18, -24, -26, -30]\n\n[robot]\n",
+        1,
+    );
+    assert_ne!(humming, rig);
+    let rig_path = dir.path().join("humming.toml");
+    std::fs::write(&rig_path, humming).unwrap();
+    let calibrate = |name: &str, rig: Option<&Path>| -> Calibration {
+        let cal = dir.path().join(name);
+        let mut args = vec![
+            "calibrate",
+            "--notes",
+            "c4,e4,g4,c5",
+            "-o",
+            cal.to_str().unwrap(),
+        ];
+        if let Some(rig) = rig {
+            args.extend(["--rig", rig.to_str().unwrap()]);
+        }
+        let o = run_in(dir.path(), &args);
+        assert_exit(&o, 0);
+        let out = text(&o.stdout);
+        assert!(out.contains("4 point(s), 0 not found"), "{out}");
+        Calibration::from_toml_str(&std::fs::read_to_string(&cal).unwrap()).unwrap()
+    };
+    let clean = calibrate("clean.toml", None);
+    let humming = calibrate("humming.toml", Some(&rig_path));
+    for (c, h) in clean.map.points().iter().zip(humming.map.points()) {
+        assert!(
+            (c.position_mm - h.position_mm).abs() < 0.05,
+            "{} Hz: {} mm in the clean room, {} mm with hum",
+            c.hz,
+            c.position_mm,
+            h.position_mm
+        );
+    }
+    for record in humming.records.iter().flatten() {
+        assert!(record.spread_cents.unwrap() < 0.5, "{record:?}");
+        assert!(record.residual_cents.unwrap().abs() < 1.5, "{record:?}");
+    }
+    let room = humming.measurement.unwrap().room.unwrap();
+    assert!(room.contains("mains hum at 50.03 Hz subtracted"), "{room}");
+    let clean_room = clean.measurement.unwrap().room.unwrap();
+    assert!(clean_room.contains("no mains hum"), "{clean_room}");
+}
+
 #[test]
 fn calibrate_names_a_bad_note_or_range() {
     let dir = tempfile::tempdir().unwrap();

@@ -645,8 +645,25 @@ impl Findings {
 
     /// What was done, in one line (for a command's summary).
     pub fn summary(&self) -> String {
-        let mut parts = vec![format!("DC {:+.4} removed", self.room.dc)];
-        match &self.room.hum {
+        let mut parts = vec![self.room.summary()];
+        if self.gain_db > 0.0 {
+            parts.push(format!("level raised {:.1} dB", self.gain_db));
+        }
+        format!("front end: {}", parts.join("; "))
+    }
+
+    /// A warning for the clipping, naming its times, or `None`.
+    pub fn clipping_warning(&self) -> Option<String> {
+        clipping_warning(&self.clips)
+    }
+}
+
+impl RoomNoise {
+    /// What the front end takes out of the room's audio, in a few words: the DC offset and the
+    /// hum (or why none).
+    pub fn summary(&self) -> String {
+        let mut parts = vec![format!("DC {:+.4} removed", self.dc)];
+        match &self.hum {
             Some(hum) => parts.push(format!(
                 "mains hum at {:.2} Hz subtracted (harmonic{} {})",
                 hum.mains_hz,
@@ -657,24 +674,16 @@ impl Findings {
                     .collect::<Vec<_>>()
                     .join(", ")
             )),
-            None if self.room.measured_s < MIN_QUIET_S => parts.push(format!(
+            None if self.measured_s < MIN_QUIET_S => parts.push(format!(
                 "no hum measured (the longest quiet stretch is {:.2} s, under {MIN_QUIET_S} s)",
-                self.room.measured_s
+                self.measured_s
             )),
             None => parts.push(format!(
                 "no mains hum (measured on {:.1} s)",
-                self.room.measured_s
+                self.measured_s
             )),
         }
-        if self.gain_db > 0.0 {
-            parts.push(format!("level raised {:.1} dB", self.gain_db));
-        }
-        format!("front end: {}", parts.join("; "))
-    }
-
-    /// A warning for the clipping, naming its times, or `None`.
-    pub fn clipping_warning(&self) -> Option<String> {
-        clipping_warning(&self.clips)
+        parts.join("; ")
     }
 }
 

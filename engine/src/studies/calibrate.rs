@@ -61,7 +61,13 @@ use crate::rig::setup::{RigSetup, SetupError};
 use crate::rig::{Rig, RigError};
 use crate::robot::{IkOptions, RobotModel};
 use crate::run::executor::{ExecError, RunLog, Session, StopReason};
+use servoscore_listen::front_end::{FrontEnd, RoomNoise, measure_room};
 use servoscore_listen::{DetectorSettings, PitchDetector};
+
+/// How long the search listens to the room before its first press, hovering over the stem
+/// (the instrument silent), s: long enough for the front end to find the mains hum
+/// ([`servoscore_listen::front_end::MIN_QUIET_S`]) with a margin.
+pub const ROOM_LISTEN_S: f64 = 1.0;
 
 /// How the search moves, listens and decides.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -343,6 +349,8 @@ struct Finger<'a, 'h, 's> {
     q: Vec<f64>,
     at: StemPoint,
     detector: PitchDetector,
+    /// The room as heard before the search, and the audio sample it was heard from.
+    room: Option<(RoomNoise, usize)>,
     /// The servos' step sizes, rad, and the weight of a fingertip error (see
     /// [`RobotModel::snap_to_steps`]): a still finger stands on the step grid, as in a score.
     steps: &'a [f64],
@@ -421,19 +429,15 @@ impl Finger<'_, '_, '_> {
         Ok(())
     }
 
-    /// Holds still for `seconds` and analyses what was heard, expecting about `expected_hz`.
-    fn listen(
-        &mut self,
-        seconds: f64,
-        expected_hz: f64,
-        min_voiced: f64,
-    ) -> Result<Listened, Halt> {
+    /// Holds still for `seconds`: the control cycles and the audio samples of the hold (the
+    /// audio clamped to what has come in).
+    fn hold_and_record(&mut self, seconds: f64) -> Result<(usize, std::ops::Range<usize>), Halt> {
         let cycles_from = self.session.log().measured.len();
         self.hold(seconds)?;
         // The window is the hold's time on the run's audio time line (sample 0 at the first
         // cycle). Its end may still be on its way, a microphone's latency behind the loop:
         // hold on until it is in (a second at most; the hardware's own audio is in already).
-        let rate = self.session.log().audio_rate_hz.unwrap_or(44_100.0);
+        let rate = self.audio_rate();
         let sample_at = |cycle: usize| (cycle as f64 / self.rate_hz * rate).floor() as usize;
         let (audio_from, audio_to) = (
             sample_at(cycles_from),
@@ -444,6 +448,35 @@ impl Finger<'_, '_, '_> {
             self.hold(0.0)?;
             waited += 1;
         }
+        let have = self.session.log().audio.len();
+        Ok((cycles_from, audio_from.min(have)..audio_to.min(have)))
+    }
+
+    fn audio_rate(&self) -> f64 {
+        self.session.log().audio_rate_hz.unwrap_or(44_100.0)
+    }
+
+    /// Holds still, the instrument silent, for `seconds`, and measures the room on what was
+    /// heard (its DC offset, noise floor and mains hum) for the front end every later listen
+    /// goes through.
+    fn hear_the_room(&mut self, seconds: f64) -> Result<&RoomNoise, Halt> {
+        let (_, audio) = self.hold_and_record(seconds)?;
+        let room = measure_room(&self.session.log().audio[audio.clone()], self.audio_rate());
+        Ok(&self.room.insert((room, audio.start)).0)
+    }
+
+    /// Holds still for `seconds` and analyses what was heard, expecting about `expected_hz`:
+    /// through the front end (the room's hum subtracted and its offset taken off) once the
+    /// room has been heard.
+    fn listen(
+        &mut self,
+        seconds: f64,
+        expected_hz: f64,
+        min_voiced: f64,
+    ) -> Result<Listened, Halt> {
+        let (cycles_from, audio) = self.hold_and_record(seconds)?;
+        let rate = self.audio_rate();
+        let audio_start = audio.start;
         let log = self.session.log();
         let measured = &log.measured[cycles_from..];
         let n = measured.len().max(1) as f64;
@@ -453,7 +486,11 @@ impl Finger<'_, '_, '_> {
                 *sum += q / n;
             }
         }
-        let audio = &log.audio[audio_from.min(log.audio.len())..audio_to.min(log.audio.len())];
+        let mut audio = log.audio[audio].to_vec();
+        if let Some((room, room_from)) = &self.room {
+            let at = audio_start as i64 - *room_from as i64;
+            FrontEnd::new(rate, room, at, false).process(&mut audio);
+        }
         let window = self.detector.window();
         let hop = (window / 2).max(1);
         let mut voiced = Vec::new();
@@ -609,6 +646,7 @@ pub fn calibrate(
             height_mm: stem.lift_mm,
         },
         detector,
+        room: None,
         steps: &setup.steps,
         metric: stem.snap_metric(),
     };
@@ -650,7 +688,10 @@ pub fn calibrate(
                 position_mm: first,
                 height_mm: stem.lift_mm,
             };
-            match finger.lead_in(hover, 1.5) {
+            match finger
+                .lead_in(hover, 1.5)
+                .and_then(|()| finger.hear_the_room(ROOM_LISTEN_S).map(|_| ()))
+            {
                 Ok(()) => started_arm = true,
                 Err(Halt::Stop(reason)) => {
                     return Err(CalibrateError::Stopped(
@@ -748,6 +789,7 @@ pub fn calibrate(
         let q = finger.q.clone();
         return Err(CalibrateError::Stopped(finger.session.stop(reason, &q)));
     }
+    let heard_room = finger.room.as_ref().map(|(room, _)| room.summary());
     let log = finger.session.finish();
 
     let mut calibration = Calibration::new(
@@ -764,6 +806,7 @@ pub fn calibrate(
         rig: rig.name.clone(),
         date: crate::files::utc_now(),
         search: search.describe(),
+        room: heard_room,
         detector: detector_settings,
         unreached: missed.iter().map(ToString::to_string).collect(),
     });

@@ -27,6 +27,7 @@
 //! [measurement]
 //! rig = "sim"
 //! date = "2026-12-14T09:30:00Z"
+//! room = "DC +0.0012 removed; no mains hum (measured on 1.0 s)"   # what listening took out
 //! unreached = ["D6 (1174.66 Hz): above the highest pitch the stem gives"]
 //! [measurement.search]      # the search's settings (tolerance, PID gains, …): name = number
 //! tolerance_cents = 3.0
@@ -103,6 +104,10 @@ pub struct Measurement {
     pub rig: String,
     /// When, as an RFC 3339 UTC time.
     pub date: String,
+    /// What the listening took out of the room's sound, measured before the first press: its
+    /// DC offset and mains hum (absent in files from before the search heard the room).
+    #[serde(default)]
+    pub room: Option<String>,
     /// The search's settings: tolerance, gains, timings.
     #[serde(default)]
     pub search: BTreeMap<String, f64>,
@@ -457,6 +462,9 @@ impl Calibration {
             out.push_str("\n[measurement]\n");
             let _ = writeln!(out, "rig = {}", toml_string(&m.rig));
             let _ = writeln!(out, "date = {}", toml_string(&m.date));
+            if let Some(room) = &m.room {
+                let _ = writeln!(out, "room = {}", toml_string(room));
+            }
             let unreached: Vec<String> = m.unreached.iter().map(|u| toml_string(u)).collect();
             if unreached.is_empty() {
                 out.push_str("unreached = []\n");
@@ -597,6 +605,7 @@ position_mm = 128.5
         c.measurement = Some(Measurement {
             rig: "sim".into(),
             date: "2026-12-14T09:30:00Z".into(),
+            room: Some("DC +0.0012 removed; mains hum at 50.02 Hz subtracted".into()),
             search: BTreeMap::from([("tolerance_cents".to_string(), 3.0)]),
             detector: BTreeMap::from([("window".to_string(), 705.0)]),
             unreached: vec!["D6 (1174.66 Hz): above the stem's highest pitch".into()],

@@ -16,6 +16,9 @@
 //!   breath noise, a short attack and release on the force gate.
 //! * **Room.** With a `reverb` table the sound reaches the microphone through a room
 //!   ([`crate::reverb`]): a seeded feedback-delay network with the table's rt60 and level.
+//! * **Mains hum.** With a `mains` table the microphone's signal carries the hum of a badly
+//!   grounded cable: the mains frequency's harmonics at the table's levels, steady, added after
+//!   the room (the hum is picked up on the way, it does not sound in the room).
 
 use nalgebra::Vector3;
 use serde::Deserialize;
@@ -65,6 +68,20 @@ pub struct OtamatoneWorld {
     /// microphone hears the dry sound.
     #[serde(default)]
     pub reverb: Option<RoomReverb>,
+    /// The mains hum on the microphone's signal (`[hardware.config.otamatone.mains]`); none:
+    /// a clean signal.
+    #[serde(default)]
+    pub mains: Option<MainsHum>,
+}
+
+/// `[hardware.config.otamatone.mains]`: hum at `hz` (50 or 60, or a generator's drift off
+/// them), harmonic h at `harmonics_dbfs[h − 1]` (dB of full scale, peak), each harmonic
+/// starting at phase h rad.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MainsHum {
+    pub hz: f64,
+    pub harmonics_dbfs: Vec<f64>,
 }
 
 fn default_head_hz() -> f64 {
@@ -103,6 +120,9 @@ pub struct Otamatone {
     normal: Vector3<f64>,
     synth: Synth,
     room: Option<Fdn>,
+    /// Each hum harmonic's peak amplitude, and the audio's sample count (the hum's clock).
+    hum: Vec<f64>,
+    samples_out: u64,
 }
 
 impl Otamatone {
@@ -133,6 +153,16 @@ impl Otamatone {
         if let Some(room) = &config.reverb {
             room.check()?;
         }
+        if let Some(mains) = &config.mains
+            && !(mains.hz > 0.0
+                && mains.hz * (mains.harmonics_dbfs.len() as f64) < AUDIO_RATE_HZ / 2.0
+                && mains
+                    .harmonics_dbfs
+                    .iter()
+                    .all(|db| db.is_finite() && *db <= 0.0))
+        {
+            return Err("otamatone: mains.hz must be positive with its harmonics below 22,050 Hz, and each of mains.harmonics_dbfs at most 0 dB".into());
+        }
         Ok(Otamatone {
             config: config.clone(),
             top,
@@ -143,6 +173,14 @@ impl Otamatone {
                 .reverb
                 .as_ref()
                 .map(|room| Fdn::new(room, AUDIO_RATE_HZ)),
+            hum: config.mains.as_ref().map_or_else(Vec::new, |mains| {
+                mains
+                    .harmonics_dbfs
+                    .iter()
+                    .map(|db| 10f64.powf(db / 20.0))
+                    .collect()
+            }),
+            samples_out: 0,
         })
     }
 
@@ -181,6 +219,22 @@ impl Otamatone {
             && (0.0..=self.config.length_mm).contains(&contact.position_mm)
     }
 
+    /// The hum at the current sample (0 without a `mains` table).
+    fn hum_now(&self) -> f64 {
+        let Some(mains) = &self.config.mains else {
+            return 0.0;
+        };
+        let t = self.samples_out as f64 / AUDIO_RATE_HZ;
+        self.hum
+            .iter()
+            .enumerate()
+            .map(|(i, a)| {
+                let h = (i + 1) as f64;
+                a * (std::f64::consts::TAU * h * mains.hz * t + h).sin()
+            })
+            .sum()
+    }
+
     /// Synthesises the sound of `n` samples while the contact moves linearly from `from` to
     /// `to`, into `out` (which must hold them).
     pub fn synthesise(&mut self, from: &Contact, to: &Contact, out: &mut [f32]) {
@@ -191,10 +245,12 @@ impl Otamatone {
             let x = (i as f64 + 0.5) / n.max(1) as f64;
             let on = if x < 0.5 { on0 } else { on1 };
             let dry = self.synth.next(f0 + (f1 - f0) * x, on);
-            *sample = match &mut self.room {
+            let heard = match &mut self.room {
                 Some(room) => room.next(f64::from(dry)) as f32,
                 None => dry,
             };
+            *sample = heard + self.hum_now() as f32;
+            self.samples_out += 1;
         }
     }
 }
@@ -332,6 +388,49 @@ mod tests {
             assert!(o.hz_at(x) > previous);
             previous = o.hz_at(x);
         }
+    }
+
+    #[test]
+    fn mains_hum_is_on_the_signal_at_its_harmonics_levels_and_silence_carries_it() {
+        let mut world = world();
+        world.mains = Some(MainsHum {
+            hz: 50.0,
+            harmonics_dbfs: vec![-20.0, -40.0],
+        });
+        let mut o = Otamatone::new(&world).unwrap();
+        let away = Contact::default();
+        // One second of a silent instrument: the hum alone.
+        let mut out = vec![0.0f32; AUDIO_RATE_HZ as usize];
+        o.synthesise(&away, &away, &mut out);
+        let n = out.len() as f64;
+        let amplitude = |hz: f64| {
+            let (re, im) = out
+                .iter()
+                .enumerate()
+                .fold((0.0, 0.0), |(re, im), (i, &v)| {
+                    let w = std::f64::consts::TAU * hz * i as f64 / AUDIO_RATE_HZ;
+                    (re + f64::from(v) * w.cos(), im + f64::from(v) * w.sin())
+                });
+            2.0 * re.hypot(im) / n
+        };
+        assert!((amplitude(50.0) - 0.1).abs() < 1e-4, "{}", amplitude(50.0));
+        assert!(
+            (amplitude(100.0) - 0.01).abs() < 1e-4,
+            "{}",
+            amplitude(100.0)
+        );
+        assert!(amplitude(150.0) < 1e-4);
+        // The next second goes on in phase: the hum's clock is the audio's.
+        let mut next = vec![0.0f32; 10];
+        o.synthesise(&away, &away, &mut next);
+        let expected = 0.1 * (std::f64::consts::TAU * 50.0 + 1.0).sin()
+            + 0.01 * (std::f64::consts::TAU * 100.0 + 2.0).sin();
+        assert!((f64::from(next[0]) - expected).abs() < 1e-6);
+        world.mains = Some(MainsHum {
+            hz: 50.0,
+            harmonics_dbfs: vec![3.0],
+        });
+        assert!(Otamatone::new(&world).is_err());
     }
 
     #[test]

@@ -160,6 +160,7 @@ impl Stem {
             threshold_n: self.threshold_mm,
             level: 0.0,
             reverb: None,
+            mains: None,
         }
     }
 }
