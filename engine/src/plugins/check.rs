@@ -417,13 +417,15 @@ fn hardware_checks(source: &PluginSource, config: &str, record: &mut Record<'_>)
                     && j.max_effort.is_finite()
                     && j.max_effort >= 0.0
                     && j.resolution_rad.is_finite()
-                    && j.resolution_rad >= 0.0;
+                    && j.resolution_rad >= 0.0
+                    && j.effort_resolution.is_finite()
+                    && j.effort_resolution >= 0.0;
                 if ok {
                     Ok(())
                 } else {
                     Err(format!(
-                        "joint {}: position {}–{} rad, velocity {} rad/s, effort {} N·m, resolution {} rad: limits must be finite, the range rising, the velocity above 0",
-                        j.name, j.min_position, j.max_position, j.max_velocity, j.max_effort, j.resolution_rad
+                        "joint {}: position {}–{} rad, velocity {} rad/s, effort {} N·m, resolution {} rad, effort resolution {} N·m: limits must be finite, the range rising, the velocity above 0, the resolutions not negative",
+                        j.name, j.min_position, j.max_position, j.max_velocity, j.max_effort, j.resolution_rad, j.effort_resolution
                     ))
                 }
             })

@@ -1122,6 +1122,7 @@ mod tests {
                     max_velocity: 1.0,
                     max_effort: 1.0,
                     resolution_rad: 0.0,
+                    effort_resolution: 0.0,
                 }],
                 max_rate_hz: 1000.0,
                 supports_effort: false,

@@ -589,6 +589,56 @@ fn windows_between_steps(goals: &[f64]) -> Vec<(usize, usize)> {
     starts.windows(2).map(|w| (w[0], w[1])).collect()
 }
 
+/// How long a quantised window goes on after its reading has settled, s.
+pub const SETTLED_TAIL_S: f64 = 0.1;
+
+/// The `windows` of a closed-loop record whose input (the servo's measured torque) is read in
+/// steps of `quantum` (N·m; 0: exact, the windows as they are), each ended [`SETTLED_TAIL_S`]
+/// after its reading has settled within one step of where it stays (at least 10 samples
+/// kept).
+///
+/// After a step the servo holds the joint with a torque below a step or two of the reading,
+/// which then stays on one level, or flickers between two, for the rest of the hold. What the
+/// reading leaves out there is no noise that averages away: it is a persistent error of up to
+/// half a step, which the model integrates twice into its angle. On a joint with little
+/// restoring force, over a hold of a few hundred milliseconds, that is several encoder steps,
+/// and the fit bent A and B to explain them: the datasheet wrist (l_arm_joint5, 8 s) through
+/// the emulated Dynamixel bus, Present Current counting 2.69 mA (4.8 mN·m), came out A 112 and
+/// B 15.5 where the simulator's exact torques gave 198 and 9.3 (truth 193, 9.6); the
+/// simulator's own record with its torques rounded to that step gave A 120 and B 15.0, and
+/// even to a quarter of it A 113. The transient, where the torque is many steps and the
+/// reading follows it, is what the record can say; ended a tenth of a second after the
+/// reading settles, the wrist through the bus gives A 178 ± 11, B 10.5 ± 0.7, the shoulder
+/// (l_arm_joint2) A 32.1 ± 1.2 for 32.2.
+pub fn settled_windows(
+    input: &[f64],
+    windows: &[(usize, usize)],
+    quantum: f64,
+    dt: f64,
+) -> Vec<(usize, usize)> {
+    if !(quantum > 0.0) {
+        return windows.to_vec();
+    }
+    let tail = (SETTLED_TAIL_S / dt).round() as usize;
+    windows
+        .iter()
+        .map(|&(s, e)| {
+            let e = e.min(input.len());
+            if e <= s {
+                return (s, e);
+            }
+            let last = input[e - 1];
+            // The first sample from which the reading stays within one step of its last value
+            // (a little slack for the rounding of step multiples).
+            let mut settled = e;
+            while settled > s && (input[settled - 1] - last).abs() <= quantum * (1.0 + 1e-6) {
+                settled -= 1;
+            }
+            (s, e.min((settled + tail).max(s + 10)))
+        })
+        .collect()
+}
+
 // ---------------------------------------------------------------- the model file
 
 /// A joint model file: what `servoscore identify` writes and `servoscore tune --model` reads.
@@ -1050,8 +1100,18 @@ pub fn identify(
                 input.push(session.states()[i].effort);
                 output.push(session.measured().map_or(start_closed, |q| q[i]) - start_closed);
             }
-            excited = "closed loop: position steps ±safe_band/2 held 0.2–0.5 s, the servo's measured torque as input (a cubic between samples), one window per step";
-            windows = Some(windows_between_steps(&steps));
+            let quantum = info.joints.get(i).map_or(0.0, |j| j.effort_resolution);
+            excited = if quantum > 0.0 {
+                "closed loop: position steps ±safe_band/2 held 0.2–0.5 s, the servo's measured torque as input (a cubic between samples), one window per step, ended 0.1 s after the torque reading settles within one step of its resolution"
+            } else {
+                "closed loop: position steps ±safe_band/2 held 0.2–0.5 s, the servo's measured torque as input (a cubic between samples), one window per step"
+            };
+            windows = Some(settled_windows(
+                &input,
+                &windows_between_steps(&steps),
+                quantum,
+                dt,
+            ));
         }
         // Back to position control where it started, then to the rest pose.
         if let Err(reason) = run_cycles(&mut session, &hold_goals(&pose), (1.5 * rate) as usize)
@@ -1275,6 +1335,28 @@ mod tests {
             fit_second_order(&input, &nan, dt, None),
             Err(FitError::NotFinite { index: 5 })
         ));
+    }
+
+    #[test]
+    fn a_quantised_window_ends_a_tenth_of_a_second_after_its_reading_settles() {
+        let q = 0.005;
+        // A step's torque read in steps of q: a transient over 20 samples, then a hold that
+        // flickers between 0 and one step; the next window's reading never settles.
+        let mut input: Vec<f64> = (0..20).map(|k| ((40 - 2 * k) as f64) * q).collect();
+        input.extend((0..80).map(|k| if k % 7 == 3 { q } else { 0.0 }));
+        input.extend((0..30).map(|k| (k as f64) * q));
+        let windows = [(0, 100), (100, 130)];
+        let dt = 0.005;
+        // The reading is within one step of its last value (0) from sample 20 on (sample 19
+        // reads 2q): 0.1 s (20 samples) more. The second ends where it settles.
+        assert_eq!(
+            settled_windows(&input, &windows, q, dt),
+            [(0, 40), (100, 130)]
+        );
+        // Exact readings leave the windows as they are; a window never shrinks below 10.
+        assert_eq!(settled_windows(&input, &windows, 0.0, dt), windows);
+        assert_eq!(settled_windows(&[0.0; 50], &[(0, 50)], q, dt), [(0, 20)]);
+        assert_eq!(settled_windows(&[0.0; 50], &[(0, 50)], q, 0.05), [(0, 10)]);
     }
 
     #[test]

@@ -1170,6 +1170,8 @@ impl Hardware for Dynamixel {
                     max_velocity: j.config.max_velocity,
                     max_effort: j.config.max_effort,
                     resolution_rad: RAD_PER_PULSE,
+                    // Present Current counts AMPS_PER_CURRENT_UNIT, through the torque constant.
+                    effort_resolution: AMPS_PER_CURRENT_UNIT * j.kt,
                 })
                 .collect(),
             max_rate_hz: max_rate_hz(self.config.baud, self.joints.len()),

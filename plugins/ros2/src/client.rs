@@ -1060,6 +1060,7 @@ mod tests {
                 max_velocity: 5.0,
                 max_effort: 1.0,
                 resolution_rad: 0.0,
+                effort_resolution: 0.0,
             })
             .collect()
     }

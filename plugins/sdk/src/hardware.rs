@@ -37,6 +37,12 @@ pub struct JointInfo {
     /// its own would leave it up to a few tenths of a millimetre off).
     #[serde(default)]
     pub resolution_rad: f64,
+    /// The smallest step of the measured effort, N·m: `JointState::effort` is read on the grid
+    /// `k · effort_resolution` (a Dynamixel X servo's Present Current counts 2.69 mA, about
+    /// 5 mN·m through the torque constant). 0 when continuous or unknown. Identification takes
+    /// it into account where the measured effort is its input.
+    #[serde(default)]
+    pub effort_resolution: f64,
 }
 
 /// What a hardware plugin says about itself.

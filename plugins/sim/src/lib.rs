@@ -603,6 +603,7 @@ pub fn joint_info(joint: &Joint, resolution_rad: f64) -> JointInfo {
         max_velocity: joint.velocity,
         max_effort: joint.effort,
         resolution_rad,
+        effort_resolution: 0.0,
     }
 }
 

@@ -81,6 +81,7 @@ impl Hardware for CounterHardware {
                     max_velocity: 10.0,
                     max_effort: 5.0,
                     resolution_rad: 0.0,
+                    effort_resolution: 0.0,
                 })
                 .collect(),
             max_rate_hz: 10_000.0,

@@ -35,6 +35,7 @@ impl Hardware for Stuck {
                     max_velocity: 2.0,
                     max_effort: 1.0,
                     resolution_rad: 0.0,
+                    effort_resolution: 0.0,
                 })
                 .collect(),
             max_rate_hz: 500.0,

@@ -158,6 +158,7 @@ impl HardwarePlugin for {{type}} {
                 max_velocity: 5.0,
                 max_effort: 1.0,
                 resolution_rad: 0.0,
+                effort_resolution: 0.0,
             })
             .collect();
         Ok({{type}} {
