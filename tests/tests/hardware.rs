@@ -437,3 +437,79 @@ fn calibrate_through_the_emulated_bus_finds_what_the_simulator_does() {
         );
     }
 }
+
+/// `identify` through the emulated bus finds the wrist's and the shoulder's mechanics where the
+/// simulator does, although the bus reads the servo's torque in steps of its Present Current
+/// (2.69 mA: 4.8 mN·m on the wrist's XM430, 6.5 on the shoulder's XM540) and the simulator
+/// exactly. Each of A, B and C agrees within 2.5 standard errors of the difference (the
+/// datasheet test's own allowance where a record does not resolve 5 %), and the bus's record
+/// still resolves A within 10 %. With the readings taken as exact through the holds (before
+/// `identify::settled_windows`; each joint alone, 8 s) the wrist came out A 112 ± 8 against
+/// 198 ± 9 (7 standard errors) and the shoulder 21.4 ± 0.9 against 33.7 ± 0.9. Two joints,
+/// 8 s each (some 20 s of simulated time each, about 13 s for the test in a debug build).
+#[test]
+fn identify_through_the_emulated_bus_finds_what_the_simulator_does() {
+    use servoscore::studies::identify::ModelFile;
+    use servoscore_score::diagnostic::SourceFile;
+    let _turn = lock_step_together();
+    let dir = tempfile::tempdir().unwrap();
+    let emulator = Emulator::start(dir.path(), rig(), &["--lock-step"]);
+    let args = |out: &str| {
+        vec![
+            "identify".to_string(),
+            "--joints".into(),
+            "l_arm_joint2,l_arm_joint5".into(),
+            "--seconds".into(),
+            "8".into(),
+            "--plots".into(),
+            "plots".into(),
+            "-o".into(),
+            out.to_string(),
+        ]
+    };
+    let o = emulator
+        .servoscore(dir.path())
+        .args(args("emulated.toml"))
+        .args(["--rig", &rig()])
+        .output()
+        .unwrap();
+    assert_exit(&o, 0);
+    let o = Command::new(servoscore_bin())
+        .current_dir(dir.path())
+        .args(args("simulated.toml"))
+        .output()
+        .unwrap();
+    assert_exit(&o, 0);
+    let model = |name: &str| {
+        let text = std::fs::read_to_string(dir.path().join(name)).unwrap();
+        ModelFile::parse(&SourceFile::new(name, text)).unwrap()
+    };
+    let (emulated, simulated) = (model("emulated.toml"), model("simulated.toml"));
+    assert_eq!(emulated.joints.len(), 2, "{:?}", emulated.not_identified);
+    assert_eq!(simulated.joints.len(), 2, "{:?}", simulated.not_identified);
+    let mut table = String::new();
+    let mut worst: f64 = 0.0;
+    for k in 0..2 {
+        let (je, js) = (&emulated.joints[k], &simulated.joints[k]);
+        let (fe, fs) = (&emulated.fit[k], &simulated.fit[k]);
+        assert_eq!(je.joint, js.joint);
+        // The bus's record was fitted as quantised; the simulator's as exact.
+        assert!(fe.excitation.contains("settles"), "{}", fe.excitation);
+        assert!(!fs.excitation.contains("settles"), "{}", fs.excitation);
+        for (name, e, es, s, ss) in [
+            ("A", je.a, fe.a_se, js.a, fs.a_se),
+            ("B", je.b, fe.b_se, js.b, fs.b_se),
+            ("C", je.c, fe.c_se, js.c, fs.c_se),
+        ] {
+            let sigmas = (e - s).abs() / es.hypot(ss);
+            worst = worst.max(sigmas);
+            table += &format!(
+                "{} {name}: {e:.3} ± {es:.3} through the bus, {s:.3} ± {ss:.3} on the simulator ({sigmas:.1} se)\n",
+                je.joint
+            );
+        }
+        assert!(fe.a_se < 0.1 * je.a, "{table}");
+    }
+    eprintln!("{table}");
+    assert!(worst < 2.5, "{table}");
+}

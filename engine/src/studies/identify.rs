@@ -608,8 +608,8 @@ pub const SETTLED_TAIL_S: f64 = 0.1;
 /// simulator's own record with its torques rounded to that step gave A 120 and B 15.0, and
 /// even to a quarter of it A 113. The transient, where the torque is many steps and the
 /// reading follows it, is what the record can say; ended a tenth of a second after the
-/// reading settles, the wrist through the bus gives A 178 ± 11, B 10.5 ± 0.7, the shoulder
-/// (l_arm_joint2) A 32.1 ± 1.2 for 32.2.
+/// reading settles, the wrist through the bus gives A 200 ± 11, B 9.2 ± 0.7 (simulator 206,
+/// 8.7), the shoulder (l_arm_joint2) A 33.6 ± 1.1 (33.7).
 pub fn settled_windows(
     input: &[f64],
     windows: &[(usize, usize)],
