@@ -616,7 +616,7 @@ pub fn settled_windows(
     quantum: f64,
     dt: f64,
 ) -> Vec<(usize, usize)> {
-    if !(quantum > 0.0) {
+    if quantum.is_nan() || quantum <= 0.0 {
         return windows.to_vec();
     }
     let tail = (SETTLED_TAIL_S / dt).round() as usize;
