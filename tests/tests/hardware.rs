@@ -443,10 +443,11 @@ fn calibrate_through_the_emulated_bus_finds_what_the_simulator_does() {
 /// (2.69 mA: 4.8 mN·m on the wrist's XM430, 6.5 on the shoulder's XM540) and the simulator
 /// exactly. Each of A, B and C agrees within 2.5 standard errors of the difference (the
 /// datasheet test's own allowance where a record does not resolve 5 %), and the bus's record
-/// still resolves A within 10 %. With the readings taken as exact through the holds (before
-/// `identify::settled_windows`; each joint alone, 8 s) the wrist came out A 112 ± 8 against
-/// 198 ± 9 (7 standard errors) and the shoulder 21.4 ± 0.9 against 33.7 ± 0.9. Two joints,
-/// 8 s each (some 20 s of simulated time each, about 13 s for the test in a debug build).
+/// still resolves A within 10 %. With the readings taken as exact through the holds (this
+/// test with `identify::settled_windows` bypassed) the wrist came out A 119.7 ± 7.6 against
+/// 206.2 ± 9.2 (7.3 standard errors) and the shoulder 23.1 ± 0.8 against 33.7 ± 0.9, its B
+/// 9.9 standard errors off; with it every difference is within 1.0. Two joints, 8 s each
+/// (some 20 s of simulated time each, about 13 s for the test in a debug build).
 #[test]
 fn identify_through_the_emulated_bus_finds_what_the_simulator_does() {
     use servoscore::studies::identify::ModelFile;
