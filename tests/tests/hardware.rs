@@ -388,6 +388,30 @@ fn without_a_running_emulator_play_says_how_to_start_one() {
     );
 }
 
+/// `args(output file)` run through the emulated bus (`emulated.toml`), then on the built-in
+/// simulated rig (`simulated.toml`), in `dir`: each must succeed. Their stderr and stdout.
+fn on_the_bus_and_the_simulator(
+    emulator: &Emulator,
+    dir: &Path,
+    args: impl Fn(&str) -> Vec<String>,
+) -> (String, String) {
+    let o = emulator
+        .servoscore(dir)
+        .args(args("emulated.toml"))
+        .args(["--rig", &rig()])
+        .output()
+        .unwrap();
+    assert_exit(&o, 0);
+    let emulated = text(&o.stderr) + &text(&o.stdout);
+    let o = Command::new(servoscore_bin())
+        .current_dir(dir)
+        .args(args("simulated.toml"))
+        .output()
+        .unwrap();
+    assert_exit(&o, 0);
+    (emulated, text(&o.stderr) + &text(&o.stdout))
+}
+
 /// A scale search through the emulated bus finds the pitches where the simulator does and
 /// checks them within ±3 cents.
 #[test]
@@ -404,22 +428,8 @@ fn calibrate_through_the_emulated_bus_finds_what_the_simulator_does() {
             out.to_string(),
         ]
     };
-    let o = emulator
-        .servoscore(dir.path())
-        .args(args("emulated.toml"))
-        .args(["--rig", &rig()])
-        .output()
-        .unwrap();
-    assert_exit(&o, 0);
-    let emulated = text(&o.stderr) + &text(&o.stdout);
+    let (emulated, simulated) = on_the_bus_and_the_simulator(&emulator, dir.path(), args);
     assert!(emulated.contains("check within ±3 cents"), "{emulated}");
-    let o = Command::new(servoscore_bin())
-        .current_dir(dir.path())
-        .args(args("simulated.toml"))
-        .output()
-        .unwrap();
-    assert_exit(&o, 0);
-    let simulated = text(&o.stderr) + &text(&o.stdout);
     // "  C4     261.63 Hz  found at   78.06 mm   -0.9 cents …": the press positions.
     let found = |log: &str| -> Vec<f64> {
         log.lines()
@@ -468,19 +478,7 @@ fn identify_through_the_emulated_bus_finds_what_the_simulator_does() {
             out.to_string(),
         ]
     };
-    let o = emulator
-        .servoscore(dir.path())
-        .args(args("emulated.toml"))
-        .args(["--rig", &rig()])
-        .output()
-        .unwrap();
-    assert_exit(&o, 0);
-    let o = Command::new(servoscore_bin())
-        .current_dir(dir.path())
-        .args(args("simulated.toml"))
-        .output()
-        .unwrap();
-    assert_exit(&o, 0);
+    on_the_bus_and_the_simulator(&emulator, dir.path(), args);
     let model = |name: &str| {
         let text = std::fs::read_to_string(dir.path().join(name)).unwrap();
         ModelFile::parse(&SourceFile::new(name, text)).unwrap()

@@ -459,10 +459,11 @@ impl Finger<'_, '_, '_> {
     /// Holds still, the instrument silent, for `seconds`, and measures the room on what was
     /// heard (its DC offset, noise floor and mains hum) for the front end every later listen
     /// goes through.
-    fn hear_the_room(&mut self, seconds: f64) -> Result<&RoomNoise, Halt> {
+    fn hear_the_room(&mut self, seconds: f64) -> Result<(), Halt> {
         let (_, audio) = self.hold_and_record(seconds)?;
         let room = measure_room(&self.session.log().audio[audio.clone()], self.audio_rate());
-        Ok(&self.room.insert((room, audio.start)).0)
+        self.room = Some((room, audio.start));
+        Ok(())
     }
 
     /// Holds still for `seconds` and analyses what was heard, expecting about `expected_hz`:
@@ -690,7 +691,7 @@ pub fn calibrate(
             };
             match finger
                 .lead_in(hover, 1.5)
-                .and_then(|()| finger.hear_the_room(ROOM_LISTEN_S).map(|_| ()))
+                .and_then(|()| finger.hear_the_room(ROOM_LISTEN_S))
             {
                 Ok(()) => started_arm = true,
                 Err(Halt::Stop(reason)) => {
